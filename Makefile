@@ -1,0 +1,50 @@
+# The two commands of the README:
+#   make demo   set everything up, then run `teachbot demo`
+#   make test   set everything up, then run the whole test suite
+# Every step is idempotent and skips work that is already done.
+
+SHELL := /bin/bash
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.teachbot-installed
+DEB_PACKAGES := libportaudio2 espeak-ng sox graphviz pulseaudio pulseaudio-utils libsndfile1
+
+.PHONY: setup system python model demo test bench clean
+
+setup: system python model
+
+# Debian packages, installed with apt-get when we are root and one is missing.
+system:
+	@missing=$$(for p in $(DEB_PACKAGES); do dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q "ok installed" || echo $$p; done); \
+	if [ -n "$$missing" ]; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    echo "installing Debian packages:" $$missing; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing >/dev/null; \
+	  else \
+	    echo "warning: missing Debian packages (install them as root):" $$missing >&2; \
+	  fi; \
+	fi
+
+# The virtual environment; reinstalled only when pyproject.toml changes.
+python: $(STAMP)
+$(STAMP): pyproject.toml
+	@test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e ".[test]"
+	@touch $(STAMP)
+
+# The English Vosk model, fetched once into the project cache.
+model: $(STAMP)
+	@$(PY) -m voice.model fetch
+
+demo: setup
+	$(VENV)/bin/teachbot demo
+
+test: setup
+	$(VENV)/bin/python -m pytest
+
+bench: setup
+	@for b in bench/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+
+clean:
+	rm -rf $(VENV) .pytest_cache .hypothesis

@@ -1,0 +1,1 @@
+"""Natural-language understanding: the keyword parser (text -> command) and the teaching dialogue."""

@@ -1,0 +1,1 @@
+"""A pybullet CoBot in its own process, served over zenoh as the project's robot API."""
