@@ -1,0 +1,597 @@
+"""Saving and loading tasks (§3.3): the versioned JSON task file and the task library.
+
+The paper pickles Python code strings into each vertex and runs them with `eval()`. A teachbot
+task file holds only typed data, checked key by key on load: actions are dispatched by their
+primitive's name, so a hostile file can be rejected but never run. The format (version 1):
+
+    {"format": "teachbot-task", "version": 1, "name": "get coffee", "start": 0,
+     "vertices": [
+       {"id": 0, "type": "DoUntil", "children": [1],
+        "action": {"primitive": "move", "dx": 5.0, "dy": 0.0, "dtheta": 0.0, "vt": 0.5, "vr": 0.5},
+        "until": {"landmark": 1, "predicate": "distance", "value": 0.1, "negate": false}},
+       {"id": 1, "type": "Conditional", "children": [2, null],
+        "condition": {"landmark": 3, "predicate": "visible", "value": null, "negate": false}},
+       {"id": 2, "type": "Do", "children": [null], "action": {"primitive": "say", "text": "hi"}},
+       {"id": 3, "type": "GoTo", "children": [1]}]}
+
+Every key is required and no other key is allowed; `null` children end the task. A file written
+by a newer teachbot (version > 1) is refused rather than half-read. Saves are atomic (temp file in
+the same directory, fsync, rename, fsync the directory), so a crash leaves the old file intact.
+
+`TaskLibrary` keeps tasks under names users say ("get coffee" -> `get-coffee.json`) and keeps the
+previous version of a task each time it is saved again (`.versions/get-coffee/1.json`, ...).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import fcntl
+import json
+import math
+import os
+import re
+import shutil
+import tempfile
+import unicodedata
+from pathlib import Path
+from typing import Any, Iterator
+
+from graph.errors import GraphFormatError, TaskNotFoundError, TeachbotError
+from graph.validate import ARITY, validate
+from graph.vertices import (Action, Condition, Conditional, Do, DoUntil, GoTo, Graph, Move,
+                            Predicate, Primitive, Say, Shutdown, Vertex, VertexType)
+
+FORMAT = "teachbot-task"
+VERSION = 1
+SUFFIX = ".json"
+VERSIONS_DIR = ".versions"
+MAX_FILE_BYTES = 10 * 1024 * 1024  # a task of 10 MB is ~50,000 vertices: no human teaches that
+MAX_TEXT_CHARS = 10_000  # longest `say` text or task name accepted
+MAX_NAME_CHARS = 200
+
+TOP_KEYS = ("format", "version", "name", "start", "vertices")
+VERTEX_KEYS: dict[VertexType, tuple[str, ...]] = {
+    VertexType.DO: ("id", "type", "action", "children"),
+    VertexType.DO_UNTIL: ("id", "type", "action", "until", "children"),
+    VertexType.CONDITIONAL: ("id", "type", "condition", "children"),
+    VertexType.GOTO: ("id", "type", "children"),
+}
+ACTION_KEYS: dict[Primitive, tuple[str, ...]] = {
+    Primitive.MOVE: ("primitive", "dx", "dy", "dtheta", "vt", "vr"),
+    Primitive.SAY: ("primitive", "text"),
+    Primitive.SHUTDOWN: ("primitive",),
+}
+CONDITION_KEYS = ("landmark", "predicate", "value", "negate")
+# Predicates whose condition carries a value (meters for distance, radians for angle).
+VALUED = (Predicate.DISTANCE, Predicate.ANGLE)
+
+
+class TaskNameError(TeachbotError):
+    """A task name that cannot be a library entry (empty, no letters or digits, too long)."""
+
+
+class TaskExistsError(TeachbotError):
+    """A rename onto a task name that is already taken."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Graph <-> dict
+
+
+def graph_to_dict(graph: Graph) -> dict:
+    """The task file's JSON object for `graph` (validated first: invalid graphs are not saved)."""
+    validate(graph, "graph to save")
+    data = {"format": FORMAT, "version": VERSION, "name": graph.name, "start": graph.start,
+            "vertices": [_vertex_to_dict(v) for v in graph.vertices]}
+    graph_from_dict(data, "graph to save")  # never write what the reader would refuse
+    return data
+
+
+def _vertex_to_dict(vertex: Vertex) -> dict:
+    out: dict[str, Any] = {"id": vertex.id, "type": str(vertex.type)}
+    if isinstance(vertex, (Do, DoUntil)):
+        out["action"] = vertex.action.to_dict()
+    if isinstance(vertex, DoUntil):
+        out["until"] = vertex.until.to_dict()
+    if isinstance(vertex, Conditional):
+        out["condition"] = vertex.condition.to_dict()
+    out["children"] = list(vertex.children)
+    return out
+
+
+def graph_from_dict(data: Any, source: str = "<task>") -> Graph:
+    """The Graph a task file's JSON object describes, after checking every key and type.
+
+    Raises GraphFormatError naming `source` and the place, e.g.
+    `get-coffee.json: vertices[3].action: unknown key(s) 'code'; allowed keys are dx, dy, ...`.
+    """
+    reader = _Reader(source)
+    top = reader.object(data, "", "the task")
+    if top.get("format") != FORMAT:
+        reader.fail("format", f"must be {FORMAT!r}, not {_short(top.get('format'))} "
+                              "(is this a teachbot task file?)")
+    version = reader.integer(top.get("version"), "version")
+    if version > VERSION:
+        reader.fail("version", f"is {version}: written by a newer teachbot; this one reads "
+                               f"version {VERSION}")
+    if version < 1:
+        reader.fail("version", f"must be 1 or more, not {version}")
+    reader.keys(top, TOP_KEYS, "")
+    name = top["name"]
+    if name is not None:
+        name = reader.text(name, "name", MAX_NAME_CHARS)
+    raw_vertices = top["vertices"]
+    if not isinstance(raw_vertices, list):
+        reader.fail("vertices", f"must be a list, not {_kind(raw_vertices)}")
+    vertices = tuple(reader.vertex(raw, index) for index, raw in enumerate(raw_vertices))
+    start = top["start"]
+    if start is not None:
+        start = reader.integer(start, "start")
+    return validate(Graph(vertices=vertices, start=start, name=name), source)
+
+
+class _Reader:
+    """Checks one task file's JSON value, raising GraphFormatError at the first problem."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def fail(self, place: str, message: str) -> None:
+        where = f"{self.source}: {place}: " if place else f"{self.source}: "
+        raise GraphFormatError(where + message)
+
+    def object(self, value: Any, place: str, what: str) -> dict:
+        if not isinstance(value, dict):
+            self.fail(place, f"{what} must be a JSON object, not {_kind(value)}")
+        return value
+
+    def keys(self, value: dict, allowed: tuple[str, ...], place: str) -> None:
+        unknown = [key for key in value if key not in allowed]
+        if unknown:
+            self.fail(place, f"unknown key(s) {', '.join(_short(k) for k in unknown)}; "
+                             f"allowed keys are {', '.join(sorted(allowed))}")
+        missing = [key for key in allowed if key not in value]
+        if missing:
+            self.fail(place, f"missing key(s) {', '.join(repr(k) for k in missing)}; "
+                             f"required keys are {', '.join(sorted(allowed))}")
+
+    def integer(self, value: Any, place: str) -> int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            self.fail(place, f"must be an integer, not {_kind(value)}")
+        return value
+
+    def number(self, value: Any, place: str) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            self.fail(place, f"must be a number, not {_kind(value)}")
+        number = float(value)
+        if not math.isfinite(number):
+            self.fail(place, f"must be a finite number, not {value}")
+        return number
+
+    def text(self, value: Any, place: str, limit: int = MAX_TEXT_CHARS) -> str:
+        if not isinstance(value, str):
+            self.fail(place, f"must be a string, not {_kind(value)}")
+        if len(value) > limit:
+            self.fail(place, f"is {len(value)} characters long; the limit is {limit}")
+        return value
+
+    def enum(self, value: Any, enum: type, place: str, what: str):
+        if not isinstance(value, str) or value not in {str(member) for member in enum}:
+            self.fail(place, f"unknown {what} {_short(value)}; allowed are "
+                             f"{', '.join(str(member) for member in enum)}")
+        return enum(value)
+
+    def vertex(self, raw: Any, index: int) -> Vertex:
+        place = f"vertices[{index}]"
+        raw = self.object(raw, place, "a vertex")
+        vertex_type = self.enum(raw.get("type"), VertexType, f"{place}.type", "vertex type")
+        self.keys(raw, VERTEX_KEYS[vertex_type], place)
+        vertex_id = self.integer(raw["id"], f"{place}.id")
+        if vertex_id != index:
+            self.fail(f"{place}.id", f"is {vertex_id}; ids must be 0..n-1 in order, so this "
+                                     f"one must be {index}")
+        children = self.children(raw["children"], vertex_type, place)
+        if vertex_type is VertexType.DO:
+            return Do(vertex_id, self.action(raw["action"], f"{place}.action"), children)
+        if vertex_type is VertexType.DO_UNTIL:
+            action = self.action(raw["action"], f"{place}.action")
+            if not isinstance(action, Move):
+                self.fail(f"{place}.action.primitive", "a DoUntil vertex needs a move action, "
+                                                       f"not {action.primitive}")
+            return DoUntil(vertex_id, action, self.condition(raw["until"], f"{place}.until"),
+                           children)
+        if vertex_type is VertexType.CONDITIONAL:
+            return Conditional(vertex_id, self.condition(raw["condition"], f"{place}.condition"),
+                               children)
+        return GoTo(vertex_id, children)
+
+    def children(self, value: Any, vertex_type: VertexType, place: str) -> tuple:
+        place = f"{place}.children"
+        if not isinstance(value, list):
+            self.fail(place, f"must be a list, not {_kind(value)}")
+        if len(value) != ARITY[vertex_type]:
+            self.fail(place, f"a {vertex_type} vertex has exactly {ARITY[vertex_type]} "
+                             f"child(ren), this one has {len(value)}")
+        for slot, child in enumerate(value):
+            if child is not None:
+                self.integer(child, f"{place}[{slot}]")
+        return tuple(value)
+
+    def action(self, raw: Any, place: str) -> Action:
+        raw = self.object(raw, place, "an action")
+        primitive = self.enum(raw.get("primitive"), Primitive, f"{place}.primitive", "primitive")
+        self.keys(raw, ACTION_KEYS[primitive], place)
+        if primitive is Primitive.MOVE:
+            values = {key: self.number(raw[key], f"{place}.{key}")
+                      for key in ("dx", "dy", "dtheta", "vt", "vr")}
+            for key in ("vt", "vr"):
+                if values[key] < 0:
+                    self.fail(f"{place}.{key}", f"is a speed limit and must be >= 0, not "
+                                                f"{values[key]}")
+            return Move(**values)
+        if primitive is Primitive.SAY:
+            return Say(self.text(raw["text"], f"{place}.text"))
+        return Shutdown()
+
+    def condition(self, raw: Any, place: str) -> Condition:
+        raw = self.object(raw, place, "a condition")
+        self.keys(raw, CONDITION_KEYS, place)
+        landmark = self.integer(raw["landmark"], f"{place}.landmark")
+        if landmark < 0:
+            self.fail(f"{place}.landmark", f"must be a landmark number >= 0, not {landmark}")
+        predicate = self.enum(raw["predicate"], Predicate, f"{place}.predicate", "predicate")
+        value = raw["value"]
+        if predicate in VALUED:
+            value = self.number(value, f"{place}.value")
+            if value < 0:
+                self.fail(f"{place}.value", f"a {predicate} is a magnitude and must be >= 0, "
+                                            f"not {value}")
+        elif value is not None:
+            self.fail(f"{place}.value", f"a {predicate} condition has no value; use null")
+        negate = raw["negate"]
+        if not isinstance(negate, bool):
+            self.fail(f"{place}.negate", f"must be true or false, not {_kind(negate)}")
+        return Condition(landmark, predicate, value, negate)
+
+
+def _kind(value: Any) -> str:
+    """A value's JSON kind for an error message, with short values shown."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return f"the boolean {str(value).lower()}"
+    if isinstance(value, (int, float)):
+        return f"the number {value}"
+    if isinstance(value, str):
+        return f"the string {_short(value)}"
+    if isinstance(value, list):
+        return "a list"
+    if isinstance(value, dict):
+        return "an object"
+    return type(value).__name__
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+# ---------------------------------------------------------------------------------------------
+# Text and files
+
+
+def dumps(graph: Graph) -> str:
+    """The task file text for `graph`: indented JSON, one vertex per line, ending in a newline."""
+    data = graph_to_dict(graph)
+    vertices = ",\n".join("    " + json.dumps(v, ensure_ascii=False, allow_nan=False)
+                          for v in data["vertices"])
+    head = ", ".join(f"{json.dumps(key)}: {json.dumps(data[key], ensure_ascii=False)}"
+                     for key in TOP_KEYS[:-1])
+    body = f"[\n{vertices}\n  ]" if vertices else "[]"
+    return f"{{{head},\n  \"vertices\": {body}}}\n"
+
+
+def loads(text: str | bytes, source: str = "<task>") -> Graph:
+    """The Graph in a task file's text; GraphFormatError (naming `source`) if it is not one."""
+    if isinstance(text, bytes):
+        if len(text) > MAX_FILE_BYTES:
+            raise GraphFormatError(f"{source}: the file is {len(text)} bytes; task files are "
+                                   f"limited to {MAX_FILE_BYTES} bytes")
+        try:
+            text = text.decode("utf-8")
+        except UnicodeDecodeError as error:
+            raise GraphFormatError(f"{source}: not UTF-8 text (byte {error.start})") from None
+    if len(text) > MAX_FILE_BYTES:
+        raise GraphFormatError(f"{source}: the text is {len(text)} characters; task files are "
+                               f"limited to {MAX_FILE_BYTES} bytes")
+    if not text.strip():
+        raise GraphFormatError(f"{source}: the file is empty, not a task")
+    try:
+        data = json.loads(text, parse_constant=_reject_constant,
+                          object_pairs_hook=_reject_duplicates)
+    except json.JSONDecodeError as error:
+        truncated = error.pos >= len(text.rstrip())
+        what = "truncated JSON (it ends too early)" if truncated else "not valid JSON"
+        raise GraphFormatError(f"{source}: {what}: {error.msg} at line {error.lineno} "
+                               f"column {error.colno}") from None
+    except RecursionError:
+        raise GraphFormatError(f"{source}: JSON nested too deeply; a task file is at most "
+                               "a few levels deep") from None
+    except ValueError as error:  # NaN/Infinity, duplicate keys, absurdly long integers
+        raise GraphFormatError(f"{source}: {error}") from None
+    return graph_from_dict(data, source)
+
+
+def _reject_constant(name: str) -> None:
+    raise ValueError(f"{name} is not a number a task file may hold (numbers must be finite)")
+
+
+def _reject_duplicates(pairs: list[tuple[str, Any]]) -> dict:
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise ValueError(f"duplicate key {_short(key)} in an object")
+        out[key] = value
+    return out
+
+
+def read_task(path: str | os.PathLike) -> Graph:
+    """The Graph in the task file at `path` (at most MAX_FILE_BYTES), fully validated."""
+    path = Path(path)
+    source = str(path)
+    try:
+        with open(path, "rb") as file:
+            size = os.fstat(file.fileno()).st_size
+            if size > MAX_FILE_BYTES:
+                raise GraphFormatError(f"{source}: the file is {size} bytes; task files are "
+                                       f"limited to {MAX_FILE_BYTES} bytes")
+            data = file.read(MAX_FILE_BYTES + 1)
+    except FileNotFoundError:
+        raise TaskNotFoundError(f"{source}: no such task file") from None
+    except IsADirectoryError:
+        raise GraphFormatError(f"{source}: is a directory, not a task file") from None
+    except OSError as error:
+        raise GraphFormatError(f"{source}: cannot read: {error.strerror}") from None
+    return loads(data, source)
+
+
+def write_task(path: str | os.PathLike, graph: Graph) -> Path:
+    """Save `graph` at `path` atomically: the file is either the old one or the new one."""
+    path = Path(path)
+    atomic_write(path, dumps(graph).encode("utf-8"))
+    return path
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write a temp file in `path`'s directory, fsync it, rename it over `path`, fsync the dir.
+
+    Temp files are named `.<name>.<random>.tmp`, so a crash mid-write never leaves anything a
+    library would take for a task (those are `*.json` files not starting with a dot).
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, temp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        try:
+            mode = os.stat(path).st_mode & 0o777
+        except FileNotFoundError:
+            mode = 0o644
+        os.fchmod(fd, mode)
+        view = memoryview(data)
+        while view:
+            view = view[os.write(fd, view):]
+        os.fsync(fd)
+        os.close(fd)
+        fd = -1
+        os.replace(temp, path)
+    except BaseException:
+        if fd >= 0:
+            os.close(fd)
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(temp)
+        raise
+    _fsync_directory(path.parent)
+
+
+def _fsync_directory(directory: Path) -> None:
+    fd = os.open(directory, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+# ---------------------------------------------------------------------------------------------
+# The task library
+
+
+def default_root() -> Path:
+    """$TEACHBOT_TASKS, else ${XDG_DATA_HOME:-~/.local/share}/teachbot/tasks."""
+    if os.environ.get("TEACHBOT_TASKS"):
+        return Path(os.environ["TEACHBOT_TASKS"]).expanduser()
+    data_home = os.environ.get("XDG_DATA_HOME")
+    # The XDG spec says a relative XDG_DATA_HOME is invalid and must be ignored.
+    base = Path(data_home) if data_home and os.path.isabs(data_home) else \
+        Path.home() / ".local" / "share"
+    return base / "teachbot" / "tasks"
+
+
+def normalise_name(name: str) -> str:
+    """A task name as users say it: lower case, single spaces ("Get  Coffee " -> "get coffee")."""
+    if not isinstance(name, str):
+        raise TaskNameError(f"a task name must be text, not {_kind(name)}")
+    normal = " ".join(name.lower().split())
+    if not normal:
+        raise TaskNameError("a task needs a name (got an empty one)")
+    if len(normal) > MAX_NAME_CHARS:
+        raise TaskNameError(f"the task name is {len(normal)} characters long; the limit is "
+                            f"{MAX_NAME_CHARS}")
+    return normal
+
+
+def slug(name: str) -> str:
+    """The file stem for a task name: "Get Coffee" -> "get-coffee", "café" -> "cafe"."""
+    normal = normalise_name(name)
+    ascii_text = unicodedata.normalize("NFKD", normal).encode("ascii", "ignore").decode()
+    stem = re.sub(r"[^a-z0-9]+", "-", ascii_text).strip("-")
+    if not stem:
+        raise TaskNameError(f"the task name {name!r} needs at least one letter or digit "
+                            "(a-z, 0-9) to be saved")
+    return stem[:100]
+
+
+class TaskLibrary:
+    """A directory of saved tasks (§3.3: "a library of subtasks"), addressed by spoken names.
+
+    `root` defaults to `default_root()`. Each task is `<root>/<slug>.json`; each save that
+    replaces a task first copies the old file to `<root>/.versions/<slug>/<k>.json` (k = 1, 2,
+    ...), so a correction saved as "a new version" keeps the old one.
+    """
+
+    def __init__(self, root: str | os.PathLike | None = None) -> None:
+        self.root = Path(root).expanduser() if root is not None else default_root()
+
+    def __repr__(self) -> str:
+        return f"TaskLibrary({str(self.root)!r})"
+
+    def path(self, name: str) -> Path:
+        """Where the task `name` lives (whether or not it exists yet)."""
+        return self.root / f"{slug(name)}{SUFFIX}"
+
+    def names(self) -> list[str]:
+        """The names of the saved tasks, sorted."""
+        if not self.root.is_dir():
+            return []
+        return sorted(self._name_in(path) for path in self._files())
+
+    def exists(self, name: str) -> bool:
+        return self.path(name).is_file()
+
+    def save(self, name: str, graph: Graph) -> Path:
+        """Save `graph` as task `name` (the graph's name becomes `name`); keeps the old version."""
+        name = normalise_name(name)
+        graph = dataclasses.replace(graph, name=name)
+        data = dumps(graph).encode("utf-8")  # validates before anything is touched
+        path = self.path(name)
+        with self._locked():
+            self._archive(path, data)
+            atomic_write(path, data)
+        return path
+
+    def load(self, name: str, version: int | None = None) -> Graph:
+        """The task `name` (or one of its kept older versions, numbered as in `versions`)."""
+        if version is None:
+            return read_task(self.resolve(name))
+        for number, path in self._versions(self._existing(name)):
+            if number == version:
+                return read_task(path)
+        raise TaskNotFoundError(f"task {normalise_name(name)!r} has no version {version}; "
+                                f"kept versions: {self._version_list(name)}")
+
+    def resolve(self, name_or_path: str | os.PathLike) -> Path:
+        """A library name ("get coffee") or a path to a task file, as an existing file's path."""
+        text = os.fspath(name_or_path)
+        if text.endswith(SUFFIX) or os.sep in text or "/" in text:
+            path = Path(text).expanduser()
+            if path.is_file():
+                return path
+            if text.endswith(SUFFIX) or not self.root.is_dir():
+                raise TaskNotFoundError(f"{text}: no such task file")
+        return self._existing(text)
+
+    def versions(self, name: str) -> list[Path]:
+        """The kept older versions of task `name`, oldest first (the current file not included)."""
+        return [path for _, path in self._versions(self._existing(name))]
+
+    def delete(self, name: str) -> None:
+        """Remove the task `name` and its kept versions."""
+        with self._locked():
+            path = self._existing(name)
+            path.unlink()
+            shutil.rmtree(self._versions_dir(path), ignore_errors=True)
+            _fsync_directory(self.root)
+
+    def rename(self, old: str, new: str) -> Path:
+        """Rename task `old` to `new` (its kept versions move with it); the new path."""
+        new_name = normalise_name(new)
+        with self._locked():
+            old_path = self._existing(old)
+            new_path = self.path(new_name)
+            if new_path.exists() and new_path != old_path:
+                raise TaskExistsError(f"a task named {self._name_in(new_path)!r} already "
+                                      f"exists; delete it first or choose another name")
+            graph = dataclasses.replace(read_task(old_path), name=new_name)
+            atomic_write(new_path, dumps(graph).encode("utf-8"))
+            if new_path != old_path:
+                old_versions, new_versions = self._versions_dir(old_path), \
+                    self._versions_dir(new_path)
+                if old_versions.is_dir():
+                    shutil.rmtree(new_versions, ignore_errors=True)
+                    os.replace(old_versions, new_versions)
+                old_path.unlink()
+                _fsync_directory(self.root)
+        return new_path
+
+    # -- helpers ---------------------------------------------------------------------------
+
+    def _files(self) -> Iterator[Path]:
+        for path in self.root.glob(f"*{SUFFIX}"):
+            if not path.name.startswith(".") and path.is_file():
+                yield path
+
+    def _existing(self, name: str) -> Path:
+        path = self.path(name)
+        if path.is_file():
+            return path
+        names = self.names()
+        known = ", ".join(repr(n) for n in names) if names else "none yet"
+        raise TaskNotFoundError(f"no task named {normalise_name(name)!r} in {self.root}; "
+                                f"saved tasks: {known}")
+
+    def _name_in(self, path: Path) -> str:
+        """The name stored in a task file, else its file stem with spaces (for broken files)."""
+        try:
+            with open(path, "rb") as file:
+                data = json.loads(file.read(MAX_FILE_BYTES + 1))
+            if isinstance(data, dict) and isinstance(data.get("name"), str) and data["name"]:
+                return normalise_name(data["name"])
+        except (OSError, ValueError, RecursionError, TeachbotError):
+            pass
+        return path.stem.replace("-", " ")
+
+    def _versions_dir(self, path: Path) -> Path:
+        return self.root / VERSIONS_DIR / path.stem
+
+    def _versions(self, path: Path) -> list[tuple[int, Path]]:
+        directory = self._versions_dir(path)
+        if not directory.is_dir():
+            return []
+        found = [(int(p.stem), p) for p in directory.glob(f"*{SUFFIX}") if p.stem.isdigit()]
+        return sorted(found)
+
+    def _version_list(self, name: str) -> str:
+        numbers = [str(number) for number, _ in self._versions(self._existing(name))]
+        return ", ".join(numbers) if numbers else "none"
+
+    def _archive(self, path: Path, new_data: bytes) -> None:
+        """Copy the current file of a task into its versions folder before it is replaced."""
+        try:
+            old = path.read_bytes()
+        except FileNotFoundError:
+            return
+        if old == new_data:
+            return  # saving the same task again is not a new version
+        kept = self._versions(path)
+        number = kept[-1][0] + 1 if kept else 1
+        atomic_write(self._versions_dir(path) / f"{number}{SUFFIX}", old)
+
+    @contextlib.contextmanager
+    def _locked(self) -> Iterator[None]:
+        """Serialise writers (two teach sessions saving at once) with an advisory file lock."""
+        self.root.mkdir(parents=True, exist_ok=True)
+        with open(self.root / ".lock", "a") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            try:
+                yield
+            finally:
+                fcntl.flock(lock, fcntl.LOCK_UN)
