@@ -311,7 +311,7 @@ def loads(text: str | bytes, source: str = "<task>") -> Graph:
         data = json.loads(text, parse_constant=_reject_constant,
                           object_pairs_hook=_reject_duplicates)
     except json.JSONDecodeError as error:
-        truncated = error.pos >= len(text.rstrip())
+        truncated = error.pos >= len(text.rstrip()) or error.msg.startswith("Unterminated")
         what = "truncated JSON (it ends too early)" if truncated else "not valid JSON"
         raise GraphFormatError(f"{source}: {what}: {error.msg} at line {error.lineno} "
                                f"column {error.colno}") from None
