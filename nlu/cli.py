@@ -1,0 +1,119 @@
+"""The nlu subcommands: `teachbot parse` (text -> command JSON) and `teachbot teach` (dialogue).
+
+Argument parsing stays here; the work is in `nlu.parser` and `nlu.dialogue`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+PARSE_HELP = """\
+Parse typed instructions with the keyword parser (paper §3.2, §4) and print one JSON object
+per input, each on its own line: the project's command wire format. With no TEXT, read one
+instruction per line from standard input.
+
+  {"understood": true, "kind": "action", "vertex": {"type": "Do"|"DoUntil",
+   "action": ACTION, "until": CONDITION}, "condition": CONDITION, "name": "get coffee",
+   "reply": "I will go forward for 5 meters.", "text": "<the input>"}
+
+kind is one of action, if, while, do, do_while, else, end, save, load, run, shutdown, stop,
+confirm, revert, cancel. Input that is not understood prints
+{"understood": false, "reply": "...", "reason": "..."}; the exit status is still 0.
+
+examples:
+  teachbot parse "forward 5 meters" "turn right until you are 30 degrees from landmark 2"
+  printf 'if landmark 3 is visible\\nsay hello\\n' | teachbot parse
+"""
+
+TEACH_HELP = """\
+Teach the robot a task by typing instructions, one per line, as in the paper's Figures 4
+and 5; the robot answers each one ("I will go forward for 5 meters. What should I do next?")
+and builds the instruction graph. "Stop" ends the instruction.
+
+Commands: forward/backward/go/move N meters [until CONDITION [max N meters]];
+turn [left|right] [N degrees|radians] [until CONDITION]; say TEXT; if CONDITION ... end if
+(the first "end if" or "else" opens the other case, the second closes it; "nothing" leaves it
+empty); while CONDITION ... end loop; do ... do while CONDITION; load NAME (appends a saved
+task); save NAME; cancel/undo (removes the last step); shutdown; stop.
+Conditions: landmark N is visible / is not visible / you see landmark N;
+you are X meters from landmark N; you are X degrees from landmark N; landmark N is ahead.
+
+The task is saved only when asked: "save NAME" in the dialogue, or --save NAME (saves the
+finished task at "stop"). A task saved under a name during the dialogue is saved again, under
+the same name, when the instruction ends.
+
+examples:
+  teachbot teach
+  teachbot teach --save "go ahead" --text "forward 2 meters" --text "turn left" --text stop
+"""
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parse_parser = subparsers.add_parser(
+        "parse", help="parse typed instructions into command JSON (one object per line)",
+        description=PARSE_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parse_parser.add_argument("text", nargs="*", metavar="TEXT",
+                              help="instructions to parse; read from stdin when none are given")
+    parse_parser.set_defaults(func=parse_command)
+
+    teach_parser = subparsers.add_parser(
+        "teach", help="teach a task by typed dialogue (stdin, or --text)",
+        description=TEACH_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    teach_parser.add_argument("--save", metavar="NAME",
+                              help="save the finished task under NAME in the task library")
+    teach_parser.add_argument("--text", action="append", metavar="UTTERANCE",
+                              help="an utterance (repeatable); with --text, stdin is not read")
+    _add_tasks_argument(teach_parser)
+    teach_parser.set_defaults(func=teach_command)
+
+
+def _add_tasks_argument(parser: argparse.ArgumentParser) -> None:
+    try:
+        from graph.cli import add_tasks_argument
+    except ModuleNotFoundError:  # graph.cli (engineer B) not landed yet: the same flag, inline
+        parser.add_argument("--tasks", metavar="DIR", default=os.environ.get("TEACHBOT_TASKS"),
+                            help="task library directory (default: $TEACHBOT_TASKS, else "
+                                 "${XDG_DATA_HOME:-~/.local/share}/teachbot/tasks)")
+        return
+    add_tasks_argument(parser)
+
+
+def library_from_args(args: argparse.Namespace):
+    """The task library the --tasks flag names (graph.cli's helper when it is there)."""
+    try:
+        from graph.cli import library_from_args as from_args
+    except ModuleNotFoundError:
+        from graph.store import TaskLibrary
+        return TaskLibrary(args.tasks)
+    return from_args(args)
+
+
+def parse_command(args: argparse.Namespace) -> int:
+    from nlu.parser import parse
+
+    lines = args.text if args.text else (line.rstrip("\r\n") for line in sys.stdin)
+    for line in lines:
+        if not args.text and not line.strip():
+            continue
+        print(json.dumps(parse(line).to_dict()), flush=True)
+    return 0
+
+
+def teach_command(args: argparse.Namespace) -> int:
+    from nlu.dialogue import Dialogue, teach
+
+    library = library_from_args(args)
+    dialogue = Dialogue(library, name=args.save)
+    interactive = not args.text and sys.stdin.isatty()
+    if args.text:
+        utterances = iter(args.text)
+    else:
+        utterances = (line.rstrip("\r\n") for line in sys.stdin)
+    if interactive:
+        print("Teach me a task, one instruction per line (\"stop\" ends it, Ctrl-D quits). "
+              "What should I do first?", flush=True)
+    teach(dialogue, utterances, out=sys.stdout, echo=not interactive, interactive=interactive)
+    return 0

@@ -1,0 +1,158 @@
+"""The command language's one vocabulary table: keywords, units, defaults (§3.2 Tables 1-2, §4).
+
+The parser (`nlu/parser.py`) spots these words in an utterance, in order, and drops every word
+that is not here, as the paper does. The speech grammar (`voice/`) is built from
+`grammar_phrases()`, so a keyword added to the table below is heard as soon as it is parsed.
+
+Defaults follow the paper's figures (Figure 4b, 5b): forward moves at vt = 0.5 m/s, vr = 0.5 rad/s,
+turns at 0.2 / 0.2; a turn without an angle is 90 degrees; a closed-loop turn is bounded by two
+full turns (Figure 5b's -12.5 rad); a closed-loop move without "max" is bounded by 10 meters.
+"""
+
+from __future__ import annotations
+
+import math
+from enum import StrEnum
+
+from nlu.numbers import number_words
+
+
+class Keyword(StrEnum):
+    """What a recognised word (or phrase) means to the parser."""
+
+    FORWARD = "forward"
+    BACKWARD = "backward"
+    GO = "go"  # go / move: forward unless a direction says otherwise
+    TURN = "turn"
+    LEFT = "left"
+    RIGHT = "right"
+    AROUND = "around"  # "turn around": half a turn
+    SAY = "say"  # say / talk, followed by free text
+    UNTIL = "until"  # makes the action closed-loop (DoUntil)
+    MAX = "max"  # the bound of a closed-loop action ("max 5 meters")
+    IF = "if"
+    WHILE = "while"
+    DO = "do"  # do / repeat: opens a do-while body
+    ELSE = "else"
+    END = "end"
+    LOOP = "loop"
+    NOTHING = "nothing"  # "nothing" closes a branch with no steps (an empty else)
+    SAVE = "save"
+    LOAD = "load"
+    RUN = "run"
+    SHUTDOWN = "shutdown"
+    STOP = "stop"
+    CONFIRM = "confirm"
+    REVERT = "revert"
+    CANCEL = "cancel"  # cancel / undo: remove the last step
+    LANDMARK = "landmark"
+    VISIBLE = "visible"
+    NOT = "not"
+    FACING = "facing"
+    DISTANCE_UNIT = "distance unit"
+    ANGLE_UNIT = "angle unit"
+
+
+# Single words -> keyword. Inflections users actually say are listed explicitly.
+WORDS: dict[str, Keyword] = {
+    "forward": Keyword.FORWARD, "forwards": Keyword.FORWARD, "straight": Keyword.FORWARD,
+    "backward": Keyword.BACKWARD, "backwards": Keyword.BACKWARD, "back": Keyword.BACKWARD,
+    "reverse": Keyword.BACKWARD,
+    "go": Keyword.GO, "move": Keyword.GO, "drive": Keyword.GO, "going": Keyword.GO,
+    "moving": Keyword.GO,
+    "turn": Keyword.TURN, "rotate": Keyword.TURN, "turning": Keyword.TURN,
+    "left": Keyword.LEFT, "right": Keyword.RIGHT, "around": Keyword.AROUND,
+    "say": Keyword.SAY, "talk": Keyword.SAY,
+    "until": Keyword.UNTIL, "till": Keyword.UNTIL,
+    "max": Keyword.MAX, "maximum": Keyword.MAX,
+    "if": Keyword.IF,
+    "while": Keyword.WHILE,
+    "do": Keyword.DO, "repeat": Keyword.DO,
+    "else": Keyword.ELSE, "otherwise": Keyword.ELSE,
+    "end": Keyword.END, "finish": Keyword.END,
+    "loop": Keyword.LOOP,
+    "nothing": Keyword.NOTHING,
+    "save": Keyword.SAVE, "load": Keyword.LOAD, "run": Keyword.RUN,
+    "shutdown": Keyword.SHUTDOWN,
+    "stop": Keyword.STOP,
+    "confirm": Keyword.CONFIRM, "confirmed": Keyword.CONFIRM,
+    "revert": Keyword.REVERT,
+    "cancel": Keyword.CANCEL, "undo": Keyword.CANCEL,
+    "landmark": Keyword.LANDMARK, "sign": Keyword.LANDMARK, "marker": Keyword.LANDMARK,
+    "tag": Keyword.LANDMARK,
+    "visible": Keyword.VISIBLE, "seen": Keyword.VISIBLE, "see": Keyword.VISIBLE,
+    "detected": Keyword.VISIBLE,
+    "not": Keyword.NOT, "cannot": Keyword.NOT, "invisible": Keyword.NOT,
+    "facing": Keyword.FACING, "face": Keyword.FACING, "ahead": Keyword.FACING,
+}
+
+# Multi-word phrases, matched before single words (longest first).
+PHRASES: dict[tuple[str, ...], Keyword] = {
+    ("shut", "down"): Keyword.SHUTDOWN,
+    ("at", "most"): Keyword.MAX,
+    ("no", "longer"): Keyword.NOT,
+    ("in", "front"): Keyword.FACING,
+    ("straight", "ahead"): Keyword.FACING,
+}
+
+# Units. Every number inside the project is meters or radians (§3.4).
+DISTANCE_UNITS_M: dict[str, float] = {
+    "meters": 1.0, "meter": 1.0, "metres": 1.0, "metre": 1.0, "m": 1.0,
+    "centimeters": 0.01, "centimeter": 0.01, "centimetres": 0.01, "centimetre": 0.01, "cm": 0.01,
+}
+ANGLE_UNITS_RAD: dict[str, float] = {
+    "degrees": math.pi / 180.0, "degree": math.pi / 180.0, "deg": math.pi / 180.0,
+    "radians": 1.0, "radian": 1.0, "rad": 1.0,
+}
+DEGREE_SIGN = "°"  # the tokenizer reads "30°" as "30 degrees"
+
+# Words that introduce a task name after save / load / run ("save the task as get coffee").
+NAME_FILLER = frozenset({"as", "the", "this", "that", "it", "task", "called", "named", "my"})
+POLITE_WORDS = frozenset({"please", "now", "thanks", "thank", "you"})
+
+# Defaults from the paper's figures (Figure 4b, 5b).
+FORWARD_VT_MPS = 0.5  # m/s, translational speed of forward/backward moves
+FORWARD_VR_RADPS = 0.5  # rad/s, rotational speed of forward/backward moves
+TURN_VT_MPS = 0.2  # m/s, translational speed of turns
+TURN_VR_RADPS = 0.2  # rad/s, rotational speed of turns
+DEFAULT_TURN_RAD = math.radians(90.0)  # "turn left" without an angle
+TURN_AROUND_RAD = math.pi  # "turn around"
+CLOSED_LOOP_TURN_BOUND_RAD = 4.0 * math.pi  # two full turns (Figure 5b: -12.5 rad)
+CLOSED_LOOP_MOVE_BOUND_M = 10.0  # a closed-loop move without "max" goes at most 10 meters
+
+# Words that commonly sit between the keywords; the speech grammar needs them to hear whole
+# sentences ("move forward until you are 0.1 meters from landmark 1 max 5 meters").
+FILLER_WORDS = (
+    "you", "are", "i", "am", "is", "the", "a", "an", "for", "to", "your", "from", "of", "and",
+    "then", "please", "by", "in", "this", "case", "other", "next", "when", "can", "again",
+    "on", "it", "as", "task", "called", "named", "following", "more", "away", "no", "longer",
+    "at", "most", "front", "shut", "down", "half", "would", "like", "order", "cup", "coffee",
+    "hello", "get", "sign", "follow", "what", "should", "could", "have",
+)
+
+# Phrases of the command language, as a user says them (for the speech grammar).
+COMMAND_PHRASES = (
+    "move forward", "go forward", "go backward", "turn left", "turn right", "turn around",
+    "until you are", "until you see", "meters from landmark", "degrees from landmark",
+    "is visible", "is not visible", "is seen", "is ahead", "you are facing", "do while",
+    "repeat while", "end if", "end else", "end while", "end loop", "do the following",
+    "save as", "shut down", "at most",
+)
+
+
+def grammar_phrases() -> list[str]:
+    """Every word and phrase of the command language, for a grammar-constrained recogniser.
+
+    Keywords, direction words, units, number words, and the filler words that commonly occur
+    in commands. Sorted and without duplicates.
+    """
+    items: set[str] = set(WORDS)
+    items.update(" ".join(phrase) for phrase in PHRASES)
+    items.update(DISTANCE_UNITS_M)
+    items.update(ANGLE_UNITS_RAD)
+    items.update(number_words())
+    items.update(NAME_FILLER)
+    items.update(POLITE_WORDS)
+    items.update(FILLER_WORDS)
+    items.update(COMMAND_PHRASES)
+    return sorted(items)

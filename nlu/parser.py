@@ -1,0 +1,578 @@
+"""The keyword parser: one utterance of text -> one `Command` (§3.2, §4).
+
+Rule-based, as in the paper: find the known keywords in order, take each parameter from next
+to its keyword (the nearest number after "forward"; the direction, then the first number after
+"turn"), and drop every unknown word. So "turn right for 60 degrees" and "turn to your right
+60 degrees" mean the same, and "it is 5 more meters away" is not understood (no keyword).
+
+`parse()` never raises: input it cannot read is a `Command` with `understood=False`, a reply
+that asks the user to repeat, and a `reason` naming the missing keyword or parameter. Its
+`to_dict()` is the project's command wire format (issue 2; `teachbot parse` prints it).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from enum import StrEnum
+
+from graph.errors import TeachbotError
+from graph.vertices import Action, Condition, Move, Predicate, Primitive, Say, Shutdown, VertexType
+
+from nlu import keywords, replies
+from nlu.keywords import Keyword
+from nlu.numbers import NumberSpan, find_numbers
+
+
+class ParseError(TeachbotError):
+    """A command in the wire format that cannot be read (`Command.from_dict`)."""
+
+
+class CommandKind(StrEnum):
+    """What an utterance asks for (the "kind" of the wire format)."""
+
+    ACTION = "action"
+    IF = "if"
+    WHILE = "while"
+    DO = "do"
+    DO_WHILE = "do_while"
+    ELSE = "else"
+    END = "end"
+    SAVE = "save"
+    LOAD = "load"
+    RUN = "run"
+    SHUTDOWN = "shutdown"
+    STOP = "stop"
+    CONFIRM = "confirm"
+    REVERT = "revert"
+    CANCEL = "cancel"
+
+
+class Block(StrEnum):
+    """Which block an "end ..." names: "end if", "end else", "end loop"/"end while", "end do"."""
+
+    IF = "if"
+    ELSE = "else"
+    LOOP = "loop"
+    DO = "do"
+
+
+@dataclass(frozen=True)
+class Command:
+    """One parsed utterance. Fields that do not apply to the kind are None."""
+
+    understood: bool
+    text: str
+    reply: str
+    kind: CommandKind | None = None
+    action: Action | None = None  # kind action / shutdown
+    until: Condition | None = None  # kind action: the vertex is a DoUntil when set
+    condition: Condition | None = None  # kind if / while / do_while
+    name: str | None = None  # kind save / load / run: the task name, lower-case words
+    block: Block | None = None  # kind end: which block the user named, None for plain "end"
+    reason: str | None = None  # why it was not understood
+
+    def to_dict(self) -> dict:
+        """The wire format of issue 2 (`teachbot parse`)."""
+        if not self.understood:
+            return {"understood": False, "reply": self.reply, "reason": self.reason,
+                    "text": self.text}
+        out: dict = {"understood": True, "kind": str(self.kind)}
+        if self.kind in (CommandKind.ACTION, CommandKind.SHUTDOWN) and self.action is not None:
+            vertex: dict = {"type": str(VertexType.DO_UNTIL if self.until else VertexType.DO),
+                            "action": self.action.to_dict()}
+            if self.until is not None:
+                vertex["until"] = self.until.to_dict()
+            out["vertex"] = vertex
+        if self.condition is not None:
+            out["condition"] = self.condition.to_dict()
+        if self.name is not None:
+            out["name"] = self.name
+        if self.block is not None:
+            out["block"] = str(self.block)
+        out["reply"] = self.reply
+        out["text"] = self.text
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict) -> Command:
+        """Read a command back from the wire format; `ParseError` names what is wrong."""
+        if not isinstance(data, dict):
+            raise ParseError(f"a command must be a JSON object, not {type(data).__name__}")
+        understood = data.get("understood")
+        if not isinstance(understood, bool):
+            raise ParseError("command: 'understood' must be true or false")
+        text = _str_field(data, "text", default="")
+        reply = _str_field(data, "reply", default="")
+        if not understood:
+            return cls(False, text, reply, reason=_str_field(data, "reason", default=None))
+        try:
+            kind = CommandKind(data.get("kind"))
+        except ValueError:
+            raise ParseError(f"command: unknown kind {data.get('kind')!r}; allowed kinds are "
+                             + ", ".join(k.value for k in CommandKind)) from None
+        action = until = condition = None
+        if kind == CommandKind.ACTION:
+            vertex = data.get("vertex")
+            if not isinstance(vertex, dict):
+                raise ParseError("command: kind 'action' needs a 'vertex' object")
+            action = action_from_dict(vertex.get("action"), "command.vertex.action")
+            if vertex.get("until") is not None:
+                until = condition_from_dict(vertex["until"], "command.vertex.until")
+            if vertex.get("type") not in (VertexType.DO, VertexType.DO_UNTIL):
+                raise ParseError("command.vertex.type must be 'Do' or 'DoUntil'")
+            if (vertex["type"] == VertexType.DO_UNTIL) != (until is not None):
+                raise ParseError("command.vertex: a DoUntil needs 'until', a Do has none")
+            if until is not None and not isinstance(action, Move):
+                raise ParseError("command.vertex: only a move can be closed-loop")
+        elif kind == CommandKind.SHUTDOWN:
+            action = Shutdown()  # a Shutdown is a Do vertex in a task (§3.1)
+        if data.get("condition") is not None:
+            condition = condition_from_dict(data["condition"], "command.condition")
+        if kind in (CommandKind.IF, CommandKind.WHILE, CommandKind.DO_WHILE) and condition is None:
+            raise ParseError(f"command: kind {kind.value!r} needs a 'condition'")
+        name = _str_field(data, "name", default=None)
+        if kind in (CommandKind.SAVE, CommandKind.LOAD, CommandKind.RUN) and not name:
+            raise ParseError(f"command: kind {kind.value!r} needs a 'name'")
+        block = data.get("block")
+        try:
+            block = Block(block) if block is not None else None
+        except ValueError:
+            raise ParseError(f"command: unknown block {block!r}") from None
+        return cls(True, text, reply, kind=kind, action=action, until=until,
+                   condition=condition, name=name, block=block)
+
+
+def _str_field(data: dict, key: str, default: str | None) -> str | None:
+    value = data.get(key, default)
+    if value is not None and not isinstance(value, str):
+        raise ParseError(f"command: {key!r} must be a string")
+    return value
+
+
+def _number_field(data: dict, key: str, where: str) -> float:
+    value = data.get(key)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ParseError(f"{where}.{key} must be a finite number, not {value!r}")
+    return float(value)
+
+
+def action_from_dict(data: object, where: str) -> Action:
+    """An ACTION dict of the wire format -> a typed action (no code strings, no eval)."""
+    if not isinstance(data, dict):
+        raise ParseError(f"{where} must be an object")
+    try:
+        primitive = Primitive(data.get("primitive"))
+    except ValueError:
+        raise ParseError(f"{where}.primitive: unknown {data.get('primitive')!r}; allowed are "
+                         + ", ".join(p.value for p in Primitive)) from None
+    if primitive == Primitive.MOVE:
+        return Move(*(_number_field(data, key, where) for key in ("dx", "dy", "dtheta", "vt", "vr")))
+    if primitive == Primitive.SAY:
+        text = data.get("text")
+        if not isinstance(text, str):
+            raise ParseError(f"{where}.text must be a string")
+        return Say(text)
+    return Shutdown()
+
+
+def condition_from_dict(data: object, where: str) -> Condition:
+    """A CONDITION dict of the wire format -> a `Condition`."""
+    if not isinstance(data, dict):
+        raise ParseError(f"{where} must be an object")
+    number = data.get("landmark")
+    if isinstance(number, bool) or not isinstance(number, int):
+        raise ParseError(f"{where}.landmark must be an integer")
+    try:
+        predicate = Predicate(data.get("predicate"))
+    except ValueError:
+        raise ParseError(f"{where}.predicate: unknown {data.get('predicate')!r}; allowed are "
+                         + ", ".join(p.value for p in Predicate)) from None
+    value = None
+    if predicate in (Predicate.DISTANCE, Predicate.ANGLE):
+        value = _number_field(data, "value", where)
+    negate = data.get("negate", False)
+    if not isinstance(negate, bool):
+        raise ParseError(f"{where}.negate must be true or false")
+    return Condition(number, predicate, value, negate)
+
+
+# --- tokens and keyword spotting -------------------------------------------------------------
+
+_TOKEN = re.compile(r"[0-9]+(?:\.[0-9]+)?|\.[0-9]+|[^\W\d_]+|°")
+
+
+@dataclass(frozen=True)
+class Token:
+    word: str  # lower case
+    start: int  # character offsets in the original text
+    end: int
+
+
+def tokenize(text: str) -> list[Token]:
+    """Lower-case word and number tokens with their place in the text; punctuation is dropped.
+
+    "30°" reads as "30 degrees"; "isn't" as "isn not" (the "t" after an "n" word is a "not").
+    """
+    tokens: list[Token] = []
+    for match in _TOKEN.finditer(text):
+        word = match.group().lower()
+        if word == keywords.DEGREE_SIGN:
+            word = "degrees"
+        elif word == "t" and tokens and tokens[-1].word.endswith("n") and \
+                text[tokens[-1].end:match.start()] in ("'", "’"):
+            word = "not"
+        tokens.append(Token(word, match.start(), match.end()))
+    return tokens
+
+
+@dataclass(frozen=True)
+class Spot:
+    """A keyword found at tokens[index : index + length]."""
+
+    keyword: Keyword
+    index: int
+    length: int = 1
+
+
+def spot_keywords(words: list[str]) -> list[Spot]:
+    """The keywords in the words, in order; phrases before single words, longest first."""
+    spots: list[Spot] = []
+    longest = max(len(phrase) for phrase in keywords.PHRASES)
+    i = 0
+    while i < len(words):
+        for size in range(longest, 1, -1):
+            phrase = tuple(words[i:i + size])
+            if len(phrase) == size and phrase in keywords.PHRASES:
+                spots.append(Spot(keywords.PHRASES[phrase], i, size))
+                i += size
+                break
+        else:
+            if words[i] in keywords.WORDS:
+                spots.append(Spot(keywords.WORDS[words[i]], i))
+            elif words[i] in keywords.DISTANCE_UNITS_M:
+                spots.append(Spot(Keyword.DISTANCE_UNIT, i))
+            elif words[i] in keywords.ANGLE_UNITS_RAD:
+                spots.append(Spot(Keyword.ANGLE_UNIT, i))
+            i += 1
+    return spots
+
+
+# Keywords that decide what kind of command an utterance is: the first one found wins.
+HEADS = frozenset({
+    Keyword.SAY, Keyword.SAVE, Keyword.LOAD, Keyword.RUN, Keyword.END, Keyword.DO,
+    Keyword.WHILE, Keyword.IF, Keyword.ELSE, Keyword.FORWARD, Keyword.BACKWARD, Keyword.GO,
+    Keyword.TURN, Keyword.SHUTDOWN, Keyword.STOP, Keyword.CONFIRM, Keyword.REVERT,
+    Keyword.CANCEL, Keyword.NOTHING,
+})
+
+
+@dataclass
+class _Utterance:
+    """The pieces of one utterance the rules look at."""
+
+    text: str
+    tokens: list[Token]
+    words: list[str]
+    spots: list[Spot]
+    numbers: list[NumberSpan]
+
+    def spots_between(self, start: int, end: int) -> list[Spot]:
+        return [s for s in self.spots if start <= s.index < end]
+
+    def first(self, keyword: Keyword, start: int = 0, end: int | None = None) -> Spot | None:
+        end = len(self.words) if end is None else end
+        return next((s for s in self.spots if s.keyword == keyword and start <= s.index < end),
+                    None)
+
+    def number_after(self, start: int, end: int | None = None) -> NumberSpan | None:
+        end = len(self.words) if end is None else end
+        return next((n for n in self.numbers if start <= n.start < end), None)
+
+    def number_before(self, end: int, start: int = 0) -> NumberSpan | None:
+        before = [n for n in self.numbers if start <= n.start and n.end <= end]
+        return before[-1] if before else None
+
+    def unit_after(self, number: NumberSpan) -> str | None:
+        """The unit word right after a number ("5 meters"), if any."""
+        if number.end < len(self.words):
+            word = self.words[number.end]
+            if word in keywords.DISTANCE_UNITS_M or word in keywords.ANGLE_UNITS_RAD:
+                return word
+        return None
+
+
+def parse(text: str) -> Command:
+    """Parse one utterance. Never raises; see the module docstring."""
+    if not isinstance(text, str):
+        text = str(text)
+    tokens = tokenize(text)
+    words = [t.word for t in tokens]
+    spots = spot_keywords(words)
+    utterance = _Utterance(text, tokens, words, spots, find_numbers(words))
+    head = next((s for s in spots if s.keyword in HEADS), None)
+    if head is None:
+        return _not_understood(text, "no action keyword (forward, turn, say, if, while, do, "
+                                     "end, save, load, run, shutdown, stop, cancel)")
+    rule = _RULES[head.keyword]
+    return rule(utterance, head)
+
+
+def _not_understood(text: str, reason: str) -> Command:
+    return Command(False, text, replies.NOT_UNDERSTOOD, reason=reason)
+
+
+# --- the rules, one per head keyword ---------------------------------------------------------
+
+def _say(u: _Utterance, head: Spot) -> Command:
+    rest = u.text[u.tokens[head.index].end:]
+    message = rest.strip().strip("\"'“”‘’`").strip()
+    message = re.sub(r"^[\"'“”‘’`]+|[\"'“”‘’`]+$", "", message.rstrip(".").strip()).strip()
+    message = re.sub(r"\s+", " ", message)
+    if not message or not any(ch.isalnum() for ch in message):
+        return _not_understood(u.text, "say needs the text to say (say hello)")
+    action = Say(message)
+    return Command(True, u.text, replies.confirmation(action), kind=CommandKind.ACTION,
+                   action=action)
+
+
+def _task_name(u: _Utterance, head: Spot) -> str:
+    words = u.words[head.index + head.length:]
+    words = [w for w in words if w != "please"]
+    while len(words) > 1 and words[0] in keywords.NAME_FILLER:
+        words = words[1:]
+    if len(words) > 1 and words[-1] == "task":
+        words = words[:-1]
+    return " ".join(words)
+
+
+def _named(kind: CommandKind, verb: str, reply: str):
+    def rule(u: _Utterance, head: Spot) -> Command:
+        name = _task_name(u, head)
+        if not name or name in keywords.NAME_FILLER:
+            return _not_understood(u.text, f"{verb} needs a task name ({verb} get coffee)")
+        return Command(True, u.text, reply.format(name=name), kind=kind, name=name)
+    return rule
+
+
+def _end(u: _Utterance, head: Spot) -> Command:
+    after = u.spots_between(head.index + head.length, len(u.words))
+    block = None
+    if after:
+        block = {Keyword.IF: Block.IF, Keyword.ELSE: Block.ELSE, Keyword.WHILE: Block.LOOP,
+                 Keyword.LOOP: Block.LOOP, Keyword.DO: Block.DO}.get(after[0].keyword)
+    reply = replies.LOOP_ENDED if block == Block.LOOP else "OK."
+    return Command(True, u.text, reply, kind=CommandKind.END, block=block)
+
+
+def _nothing(u: _Utterance, head: Spot) -> Command:
+    return Command(True, u.text, "OK.", kind=CommandKind.END)
+
+
+def _condition_command(kind: CommandKind, what: str):
+    def rule(u: _Utterance, head: Spot) -> Command:
+        condition = _condition(u, head.index + head.length, len(u.words))
+        if isinstance(condition, str):
+            return _not_understood(u.text, f"{what} needs a condition: {condition}")
+        if kind == CommandKind.IF:
+            reply = replies.if_prompt(condition)
+        else:
+            reply = replies.IN_LOOP
+        return Command(True, u.text, reply, kind=kind, condition=condition)
+    return rule
+
+
+def _do(u: _Utterance, head: Spot) -> Command:
+    loop_while = u.first(Keyword.WHILE, head.index + 1)
+    if loop_while is not None:
+        condition = _condition(u, loop_while.index + 1, len(u.words))
+        if isinstance(condition, str):
+            return _not_understood(u.text, f"do while needs a condition: {condition}")
+        return Command(True, u.text, replies.LOOP_ENDED, kind=CommandKind.DO_WHILE,
+                       condition=condition)
+    return Command(True, u.text, replies.IN_LOOP, kind=CommandKind.DO)
+
+
+def _simple(kind: CommandKind, reply: str):
+    def rule(u: _Utterance, head: Spot) -> Command:
+        action = Shutdown() if kind == CommandKind.SHUTDOWN else None
+        return Command(True, u.text, reply, kind=kind, action=action)
+    return rule
+
+
+def _motion(u: _Utterance, head: Spot) -> Command:
+    until = u.first(Keyword.UNTIL, head.index)
+    end = until.index if until is not None else len(u.words)
+    is_turn = head.keyword == Keyword.TURN
+    if head.keyword == Keyword.GO:
+        has_direction = any(s.keyword in (Keyword.FORWARD, Keyword.BACKWARD)
+                            for s in u.spots_between(head.index, end))
+        if not has_direction:
+            if u.first(Keyword.TURN, head.index, end) is not None:
+                is_turn = True
+            elif any(s.keyword in (Keyword.LEFT, Keyword.RIGHT)
+                     for s in u.spots_between(head.index, end)):
+                return _not_understood(u.text, "to turn, say turn left or turn right")
+    if is_turn:
+        return _turn(u, head, until, end)
+    return _move(u, head, until, end)
+
+
+def _max_bound(u: _Utterance, start: int) -> NumberSpan | None:
+    bound = u.first(Keyword.MAX, start)
+    return u.number_after(bound.index + bound.length) if bound is not None else None
+
+
+def _distance_m(u: _Utterance, number: NumberSpan) -> float | str:
+    unit = u.unit_after(number)
+    if unit in keywords.ANGLE_UNITS_RAD:
+        return f"a distance is in meters, not {unit}"
+    return number.value * keywords.DISTANCE_UNITS_M.get(unit or "meters", 1.0)
+
+
+def _angle_rad(u: _Utterance, number: NumberSpan) -> float | str:
+    unit = u.unit_after(number)
+    if unit in keywords.DISTANCE_UNITS_M:
+        return f"an angle is in degrees or radians, not {unit}"
+    return number.value * keywords.ANGLE_UNITS_RAD.get(unit or "degrees")
+
+
+def _move(u: _Utterance, head: Spot, until: Spot | None, end: int) -> Command:
+    backward = any(s.keyword == Keyword.BACKWARD for s in u.spots_between(head.index, end))
+    sign = -1.0 if backward else 1.0
+    direction = "backward" if backward else "forward"
+    if until is not None:
+        condition = _condition(u, until.index + 1, len(u.words), stop_at_max=True)
+        if isinstance(condition, str):
+            return _not_understood(u.text, f"{direction} until needs a condition: {condition}")
+        bound = _max_bound(u, until.index + 1)
+        bound_m = keywords.CLOSED_LOOP_MOVE_BOUND_M
+        if bound is not None:
+            value = _distance_m(u, bound)
+            if isinstance(value, str):
+                return _not_understood(u.text, value)
+            bound_m = value
+        if bound_m <= 0:
+            return _not_understood(u.text, f"{direction} needs a maximum distance above zero")
+        action = Move(sign * bound_m, 0.0, 0.0, keywords.FORWARD_VT_MPS,
+                      keywords.FORWARD_VR_RADPS)
+        return Command(True, u.text, replies.confirmation(action, condition),
+                       kind=CommandKind.ACTION, action=action, until=condition)
+    # §4: the nearest number after the keyword (else the nearest before it: "go 5 meters forward").
+    keyword_spot = next((s for s in u.spots_between(head.index, end)
+                         if s.keyword in (Keyword.FORWARD, Keyword.BACKWARD)), head)
+    number = u.number_after(keyword_spot.index, end) or u.number_before(keyword_spot.index,
+                                                                         head.index)
+    if number is None:
+        return _not_understood(u.text, f"{direction} needs a distance ({direction} 2 meters)")
+    distance = _distance_m(u, number)
+    if isinstance(distance, str):
+        return _not_understood(u.text, distance)
+    if distance <= 0:
+        return _not_understood(u.text, f"{direction} needs a distance above zero")
+    action = Move(sign * distance, 0.0, 0.0, keywords.FORWARD_VT_MPS, keywords.FORWARD_VR_RADPS)
+    return Command(True, u.text, replies.confirmation(action), kind=CommandKind.ACTION,
+                   action=action)
+
+
+def _turn(u: _Utterance, head: Spot, until: Spot | None, end: int) -> Command:
+    # §4: the direction next to "turn", then the first number after the direction.
+    sides = [s for s in u.spots_between(head.index, end)
+             if s.keyword in (Keyword.LEFT, Keyword.RIGHT)]
+    side = sides[0] if sides else None
+    sign = -1.0 if side is not None and side.keyword == Keyword.RIGHT else 1.0
+    if until is not None:
+        condition = _condition(u, until.index + 1, len(u.words), stop_at_max=True,
+                               angle_default=True)
+        if isinstance(condition, str):
+            return _not_understood(u.text, f"turn until needs a condition: {condition}")
+        bound = _max_bound(u, until.index + 1)
+        bound_rad = keywords.CLOSED_LOOP_TURN_BOUND_RAD
+        if bound is not None:
+            value = _angle_rad(u, bound)
+            if isinstance(value, str):
+                return _not_understood(u.text, value)
+            bound_rad = value
+        if bound_rad <= 0:
+            return _not_understood(u.text, "turn needs a maximum angle above zero")
+        action = Move(0.0, 0.0, sign * bound_rad, keywords.TURN_VT_MPS, keywords.TURN_VR_RADPS)
+        return Command(True, u.text, replies.confirmation(action, condition),
+                       kind=CommandKind.ACTION, action=action, until=condition)
+    start = side.index + 1 if side is not None else head.index + 1
+    number = u.number_after(start, end) or u.number_after(head.index + 1, end)
+    if number is not None:
+        angle = _angle_rad(u, number)
+        if isinstance(angle, str):
+            return _not_understood(u.text, angle)
+        if angle <= 0:
+            return _not_understood(u.text, "turn needs an angle above zero")
+    elif u.first(Keyword.AROUND, head.index, end) is not None:
+        angle = keywords.TURN_AROUND_RAD
+    else:
+        angle = keywords.DEFAULT_TURN_RAD
+    action = Move(0.0, 0.0, sign * angle, keywords.TURN_VT_MPS, keywords.TURN_VR_RADPS)
+    return Command(True, u.text, replies.confirmation(action), kind=CommandKind.ACTION,
+                   action=action)
+
+
+def _condition(u: _Utterance, start: int, end: int, stop_at_max: bool = False,
+               angle_default: bool = False) -> Condition | str:
+    """A landmark condition from words[start:end], or a string saying what is missing.
+
+    Facing ("landmark 1 is ahead", "facing landmark 1") wins over a number, which is a distance
+    (meters, the default) or an angle (degrees / radians; unsigned magnitude); else visibility
+    ("is visible", "is seen", "you see"), which is also the default. "not" negates.
+    """
+    if stop_at_max:
+        bound = u.first(Keyword.MAX, start, end)
+        if bound is not None:
+            end = bound.index
+    mark = u.first(Keyword.LANDMARK, start, end)
+    if mark is None:
+        return "which landmark? (landmark 1)"
+    number = u.number_after(mark.index + 1, end)
+    if number is None or number.start > mark.index + 2:  # "landmark 1", "landmark number 1"
+        return "a landmark needs its number (landmark 1)"
+    if number.value != int(number.value) or number.value < 0 or number.value > 1_000_000:
+        return "a landmark number is a whole number (landmark 1)"
+    landmark = int(number.value)
+    region = u.spots_between(start, end)
+    negate = any(s.keyword == Keyword.NOT for s in region)
+    if any(s.keyword == Keyword.FACING for s in region):
+        return Condition(landmark, Predicate.FACING, None, negate)
+    amounts = [n for n in u.numbers if start <= n.start < end and n is not number]
+    if amounts:
+        amount = amounts[0]
+        unit = u.unit_after(amount)
+        if unit in keywords.ANGLE_UNITS_RAD:
+            return Condition(landmark, Predicate.ANGLE,
+                             abs(amount.value) * keywords.ANGLE_UNITS_RAD[unit], negate)
+        if unit is None and angle_default:  # "turn until you are 30 from landmark 2"
+            return Condition(landmark, Predicate.ANGLE, math.radians(abs(amount.value)), negate)
+        value = abs(amount.value) * keywords.DISTANCE_UNITS_M.get(unit or "meters", 1.0)
+        return Condition(landmark, Predicate.DISTANCE, value, negate)
+    return Condition(landmark, Predicate.VISIBLE, None, negate)
+
+
+_RULES = {
+    Keyword.SAY: _say,
+    Keyword.SAVE: _named(CommandKind.SAVE, "save", "I will save the task as {name}."),
+    Keyword.LOAD: _named(CommandKind.LOAD, "load", "I will load {name}."),
+    Keyword.RUN: _named(CommandKind.RUN, "run", "I will run {name}."),
+    Keyword.END: _end,
+    Keyword.NOTHING: _nothing,
+    Keyword.DO: _do,
+    Keyword.WHILE: _condition_command(CommandKind.WHILE, "while"),
+    Keyword.IF: _condition_command(CommandKind.IF, "if"),
+    Keyword.ELSE: _simple(CommandKind.ELSE, replies.OTHER_CASE),
+    Keyword.FORWARD: _motion,
+    Keyword.BACKWARD: _motion,
+    Keyword.GO: _motion,
+    Keyword.TURN: _motion,
+    Keyword.SHUTDOWN: _simple(CommandKind.SHUTDOWN, "I will shut down."),
+    Keyword.STOP: _simple(CommandKind.STOP, "OK, the instruction is finished."),
+    Keyword.CONFIRM: _simple(CommandKind.CONFIRM, "Confirmed."),
+    Keyword.REVERT: _simple(CommandKind.REVERT, replies.GIVE_REPLACEMENT),
+    Keyword.CANCEL: _simple(CommandKind.CANCEL, "I will remove the last step."),
+}
