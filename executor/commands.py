@@ -1,0 +1,151 @@
+"""`teachbot run TASK`: run a taught task on the robot over zenoh (§3.4), or correct it (§3.5).
+
+Registered by executor/cli.py (`register(subparsers)`); heavy imports (zenoh) stay inside the
+handler so `teachbot --help` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+from pathlib import Path
+
+from executor.runner import DEFAULT_MAX_SIM_TIME_S, DEFAULT_MAX_STEPS, Budget
+
+EPILOG = f"""\
+outcomes: completed (end of the task), shutdown (a Shutdown action), stopped (e-stop, stop,
+Ctrl-C, or correction ended), budget (steps or sim time used up), error (the robot went away,
+refused or failed a motion). The exit status is 1 for error, 0 otherwise.
+
+budget: at most {DEFAULT_MAX_STEPS} executed vertices and {DEFAULT_MAX_SIM_TIME_S:g} s of sim time
+spent executing (time waiting for correction answers does not count); change it with
+--budget steps=N,time=SECONDS.
+
+correction mode (--correct): before each action the robot says it and asks "Should I confirm
+this action or revert it?"; answer "confirm", "revert" (then give the replacement command), or
+"stop". Answers come from --answers, else from standard input, one per line. A corrected task
+is saved to the task library as a new version (the old one is kept).
+
+examples:
+  teachbot sim --world get_coffee          # in another terminal
+  teachbot run "get coffee" --say-to out/ --trace out/trace.json
+  teachbot run "get coffee" --correct --answers revert "forward 6 meters" confirm confirm
+"""
+
+
+def _budget(text: str) -> Budget:
+    from graph.errors import TeachbotError
+
+    try:
+        return Budget.parse(text)
+    except TeachbotError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
+def _add_tasks_argument(parser: argparse.ArgumentParser) -> None:
+    try:
+        from graph.cli import add_tasks_argument
+    except ImportError:  # graph.cli not there: the same flag, same environment variable
+        parser.add_argument("--tasks", metavar="DIR", default=None,
+                            help="task library directory (default: $TEACHBOT_TASKS, else "
+                                 "~/.local/share/teachbot/tasks)")
+        return
+    add_tasks_argument(parser)
+
+
+def _library(args):
+    try:
+        from graph.cli import library_from_args
+    except ImportError:
+        from graph.store import TaskLibrary
+
+        return TaskLibrary(args.tasks)
+    return library_from_args(args)
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    from sim.fabric import add_zenoh_arguments
+
+    parser = subparsers.add_parser(
+        "run", help="run a taught task on the robot (or correct it step by step)",
+        description="Run an instruction graph on the robot over zenoh (Algorithm 3 of the paper): "
+                    "open-loop moves through the robot's move, closed-loop actions on its "
+                    "landmark perception, Say through text-to-speech.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("task", metavar="TASK", help="a task name in the library, or a task file path")
+    parser.add_argument("--robot", default="cobot", metavar="NAME",
+                        help="robot name: keys teachbot/robot/NAME/... (default: cobot)")
+    parser.add_argument("--correct", action="store_true",
+                        help="correction mode: confirm or revert each action before it runs")
+    parser.add_argument("--answers", nargs="+", metavar="TEXT", default=None,
+                        help="scripted answers for --correct, in order (default: standard input)")
+    parser.add_argument("--trace", type=Path, metavar="FILE", help="write the run's trace as JSON")
+    parser.add_argument("--say-to", type=Path, metavar="DIR",
+                        help="also render every sentence the robot says to a WAV file in DIR")
+    parser.add_argument("--no-speaker", action="store_true",
+                        help="do not speak to the audio device (WAV files only, with --say-to)")
+    parser.add_argument("--tts", choices=("espeak-ng", "pyttsx3"), default="espeak-ng",
+                        help="text-to-speech backend (default: espeak-ng)")
+    parser.add_argument("--budget", type=_budget, default=Budget(), metavar="steps=N,time=S",
+                        help=f"run budget (default: steps={DEFAULT_MAX_STEPS},"
+                             f"time={DEFAULT_MAX_SIM_TIME_S:g})")
+    parser.add_argument("--quiet", action="store_true", help="do not print each step")
+    _add_tasks_argument(parser)
+    add_zenoh_arguments(parser)
+    parser.set_defaults(func=run_command)
+
+
+def _print_step(result) -> None:
+    record = result.record
+    if record is not None:
+        what = record.action or record.condition or {}
+        summary = ", ".join(f"{k}={v}" for k, v in what.items() if k != "primitive" and v not in (None, 0, 0.0, False))
+        kind = (what.get("primitive") or what.get("predicate") or "") if what else ""
+        print(f"[{record.t_start:8.2f} s] vertex {record.vertex} {record.type} {kind} {summary}".rstrip()
+              + f" -> {record.result}" + (f" ({record.detail})" if record.detail else ""), flush=True)
+    if result.finished:
+        print(f"outcome: {result.outcome} ({result.reason})", flush=True)
+
+
+def run_command(args: argparse.Namespace) -> int:
+    from executor.answers import ScriptedAnswers, StdinAnswers
+    from executor.correction import Corrector
+    from executor.robot import ZenohRobot
+    from executor.runner import Executor
+    from executor.speech import PrintingSpeaker, TextToSpeech
+    from executor.trace import Outcome
+    from graph.store import read_task
+    from sim.fabric import session_from_args
+
+    library = _library(args)
+    path = library.resolve(args.task)
+    graph = read_task(path)
+    name = graph.name or path.stem
+    tts = TextToSpeech(args.say_to, device=not args.no_speaker, backend=args.tts)
+    speaker = PrintingSpeaker(tts)
+    corrector = None
+    if args.correct:
+        source = ScriptedAnswers(args.answers) if args.answers is not None else StdinAnswers()
+        corrector = Corrector(source, speaker)
+    observers = [] if args.quiet else [_print_step]
+
+    previous = signal.signal(signal.SIGTERM, _sigterm)
+    try:
+        with session_from_args(args) as session, ZenohRobot(session, args.robot) as robot:
+            executor = Executor(graph, robot, speaker, budget=args.budget, corrector=corrector,
+                                observers=observers)
+            trace = executor.run()
+            if trace.revisions:
+                saved = library.save(name, executor.graph)
+                trace.saved = str(saved)
+                print(f"saved the corrected task {name!r} to {saved} (the old version is kept)")
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    if args.trace:
+        trace.write(args.trace)
+    return 1 if trace.outcome is Outcome.ERROR else 0
+
+
+def _sigterm(signum, frame):
+    raise KeyboardInterrupt  # the runner turns it into `stopped` with zero velocity
+

@@ -1,0 +1,284 @@
+"""The robot as the executor sees it: a client of the zenoh robot API (issue 3; contracts §4).
+
+The executor reads only `state` (odometry) and `landmarks` (perception), writes `cmd_vel`, asks
+`move`, and watches the `alive` liveliness token. It never subscribes to `truth`: a real robot
+serving the same keys has none. `Robot` is the seam (a Protocol); `ZenohRobot` is the real one,
+and unit tests use a scripted double.
+
+Timing: the control loop is paced by incoming `state` messages, so its rate is the robot's
+state rate in SIM time whatever `--speed` the sim runs at. Wall-clock timeouts guard only
+against a robot that has gone away:
+- the liveliness token disappears (the process died or the link dropped): lost at once;
+- no `state` message for `STATE_TIMEOUT_S` wall seconds: lost;
+- no `move` reply within a generous wall timeout derived from the motion: lost.
+Each one raises `RobotLostError`, which the runner turns into the outcome `error`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import queue
+import threading
+import time
+from dataclasses import dataclass
+from typing import Callable, Protocol
+
+from executor.perception import Frame, Perception, snapshot
+from sim import api
+from sim.api import MoveReply, MoveRequest, MoveStatus, Pose2D, RobotError, RobotState, Twist
+
+STATE_TIMEOUT_S = 1.5  # wall seconds without `state` after which the robot counts as gone
+READY_TIMEOUT_S = 10.0  # wall seconds `open()` waits for the robot's token and first messages
+MOVE_TIMEOUT_MARGIN_S = 10.0  # wall seconds added to a move's nominal duration
+POLL_S = 0.02  # wall seconds between checks while waiting (stop requests, liveliness)
+
+
+class RobotLostError(RobotError):
+    """The robot went away mid-run: its token vanished, or its state or a reply timed out."""
+
+
+@dataclass(frozen=True)
+class Tick:
+    """One control tick: the newest odometry and a copy of the perception window."""
+
+    state: RobotState
+    perception: Perception
+
+
+class Robot(Protocol):
+    """What the executor needs from a robot. Every method may raise RobotLostError."""
+
+    name: str
+
+    def tick(self, after_t: float, interrupted: Callable[[], bool]) -> Tick | None:
+        """Wait for a `state` newer than `after_t` (sim s); None when `interrupted()` turns true."""
+
+    def latest(self) -> Tick:
+        """The newest state and perception, without waiting."""
+
+    def cmd_vel(self, vx: float, vy: float, wz: float) -> None:
+        """Command a base-frame velocity (m/s, m/s, rad/s)."""
+
+    def halt(self) -> None:
+        """Command zero velocity (cancels any move in progress)."""
+
+    def move(self, request: MoveRequest, interrupted: Callable[[], bool]) -> MoveReply:
+        """Run the robot's own Move; cancel it (zero velocity) once `interrupted()` is true."""
+
+    def wake(self) -> None:
+        """Wake any thread blocked in tick() or move() so it re-checks `interrupted`."""
+
+
+def move_timeout_s(request: MoveRequest) -> float:
+    """A generous wall-time bound for one move: nominal duration (sim s) * 2 + margin."""
+    nominal = 0.0
+    if request.dx or request.dy:
+        nominal += math.hypot(request.dx, request.dy) / max(min(request.vt, api.MAX_LINEAR_SPEED_MPS), 1e-3)
+    if request.dtheta:
+        nominal += abs(request.dtheta) / max(min(request.vr, api.MAX_ANGULAR_SPEED_RADPS), 1e-3)
+    return 2.0 * nominal + MOVE_TIMEOUT_MARGIN_S
+
+
+class ZenohRobot:
+    """The robot `name` served over zenoh. Use as a context manager, or call open()/close().
+
+    `session` is an open zenoh.Session (sim.fabric.open_session / session_from_args); the robot
+    does not close it. Callbacks run on zenoh's threads; everything they share sits behind `_cv`.
+    """
+
+    def __init__(self, session, name: str = api.DEFAULT_ROBOT, *,
+                 state_timeout_s: float = STATE_TIMEOUT_S, ready_timeout_s: float = READY_TIMEOUT_S):
+        self.name = name
+        self._session = session
+        self._state_timeout_s = state_timeout_s
+        self._ready_timeout_s = ready_timeout_s
+        self._cv = threading.Condition()
+        self._state: RobotState | None = None
+        self._state_wall = 0.0
+        self._perception = Perception()
+        self._alive = False
+        self._lost: str | None = None
+        self._handles: list = []
+        self._cmd_pub = None
+        self._stop_pub = None
+        self.frames_received = 0
+        self.states_received = 0
+
+    # -- connection -------------------------------------------------------------------------
+    def open(self) -> "ZenohRobot":
+        key = lambda leaf: api.robot_key(self.name, leaf)  # noqa: E731
+        s = self._session
+        self._cmd_pub = s.declare_publisher(key(api.CMD_VEL))
+        self._stop_pub = s.declare_publisher(key(api.STOP))
+        self._handles.append(s.declare_subscriber(key(api.STATE), self._on_state))
+        self._handles.append(s.declare_subscriber(key(api.LANDMARKS), self._on_landmarks))
+        self._handles.append(s.liveliness().declare_subscriber(key(api.ALIVE), self._on_alive,
+                                                               history=True))
+        deadline = time.monotonic() + self._ready_timeout_s
+        with self._cv:
+            while not (self._alive and self._state is not None and self._perception.latest is not None):
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    missing = [what for what, ok in (("alive token", self._alive),
+                               ("state", self._state is not None),
+                               ("landmarks", self._perception.latest is not None)) if not ok]
+                    self.close()
+                    raise RobotError(f"robot {self.name!r} does not answer: no {', '.join(missing)} "
+                                     f"on {api.robot_key(self.name, api.ALIVE).rsplit('/', 1)[0]}/ "
+                                     f"within {self._ready_timeout_s:g} s (is `teachbot sim` running, "
+                                     f"and are --connect/--listen right?)")
+                self._cv.wait(min(left, 0.1))
+        return self
+
+    def close(self) -> None:
+        for handle in self._handles:
+            try:
+                handle.undeclare()
+            except Exception:  # noqa: BLE001 - the session may already be closed
+                pass
+        self._handles.clear()
+        for pub in (self._cmd_pub, self._stop_pub):
+            if pub is not None:
+                try:
+                    pub.undeclare()
+                except Exception:  # noqa: BLE001
+                    pass
+        self._cmd_pub = self._stop_pub = None
+
+    def __enter__(self) -> "ZenohRobot":
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        try:
+            if self._lost is None and self._cmd_pub is not None:
+                self.halt()
+        finally:
+            self.close()
+
+    # -- zenoh callbacks ----------------------------------------------------------------------
+    def _on_state(self, sample) -> None:
+        try:
+            state = RobotState.from_dict(api.decode_json(sample.payload.to_bytes(), "state"))
+        except RobotError:
+            return  # a malformed message from a robot is ignored, not fatal
+        with self._cv:
+            self._state = state
+            self._state_wall = time.monotonic()
+            self.states_received += 1
+            self._cv.notify_all()
+
+    def _on_landmarks(self, sample) -> None:
+        try:
+            frame = Frame.from_dict(api.decode_json(sample.payload.to_bytes(), "landmarks"))
+        except RobotError:
+            return
+        with self._cv:
+            self._perception.add(frame)
+            self.frames_received += 1
+            self._cv.notify_all()
+
+    def _on_alive(self, sample) -> None:
+        import zenoh
+
+        with self._cv:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._alive = True
+            else:
+                self._alive = False
+                self._lost = f"robot {self.name!r} went away (its liveliness token disappeared)"
+            self._cv.notify_all()
+
+    # -- Robot protocol -----------------------------------------------------------------------
+    def _check(self) -> None:
+        """Raise RobotLostError if the robot has gone (call with _cv held)."""
+        if self._lost is None and self._state is not None and \
+                time.monotonic() - self._state_wall > self._state_timeout_s:
+            self._lost = f"robot {self.name!r} stopped publishing its state " \
+                         f"(nothing for {self._state_timeout_s:g} s)"
+        if self._lost is not None:
+            raise RobotLostError(self._lost)
+
+    def tick(self, after_t: float, interrupted: Callable[[], bool]) -> Tick | None:
+        with self._cv:
+            while True:
+                self._check()
+                if interrupted():
+                    return None
+                if self._state is not None and self._state.t > after_t:
+                    return Tick(self._state, snapshot(self._perception))
+                self._cv.wait(POLL_S)
+
+    def latest(self) -> Tick:
+        with self._cv:
+            self._check()
+            return Tick(self._state, snapshot(self._perception))
+
+    def wait_frames(self, after_t: float, count: int, interrupted: Callable[[], bool],
+                    max_wait_s: float = 0.5) -> Perception | None:
+        """Wait for `count` perception frames taken after sim time `after_t`, or until `max_wait_s`
+        of sim time has passed since `after_t`; return the window then (None if interrupted)."""
+        with self._cv:
+            while True:
+                self._check()
+                if interrupted():
+                    return None
+                fresh = [f for f in self._perception.frames if f.t > after_t]
+                if len(fresh) >= count or (self._state is not None and self._state.t - after_t > max_wait_s):
+                    return Perception(count, type(self._perception.frames)(fresh[-count:]))
+                self._cv.wait(POLL_S)
+
+    def cmd_vel(self, vx: float, vy: float, wz: float) -> None:
+        self._cmd_pub.put(api.encode(Twist(float(vx), float(vy), float(wz))))
+
+    def halt(self) -> None:
+        if self._cmd_pub is not None:
+            self._cmd_pub.put(api.encode(Twist()))
+
+    def estop(self, latched: bool = True) -> None:
+        """Latch (or release) the robot's e-stop: for remote tools and tests, not used by runs."""
+        self._stop_pub.put(json.dumps({"estop": latched}).encode())
+
+    def wake(self) -> None:
+        with self._cv:
+            self._cv.notify_all()
+
+    def move(self, request: MoveRequest, interrupted: Callable[[], bool]) -> MoveReply:
+        replies: queue.Queue = queue.Queue()
+        timeout_s = move_timeout_s(request)
+        self._session.get(api.robot_key(self.name, api.MOVE), replies.put,
+                          payload=api.encode(request), timeout=timeout_s)
+        deadline = time.monotonic() + timeout_s
+        cancelled_at: float | None = None
+        while True:
+            try:
+                reply = replies.get(timeout=POLL_S)
+            except queue.Empty:
+                reply = None
+            if reply is not None:
+                return self._move_reply(reply)
+            with self._cv:
+                self._check()
+            if cancelled_at is None and interrupted():
+                self.halt()  # a cmd_vel takes over from the move: the robot replies "cancelled"
+                cancelled_at = time.monotonic()
+            if cancelled_at is not None and time.monotonic() - cancelled_at > 2.0:
+                tick = self.latest()
+                return MoveReply(MoveStatus.CANCELLED, tick.state.pose, tick.state.t,
+                                 "cancelled (the robot did not confirm)")
+            if time.monotonic() > deadline:
+                raise RobotLostError(f"robot {self.name!r} did not answer a move within "
+                                     f"{timeout_s:.0f} s")
+
+    def _move_reply(self, reply) -> MoveReply:
+        if reply.ok is None:
+            raise RobotLostError(f"robot {self.name!r} sent an error to move: "
+                                 f"{reply.err.payload.to_string()}")
+        try:
+            return MoveReply.from_dict(api.decode_json(reply.ok.payload.to_bytes(), "move reply"))
+        except RobotError as error:
+            raise RobotLostError(f"robot {self.name!r} sent a malformed move reply: {error}") from None
+
+
+def pose_dict(pose: Pose2D) -> dict:
+    return {"x": round(pose.x, 4), "y": round(pose.y, 4), "theta": round(pose.theta, 4)}

@@ -1,0 +1,300 @@
+"""The executor (§3.4, Algorithm 3): walks an instruction graph from its start vertex on a robot.
+
+It is a stepper: `step()` runs one vertex and returns a `StepResult`; `run()` loops until the
+run has an outcome. Correction mode (a `Corrector`), tracing, speech and budgets hook in around
+`step()`, the way py_trees wraps `tick()` with pre/post handlers. The daemon (issue 6) runs
+`run()` in a thread, watches each step through `observers`, and calls `stop()` from another
+thread: the current action is aborted at once (the next control tick, or the open-loop move is
+cancelled) and the robot is left with zero velocity.
+
+Vertices (Algorithm 3): Do runs Move through the robot's `move` (open loop), Say through TTS, and
+Shutdown ends the run (outcome `shutdown`); DoUntil runs a closed-loop controller
+(closed_loop.py); Conditional is judged on fresh perception (perception.py); GoTo jumps.
+
+Safety: a budget bounds every run (`Budget`: DEFAULT_MAX_STEPS vertices, DEFAULT_MAX_SIM_TIME_S
+seconds of sim time spent executing, so time spent waiting for correction answers does not
+count); the e-stop, `stop()` and Ctrl-C end the run `stopped`; a vanished robot ends it `error`.
+Every way out of `run()` commands zero velocity.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass
+from typing import Callable, Iterable
+
+from executor.closed_loop import LoopStatus, run_until
+from executor.perception import VISIBLE_WINDOW_FRAMES, holds
+from executor.robot import Robot, RobotLostError, pose_dict
+from executor.speech import Speaker
+from executor.trace import Outcome, StepRecord, StepStatus, Trace
+from graph.errors import TeachbotError
+from graph.vertices import Conditional, Do, DoUntil, GoTo, Graph, Move, Say, Shutdown, Vertex
+from sim.api import MoveRequest, MoveStatus, RobotError
+
+DEFAULT_MAX_STEPS = 1000
+DEFAULT_MAX_SIM_TIME_S = 600.0
+CONDITION_WAIT_S = 0.5  # sim s a Conditional waits for its fresh frames (5 frames take ~0.17 s)
+
+
+@dataclass(frozen=True)
+class Budget:
+    """How much one run may do: executed vertices and sim seconds spent executing them."""
+
+    max_steps: int = DEFAULT_MAX_STEPS
+    max_sim_time_s: float = DEFAULT_MAX_SIM_TIME_S
+
+    @classmethod
+    def parse(cls, text: str) -> "Budget":
+        """`steps=N,time=S` (either part may be left out): e.g. "steps=200,time=60"."""
+        values = {"steps": DEFAULT_MAX_STEPS, "time": DEFAULT_MAX_SIM_TIME_S}
+        for part in filter(None, (p.strip() for p in text.split(","))):
+            key, _, value = part.partition("=")
+            key = key.strip()
+            if key not in values or not value:
+                raise TeachbotError(f"budget {text!r}: expected steps=N,time=SECONDS, got {part!r}")
+            try:
+                number = int(value) if key == "steps" else float(value)
+            except ValueError:
+                raise TeachbotError(f"budget {text!r}: {key} must be a number, got {value!r}") from None
+            if not (number > 0 and math.isfinite(number)):
+                raise TeachbotError(f"budget {text!r}: {key} must be > 0")
+            values[key] = number
+        return cls(int(values["steps"]), float(values["time"]))
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """What one `step()` did: the record of the vertex run (None if nothing ran), and the run's
+    outcome once it has one."""
+
+    record: StepRecord | None
+    outcome: Outcome | None = None
+    reason: str = ""
+
+    @property
+    def finished(self) -> bool:
+        return self.outcome is not None
+
+
+class _Abort(Exception):
+    """Internal: the current step was interrupted; carries the run's outcome."""
+
+    def __init__(self, outcome: Outcome, reason: str):
+        super().__init__(reason)
+        self.outcome, self.reason = outcome, reason
+
+
+class Executor:
+    """Runs `graph` on `robot`. One Executor is one run; it is not reusable.
+
+    speaker: where Say goes (None: Say is recorded in the trace but not spoken).
+    corrector: an executor.correction.Corrector for correction mode, or None.
+    observers: callables receiving each StepResult (daemon events, progress printing).
+    """
+
+    def __init__(self, graph: Graph, robot: Robot, speaker: Speaker | None = None, *,
+                 budget: Budget = Budget(), corrector=None,
+                 observers: Iterable[Callable[[StepResult], None]] = ()):
+        self.graph = graph
+        self.robot = robot
+        self.speaker = speaker
+        self.budget = budget
+        self.corrector = corrector
+        self.observers = list(observers)
+        self.current: int | None = graph.start
+        self.trace = Trace(task=graph.name, robot=getattr(robot, "name", "robot"))
+        self._stop_reason: str | None = None
+        self._step_t0: float | None = None
+        self._lock = threading.Lock()
+
+    # -- control from other threads ---------------------------------------------------------
+    def stop(self, reason: str = "stop requested") -> None:
+        """Abort the run at once (thread-safe): the outcome becomes `stopped`."""
+        self._stop_reason = reason
+        self.robot.wake()
+
+    @property
+    def outcome(self) -> Outcome | None:
+        return self.trace.outcome
+
+    @property
+    def finished(self) -> bool:
+        return self.trace.outcome is not None
+
+    # -- the stepper --------------------------------------------------------------------------
+    def _why_abort(self, t_now: float | None = None, estop: bool = False) -> tuple[Outcome, str] | None:
+        if self._stop_reason is not None:
+            return Outcome.STOPPED, self._stop_reason
+        if estop:
+            return Outcome.STOPPED, "the robot's e-stop is latched"
+        if t_now is not None and self._step_t0 is not None and \
+                self.trace.sim_time_s + (t_now - self._step_t0) >= self.budget.max_sim_time_s:
+            return Outcome.BUDGET, f"sim-time budget of {self.budget.max_sim_time_s:g} s used up"
+        return None
+
+    def _interrupted(self) -> bool:
+        state = self.robot.latest().state
+        return self._why_abort(state.t, state.estop) is not None
+
+    def _raise_abort(self, otherwise: str = "interrupted") -> None:
+        state = self.robot.latest().state
+        why = self._why_abort(state.t, state.estop)
+        raise _Abort(*(why or (Outcome.STOPPED, otherwise)))
+
+    def _finish(self, outcome: Outcome, reason: str) -> None:
+        with self._lock:
+            if self.trace.outcome is not None:
+                return
+            self.trace.outcome, self.trace.reason = outcome, reason
+        try:
+            self.robot.halt()
+            self.trace.final_pose = pose_dict(self.robot.latest().state.pose)
+        except RobotError:
+            pass  # the robot is gone: nothing to command, no pose to read
+
+    def _emit(self, result: StepResult) -> StepResult:
+        for observer in self.observers:
+            observer(result)
+        return result
+
+    def step(self) -> StepResult:
+        """Run the current vertex (or finish the run). Never raises for an expected outcome."""
+        if self.finished:
+            return StepResult(None, self.trace.outcome, self.trace.reason)
+        try:
+            return self._emit(self._step())
+        except _Abort as abort:
+            self._finish(abort.outcome, abort.reason)
+        except RobotLostError as error:
+            self._finish(Outcome.ERROR, str(error))
+        except RobotError as error:
+            self._finish(Outcome.ERROR, f"robot error: {error}")
+        except KeyboardInterrupt:
+            self._finish(Outcome.STOPPED, "interrupted (Ctrl-C)")
+        except BaseException as error:
+            self._finish(Outcome.ERROR, f"internal error: {error!r}")
+            raise
+        return self._emit(StepResult(None, self.trace.outcome, self.trace.reason))
+
+    def run(self) -> Trace:
+        """Step until the run has an outcome; always leaves zero velocity commanded."""
+        try:
+            while not self.step().finished:
+                pass
+        finally:
+            if not self.finished:  # only an exception escaping step() gets here
+                self._finish(Outcome.ERROR, "the run ended abnormally")
+            try:
+                self.robot.halt()
+            except RobotError:
+                pass
+        return self.trace
+
+    def _step(self) -> StepResult:
+        if self.current is None:
+            self._finish(Outcome.COMPLETED, "reached the end of the task")
+            return StepResult(None, self.trace.outcome, self.trace.reason)
+        state = self.robot.latest().state
+        why = self._why_abort(None, state.estop)
+        if why is None and len(self.trace.steps) >= self.budget.max_steps:
+            why = Outcome.BUDGET, f"step budget of {self.budget.max_steps} steps used up"
+        if why is None and self.trace.sim_time_s >= self.budget.max_sim_time_s:
+            why = Outcome.BUDGET, f"sim-time budget of {self.budget.max_sim_time_s:g} s used up"
+        if why is not None:
+            raise _Abort(*why)
+        vertex = self.graph[self.current]
+        if self.corrector is not None and isinstance(vertex, (Do, DoUntil)):
+            vertex = self._review(vertex)
+        t_start = self.robot.latest().state.t
+        self._step_t0 = t_start
+        try:
+            status, next_id, detail = self._execute(vertex)
+        finally:
+            t_end = self.robot.latest().state.t if not isinstance(vertex, GoTo) else t_start
+            self.trace.sim_time_s += max(0.0, t_end - t_start)
+            self._step_t0 = None
+        record = StepRecord(
+            step=len(self.trace.steps), vertex=vertex.id, type=str(vertex.type), result=status,
+            t_start=round(t_start, 4), t_end=round(t_end, 4),
+            pose=pose_dict(self.robot.latest().state.pose), next=next_id,
+            action=vertex.action.to_dict() if isinstance(vertex, (Do, DoUntil)) else None,
+            until=vertex.until.to_dict() if isinstance(vertex, DoUntil) else None,
+            condition=vertex.condition.to_dict() if isinstance(vertex, Conditional) else None,
+            detail=detail)
+        self.trace.steps.append(record)
+        self.current = next_id
+        if status is StepStatus.SHUTDOWN:
+            self._finish(Outcome.SHUTDOWN, f"vertex {vertex.id} shut the task down")
+        return StepResult(record, self.trace.outcome, self.trace.reason)
+
+    def _review(self, vertex: Do | DoUntil) -> Vertex:
+        from executor.correction import with_vertex
+
+        review = self.corrector.review(vertex)
+        if review.revised:
+            self.trace.revisions.append({"vertex": vertex.id, "old": _vertex_dict(vertex),
+                                         "new": _vertex_dict(review.vertex)})
+            self.graph = with_vertex(self.graph, review.vertex)
+        if review.stop_reason:
+            raise _Abort(Outcome.STOPPED, review.stop_reason)
+        return review.vertex
+
+    def _execute(self, vertex: Vertex) -> tuple[StepStatus, int | None, str]:
+        if isinstance(vertex, GoTo):
+            return StepStatus.JUMPED, vertex.target, ""
+        if isinstance(vertex, Conditional):
+            perception = self.robot.wait_frames(self.robot.latest().state.t, VISIBLE_WINDOW_FRAMES,
+                                                self._interrupted, CONDITION_WAIT_S)
+            if perception is None:
+                self._raise_abort()
+            value = holds(vertex.condition, perception)
+            seen = perception.recent(vertex.condition.landmark)
+            detail = (f"landmark {seen.id}: distance {seen.distance:.3f} m, bearing "
+                      f"{math.degrees(seen.bearing):.1f} deg") if seen else \
+                     f"landmark {vertex.condition.landmark} not seen in {len(perception.frames)} frames"
+            return (StepStatus.TRUE if value else StepStatus.FALSE), vertex.children[0 if value else 1], detail
+        action = vertex.action
+        if isinstance(vertex, DoUntil):
+            result = run_until(self.robot, action, vertex.until, self._interrupted)
+            if result.status is LoopStatus.INTERRUPTED:
+                self._raise_abort()
+            status = StepStatus.HELD if result.status is LoopStatus.HELD else StepStatus.BOUND
+            return status, vertex.children[0], (f"travelled {result.travelled_m:.3f} m, turned "
+                                                f"{math.degrees(result.turned_rad):.1f} deg")
+        if isinstance(action, Shutdown):
+            return StepStatus.SHUTDOWN, None, ""
+        if isinstance(action, Say):
+            self.trace.said.append(action.text)
+            if self.speaker is not None:
+                spoken = self.speaker.say(action.text)
+                if getattr(spoken, "wav", None):
+                    self.trace.wavs.append(str(spoken.wav))
+            return StepStatus.SAID, vertex.children[0], ""
+        if isinstance(action, Move):
+            return self._move(vertex, action)
+        raise TeachbotError(f"vertex {vertex.id}: unknown action {action!r}")
+
+    def _move(self, vertex: Do, action: Move) -> tuple[StepStatus, int | None, str]:
+        request = MoveRequest(action.dx, action.dy, action.dtheta, action.vt, action.vr)
+        reply = self.robot.move(request, self._interrupted)
+        if reply.status is MoveStatus.DONE:
+            return StepStatus.DONE, vertex.children[0], ""
+        if reply.status is MoveStatus.CANCELLED:  # we cancelled it (stop, budget), or someone else
+            self._raise_abort("another command took over the move")
+        if reply.status is MoveStatus.ESTOPPED:
+            raise _Abort(Outcome.STOPPED, f"the robot's e-stop stopped the move ({reply.error})")
+        raise _Abort(Outcome.ERROR, f"vertex {vertex.id}: the move {reply.status}: {reply.error}")
+
+
+def _vertex_dict(vertex: Vertex) -> dict:
+    """A vertex in the task file's form (graph.store), for the trace's revisions."""
+    d = {"id": vertex.id, "type": str(vertex.type), "children": list(vertex.children)}
+    if isinstance(vertex, (Do, DoUntil)):
+        d["action"] = vertex.action.to_dict()
+    if isinstance(vertex, DoUntil):
+        d["until"] = vertex.until.to_dict()
+    if isinstance(vertex, Conditional):
+        d["condition"] = vertex.condition.to_dict()
+    return d
