@@ -482,9 +482,13 @@ class TaskLibrary:
         """The task `name` (or one of its kept older versions, numbered as in `versions`)."""
         if version is None:
             return read_task(self.resolve(name))
+        return read_task(self.version_path(name, version))
+
+    def version_path(self, name: str, version: int) -> Path:
+        """The file of kept older version `version` (1 = oldest) of task `name`."""
         for number, path in self._versions(self._existing(name)):
             if number == version:
-                return read_task(path)
+                return path
         raise TaskNotFoundError(f"task {normalise_name(name)!r} has no version {version}; "
                                 f"kept versions: {self._version_list(name)}")
 
