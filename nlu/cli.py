@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 
 PARSE_HELP = """\
@@ -71,24 +70,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _add_tasks_argument(parser: argparse.ArgumentParser) -> None:
-    try:
-        from graph.cli import add_tasks_argument
-    except ModuleNotFoundError:  # graph.cli (engineer B) not landed yet: the same flag, inline
-        parser.add_argument("--tasks", metavar="DIR", default=os.environ.get("TEACHBOT_TASKS"),
-                            help="task library directory (default: $TEACHBOT_TASKS, else "
-                                 "${XDG_DATA_HOME:-~/.local/share}/teachbot/tasks)")
-        return
+    from graph.cli import add_tasks_argument
     add_tasks_argument(parser)
-
-
-def library_from_args(args: argparse.Namespace):
-    """The task library the --tasks flag names (graph.cli's helper when it is there)."""
-    try:
-        from graph.cli import library_from_args as from_args
-    except ModuleNotFoundError:
-        from graph.store import TaskLibrary
-        return TaskLibrary(args.tasks)
-    return from_args(args)
 
 
 def parse_command(args: argparse.Namespace) -> int:
@@ -103,6 +86,7 @@ def parse_command(args: argparse.Namespace) -> int:
 
 
 def teach_command(args: argparse.Namespace) -> int:
+    from graph.cli import library_from_args
     from nlu.dialogue import Dialogue, teach
 
     library = library_from_args(args)
