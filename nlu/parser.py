@@ -327,8 +327,9 @@ def _not_understood(text: str, reason: str) -> Command:
 
 def _say(u: _Utterance, head: Spot) -> Command:
     rest = u.text[u.tokens[head.index].end:]
-    message = rest.strip().strip("\"'“”‘’`").strip()
-    message = re.sub(r"^[\"'“”‘’`]+|[\"'“”‘’`]+$", "", message.rstrip(".").strip()).strip()
+    quotes = "\"'“”‘’`"
+    message = rest.strip().lstrip(":,-–— ").strip().strip(quotes).strip()
+    message = message.rstrip(".").strip().strip(quotes).strip()  # 'say "hello".'
     message = re.sub(r"\s+", " ", message)
     if not message or not any(ch.isalnum() for ch in message):
         return _not_understood(u.text, "say needs the text to say (say hello)")
