@@ -1,0 +1,111 @@
+"""Executor benchmark (issue 5): control-loop rate and jitter, zenoh round trip, stop error.
+
+Starts the sim (`python -m sim --world empty`) in its own process on a free loopback port and
+drives it over zenoh exactly as `teachbot run` does. Prints one table with median and p95:
+- control-loop rate (Hz, sim time) and jitter (ms, sim time): the intervals between successive
+  `cmd_vel` commands of a closed-loop action (paced by `state` messages);
+- control-loop period in wall time (ms) at the sim's speed;
+- command round trip (ms, wall): a zero `move` query and its reply over zenoh;
+- closed-loop stop error (cm and deg, ground truth from `truth`, which only the benchmark reads):
+  "forward until you are 0.5 meters from landmark 1" and "turn until landmark 1 is ahead", each
+  20 times from varied start poses.
+
+Usage: python bench/executor_bench.py [--speed 2] [--runs 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+from executor_fixtures import TruthWatcher, running_sim  # noqa: E402
+
+from executor.robot import ZenohRobot  # noqa: E402
+from executor.runner import Executor  # noqa: E402
+from graph.vertices import Condition, DoUntil, Graph, Move, Predicate  # noqa: E402
+from sim.api import MoveRequest  # noqa: E402
+
+
+def p95(values):
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, math.ceil(0.95 * len(ordered)) - 1)]
+
+
+class Recording:
+    """Wraps a robot to timestamp every cmd_vel (sim time of the newest state, and wall time)."""
+
+    def __init__(self, robot):
+        self._robot = robot
+        self.stamps: list[tuple[float, float]] = []
+
+    def __getattr__(self, name):
+        return getattr(self._robot, name)
+
+    def cmd_vel(self, vx, vy, wz):
+        self.stamps.append((self._robot.latest().state.t, time.perf_counter()))
+        self._robot.cmd_vel(vx, vy, wz)
+
+
+def one(vertex) -> Graph:
+    return Graph((vertex,), 0, "bench")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--speed", type=float, default=2.0)
+    parser.add_argument("--runs", type=int, default=20)
+    args = parser.parse_args()
+    rows = []
+    with running_sim("empty", args.speed) as (sim, session), ZenohRobot(session) as robot:
+        truth = TruthWatcher(session)
+        # 1. command round trip: zero moves
+        trips = []
+        for _ in range(200):
+            t0 = time.perf_counter()
+            robot.move(MoveRequest(), lambda: False)
+            trips.append((time.perf_counter() - t0) * 1000)
+        rows.append(("move round trip over zenoh (ms, wall)", statistics.median(trips), p95(trips), len(trips)))
+        # 2. closed-loop runs: stop error, and the loop's rate/jitter from all of them
+        distance_err, facing_err, periods_sim, periods_wall = [], [], [], []
+        landmark = truth.latest().landmark(1)
+        for i in range(args.runs):
+            # start: back off and turn away a little, varied per run
+            back = 1.0 + 0.1 * (i % 5)
+            robot.move(MoveRequest(dtheta=math.radians((-1) ** i * (10 + 2 * i))), lambda: False)
+            face = Executor(one(DoUntil(0, Move(dtheta=4 * math.pi, vt=0.2, vr=0.2),
+                                        Condition(1, Predicate.FACING))), Recording(robot))
+            face.run()
+            facing_err.append(abs(math.degrees(truth.settled().landmark(1).bearing)))
+            rec = Recording(robot)
+            now = truth.settled().landmark(1).distance
+            robot.move(MoveRequest(dx=-(back - (now - 0.5)) if now - 0.5 < back else 0.0), lambda: False)
+            Executor(one(DoUntil(0, Move(dx=10.0), Condition(1, Predicate.DISTANCE, 0.5))), rec).run()
+            distance_err.append(abs(truth.settled().landmark(1).distance - 0.5) * 100)
+            stamps = rec.stamps
+            periods_sim += [(b[0] - a[0]) * 1000 for a, b in zip(stamps, stamps[1:])]
+            periods_wall += [(b[1] - a[1]) * 1000 for a, b in zip(stamps, stamps[1:])]
+        median_period = statistics.median(periods_sim)
+        rates = [1000 / p for p in periods_sim if p > 0]
+        jitter = [abs(p - median_period) for p in periods_sim]
+        rows.insert(0, ("control-loop rate (Hz, sim time)", statistics.median(rates), p95(rates), len(rates)))
+        rows.insert(1, ("control-loop jitter |period - median| (ms, sim)", statistics.median(jitter), p95(jitter), len(jitter)))
+        rows.insert(2, (f"control-loop period (ms, wall, sim at {args.speed:g}x)", statistics.median(periods_wall), p95(periods_wall), len(periods_wall)))
+        rows.append(("stop error: 0.5 m from landmark 1 (cm, truth)", statistics.median(distance_err), p95(distance_err), len(distance_err)))
+        rows.append(("stop error: facing landmark 1 (deg, truth)", statistics.median(facing_err), p95(facing_err), len(facing_err)))
+        truth.close()
+        _ = landmark
+    width = max(len(r[0]) for r in rows)
+    print(f"{'metric':<{width}}  {'median':>9}  {'p95':>9}  {'n':>5}")
+    for name, median, high, n in rows:
+        print(f"{name:<{width}}  {median:9.3f}  {high:9.3f}  {n:5d}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
