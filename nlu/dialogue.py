@@ -176,7 +176,9 @@ class Dialogue:
         summary = f"with {count} step{'s' if count != 1 else ''}" if count else "with no steps"
         reply = f"OK, the instruction is finished, {summary}."
         saved = None
-        if count and self.name:
+        if self.name and self.library is None:  # nowhere to save: just name the task
+            self._final = Graph(self._final.vertices, self._final.start, self.name)
+        elif count and self.name:
             try:
                 saved = self._save(self.name, self._final)
                 self._final = Graph(self._final.vertices, self._final.start, self.name)
