@@ -57,7 +57,7 @@ def run_demo(args: argparse.Namespace) -> int:
     print("\n== Saved ==")
     saved = [turn.saved for turn in dialogue.turns if turn.saved is not None]
     if not saved:
-        print(f"teachbot: error: the task was not saved", file=sys.stderr)
+        print("teachbot: error: the task was not saved", file=sys.stderr)
         return 1
     print(f"\"{TASK_NAME}\" is in the task library: {saved[-1]}")
     print("\n== Drawing ==")
@@ -66,12 +66,12 @@ def run_demo(args: argparse.Namespace) -> int:
     return 0
 
 
-def teach_step(library, out=sys.stdout):
+def teach_step(library, out=None):
     """Teach the Figure 5 conversation, then save it with the paper's Save command (§3.3)."""
     from nlu.dialogue import Dialogue, teach
 
     dialogue = Dialogue(library)
-    teach(dialogue, (*GET_COFFEE, f"Save {TASK_NAME}"), out=out, echo=True)
+    teach(dialogue, (*GET_COFFEE, f"Save {TASK_NAME}"), out=out or sys.stdout, echo=True)
     return dialogue
 
 
