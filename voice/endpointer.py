@@ -1,0 +1,203 @@
+"""The energy VAD that ends a push-to-talk recording (§4: "the recording continues as long as there
+is a substantially strong audio signal ... terminated if the input signal is weaker than a specified
+threshold").
+
+It works on the 30 ms chunks of `voice/chunks.py`, so microphone and file replay are endpointed by
+the same code. Per chunk it measures the RMS level (dBFS) and keeps an adaptive noise floor:
+
+* before speech, the floor follows the level down at once and up slowly (time constant
+  `floor_rise_s`), so a steady fan or hiss raises the floor and never starts an utterance;
+* speech starts when `start_chunks` consecutive chunks are `start_margin_db` above the floor
+  (and above `min_level_dbfs`); the `pre_roll_ms` before that are kept, so the first consonant
+  is not clipped;
+* speech goes on while chunks stay `stop_margin_db` above the floor (the lower second threshold
+  bridges soft consonants); after `hangover_ms` below it the utterance ends;
+* `max_utterance_s` bounds it; `no_speech_timeout_s` (microphone only) gives up on silence.
+
+`noise_floor_dbfs` can be fixed (e.g. from `teachbot listen --calibrate`) instead of adapted.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+import numpy as np
+
+from voice.chunks import CHUNK_MS, CHUNK_S, chunk_energy_dbfs
+
+
+class EndReason(StrEnum):
+    """Why an utterance (or the wait for one) ended."""
+
+    SILENCE = "silence"  # hangover elapsed after speech: the normal end
+    MAX_LENGTH = "max_length"
+    END_OF_STREAM = "end_of_stream"  # the file (or stream) ended, during speech or before any
+    NO_SPEECH = "no_speech"  # nothing loud enough within the timeout
+
+
+@dataclass(frozen=True)
+class VadConfig:
+    """Endpointer thresholds. Levels in dB (dBFS = relative to int16 full scale), times in ms/s."""
+
+    start_margin_db: float = 9.0  # speech starts this far above the noise floor
+    stop_margin_db: float = 4.0  # ...and continues while this far above it
+    min_level_dbfs: float = -55.0  # nothing quieter than this is ever speech
+    start_chunks: int = 2  # consecutive loud chunks needed to start (2 x 30 ms)
+    hangover_ms: int = 300  # silence that ends the utterance
+    pre_roll_ms: int = 300  # audio kept from before the detected start
+    min_speech_ms: int = 120  # shorter bursts (clicks, door knocks) are dropped
+    max_utterance_s: float = 15.0
+    no_speech_timeout_s: float | None = None  # None: wait for speech until the stream ends
+    floor_rise_s: float = 1.5  # time constant of the floor following a rising level
+    noise_floor_dbfs: float | None = None  # fixed floor (calibrated); None = adaptive
+
+    def __post_init__(self) -> None:
+        if self.stop_margin_db > self.start_margin_db:
+            raise ValueError("stop_margin_db must not exceed start_margin_db")
+        if min(self.hangover_ms, self.pre_roll_ms, self.min_speech_ms) < 0 or self.start_chunks < 1:
+            raise ValueError("VAD times must be >= 0 and start_chunks >= 1")
+        if self.max_utterance_s <= 0:
+            raise ValueError("max_utterance_s must be > 0")
+
+
+@dataclass(frozen=True)
+class Utterance:
+    """One endpointed utterance: its 16 kHz int16 samples (pre-roll included) and its timing,
+    in seconds from the start of the stream."""
+
+    samples: np.ndarray = field(repr=False)
+    reason: EndReason
+    start_s: float | None  # first chunk above the start threshold (None: no speech)
+    speech_end_s: float | None  # end of the last chunk above the stop threshold
+    end_s: float  # when the endpointer decided (speech_end_s + hangover for SILENCE)
+    noise_floor_dbfs: float
+    peak_dbfs: float
+
+    @property
+    def heard_speech(self) -> bool:
+        return self.start_s is not None
+
+    @property
+    def duration_s(self) -> float:
+        return len(self.samples) / 16_000
+
+
+@dataclass
+class Step:
+    """What one chunk did: the chunks to hand to the recogniser now (pre-roll on the start, then
+    each chunk of the utterance), and the utterance once it has ended."""
+
+    feed: list[np.ndarray]
+    started: bool = False
+    ended: Utterance | None = None
+
+
+class Endpointer:
+    """Streaming VAD state machine: `push(chunk) -> Step` for each 30 ms chunk, `finish()` at the
+    end of the stream. One utterance per instance (push-to-talk records one at a time)."""
+
+    def __init__(self, config: VadConfig | None = None) -> None:
+        self.config = config or VadConfig()
+        c = self.config
+        self.floor = c.noise_floor_dbfs
+        self.rise = CHUNK_S / c.floor_rise_s
+        self.pre_roll: deque[np.ndarray] = deque(maxlen=max(1, c.pre_roll_ms // CHUNK_MS))
+        self.candidate: list[np.ndarray] = []  # loud chunks not yet confirmed as a start
+        self.taken: list[np.ndarray] = []
+        self.index = 0  # chunks seen
+        self.start_index: int | None = None
+        self.last_voiced: int | None = None  # index of the last chunk above the stop threshold
+        self.voiced_chunks = 0
+        self.peak = -120.0
+        self.result: Utterance | None = None
+        self.hangover_chunks = max(1, round(c.hangover_ms / CHUNK_MS))
+
+    @property
+    def in_speech(self) -> bool:
+        return self.start_index is not None
+
+    @property
+    def noise_floor_dbfs(self) -> float:
+        return self.floor if self.floor is not None else self.config.min_level_dbfs
+
+    def _update_floor(self, level: float) -> None:
+        if self.config.noise_floor_dbfs is not None:
+            return
+        if self.floor is None or level < self.floor:
+            self.floor = level
+        else:
+            self.floor += self.rise * (level - self.floor)
+
+    def _end(self, reason: EndReason) -> Utterance:
+        seconds = lambda i: None if i is None else i * CHUNK_S  # noqa: E731
+        samples = np.concatenate(self.taken) if self.taken else np.empty(0, np.int16)
+        speech_end = None if self.last_voiced is None else (self.last_voiced + 1) * CHUNK_S
+        self.result = Utterance(samples=samples, reason=reason, start_s=seconds(self.start_index),
+                                speech_end_s=speech_end if self.in_speech else None,
+                                end_s=self.index * CHUNK_S, noise_floor_dbfs=self.noise_floor_dbfs,
+                                peak_dbfs=self.peak)
+        return self.result
+
+    def push(self, chunk: np.ndarray) -> Step:
+        if self.result is not None:
+            return Step(feed=[], ended=self.result)
+        c = self.config
+        level = chunk_energy_dbfs(chunk)
+        self.index += 1
+        floor = self.noise_floor_dbfs
+        if not self.in_speech:
+            loud = level >= max(floor + c.start_margin_db, c.min_level_dbfs)
+            if loud:
+                self.candidate.append(chunk)
+                if len(self.candidate) >= c.start_chunks:
+                    self.start_index = self.index - len(self.candidate)
+                    self.last_voiced = self.index - 1
+                    self.voiced_chunks = len(self.candidate)
+                    self.peak = level
+                    self.taken = list(self.pre_roll) + self.candidate
+                    feed = self.taken.copy()
+                    self.candidate = []
+                    return Step(feed=feed, started=True)
+                return Step(feed=[])
+            for pending in self.candidate:  # a burst too short to start: it was noise
+                self.pre_roll.append(pending)
+            self.candidate = []
+            self._update_floor(level)
+            self.pre_roll.append(chunk)
+            timeout = c.no_speech_timeout_s
+            if timeout is not None and self.index * CHUNK_S >= timeout:
+                return Step(feed=[], ended=self._end(EndReason.NO_SPEECH))
+            return Step(feed=[])
+        self.taken.append(chunk)
+        self.peak = max(self.peak, level)
+        if level >= max(floor + c.stop_margin_db, c.min_level_dbfs):
+            self.last_voiced = self.index - 1
+            self.voiced_chunks += 1
+        ended = None
+        if self.index - 1 - self.last_voiced >= self.hangover_chunks:
+            if self.voiced_chunks * CHUNK_MS < c.min_speech_ms:
+                return self._restart(chunk)
+            ended = self._end(EndReason.SILENCE)
+        elif (self.index - self.start_index) * CHUNK_S >= c.max_utterance_s:
+            ended = self._end(EndReason.MAX_LENGTH)
+        return Step(feed=[chunk], ended=ended)
+
+    def _restart(self, chunk: np.ndarray) -> Step:
+        """A click too short to be speech: forget it and wait again (the recogniser is told to
+        reset by `Step.started` on the next real start)."""
+        tail = self.taken[-self.pre_roll.maxlen:]
+        self.pre_roll.clear()
+        self.pre_roll.extend(tail)
+        self.taken, self.start_index, self.last_voiced, self.voiced_chunks = [], None, None, 0
+        self.peak = -120.0
+        return Step(feed=[], started=False)
+
+    def finish(self) -> Utterance:
+        """End of the stream: the utterance so far (or 'no speech')."""
+        if self.result is not None:
+            return self.result
+        if self.in_speech and self.voiced_chunks * CHUNK_MS < self.config.min_speech_ms:
+            self.taken, self.start_index, self.last_voiced = [], None, None
+        return self._end(EndReason.END_OF_STREAM)

@@ -1,0 +1,358 @@
+"""Offline speech recognition fitted to the command language: two Vosk recognisers, one stream.
+
+The paper (§4) sends the recording to Google and takes "the hypothesis with the maximum likelihood
+value". We decode offline with Vosk's streaming `KaldiRecognizer` at 16 kHz, twice:
+
+* the **grammar** recogniser only knows the command language: `nlu.keywords.grammar_phrases()`
+  (the parser's one vocabulary table, so a new keyword is heard as soon as it is parsed) plus
+  `[unk]`. It is robust in noise and about ten times cheaper (bench/voice_bench.py);
+* the **free** recogniser knows all of English. It serves the open-vocabulary payloads: the text
+  after "say" / "talk" and the task name after "save" / "load" / "run".
+
+Both get every chunk of the utterance while it is spoken, so after the VAD's hangover only their
+final decode remains. `choose()` then picks by the parsed command (README "two recognisers"):
+
+1. the grammar's best hypothesis is parsed; if it is a say/save/load/run command, its words up to
+   the keyword are kept and the free recogniser's words spoken after the keyword's end time are
+   spliced on (decoder "grammar+free");
+2. otherwise, if most of the grammar's words are `[unk]`, the speech is out of vocabulary
+   ("what time is it"): not understood, whatever words grammar mode forced onto the rest
+   (decoder "free": the free transcript is shown when it parses as not understood too);
+3. otherwise the grammar transcript, `[unk]` dropped, is the command (decoder "grammar").
+
+Each recogniser returns its N-best list (`SetMaxAlternatives`). With alternatives on, Vosk's JSON
+is `{"alternatives": [{"text", "confidence", "result": [{"word", "start", "end"}]}]}` and carries
+no per-word `conf`; the `confidence` is a total lattice score (higher is better), so we report the
+softmax of the N-best scores: the best hypothesis's share, in [0, 1].
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+import numpy as np
+
+from voice.chunks import SAMPLE_RATE_HZ
+
+UNK = "[unk]"
+MAX_ALTERNATIVES = 12
+OOV_UNK_FRACTION = 0.5  # more than this share of [unk] in the grammar hypothesis: out of vocabulary
+MIN_ALTERNATIVE_SHARE = 0.02  # N-best entries below this share are never promoted
+PAYLOAD_KINDS = frozenset({"save", "load", "run"})  # commands with open-vocabulary text (and say)
+PAYLOAD_WORDS = frozenset({"say", "talk", "save", "load", "run"})
+
+
+class Decoder(StrEnum):
+    """Which recogniser decided the transcript (reported as `decoder` by `teachbot hear`)."""
+
+    GRAMMAR = "grammar"
+    FREE = "free"
+    GRAMMAR_FREE = "grammar+free"  # grammar command, free-recogniser payload
+    NONE = "none"  # nothing was heard
+
+
+@dataclass(frozen=True)
+class Word:
+    """One recognised word with its time in seconds from the start of the utterance audio."""
+
+    word: str
+    start_s: float
+    end_s: float
+
+
+@dataclass(frozen=True)
+class Hypothesis:
+    """One entry of a recogniser's N-best list."""
+
+    words: tuple[Word, ...]
+    score: float  # Vosk's total lattice score (higher is better); summed over segments
+
+    @property
+    def text(self) -> str:
+        return " ".join(w.word for w in self.words)
+
+    @property
+    def known_words(self) -> tuple[Word, ...]:
+        return tuple(w for w in self.words if w.word != UNK)
+
+    @property
+    def unk_fraction(self) -> float:
+        return 1.0 - len(self.known_words) / len(self.words) if self.words else 0.0
+
+
+def posteriors(hypotheses: list[Hypothesis]) -> list[float]:
+    """Softmax of the N-best scores: each hypothesis's share of the listed probability mass."""
+    if not hypotheses:
+        return []
+    top = max(h.score for h in hypotheses)
+    weights = [math.exp(h.score - top) for h in hypotheses]
+    total = sum(weights)
+    return [w / total for w in weights]
+
+
+def _segment_hypotheses(result_json: str, offset_s: float = 0.0) -> list[Hypothesis]:
+    data = json.loads(result_json)
+    alternatives = data.get("alternatives")
+    if alternatives is None:  # SetMaxAlternatives(0): the 1-best shape {"text", "result"}
+        alternatives = [{"text": data.get("text", ""), "confidence": 0.0,
+                         "result": data.get("result", [])}]
+    out = []
+    for alt in alternatives:
+        words = alt.get("result")
+        if words is None:  # older shapes: text only
+            words = [{"word": w, "start": 0.0, "end": 0.0} for w in alt.get("text", "").split()]
+        out.append(Hypothesis(
+            words=tuple(Word(w["word"], float(w.get("start", 0.0)) + offset_s,
+                             float(w.get("end", 0.0)) + offset_s) for w in words),
+            score=float(alt.get("confidence", 0.0))))
+    return [h for h in out if h.words] or ([out[0]] if out else [])
+
+
+def _join_segments(segments: list[list[Hypothesis]], n: int) -> list[Hypothesis]:
+    """N-best of an utterance Vosk split into segments: the i-th joins each segment's i-th best."""
+    segments = [s for s in segments if s and s[0].words]
+    if not segments:
+        return []
+    width = min(n, max(len(s) for s in segments))
+    return [Hypothesis(words=sum((s[min(i, len(s) - 1)].words for s in segments), ()),
+                       score=sum(s[min(i, len(s) - 1)].score for s in segments))
+            for i in range(width)]
+
+
+class VoskDecoder:
+    """One streaming `KaldiRecognizer` (free, or constrained to a grammar) for one utterance at a
+    time: `accept(chunk)` while it is spoken, `finish()` for its N-best list, then reusable."""
+
+    def __init__(self, model, grammar: list[str] | None = None,
+                 max_alternatives: int = MAX_ALTERNATIVES) -> None:
+        import vosk
+
+        self.grammar = grammar
+        self.max_alternatives = max_alternatives
+        if grammar is None:
+            self.recognizer = vosk.KaldiRecognizer(model, SAMPLE_RATE_HZ)
+        else:
+            self.recognizer = vosk.KaldiRecognizer(model, SAMPLE_RATE_HZ, json.dumps(grammar))
+        self.recognizer.SetWords(True)
+        self.recognizer.SetMaxAlternatives(max_alternatives)
+        self.segments: list[list[Hypothesis]] = []
+
+    def reset(self) -> None:
+        self.recognizer.Reset()
+        self.segments = []
+
+    def accept(self, chunk: np.ndarray) -> None:
+        # Vosk ends a segment at its own endpoint (a long pause); keep every segment.
+        if self.recognizer.AcceptWaveform(np.ascontiguousarray(chunk, dtype=np.int16).tobytes()):
+            self.segments.append(_segment_hypotheses(self.recognizer.Result()))
+
+    def finish(self) -> list[Hypothesis]:
+        self.segments.append(_segment_hypotheses(self.recognizer.FinalResult()))
+        result = _join_segments(self.segments, self.max_alternatives)
+        self.segments = []
+        return result
+
+
+def grammar_vocabulary(model, phrases: list[str]) -> tuple[list[str], list[str]]:
+    """The grammar phrases whose every word the model knows, plus `[unk]`; and the words it does
+    not know (Vosk would drop them with a warning; we report them instead)."""
+    kept, missing = [], set()
+    for phrase in phrases:
+        words = phrase.lower().split()
+        unknown = [w for w in words if w != UNK and model.vosk_model_find_word(w) < 0]
+        if unknown:
+            missing.update(unknown)
+        elif words:
+            kept.append(" ".join(words))
+    return sorted(set(kept)) + [UNK], sorted(missing)
+
+
+_PRONOUN_I = re.compile(r"\b(i)('m|'d|'ll|'ve)?\b")
+
+
+def truecase(text: str) -> str:
+    """Vosk writes lower case; the English pronoun "I" is restored so a spoken say-payload reads
+    as the typed one ("say I would like to order a cup of coffee")."""
+    return _PRONOUN_I.sub(lambda m: "I" + (m.group(2) or ""), text)
+
+
+@dataclass(frozen=True)
+class Choice:
+    """The chosen transcript and where it came from (see `choose`)."""
+
+    transcript: str
+    decoder: Decoder
+    confidence: float | None
+    alternatives: list[dict] = field(default_factory=list)
+
+
+def _alternatives(hypotheses: list[Hypothesis]) -> list[dict]:
+    shares = posteriors(hypotheses)
+    seen, out = set(), []
+    for h, p in zip(hypotheses, shares):
+        text = truecase(" ".join(w.word for w in h.known_words))
+        if text not in seen:
+            seen.add(text)
+            out.append({"transcript": text, "confidence": round(p, 4)})
+    return out
+
+
+def is_payload(command) -> bool:
+    """Whether a parsed command carries open-vocabulary text: say/talk, or a task name."""
+    if not command.understood:
+        return False
+    if str(command.kind) in PAYLOAD_KINDS:
+        return True
+    action = getattr(command, "action", None)
+    return str(command.kind) == "action" and str(getattr(action, "primitive", "")) == "say"
+
+
+def has_head_keyword(text: str) -> bool:
+    """Whether the text names a command at all (a keyword that starts one, e.g. "turn", "while").
+    Only then may a lower-ranked hypothesis that parses replace the best one: a command whose
+    parameter was misheard ("landmark to") is repaired, out-of-vocabulary speech is not."""
+    from nlu.parser import HEADS, spot_keywords
+
+    return any(spot.keyword in HEADS for spot in spot_keywords(text.lower().split()))
+
+
+def _payload_head(words: tuple[Word, ...]) -> Word | None:
+    return next((w for w in words if w.word in PAYLOAD_WORDS), None)
+
+
+def _splice(g: Hypothesis, free: list[Hypothesis], parse) -> str | None:
+    """The payload of a say/save/load/run command from the free recogniser.
+
+    First choice: the most likely free hypothesis that parses to a payload command too (it heard
+    the keyword as well; its text is used whole). Else the free words spoken after the grammar's
+    keyword ended (by their time stamps), appended to the grammar's words up to the keyword."""
+    for h in free:
+        text = truecase(h.text)
+        command = parse(text)
+        if is_payload(command):
+            return text
+    keyword = _payload_head(g.known_words)
+    if keyword is None or not free:
+        return None
+    head = [w.word for w in g.known_words if w.end_s <= keyword.end_s]
+    tail = [w.word for w in free[0].words if (w.start_s + w.end_s) / 2 > keyword.end_s]
+    spliced = truecase(" ".join(head + tail))
+    command = parse(spliced)
+    return spliced if tail and is_payload(command) else None
+
+
+def choose(grammar: list[Hypothesis], free: list[Hypothesis], parse) -> Choice:
+    """Pick the transcript of one utterance from both recognisers' N-best lists, by the command
+    the grammar hypothesis parses to (rules 1-3 of the module docstring). `parse` is
+    `nlu.parser.parse`. With no grammar recogniser (`grammar == []` while `free` has words) the
+    free transcript is used as is.
+
+    Within the grammar's N-best, the most likely hypothesis that parses is taken (the best one
+    when none parses), so "landmark to" loses to its runner-up "landmark two"."""
+    f = free[0] if free else None
+    free_text = truecase(f.text) if f else ""
+    if not grammar or not grammar[0].words:
+        if f is None or not f.words:
+            return Choice("", Decoder.NONE, None, [])
+        if grammar == []:  # free-only mode (a model without grammar support)
+            return Choice(free_text, Decoder.FREE, round(posteriors(free)[0], 4), _alternatives(free))
+        return _out_of_vocabulary(free_text, "", free, parse)
+    shares = posteriors(grammar)
+    if grammar[0].unk_fraction > OOV_UNK_FRACTION and \
+            _payload_head(grammar[0].known_words) is None:
+        return _out_of_vocabulary(free_text, grammar[0].text, free, parse)
+    best = 0
+    first_text = " ".join(w.word for w in grammar[0].known_words)
+    repairable = not parse(first_text).understood and has_head_keyword(first_text)
+    for i, h in enumerate(grammar if repairable else []):
+        if shares[i] >= MIN_ALTERNATIVE_SHARE and h.unk_fraction <= OOV_UNK_FRACTION and \
+                parse(" ".join(w.word for w in h.known_words)).understood:
+            best = i
+            break
+    g = grammar[best]
+    grammar_text = " ".join(w.word for w in g.known_words)
+    command = parse(grammar_text)
+    alternatives = _alternatives([g] + grammar[:best] + grammar[best + 1:])
+    keyword = _payload_head(g.words)
+    payload_unknown = keyword is not None and any(
+        w.word == UNK for w in g.words if w.start_s >= keyword.start_s)
+    if is_payload(command) and payload_unknown:
+        # The grammar heard a say/save/load/run command but not all of its text: the free
+        # recogniser supplies the text. A payload made only of grammar words stays as heard.
+        spliced = _splice(g, free, parse)
+        if spliced is not None:
+            return Choice(spliced, Decoder.GRAMMAR_FREE, round(shares[best], 4),
+                          [{"transcript": spliced, "confidence": round(posteriors(free)[0], 4)}]
+                          + alternatives)
+    return Choice(truecase(grammar_text), Decoder.GRAMMAR, round(shares[best], 4), alternatives)
+
+
+def _out_of_vocabulary(free_text: str, grammar_text: str, free: list[Hypothesis], parse) -> Choice:
+    """Out-of-vocabulary speech must come out as not understood, never as a forced command: the
+    free transcript when it parses as not understood (the user sees what was heard), else the
+    empty transcript."""
+    if free_text and not parse(free_text).understood:
+        return Choice(free_text, Decoder.FREE, round(posteriors(free)[0], 4), _alternatives(free))
+    if grammar_text and not parse(grammar_text).understood:
+        return Choice(grammar_text, Decoder.GRAMMAR, None, [])
+    return Choice("", Decoder.NONE, None, [])
+
+
+class CommandRecogniser:
+    """The grammar and free recognisers fed the same chunks; one utterance at a time.
+
+    `open()` builds the recognisers (the model itself is loaded once per process by
+    `voice.model.load_model`); `reset()` starts an utterance; `accept(chunk)`; `finish()` gives
+    both N-best lists. `grammar=False` or a model without a lookahead graph gives free-only
+    decoding; `free=False` grammar-only (used by the benchmark to compare the paths)."""
+
+    def __init__(self, model_path=None, grammar: bool = True, free: bool = True,
+                 phrases: list[str] | None = None) -> None:
+        self.model_path = model_path
+        self.use_grammar, self.use_free = grammar, free
+        self.phrases = phrases
+        self.grammar_decoder: VoskDecoder | None = None
+        self.free_decoder: VoskDecoder | None = None
+        self.missing_words: list[str] = []
+
+    def open(self) -> "CommandRecogniser":
+        from voice.model import find_model, load_model, supports_grammar
+
+        path = find_model(self.model_path)
+        model = load_model(path)
+        if self.use_grammar and supports_grammar(path):
+            if self.phrases is None:
+                from voice.grammar import grammar_corpus
+                self.phrases = grammar_corpus()
+            vocabulary, self.missing_words = grammar_vocabulary(model, self.phrases)
+            self.grammar_decoder = VoskDecoder(model, vocabulary)
+        if self.use_free or self.grammar_decoder is None:
+            self.free_decoder = VoskDecoder(model)
+        return self
+
+    def __enter__(self) -> "CommandRecogniser":
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.grammar_decoder = self.free_decoder = None
+
+    def _decoders(self) -> list[VoskDecoder]:
+        return [d for d in (self.grammar_decoder, self.free_decoder) if d is not None]
+
+    def reset(self) -> None:
+        for decoder in self._decoders():
+            decoder.reset()
+
+    def accept(self, chunk: np.ndarray) -> None:
+        for decoder in self._decoders():
+            decoder.accept(chunk)
+
+    def finish(self) -> tuple[list[Hypothesis], list[Hypothesis]]:
+        """(grammar N-best, free N-best); an absent recogniser gives []."""
+        grammar = self.grammar_decoder.finish() if self.grammar_decoder else []
+        free = self.free_decoder.finish() if self.free_decoder else []
+        return grammar, free

@@ -1,0 +1,133 @@
+"""One utterance from chunks to a parsed command: VAD -> two recognisers -> choice -> nlu parser.
+
+This is the single path both sources use (§4: record while the signal is strong, recognise, take
+the most likely hypothesis, hand the text to the parser). `Transcriber.hear_chunks()` takes any
+iterator of 16 kHz chunks (a file from `voice/replay.py`, the microphone from `voice/recorder.py`),
+feeds the recognisers while the utterance is spoken, and returns a `Heard` value. Not understood
+is a value (`heard.command.understood is False`), never an exception.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from voice.endpointer import Endpointer, Utterance, VadConfig
+from voice.recogniser import Choice, CommandRecogniser, Decoder, Hypothesis, choose
+
+
+@dataclass(frozen=True)
+class Heard:
+    """What was heard in one utterance and what it means."""
+
+    transcript: str  # the text the command was parsed from
+    confidence: float | None  # the chosen hypothesis's share of the N-best (0..1)
+    alternatives: list[dict]  # [{"transcript", "confidence"}], best first ("did you mean ...?")
+    decoder: Decoder
+    command: object  # nlu.parser.Command of `transcript`
+    utterance: Utterance
+    grammar: list[Hypothesis] = field(default_factory=list, repr=False)  # raw N-best lists
+    free: list[Hypothesis] = field(default_factory=list, repr=False)
+    compute_s: float = 0.0  # wall time from the VAD's end decision to the parsed command
+    source: str | None = None
+
+    @property
+    def hangover_s(self) -> float | None:
+        """From the end of speech to the end decision (the VAD's hangover, or less at end of file)."""
+        u = self.utterance
+        return None if u.speech_end_s is None else max(0.0, u.end_s - u.speech_end_s)
+
+    def to_dict(self) -> dict:
+        """The JSON line `teachbot hear` prints: `command` is exactly `teachbot parse`'s output for
+        `transcript`; `heard` and `audio` add the raw hypotheses and the VAD's timing."""
+        u = self.utterance
+        return {
+            "file": self.source,
+            "transcript": self.transcript,
+            "confidence": self.confidence,
+            "alternatives": self.alternatives,
+            "decoder": str(self.decoder),
+            "command": self.command.to_dict(),
+            "heard": {"grammar": self.grammar[0].text if self.grammar else None,
+                      "free": self.free[0].text if self.free else None},
+            "audio": {"speech": u.heard_speech, "start_s": _r(u.start_s),
+                      "speech_end_s": _r(u.speech_end_s), "end_s": _r(u.end_s),
+                      "end_reason": str(u.reason), "noise_floor_dbfs": _r(u.noise_floor_dbfs, 1)},
+        }
+
+
+def _r(value: float | None, digits: int = 3) -> float | None:
+    return None if value is None else round(value, digits)
+
+
+class Transcriber:
+    """VAD settings + the two recognisers; `hear_chunks`, `hear_file`. Open it once (loading the
+    model takes ~1 s) and hear many utterances with it; not thread-safe (one per thread)."""
+
+    def __init__(self, model_path: str | os.PathLike | None = None, vad: VadConfig | None = None,
+                 grammar: bool = True, free: bool = True) -> None:
+        self.vad = vad or VadConfig()
+        self.recogniser = CommandRecogniser(model_path, grammar=grammar, free=free)
+
+    def open(self) -> "Transcriber":
+        self.recogniser.open()
+        return self
+
+    def __enter__(self) -> "Transcriber":
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.recogniser.__exit__(*exc)
+
+    def hear_chunks(self, chunks: Iterable[np.ndarray], source: str | None = None,
+                    vad: VadConfig | None = None, on_start=None) -> Heard:
+        """Endpoint and recognise one utterance from `chunks` (stops reading at its end)."""
+        from nlu.parser import parse
+
+        endpointer = Endpointer(vad or self.vad)
+        utterance: Utterance | None = None
+        fed = False
+        for chunk in chunks:
+            step = endpointer.push(chunk)
+            if step.started:
+                self.recogniser.reset()  # a click dropped earlier may have been fed
+                fed = True
+                if on_start is not None:
+                    on_start()
+            for piece in step.feed:
+                self.recogniser.accept(piece)
+            if step.ended is not None:
+                utterance = step.ended
+                break
+        if utterance is None:
+            utterance = endpointer.finish()
+        decided = time.perf_counter()
+        if utterance.heard_speech and fed:
+            grammar, free = self.recogniser.finish()
+        else:
+            self.recogniser.reset()
+            grammar, free = [], []
+        choice = choose(grammar, free, parse) if utterance.heard_speech else Choice("", Decoder.NONE, None, [])
+        command = parse(choice.transcript)
+        compute = time.perf_counter() - decided
+        return Heard(transcript=choice.transcript, confidence=choice.confidence,
+                     alternatives=choice.alternatives, decoder=choice.decoder, command=command,
+                     utterance=utterance, grammar=grammar, free=free, compute_s=compute,
+                     source=source)
+
+    def hear_file(self, path: str | os.PathLike, vad: VadConfig | None = None) -> Heard:
+        """Replay an audio file through the same VAD and recognisers (the first utterance in it)."""
+        from voice.replay import file_chunks
+
+        return self.hear_chunks(file_chunks(path), source=str(path), vad=vad)
+
+    def hear_bytes(self, data: bytes, name: str = "<audio bytes>", vad: VadConfig | None = None) -> Heard:
+        """The same for in-memory file bytes (e.g. WAV bytes received over zenoh)."""
+        from voice.replay import file_chunks
+
+        return self.hear_chunks(file_chunks(data, name=name), source=name, vad=vad)
+
