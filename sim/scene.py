@@ -1,0 +1,239 @@
+"""The pybullet scene of one world: walls, marker panels, walking people and the robot's body.
+
+It owns the pybullet client (DIRECT, or GUI on request) and answers the three questions the
+robot process asks of the physical world: where may the base go without passing through
+something (`clearance`), what does the camera see (`render`), and, for ground truth only, is a
+landmark in view of the camera (`landmark_truth`).
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pybullet as pb
+
+from sim.api import ROBOT_RADIUS_M, LandmarkTruth, Pose2D, Pose3D, wrap_angle
+from sim.camera import CameraModel
+from sim.perception import marker_image, panel_size_m
+from sim.world import Landmark, Mover, World
+
+ROBOT_HEIGHT_M = 0.5  # the base's body; the camera sits above it on a thin mast
+PANEL_BACK_M = 0.02  # thickness of the board behind each printed marker face
+WALL_RGBA = (0.85, 0.8, 0.7, 1.0)
+ROBOT_RGBA = (0.2, 0.2, 0.25, 1.0)
+PERSON_RGBA = (0.25, 0.35, 0.6, 1.0)
+BOARD_RGBA = (0.5, 0.5, 0.5, 1.0)
+# Mostly ambient light: a marker's white quiet zone must render near white, or the detector
+# takes the panel's outline for the marker's black border (measured: up to 16 % distance error).
+LIGHT = {"lightDirection": (0.3, 0.5, 1.0), "lightAmbientCoeff": 0.8, "lightDiffuseCoeff": 0.2,
+         "lightSpecularCoeff": 0.0}
+
+
+@dataclass
+class _Panel:
+    landmark_id: int
+    face: int  # visual-only textured quad
+    board: int  # the board behind it (collision + visual)
+
+
+class _MoverState:
+    """Where a scripted walker is at sim time t: walks, turns in place, pauses (deterministic)."""
+
+    def __init__(self, mover: Mover):
+        self.mover = mover
+        self.x, self.y = mover.path[0].x, mover.path[0].y
+        first_leg = mover.path[1] if len(mover.path) > 1 else mover.path[0]
+        self.heading = math.atan2(first_leg.y - self.y, first_leg.x - self.x) if len(mover.path) > 1 else 0.0
+        self.target = 1
+        self.wait = mover.start_delay + mover.path[0].pause
+
+    def step(self, dt: float) -> None:
+        mover = self.mover
+        if self.target >= len(mover.path):
+            if not mover.loop or len(mover.path) < 2:
+                return
+            self.target = 0
+        if self.wait > 0:
+            self.wait -= dt
+            return
+        goal = mover.path[self.target]
+        dx, dy = goal.x - self.x, goal.y - self.y
+        distance = math.hypot(dx, dy)
+        if distance < 1e-6:
+            self.wait = goal.pause
+            self.target += 1
+            return
+        turn = wrap_angle(math.atan2(dy, dx) - self.heading)
+        max_turn = mover.turn_rate * dt
+        if abs(turn) > 1e-3:  # turn towards the next waypoint first, walking slowly meanwhile
+            self.heading = wrap_angle(self.heading + max(-max_turn, min(max_turn, turn)))
+            if abs(turn) > math.radians(30):
+                return
+        step = min(distance, mover.speed * dt)
+        self.x += dx / distance * step
+        self.y += dy / distance * step
+
+
+class Scene:
+    """A world built in its own pybullet client."""
+
+    def __init__(self, world: World, camera: CameraModel, gui: bool = False):
+        self.world = world
+        self.camera = camera
+        self.client = pb.connect(pb.GUI if gui else pb.DIRECT)
+        if gui:
+            pb.configureDebugVisualizer(pb.COV_ENABLE_GUI, 0, physicsClientId=self.client)
+        self._textures = Path(tempfile.mkdtemp(prefix="teachbot-markers-"))
+        self.obstacles: list[int] = []
+        self.panels: dict[int, _Panel] = {}
+        for wall in world.walls:
+            self._add_wall(wall)
+        for landmark in world.landmarks:
+            self._add_panel(landmark.id, landmark.x, landmark.y, landmark.z, landmark.facing)
+        self.movers: list[tuple[_MoverState, int]] = []
+        for mover in world.movers:
+            state = _MoverState(mover)
+            body = self._cylinder(mover.radius, mover.height, PERSON_RGBA)
+            self.obstacles.append(body)
+            if mover.sign_id is not None:
+                self._add_panel(mover.sign_id, state.x, state.y, mover.sign_z, state.heading + math.pi)
+            self.movers.append((state, body))
+            self._place_mover(state, body)
+        self.robot = self._cylinder(ROBOT_RADIUS_M, ROBOT_HEIGHT_M, ROBOT_RGBA)
+        self.set_robot(world.robot)
+
+    # -- building ---------------------------------------------------------------------------
+    def _box(self, half_extents, position, yaw, rgba, collide=True) -> int:
+        visual = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half_extents, rgbaColor=rgba,
+                                      physicsClientId=self.client)
+        collision = (pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half_extents,
+                                             physicsClientId=self.client) if collide else -1)
+        return pb.createMultiBody(0, collision, visual, basePosition=position,
+                                  baseOrientation=pb.getQuaternionFromEuler((0, 0, yaw)),
+                                  physicsClientId=self.client)
+
+    def _cylinder(self, radius: float, height: float, rgba) -> int:
+        visual = pb.createVisualShape(pb.GEOM_CYLINDER, radius=radius, length=height, rgbaColor=rgba,
+                                      physicsClientId=self.client)
+        collision = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=radius, height=height,
+                                            physicsClientId=self.client)
+        return pb.createMultiBody(0, collision, visual, basePosition=(0, 0, height / 2),
+                                  physicsClientId=self.client)
+
+    def _add_wall(self, wall) -> None:
+        cx, cy = wall.centre
+        body = self._box((wall.length / 2, wall.thickness / 2, wall.height / 2),
+                         (cx, cy, wall.height / 2), wall.yaw, WALL_RGBA)
+        self.obstacles.append(body)
+
+    def _add_panel(self, landmark_id: int, x: float, y: float, z: float, facing: float) -> None:
+        path = self._textures / f"marker_{landmark_id}.png"
+        cv2.imwrite(str(path), cv2.cvtColor(marker_image(landmark_id), cv2.COLOR_GRAY2BGR))
+        half = panel_size_m() / 2
+        # a one-sided quad whose face looks along local +x; uv chosen so the marker is upright
+        face_visual = pb.createVisualShape(
+            pb.GEOM_MESH, vertices=[[0, -half, -half], [0, half, -half], [0, half, half], [0, -half, half]],
+            indices=[0, 1, 2, 0, 2, 3], uvs=[[0, 0], [1, 0], [1, 1], [0, 1]], normals=[[1, 0, 0]] * 4,
+            physicsClientId=self.client)
+        face = pb.createMultiBody(0, -1, face_visual, physicsClientId=self.client)
+        pb.changeVisualShape(face, -1, rgbaColor=(1, 1, 1, 1),
+                             textureUniqueId=pb.loadTexture(str(path), physicsClientId=self.client),
+                             physicsClientId=self.client)
+        board = self._box((PANEL_BACK_M / 2, half * 1.05, half * 1.05), (0, 0, 0), 0.0, BOARD_RGBA)
+        panel = _Panel(landmark_id, face, board)
+        self.panels[landmark_id] = panel
+        self.obstacles.append(board)
+        self._place_panel(panel, x, y, z, facing)
+
+    def _place_panel(self, panel: _Panel, x: float, y: float, z: float, facing: float) -> None:
+        orientation = pb.getQuaternionFromEuler((0, 0, facing))
+        back = PANEL_BACK_M / 2 + 0.001
+        pb.resetBasePositionAndOrientation(panel.face, (x, y, z), orientation, physicsClientId=self.client)
+        pb.resetBasePositionAndOrientation(
+            panel.board, (x - back * math.cos(facing), y - back * math.sin(facing), z), orientation,
+            physicsClientId=self.client)
+
+    def _place_mover(self, state: _MoverState, body: int) -> None:
+        mover = state.mover
+        pb.resetBasePositionAndOrientation(body, (state.x, state.y, mover.height / 2),
+                                           pb.getQuaternionFromEuler((0, 0, state.heading)),
+                                           physicsClientId=self.client)
+        if mover.sign_id is not None:
+            offset = mover.radius + PANEL_BACK_M + 0.002
+            self._place_panel(self.panels[mover.sign_id], state.x - offset * math.cos(state.heading),
+                              state.y - offset * math.sin(state.heading), mover.sign_z,
+                              state.heading + math.pi)
+
+    # -- running ----------------------------------------------------------------------------
+    def step_movers(self, dt: float) -> None:
+        for state, body in self.movers:
+            state.step(dt)
+            self._place_mover(state, body)
+
+    def set_robot(self, pose: Pose2D) -> None:
+        pb.resetBasePositionAndOrientation(self.robot, (pose.x, pose.y, ROBOT_HEIGHT_M / 2),
+                                           pb.getQuaternionFromEuler((0, 0, pose.theta)),
+                                           physicsClientId=self.client)
+
+    def clearance(self, pose: Pose2D, margin: float = 0.05) -> float:
+        """Smallest signed distance (m) from the robot body at `pose` to any obstacle (< 0:
+        penetrating), capped at `margin`."""
+        self.set_robot(pose)
+        nearest = margin
+        for body in self.obstacles:
+            for point in pb.getClosestPoints(self.robot, body, margin, physicsClientId=self.client):
+                nearest = min(nearest, point[8])
+        return nearest
+
+    def render(self, pose: Pose2D) -> np.ndarray:
+        camera = self.camera
+        _, _, rgba, _, _ = pb.getCameraImage(
+            camera.width, camera.height, camera.view_matrix(pb, pose.x, pose.y, pose.theta),
+            camera.projection_matrix(pb), shadow=0, renderer=pb.ER_TINY_RENDERER,
+            flags=pb.ER_NO_SEGMENTATION_MASK, physicsClientId=self.client, **LIGHT)
+        return np.asarray(rgba, dtype=np.uint8).reshape(camera.height, camera.width, 4)[:, :, :3]
+
+    def landmark_poses(self) -> dict[int, tuple[float, float, float, float]]:
+        """Every landmark's true marker centre (x, y, z) and facing (rad), world frame."""
+        poses = {}
+        for landmark_id, panel in self.panels.items():
+            (x, y, z), q = pb.getBasePositionAndOrientation(panel.face, physicsClientId=self.client)
+            poses[landmark_id] = (x, y, z, pb.getEulerFromQuaternion(q)[2])
+        return poses
+
+    def landmark_truth(self, robot: Pose2D) -> list[LandmarkTruth]:
+        """Ground truth for every landmark, with whether the camera can see it from `robot`."""
+        camera = self.camera
+        eye = (robot.x + camera.forward_m * math.cos(robot.theta),
+               robot.y + camera.forward_m * math.sin(robot.theta), camera.height_m)
+        truths = []
+        for landmark_id, (x, y, z, facing) in sorted(self.landmark_poses().items()):
+            dx, dy = x - robot.x, y - robot.y
+            c, s = math.cos(robot.theta), math.sin(robot.theta)
+            bx, by = c * dx + s * dy, -s * dx + c * dy  # in the base frame
+            forward = bx - camera.forward_m
+            in_view = False
+            if forward > 0.05:
+                h = math.degrees(math.atan2(abs(by), forward))
+                v = math.degrees(math.atan2(abs(z - camera.height_m), forward))
+                faces_camera = math.cos(facing) * (eye[0] - x) + math.sin(facing) * (eye[1] - y) > 0
+                if h < camera.hfov_deg / 2 and v < camera.vfov_deg / 2 and faces_camera:
+                    hit = pb.rayTest(eye, (x, y, z), physicsClientId=self.client)[0]
+                    in_view = hit[0] in (-1, self.panels[landmark_id].board) or hit[2] > 0.995
+            qx, qy, qz, qw = pb.getQuaternionFromEuler((0, 0, facing))
+            truths.append(LandmarkTruth(landmark_id, Pose3D(x, y, z, qx, qy, qz, qw),
+                                        math.hypot(bx, by) - ROBOT_RADIUS_M, math.atan2(by, bx), in_view))
+        return truths
+
+    def close(self) -> None:
+        try:
+            pb.disconnect(physicsClientId=self.client)
+        except pb.error:
+            pass
+        shutil.rmtree(self._textures, ignore_errors=True)

@@ -1,0 +1,234 @@
+"""The robot process: one simulated CoBot served over zenoh (issue 3's robot API, `sim.api`).
+
+A single loop in sim time does everything, so there are no locks and no zenoh callbacks doing
+work: each fixed physics step (PHYSICS_RATE_HZ) drains the incoming `stop`, `cmd_vel`, `move`
+and `camera` channels, advances the walkers and the base, publishes `state` every other step
+and renders + detects + publishes `landmarks` and `truth` every fourth (30 Hz). A `move` query
+is kept until its motion ends and answered from this loop, so a long move never blocks zenoh;
+clients must give `get()` a timeout longer than the motion (distance / vt plus a margin).
+
+The loop is paced to `speed` x real time; if rendering cannot keep up, sim time simply runs
+slower than asked (every timestamp is sim time, so clients do not notice).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass
+
+import cv2
+
+from sim import api
+from sim.api import (EStop, Landmarks, MessageError, MoveReply, MoveRequest, MoveStatus, RobotState,
+                     Truth, Twist, decode_json, encode, robot_key)
+from sim.base import BaseController, MoveEnded
+from sim.camera import CameraModel
+from sim.perception import LandmarkDetector
+from sim.scene import Scene
+from sim.world import World
+
+PHYSICS_RATE_HZ = 120.0
+STATE_EVERY = 2  # physics steps per state message (60 Hz)
+CAMERA_EVERY = 4  # physics steps per camera frame (30 Hz)
+MAX_LAG_S = 0.25  # wall-clock lag after which pacing re-anchors instead of catching up
+JPEG_QUALITY = 90
+
+log = logging.getLogger("teachbot.sim")
+
+
+@dataclass
+class _Counters:
+    steps: int = 0
+    frames: int = 0
+    rejected: int = 0
+
+
+class _RateLimitedLog:
+    """Log every bad message, but at most one line per key per second (with a count)."""
+
+    def __init__(self) -> None:
+        self._last: dict[str, float] = {}
+        self._suppressed: dict[str, int] = {}
+
+    def warning(self, key: str, text: str) -> None:
+        now = time.monotonic()
+        if now - self._last.get(key, -math.inf) >= 1.0:
+            extra = self._suppressed.pop(key, 0)
+            log.warning("%s%s", text, f" (and {extra} more since the last report)" if extra else "")
+            self._last[key] = now
+        else:
+            self._suppressed[key] = self._suppressed.get(key, 0) + 1
+
+
+class RobotServer:
+    """One robot in one world, served over an open zenoh session until `stop()` is called."""
+
+    def __init__(self, session, world: World, name: str = api.DEFAULT_ROBOT, speed: float = 1.0,
+                 camera: CameraModel | None = None, gui: bool = False):
+        if not speed > 0 or not math.isfinite(speed):
+            raise api.RobotError(f"--speed must be a positive number, got {speed}")
+        self.session = session
+        self.world = world
+        self.name = name
+        self.speed = speed
+        self.camera = camera or CameraModel()
+        self.dt = 1.0 / PHYSICS_RATE_HZ
+        self.scene = Scene(world, self.camera, gui=gui)
+        self.base = BaseController(world.robot)
+        self.detector = LandmarkDetector(self.camera)
+        self.counters = _Counters()
+        self._stop = threading.Event()
+        self._bad = _RateLimitedLog()
+        self._frame = None
+        self._estop_refusals = 0
+        self.key = {leaf: robot_key(name, leaf) for leaf in api.Leaf}
+
+    @property
+    def t(self) -> float:
+        return self.counters.steps * self.dt
+
+    def stop(self) -> None:
+        """Ask the loop to end (safe from a signal handler or another thread)."""
+        self._stop.set()
+
+    # -- the loop ---------------------------------------------------------------------------
+    def run(self) -> None:
+        session, key = self.session, self.key
+        cmd_sub = session.declare_subscriber(key[api.CMD_VEL])
+        stop_sub = session.declare_subscriber(key[api.STOP])
+        move_queryable = session.declare_queryable(key[api.MOVE])
+        camera_queryable = session.declare_queryable(key[api.CAMERA])
+        state_pub = session.declare_publisher(key[api.STATE])
+        landmarks_pub = session.declare_publisher(key[api.LANDMARKS])
+        truth_pub = session.declare_publisher(key[api.TRUTH])
+        token = session.liveliness().declare_token(key[api.ALIVE])
+        log.info("robot %r ready in world %r (speed %gx, camera %dx%d)", self.name, self.world.name,
+                 self.speed, self.camera.width, self.camera.height)
+        wall_ref, t_ref = time.monotonic(), 0.0
+        try:
+            self._perceive(landmarks_pub, truth_pub)
+            while not self._stop.is_set():
+                t = self.t
+                self._drain(stop_sub, self._on_stop, t)
+                self._drain(cmd_sub, self._on_cmd_vel, t)
+                while (query := move_queryable.try_recv()) is not None:
+                    self._on_move(query)
+                while (query := camera_queryable.try_recv()) is not None:
+                    self._on_camera(query)
+                self.scene.step_movers(self.dt)
+                ended, tripped = self.base.step(t, self.dt, self.scene.clearance)
+                if tripped:
+                    log.info("cmd_vel watchdog: no command for %.1f s, stopping", api.WATCHDOG_S)
+                self._finish(ended)
+                self.counters.steps += 1
+                if self.counters.steps % STATE_EVERY == 0:
+                    state_pub.put(encode(RobotState(self.t, self.base.pose, self.base.vel,
+                                                    self.base.estop, self.base.moving)))
+                if self.counters.steps % CAMERA_EVERY == 0:
+                    self._perceive(landmarks_pub, truth_pub)
+                target = wall_ref + (self.t - t_ref) / self.speed
+                now = time.monotonic()
+                if target > now:
+                    time.sleep(target - now)
+                elif now - target > MAX_LAG_S:
+                    wall_ref, t_ref = now, self.t
+        finally:
+            self._finish(self.base.shutdown())
+            for entity in (token, cmd_sub, stop_sub, move_queryable, camera_queryable, state_pub,
+                           landmarks_pub, truth_pub):
+                try:
+                    entity.undeclare()
+                except Exception:  # noqa: BLE001 - best effort during shutdown
+                    pass
+            self.scene.close()
+            log.info("robot %r stopped at sim time %.2f s", self.name, self.t)
+
+    def _drain(self, subscriber, handle, t: float) -> None:
+        while (sample := subscriber.try_recv()) is not None:
+            handle(sample.payload.to_bytes(), t)
+
+    def _perceive(self, landmarks_pub, truth_pub) -> None:
+        pose = self.base.pose
+        self.scene.set_robot(pose)
+        self._frame = self.scene.render(pose)
+        seen = self.detector.detect(self._frame)
+        self.counters.frames += 1
+        landmarks_pub.put(encode(Landmarks(self.t, tuple(seen))))
+        truth_pub.put(encode(Truth(self.t, pose, tuple(self.scene.landmark_truth(pose)), self.world.name)))
+
+    # -- inputs -----------------------------------------------------------------------------
+    def _reject(self, leaf: str, error: Exception) -> None:
+        self.counters.rejected += 1
+        self._bad.warning(leaf, f"rejected {leaf} message: {error}")
+
+    def _on_cmd_vel(self, payload: bytes, t: float) -> None:
+        try:
+            twist = Twist.from_dict(decode_json(payload, "cmd_vel"))
+        except MessageError as error:
+            self._reject("cmd_vel", error)
+            return
+        if self.base.estop:
+            self._bad.warning("estop", "cmd_vel ignored: the e-stop is latched")
+            return
+        limited = math.hypot(twist.vx, twist.vy) > api.MAX_LINEAR_SPEED_MPS or \
+            abs(twist.wz) > api.MAX_ANGULAR_SPEED_RADPS
+        if limited:
+            self._bad.warning("cmd_vel-clamp", f"cmd_vel {twist.to_dict()} clamped to the robot's "
+                              f"limits ({api.MAX_LINEAR_SPEED_MPS} m/s, {api.MAX_ANGULAR_SPEED_RADPS} rad/s)")
+        self._finish(self.base.command_velocity(twist, t))
+
+    def _on_stop(self, payload: bytes, t: float) -> None:
+        try:
+            request = EStop.from_dict(decode_json(payload, "stop"))
+        except MessageError as error:
+            self._reject("stop", error)
+            return
+        if request.estop != self.base.estop:
+            log.warning("e-stop %s at sim time %.2f s", "LATCHED" if request.estop else "released", t)
+        self._finish(self.base.set_estop(request.estop))
+
+    def _on_move(self, query) -> None:
+        try:
+            if query.payload is None:
+                raise MessageError("move: the query has no payload; send a JSON object "
+                                   f"with keys {', '.join(MoveRequest.KEYS)}")
+            request = MoveRequest.from_dict(decode_json(query.payload.to_bytes(), "move"))
+        except MessageError as error:
+            self._reject("move", error)
+            self._finish(MoveEnded(query, MoveStatus.REJECTED, str(error)))
+            return
+        if request.vt > api.MAX_LINEAR_SPEED_MPS or request.vr > api.MAX_ANGULAR_SPEED_RADPS:
+            self._bad.warning("move-clamp", f"move speeds vt={request.vt} vr={request.vr} clamped to "
+                              "the robot's limits")
+        log.info("move %s", request.to_dict())
+        self._finish(self.base.start_move(request, query))
+
+    def _on_camera(self, query) -> None:
+        with query:
+            if self._frame is None:
+                query.reply_err(b"no camera frame yet")
+                return
+            ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(self._frame, cv2.COLOR_RGB2BGR),
+                                    (cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY))
+            query.reply(self.key[api.CAMERA], jpeg.tobytes(), encoding="image/jpeg")
+
+    def _finish(self, ended: MoveEnded | None) -> None:
+        """Answer a move's pending query with how it ended, then release the query."""
+        if ended is None:
+            return
+        reply = MoveReply(ended.status, self.base.pose, self.t, ended.error)
+        if ended.status is not MoveStatus.DONE:
+            log.info("move ended: %s (%s)", ended.status, ended.error)
+        query = ended.query
+        try:
+            query.reply(self.key[api.MOVE], encode(reply))
+        except Exception as error:  # noqa: BLE001 - the querier may have gone; keep running
+            log.warning("could not reply to a move query: %s", error)
+        finally:
+            try:
+                query.drop()
+            except Exception:  # noqa: BLE001
+                pass
