@@ -67,8 +67,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "\"audio\"}, where command is exactly what `teachbot parse` prints for the "
                     "transcript. Any rate, channel count and sample format soundfile reads; "
                     "the first utterance of each file is used. A file that cannot be read "
-                    "prints {\"file\", \"error\"} and makes the exit status 2.",
-        formatter_class=argparse.RawDescriptionHelpFormatter)
+                    "prints {\"file\", \"error\"} and makes the exit status 2.")
     hear.add_argument("files", nargs="+", metavar="FILE", help="audio files")
     hear.add_argument("--decoder", choices=("both", "grammar", "free"), default="both",
                       help="recognisers to run: both (default; see README), grammar only, free only")
@@ -82,8 +81,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "to start a recording, speak, and the VAD ends it after the hangover. Prints "
                     "the heard text, the decoder and the parsed command. q or end of input quits. "
                     "With --calibrate, measures the room's noise level for 3 s and suggests VAD "
-                    "settings instead.",
-        formatter_class=argparse.RawDescriptionHelpFormatter)
+                    "settings instead.")
     listen.add_argument("--device", default=None, metavar="DEV",
                         help="input device: index or (part of) its name, e.g. pulse [system default]")
     listen.add_argument("--rate", type=int, default=None, metavar="HZ",

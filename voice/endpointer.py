@@ -5,6 +5,7 @@ threshold").
 It works on the 30 ms chunks of `voice/chunks.py`, so microphone and file replay are endpointed by
 the same code. Per chunk it measures the RMS level (dBFS) and keeps an adaptive noise floor:
 
+* the first chunk sets the floor (push-to-talk: the user speaks after pressing, not during);
 * before speech, the floor follows the level down at once and up slowly (time constant
   `floor_rise_s`), so a steady fan or hiss raises the floor and never starts an utterance;
 * speech starts when `start_chunks` consecutive chunks are `start_margin_db` above the floor
@@ -146,6 +147,8 @@ class Endpointer:
         c = self.config
         level = chunk_energy_dbfs(chunk)
         self.index += 1
+        if self.floor is None:  # the first chunk is taken as background (the user starts
+            self.floor = level  # speaking after pressing the button, not during)
         floor = self.noise_floor_dbfs
         if not self.in_speech:
             loud = level >= max(floor + c.start_margin_db, c.min_level_dbfs)

@@ -220,7 +220,7 @@ def find_model(explicit: str | os.PathLike | None = None, fetch: bool = True,
         problem = check_model_dir(path)
         if problem is None:
             return path
-        raise ModelNotFoundError(f"--model {path} {problem}")
+        raise ModelNotFoundError(f"--model {path}: {problem}")
     env = os.environ.get("VOSK_MODEL_PATH")
     if env:
         for path in (Path(env).expanduser(), Path(env).expanduser() / MODEL_NAME):
