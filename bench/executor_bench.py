@@ -73,18 +73,15 @@ def main() -> int:
         rows.append(("move round trip over zenoh (ms, wall)", statistics.median(trips), p95(trips), len(trips)))
         # 2. closed-loop runs: stop error, and the loop's rate/jitter from all of them
         distance_err, facing_err, periods_sim, periods_wall = [], [], [], []
-        landmark = truth.latest().landmark(1)
         for i in range(args.runs):
-            # start: back off and turn away a little, varied per run
-            back = 1.0 + 0.1 * (i % 5)
+            # a varied start: turned away by 10-48 degrees, then 1.0-1.4 m from landmark 1
             robot.move(MoveRequest(dtheta=math.radians((-1) ** i * (10 + 2 * i))), lambda: False)
-            face = Executor(one(DoUntil(0, Move(dtheta=4 * math.pi, vt=0.2, vr=0.2),
-                                        Condition(1, Predicate.FACING))), Recording(robot))
-            face.run()
+            Executor(one(DoUntil(0, Move(dtheta=4 * math.pi, vt=0.2, vr=0.2),
+                                 Condition(1, Predicate.FACING))), robot).run()
             facing_err.append(abs(math.degrees(truth.settled().landmark(1).bearing)))
+            start_m = 1.0 + 0.1 * (i % 5)
+            robot.move(MoveRequest(dx=truth.settled().landmark(1).distance - start_m), lambda: False)
             rec = Recording(robot)
-            now = truth.settled().landmark(1).distance
-            robot.move(MoveRequest(dx=-(back - (now - 0.5)) if now - 0.5 < back else 0.0), lambda: False)
             Executor(one(DoUntil(0, Move(dx=10.0), Condition(1, Predicate.DISTANCE, 0.5))), rec).run()
             distance_err.append(abs(truth.settled().landmark(1).distance - 0.5) * 100)
             stamps = rec.stamps
@@ -99,7 +96,6 @@ def main() -> int:
         rows.append(("stop error: 0.5 m from landmark 1 (cm, truth)", statistics.median(distance_err), p95(distance_err), len(distance_err)))
         rows.append(("stop error: facing landmark 1 (deg, truth)", statistics.median(facing_err), p95(facing_err), len(facing_err)))
         truth.close()
-        _ = landmark
     width = max(len(r[0]) for r in rows)
     print(f"{'metric':<{width}}  {'median':>9}  {'p95':>9}  {'n':>5}")
     for name, median, high, n in rows:
