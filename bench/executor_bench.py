@@ -24,7 +24,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from executor_fixtures import TruthWatcher, running_sim  # noqa: E402
+from conftest import SimProcess  # noqa: E402
+from executor_fixtures import settled_truth  # noqa: E402
 
 from executor.robot import ZenohRobot  # noqa: E402
 from executor.runner import Executor  # noqa: E402
@@ -62,8 +63,20 @@ def main() -> int:
     parser.add_argument("--runs", type=int, default=20)
     args = parser.parse_args()
     rows = []
-    with running_sim("empty", args.speed) as (sim, session), ZenohRobot(session) as robot:
-        truth = TruthWatcher(session)
+    sim = SimProcess(world="empty", speed=args.speed)
+    try:
+        run(sim, args, rows)
+    finally:
+        sim.close()
+    width = max(len(r[0]) for r in rows)
+    print(f"{'metric':<{width}}  {'median':>9}  {'p95':>9}  {'n':>5}")
+    for name, median, high, n in rows:
+        print(f"{name:<{width}}  {median:9.3f}  {high:9.3f}  {n:5d}")
+    return 0
+
+
+def run(sim, args, rows) -> None:
+    with ZenohRobot(sim.session) as robot:
         # 1. command round trip: zero moves
         trips = []
         for _ in range(200):
@@ -78,29 +91,24 @@ def main() -> int:
             robot.move(MoveRequest(dtheta=math.radians((-1) ** i * (10 + 2 * i))), lambda: False)
             Executor(one(DoUntil(0, Move(dtheta=4 * math.pi, vt=0.2, vr=0.2),
                                  Condition(1, Predicate.FACING))), robot).run()
-            facing_err.append(abs(math.degrees(truth.settled().landmark(1).bearing)))
+            facing_err.append(abs(math.degrees(settled_truth(sim).landmark(1).bearing)))
             start_m = 1.0 + 0.1 * (i % 5)
-            robot.move(MoveRequest(dx=truth.settled().landmark(1).distance - start_m), lambda: False)
+            robot.move(MoveRequest(dx=settled_truth(sim).landmark(1).distance - start_m), lambda: False)
             rec = Recording(robot)
             Executor(one(DoUntil(0, Move(dx=10.0), Condition(1, Predicate.DISTANCE, 0.5))), rec).run()
-            distance_err.append(abs(truth.settled().landmark(1).distance - 0.5) * 100)
+            distance_err.append(abs(settled_truth(sim).landmark(1).distance - 0.5) * 100)
             stamps = rec.stamps
             periods_sim += [(b[0] - a[0]) * 1000 for a, b in zip(stamps, stamps[1:])]
             periods_wall += [(b[1] - a[1]) * 1000 for a, b in zip(stamps, stamps[1:])]
         median_period = statistics.median(periods_sim)
-        rates = [1000 / p for p in periods_sim if p > 0]
         jitter = [abs(p - median_period) for p in periods_sim]
-        rows.insert(0, ("control-loop rate (Hz, sim time)", statistics.median(rates), p95(rates), len(rates)))
+        # rate: the p95 column is the rate at the p95 (slowest 5 %) period
+        rows.insert(0, ("control-loop rate (Hz, sim time)", 1000 / median_period, 1000 / p95(periods_sim),
+                        len(periods_sim)))
         rows.insert(1, ("control-loop jitter |period - median| (ms, sim)", statistics.median(jitter), p95(jitter), len(jitter)))
         rows.insert(2, (f"control-loop period (ms, wall, sim at {args.speed:g}x)", statistics.median(periods_wall), p95(periods_wall), len(periods_wall)))
         rows.append(("stop error: 0.5 m from landmark 1 (cm, truth)", statistics.median(distance_err), p95(distance_err), len(distance_err)))
         rows.append(("stop error: facing landmark 1 (deg, truth)", statistics.median(facing_err), p95(facing_err), len(facing_err)))
-        truth.close()
-    width = max(len(r[0]) for r in rows)
-    print(f"{'metric':<{width}}  {'median':>9}  {'p95':>9}  {'n':>5}")
-    for name, median, high, n in rows:
-        print(f"{name:<{width}}  {median:9.3f}  {high:9.3f}  {n:5d}")
-    return 0
 
 
 if __name__ == "__main__":

@@ -145,128 +145,29 @@ class RecordingSpeaker:
         return Utterance(text)
 
 
-# -- the real sim, in its own process ------------------------------------------------------------
-import contextlib
-import json
-import os
-import signal
-import subprocess
-import sys
-import threading
+# -- the real sim (tests/conftest.py's SimProcess) ------------------------------------------------
 import time
-from pathlib import Path
-
-REPO = Path(__file__).resolve().parents[1]
 
 
-class TruthWatcher:
-    """Test-only subscriber to the sim's ground truth (`truth`); the executor never reads it."""
+def settled_truth(sim, timeout_s: float = 10.0):
+    """The sim's newest ground truth once the robot has stopped (pose unchanged over 0.2 s sim).
 
-    def __init__(self, session, robot: str = "cobot"):
-        from sim import api
-
-        self.samples: list = []
-        self._lock = threading.Lock()
-        self._api = api
-        self._sub = session.declare_subscriber(api.robot_key(robot, api.TRUTH), self._on)
-
-    def _on(self, sample):
-        truth = self._api.Truth.from_dict(json.loads(sample.payload.to_bytes()))
-        with self._lock:
-            self.samples.append(truth)
-
-    def latest(self, timeout_s: float = 5.0):
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            with self._lock:
-                if self.samples:
-                    return self.samples[-1]
-            time.sleep(0.01)
-        raise AssertionError("no ground truth from the sim")
-
-    def since(self, t: float) -> list:
-        with self._lock:
-            return [s for s in self.samples if s.t >= t]
-
-    def settled(self, timeout_s: float = 5.0):
-        """The newest truth once the robot pose stops changing (two samples 0.2 sim s apart)."""
-        deadline = time.monotonic() + timeout_s
-        previous = self.latest()
-        while time.monotonic() < deadline:
-            time.sleep(0.1)
-            now = self.latest()
-            if now.t - previous.t >= 0.2:
-                if (abs(now.robot.x - previous.robot.x) < 1e-4 and abs(now.robot.y - previous.robot.y) < 1e-4
-                        and abs(now.robot.theta - previous.robot.theta) < 1e-4):
-                    return now
-                previous = now
-        return self.latest()
-
-    def close(self):
-        self._sub.undeclare()
-
-
-class SimProcess:
-    """`python -m sim --world WORLD --speed N` in its own process on a free loopback port.
-
-    Waits for the robot's `alive` token; `kill()` SIGKILLs it (the "sim dies mid-run" test);
-    `close()` stops it (SIGINT, then SIGKILL) and always reaps it.
+    Test-only: the executor never reads `truth`.
     """
-
-    def __init__(self, world: str, speed: float = 1.0, extra: tuple[str, ...] = ()):
-        from sim.fabric import free_endpoint
-
-        self.endpoint = free_endpoint()
-        self.world = world
-        self.log = Path(os.environ.get("TMPDIR", "/tmp")) / f"teachbot-sim-{os.getpid()}-{id(self)}.log"
-        self._log = open(self.log, "w")
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "sim", "--world", world, "--speed", str(speed),
-             "--listen", self.endpoint, *extra],
-            cwd=REPO, stdout=self._log, stderr=subprocess.STDOUT)
-
-    def wait_alive(self, session, timeout_s: float = 60.0) -> None:
-        from sim import api
-
-        deadline = time.monotonic() + timeout_s
-        key = api.robot_key("cobot", api.ALIVE)
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                raise AssertionError(f"sim exited with {self.proc.returncode}: {self.log.read_text()[-2000:]}")
-            if list(session.liveliness().get(key, timeout=1.0)):
-                return
-            time.sleep(0.1)
-        raise AssertionError(f"sim not alive after {timeout_s} s: {self.log.read_text()[-2000:]}")
-
-    def kill(self) -> None:
-        self.proc.kill()
-        self.proc.wait(10)
-
-    def close(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(10)
-        self._log.close()
-        with contextlib.suppress(OSError):
-            self.log.unlink()
+    deadline = time.monotonic() + timeout_s
+    previous = sim.truth
+    while time.monotonic() < deadline:
+        time.sleep(0.05)
+        now = sim.truth
+        if now.t - previous.t >= 0.2:
+            if math.dist((now.robot.x, now.robot.y), (previous.robot.x, previous.robot.y)) < 1e-4 \
+                    and abs(wrap_angle(now.robot.theta - previous.robot.theta)) < 1e-4:
+                return now
+            previous = now
+    raise AssertionError("the robot did not come to rest")
 
 
-@contextlib.contextmanager
-def running_sim(world: str, speed: float = 1.0):
-    """A sim process plus a test zenoh session connected to it: yields (sim, session)."""
-    from sim.fabric import open_session
-
-    sim = SimProcess(world, speed)
-    try:
-        session = open_session(connect=[sim.endpoint], listen=[])
-        try:
-            sim.wait_alive(session)
-            yield sim, session
-        finally:
-            session.close()
-    finally:
-        sim.close()
+def truth_since(sim, t: float) -> list:
+    """Every ground-truth message from sim time t on."""
+    with sim._lock:
+        return [s for s in sim.history["truth"] if s.t >= t]
