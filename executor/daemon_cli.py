@@ -1,0 +1,206 @@
+"""`teachbot daemon` and `teachbot remote` (issue 6): the assistant daemon and its remote control.
+
+Registered by executor/cli.py (`register(subparsers)`); zenoh, vosk and sounddevice are imported
+inside the handlers, so `teachbot --help` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from executor.assistant import DEFAULT_ASSISTANT
+
+DAEMON_HELP = """\
+Run the teachbot assistant: one long-running conversation that is taught tasks by voice or text,
+runs them on the robot, corrects them, and answers aloud (Mericli et al. 2014, §3-§5).
+
+Inputs, all feeding the same conversation:
+  push-to-talk on this terminal (--push-to-talk: press Enter or Space, speak; the recording
+  ends after a short silence), WAV replay (--replay FILE...), typed lines (--typed), and text
+  or audio sent over zenoh (teachbot remote, or the API under teachbot/assistant/NAME/).
+
+What it understands: the teaching language of `teachbot teach` (each step is confirmed and
+autosaved; "stop" ends the lesson, "save NAME" keeps it), plus "run NAME" (stop / cancel stop
+the run at once), "correct NAME" (correction mode: confirm / revert each action), "load NAME".
+"""
+
+DAEMON_EPILOG = """\
+autosave: the lesson being taught is saved after every confirmed step to
+STATE/lessons/NAME.json (STATE: --state, else $TEACHBOT_STATE, else
+~/.local/state/teachbot); a daemon killed mid-lesson resumes it on restart and says so.
+
+zenoh API (see the README): instruct, audio (queryables), events (publisher), graph, tasks,
+tasks/TASK (queryables), alive (liveliness token), all under teachbot/assistant/NAME/.
+
+examples:
+  teachbot sim --world get_coffee &      # the robot
+  teachbot daemon --say-to out/speech    # the assistant (replies spoken and saved as WAVs)
+  teachbot remote "forward 1 meter"      # from any other terminal
+  teachbot daemon --push-to-talk --device pulse
+"""
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    from executor.remote import DESCRIPTION, EPILOG, add_arguments, remote_command
+    from executor.runner import DEFAULT_MAX_SIM_TIME_S, DEFAULT_MAX_STEPS, Budget
+    from graph.cli import add_tasks_argument
+    from sim.fabric import add_zenoh_arguments
+
+    parser = subparsers.add_parser(
+        "daemon", help="run the assistant daemon (voice, replay, zenoh remote control)",
+        description=DAEMON_HELP, epilog=DAEMON_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--name", default=DEFAULT_ASSISTANT,
+                        help=f"assistant name: keys teachbot/assistant/NAME/... and the autosave "
+                             f"file (default: {DEFAULT_ASSISTANT})")
+    parser.add_argument("--robot", default="cobot", metavar="NAME",
+                        help="the robot to run tasks on: teachbot/robot/NAME/ (default: cobot)")
+    parser.add_argument("--push-to-talk", action="store_true",
+                        help="push-to-talk on this terminal: Enter or Space records one utterance "
+                             "(q quits)")
+    parser.add_argument("--device", default=None, metavar="DEVICE",
+                        help="input device for --push-to-talk (index or part of its name; "
+                             "default: the system default)")
+    parser.add_argument("--replay", nargs="+", type=Path, metavar="FILE", default=(),
+                        help="replay these recordings as utterances at start-up, in order")
+    parser.add_argument("--typed", action="store_true",
+                        help="also read typed utterances from standard input, one per line")
+    parser.add_argument("--no-speaker", action="store_true",
+                        help="do not speak to the audio device (WAV files only, with --say-to)")
+    parser.add_argument("--say-to", type=Path, metavar="DIR",
+                        help="also render every sentence the robot says to a WAV file in DIR")
+    parser.add_argument("--tts", choices=("espeak-ng", "pyttsx3"), default="espeak-ng",
+                        help="text-to-speech backend (default: espeak-ng)")
+    parser.add_argument("--no-voice", action="store_true",
+                        help="no speech recogniser (audio is refused; starts faster)")
+    parser.add_argument("--state", type=Path, metavar="DIR", default=None,
+                        help="where the lesson autosave lives (default: $TEACHBOT_STATE, else "
+                             "~/.local/state/teachbot)")
+    parser.add_argument("--budget", type=Budget.parse, default=Budget(), metavar="steps=N,time=S",
+                        help=f"budget of every run (default: steps={DEFAULT_MAX_STEPS},"
+                             f"time={DEFAULT_MAX_SIM_TIME_S:g})")
+    try:
+        from voice.cli import add_model_argument, add_vad_arguments
+    except ImportError:  # voice not installed: the daemon still serves text
+        pass
+    else:
+        add_model_argument(parser)
+        add_vad_arguments(parser)
+    add_tasks_argument(parser)
+    add_zenoh_arguments(parser)
+    parser.set_defaults(func=daemon_command)
+
+    remote = subparsers.add_parser(
+        "remote", help="send text or audio to the daemon, follow its events, drive the e-stop",
+        description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_arguments(remote)
+    remote.set_defaults(func=remote_command)
+
+
+def _wait_for_key(prompt: str) -> bool:
+    """Block until Enter or Space (True), or q / end of input (False)."""
+    print(prompt, end="", flush=True, file=sys.stderr)
+    if not sys.stdin.isatty():
+        line = sys.stdin.readline()
+        return bool(line) and line.strip().lower() != "q"
+    import termios
+    import tty
+
+    fd = sys.stdin.fileno()
+    saved = termios.tcgetattr(fd)
+    try:
+        tty.setcbreak(fd)
+        while True:
+            key = sys.stdin.read(1)
+            if key in ("", "q", "Q", "\x04"):
+                return False
+            if key in ("\n", "\r", " "):
+                return True
+    finally:
+        termios.tcsetattr(fd, termios.TCSADRAIN, saved)
+        print(file=sys.stderr)
+
+
+def muted(chunks, mouth):
+    """The microphone's chunks, with silence in place of anything recorded while the robot
+    speaks (and SPEECH_GUARD_S after), so its own voice never becomes a command."""
+    import numpy as np
+
+    for chunk in chunks:
+        yield np.zeros_like(chunk) if mouth.busy else chunk
+
+
+def push_to_talk(assistant, device, stop: threading.Event, vad=None) -> None:
+    """The terminal loop: a key press records one utterance from the microphone."""
+    from voice.recorder import Microphone
+
+    with Microphone(device) as mic:
+        print(f"push-to-talk on {mic.device_name!r} ({mic.rate_hz} Hz)", file=sys.stderr, flush=True)
+        while not stop.is_set() and _wait_for_key("press Enter or Space and speak (q to quit) > "):
+            assistant.mouth.wait_quiet()
+            mic.drain()  # nothing recorded before the key press (or while the robot spoke) counts
+            heard = assistant.ears.hear_chunks(
+                muted(mic.chunks(stop), assistant.mouth), source=f"mic:{mic.device_name}",
+                on_start=lambda: print("... recording", file=sys.stderr, flush=True))
+            assistant.hear_heard(heard, source="push-to-talk")
+
+
+def daemon_command(args: argparse.Namespace) -> int:
+    import zenoh
+
+    from executor.assistant import AssistantServer
+    from executor.daemon import Assistant, Ears, print_events
+    from executor.lesson import Lesson
+    from executor.speech import TextToSpeech
+    from graph.cli import library_from_args
+    from sim.fabric import session_from_args
+
+    zenoh.init_log_from_env_or("error")
+    library = library_from_args(args)
+    speaker = TextToSpeech(args.say_to, device=not args.no_speaker, backend=args.tts)
+    ears = None
+    if not args.no_voice:
+        from voice.cli import vad_from_args
+
+        ears = Ears(getattr(args, "model", None), vad_from_args(args)).open()
+    stop = threading.Event()
+
+    def on_signal(signum, frame):
+        stop.set()
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_signal)
+    session = session_from_args(args)
+    assistant = Assistant(library, name=args.name, robot_name=args.robot, session=session,
+                          speaker=speaker, ears=ears,
+                          lesson=Lesson.for_assistant(args.name, args.state), budget=args.budget,
+                          listeners=[print_events()])
+    server = AssistantServer(session, assistant, args.name)
+    try:
+        server.open()
+        assistant.open()
+        print(f"teachbot daemon {args.name!r} ready: teachbot/assistant/{args.name}/ "
+              f"(robot {args.robot!r}, tasks in {library.root})", file=sys.stderr, flush=True)
+        for path in args.replay:
+            assistant.hear_heard(ears.hear_file(path), source=str(path))
+            assistant.wait_idle(3600)
+        if args.push_to_talk:
+            push_to_talk(assistant, args.device, stop)
+        elif args.typed:
+            for line in sys.stdin:
+                if line.strip():
+                    assistant.hear(line.strip(), source="typed")
+        else:
+            stop.wait()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        server.close()
+        assistant.close()
+        session.close()
+    return 0

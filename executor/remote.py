@@ -1,0 +1,177 @@
+"""`teachbot remote`: the zenoh remote control of a teachbot daemon (issue 6).
+
+It sends what a user would say (typed text, or a recording) to the daemon's assistant API
+(executor/assistant.py) and prints the robot's reply; it follows the event stream, lists the
+task library, and drives the robot's e-stop directly on the robot API (sim/api.py `stop`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import threading
+import time
+from pathlib import Path
+
+from executor.assistant import DEFAULT_ASSISTANT
+
+DESCRIPTION = """\
+Talk to a running `teachbot daemon` over zenoh: send an instruction (TEXT) or a recording
+(--audio FILE.wav) and print the robot's reply; follow everything the daemon hears, says and
+does (--events); list the task library (--tasks) or show one task (--task NAME); show the task
+being taught or run (--graph); latch or release the robot's emergency stop (--estop/--release).
+"""
+
+EPILOG = """\
+examples:
+  teachbot remote "forward 1 meter"          # -> I will go forward for 1 meters. What should ...
+  teachbot remote --audio audio_fixtures/clean/fig5_03__en_180.flac
+  teachbot remote "run get coffee"
+  teachbot remote stop
+  teachbot remote --events                   # in another terminal: one JSON event per line
+  teachbot remote --tasks
+  teachbot remote --estop                    # latch the robot's e-stop; --release to release it
+
+exit status: 0 on a reply, 2 when the daemon refuses the input (the error is printed) or does
+not answer.
+"""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from sim.fabric import add_zenoh_arguments
+
+    parser.add_argument("text", nargs="*", metavar="TEXT",
+                        help="the instruction to send (words are joined with spaces)")
+    what = parser.add_mutually_exclusive_group()
+    what.add_argument("--audio", type=Path, metavar="FILE",
+                      help="send a recording (WAV, FLAC or OGG, any rate) to be recognised")
+    what.add_argument("--events", action="store_true",
+                      help="print the daemon's events, one JSON object per line, until Ctrl-C")
+    what.add_argument("--tasks", action="store_true", help="list the daemon's task library")
+    what.add_argument("--task", metavar="NAME", help="print one task of the library as JSON")
+    what.add_argument("--graph", action="store_true",
+                      help="print the task being taught or run, with the current vertex")
+    what.add_argument("--estop", action="store_true", help="latch the robot's emergency stop")
+    what.add_argument("--release", action="store_true",
+                      help="release the robot's emergency stop (restarts nothing)")
+    parser.add_argument("--assistant", default=DEFAULT_ASSISTANT, metavar="NAME",
+                        help=f"daemon name: keys teachbot/assistant/NAME/... (default: "
+                             f"{DEFAULT_ASSISTANT})")
+    parser.add_argument("--robot", default="cobot", metavar="NAME",
+                        help="robot name for --estop/--release (default: cobot)")
+    parser.add_argument("--json", action="store_true",
+                        help="print the daemon's whole JSON reply instead of the reply text")
+    parser.add_argument("--timeout", type=float, default=60.0, metavar="S",
+                        help="seconds to wait for a reply (default: 60)")
+    parser.add_argument("--count", type=int, default=None, metavar="N",
+                        help="with --events: stop after N events")
+    parser.add_argument("--until", metavar="KIND", default=None,
+                        help="with --events: stop after the first event of this kind "
+                             "(e.g. outcome)")
+    parser.add_argument("--for", dest="for_s", type=float, default=None, metavar="S",
+                        help="with --events: stop after S seconds")
+    add_zenoh_arguments(parser)
+
+
+def remote_command(args: argparse.Namespace) -> int:
+    from executor.assistant import AssistantClient, AssistantError
+    from sim.fabric import session_from_args
+
+    text = " ".join(args.text).strip()
+    modes = [bool(text), args.audio is not None, args.events, args.tasks, args.task is not None,
+             args.graph, args.estop, args.release]
+    if sum(modes) != 1:
+        raise AssistantError("say what to send: TEXT, or one of --audio, --events, --tasks, "
+                             "--task, --graph, --estop, --release")
+    if args.audio is not None:
+        try:
+            data = args.audio.read_bytes()
+        except OSError as error:
+            raise AssistantError(f"{args.audio}: cannot read: {error.strerror}") from None
+    with session_from_args(args) as session:
+        if args.estop or args.release:
+            return _estop(session, args.robot, args.estop)
+        client = AssistantClient(session, args.assistant, args.timeout)
+        client.wait_alive(min(args.timeout, 10.0))
+        if args.events:
+            return _follow(client, args)
+        if args.tasks:
+            names = client.tasks()
+            print("\n".join(names) if names else "(no tasks saved yet)")
+            return 0
+        if args.task is not None:
+            print(json.dumps(client.task(args.task), indent=1))
+            return 0
+        if args.graph:
+            print(json.dumps(client.graph(), indent=1))
+            return 0
+        reply = client.audio(data) if args.audio is not None else client.instruct(text)
+        if args.json:
+            print(json.dumps(reply.to_dict()))
+        else:
+            if reply.transcript is not None:
+                print(f"heard: {reply.transcript}")
+            print(reply.reply)
+        return 0
+
+
+def _follow(client, args) -> int:
+    done = threading.Event()
+    count = [0]
+
+    def on_event(event):
+        if done.is_set():
+            return
+        print(json.dumps(event.to_dict()), flush=True)
+        count[0] += 1
+        if (args.count is not None and count[0] >= args.count) or \
+                (args.until is not None and str(event.kind) == args.until):
+            done.set()
+
+    subscriber = client.follow(on_event)
+    print(json.dumps({"following": f"teachbot/assistant/{client.name}/events"}), flush=True)
+    try:
+        done.wait(args.for_s)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        subscriber.undeclare()
+    return 0
+
+
+def _estop(session, robot: str, latch: bool) -> int:
+    """Publish on the robot's `stop` key and wait until its state shows the latch changed."""
+    from executor.assistant import AssistantError
+    from sim import api
+
+    seen = threading.Event()
+    deadline = time.monotonic() + 10.0
+    key = api.robot_key(robot, api.ALIVE)
+    while not any(r.ok is not None for r in session.liveliness().get(key, timeout=1.0)):
+        if time.monotonic() > deadline:
+            raise AssistantError(f"no robot named {robot!r} answers on {key}")
+
+    def on_state(sample):
+        try:
+            state = api.RobotState.from_dict(json.loads(sample.payload.to_bytes()))
+        except (ValueError, api.RobotError):
+            return
+        if state.estop == latch:
+            seen.set()
+
+    subscriber = session.declare_subscriber(api.robot_key(robot, api.STATE), on_state)
+    publisher = session.declare_publisher(api.robot_key(robot, api.STOP))
+    try:
+        for _ in range(20):  # re-sent until the robot's state confirms it (a put may race the link)
+            publisher.put(api.encode(api.EStop(latch)))
+            if seen.wait(0.25):
+                break
+    finally:
+        subscriber.undeclare()
+        publisher.undeclare()
+    if not seen.is_set():
+        print(f"teachbot: error: robot {robot!r} did not confirm the e-stop change", file=sys.stderr)
+        return 2
+    print(f"robot {robot}: e-stop {'latched' if latch else 'released'}")
+    return 0
