@@ -1,0 +1,158 @@
+"""The robot process over zenoh: Move precision, watchdog, e-stop, walls, bad input, liveliness."""
+
+import math
+import signal
+import threading
+import time
+
+import cv2
+import numpy as np
+import pytest
+
+from sim import api
+from sim.api import MoveStatus
+
+
+def _speed(state) -> float:
+    return math.hypot(state.vel.vx, state.vel.vy)
+
+
+@pytest.mark.sim(speed=4)
+def test_move_ends_at_its_goal(sim):
+    reply = sim.move(dx=1.0)
+    assert reply.status is MoveStatus.DONE, reply
+    sim.wait_sim_time(0.1)
+    robot = sim.truth.robot
+    assert math.hypot(robot.x - 1.0, robot.y) < 0.02
+    reply = sim.move(dtheta=math.radians(90), vr=0.8)
+    assert reply.ok
+    sim.wait_sim_time(0.1)
+    assert abs(math.degrees(api.wrap_angle(sim.truth.robot.theta - math.pi / 2))) < 1.0
+    assert math.hypot(sim.truth.robot.x - 1.0, sim.truth.robot.y) < 0.02  # turned in place
+
+
+@pytest.mark.sim(speed=2)
+def test_cmd_vel_then_silence_stops_within_the_watchdog(sim):
+    for _ in range(40):  # ~1 s of commands at 0.4 m/s
+        sim.cmd_vel(vx=0.4)
+        time.sleep(0.025 / sim.speed)
+    last_command_t = sim.state.t
+    sim.wait_sim_time(1.0)
+    after = [s for s in sim.history["state"] if s.t >= last_command_t]
+    assert _speed(after[0]) > 0.3, "the robot was moving when the commands stopped"
+    stopped = next(s for s in after if _speed(s) == 0.0 and s.vel.wz == 0.0)
+    # the last command reached the sim at most one state period after last_command_t was read
+    assert stopped.t - last_command_t <= 0.6 + 1 / api.STATE_RATE_HZ
+
+
+@pytest.mark.sim(speed=3)
+def test_estop_during_a_move_stops_it_and_refuses_motion_until_released(sim):
+    replies = []
+    mover = threading.Thread(target=lambda: replies.append(sim.move(dx=3.0)))
+    mover.start()
+    sim.wait_for(lambda: _speed(sim.state) > 0.3)
+    sim.estop(True)
+    mover.join(30)
+    assert replies and replies[0].status is MoveStatus.ESTOPPED, replies
+    sim.wait_sim_time(0.3)
+    assert sim.state.estop and _speed(sim.state) == 0.0
+    held = sim.truth.robot
+    assert sim.move(dx=1.0).status is MoveStatus.ESTOPPED
+    for _ in range(20):
+        sim.cmd_vel(vx=0.5)
+        time.sleep(0.01)
+    sim.wait_sim_time(0.5)
+    assert math.hypot(sim.truth.robot.x - held.x, sim.truth.robot.y - held.y) < 1e-6
+    sim.estop(False)
+    sim.wait_for(lambda: not sim.state.estop)
+    sim.wait_sim_time(0.3)
+    assert _speed(sim.state) == 0.0  # releasing restarts nothing
+    assert sim.move(dx=0.3).ok
+
+
+@pytest.mark.sim(world="get_coffee", speed=4)
+def test_walls_stop_the_robot(sim):
+    # the robot starts in the lab at (-1, 0); the lab's north wall is at y = 2 (0.1 m thick)
+    reply = sim.move(dy=3.0)
+    assert reply.status is MoveStatus.BLOCKED, reply
+    sim.wait_sim_time(0.1)
+    y = sim.truth.robot.y
+    assert 1.6 < y <= 2.0 - 0.05 - api.ROBOT_RADIUS_M
+    assert _speed(sim.state) == 0.0
+
+
+BAD_CMD_VEL = [b"{", b"null", b'{"vx": NaN}', b'{"vx": Infinity, "wz": 1}', b'{"vx": -1e999}',
+               b'{"vx": 1e300, "vy": 1e300}', b'{"wz": -1e12}', b'{"vx": 0.1, "turbo": true}',
+               b'{"vx": "1"}', b"\xff\xfe", b'{"vx": [1]}']
+BAD_MOVE = [b"{", b'{"dx": NaN}', b'{"dx": Infinity}', b'{"dx": 1e12}', b'{"dtheta": -1e9}',
+            b'{"dx": 1, "warp": 9}', b'[]', b'"go"', None]
+
+
+@pytest.mark.sim(speed=2)
+def test_bad_input_is_rejected_or_clamped_and_the_robot_survives(sim):
+    for payload in BAD_CMD_VEL:
+        sim.put("cmd_vel", payload)
+    for payload in BAD_MOVE:
+        reply = sim.move_raw(payload, timeout_s=5.0)
+        assert reply.status is MoveStatus.REJECTED and reply.error, (payload, reply)
+    clamped = sim.move_raw(b'{"dx": 0.5, "vt": 1e6, "vr": 1e6}', timeout_s=20.0)
+    assert clamped.ok
+    for _ in range(30):  # huge but finite: clamped to the limits
+        sim.put("cmd_vel", b'{"vx": 1e300, "vy": -1e300, "wz": 1e300}')
+        time.sleep(0.02)
+    sim.wait_sim_time(1.0)
+    assert sim.process.poll() is None
+    top_speed = max(_speed(s) for s in sim.history["state"])
+    top_rate = max(abs(s.vel.wz) for s in sim.history["state"])
+    assert 0.5 < top_speed <= api.MAX_LINEAR_SPEED_MPS + 1e-9
+    assert top_rate <= api.MAX_ANGULAR_SPEED_RADPS + 1e-9
+    # the truth agrees: no position step faster than the limit
+    truths = sim.history["truth"]
+    for a, b in zip(truths, truths[1:]):
+        if b.t > a.t:
+            assert math.hypot(b.robot.x - a.robot.x, b.robot.y - a.robot.y) / (b.t - a.t) \
+                <= api.MAX_LINEAR_SPEED_MPS * 1.01
+    log = sim.log()
+    assert "rejected cmd_vel" in log and "rejected move" in log and "clamped" in log
+
+
+def test_camera_returns_a_jpeg_frame(sim):
+    jpeg = sim.camera_jpeg()
+    assert jpeg[:2] == b"\xff\xd8"
+    image = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+    assert image.shape == (240, 320, 3)
+
+
+def test_killing_the_process_removes_its_alive_token(sim):
+    events = []
+    subscriber = sim.session.liveliness().declare_subscriber(
+        sim.key("alive"), lambda sample: events.append(str(sample.kind)), history=True)
+    sim.wait_for(lambda: events == ["SampleKind.PUT"])
+    sim.process.send_signal(signal.SIGKILL)
+    sim.wait_for(lambda: "SampleKind.DELETE" in events, timeout_s=15.0)
+    assert sim.alive_tokens() == []
+    subscriber.undeclare()
+
+
+def test_sigterm_and_sigint_shut_down_cleanly(sim_factory):
+    first = sim_factory()
+    second = sim_factory(name="cobot2")
+    assert first.terminate(signal.SIGTERM) == 0
+    assert second.terminate(signal.SIGINT) == 0
+    assert "stopped at sim time" in first.log() and "stopped at sim time" in second.log()
+
+
+def test_a_second_robot_runs_beside_the_first(sim_factory):
+    first = sim_factory(speed=3)
+    second = sim_factory(name="cobot2", speed=3, connect=[first.endpoint])
+    # the first robot's session sees the second robot through the first's endpoint
+    seen = []
+    subscriber = first.session.declare_subscriber(api.robot_key("cobot2", api.STATE),
+                                                  lambda sample: seen.append(sample))
+    first.wait_for(lambda: len(seen) > 3)
+    assert second.move(dx=0.5).ok
+    second.wait_sim_time(0.1)
+    first.wait_sim_time(0.1)
+    assert abs(second.truth.robot.x - 0.5) < 0.02
+    assert first.truth.robot.x == 0.0
+    subscriber.undeclare()

@@ -1,0 +1,105 @@
+"""Unit tests of the robot API messages, the world loader and the base controller (no process)."""
+
+import math
+
+import pytest
+
+from sim import api
+from sim.api import MessageError, MoveRequest, MoveStatus, Pose2D, Twist
+from sim.base import BaseController
+from sim.world import WorldError, load_world, world_from_dict, world_names
+
+
+def test_keys_live_under_the_robot_name():
+    assert api.robot_key("cobot", api.MOVE) == "teachbot/robot/cobot/move"
+    assert [str(leaf) for leaf in api.Leaf] == ["cmd_vel", "move", "stop", "state", "landmarks",
+                                                "camera", "truth", "alive"]
+    with pytest.raises(api.RobotError):
+        api.robot_key("a/b", api.STATE)
+
+
+@pytest.mark.parametrize("payload, needle", [
+    (b"{not json", "not JSON"), (b'{"vx": NaN}', "finite"), (b'{"vx": Infinity}', "finite"),
+    (b'{"vx": 1e999}', "finite"), (b'{"vx": "fast"}', "number"), (b'{"vz": 1}', "unknown key(s) vz"),
+    (b"[1, 2]", "JSON object"), (b'{"vx": true}', "number")])
+def test_bad_cmd_vel_payloads_are_refused_with_a_reason(payload, needle):
+    with pytest.raises(MessageError, match=needle.replace("(", r"\(").replace(")", r"\)")):
+        Twist.from_dict(api.decode_json(payload, "cmd_vel"))
+
+
+@pytest.mark.parametrize("data, needle", [
+    ({"dx": 1e9}, "more than"), ({"dtheta": 100.0}, "more than"), ({"dx": 1, "vt": 0}, "vt must be > 0"),
+    ({"dtheta": 1, "vr": -1}, "vr must be > 0"), ({"dx": 1, "speed": 2}, "unknown key")])
+def test_bad_move_requests_are_refused(data, needle):
+    with pytest.raises(MessageError, match=needle):
+        MoveRequest.from_dict(data)
+
+
+def test_messages_round_trip_through_json():
+    observation = api.LandmarkObservation(1, 0.5, -0.1, api.Pose3D(0.75, 0.1, 0.8, 0.5, -0.5, -0.5, 0.5))
+    landmarks = api.Landmarks(1.5, (observation,))
+    assert api.Landmarks.from_dict(api.decode_json(api.encode(landmarks), "x")) == landmarks
+    reply = api.MoveReply(MoveStatus.BLOCKED, Pose2D(1, 2, 0.5), 3.0, "wall")
+    decoded = api.MoveReply.from_dict(api.decode_json(api.encode(reply), "x"))
+    assert decoded == reply and not decoded.ok
+    state = api.RobotState(2.0, Pose2D(1, 0, 0), Twist(0.1, 0, 0), estop=True, moving=False)
+    assert api.RobotState.from_dict(state.to_dict()) == state
+
+
+def test_shipped_worlds_load():
+    assert {"empty", "follow_sign", "get_coffee", "get_coffee_closed"} <= set(world_names())
+    coffee, closed = load_world("get_coffee"), load_world("get_coffee_closed")
+    assert coffee.landmark_ids() == [1, 2, 3] and closed.landmark_ids() == [1, 2]
+    assert "counter" in coffee.places
+    assert load_world("follow_sign").movers[0].sign_id == 1
+
+
+def test_world_errors_name_the_place_and_the_allowed_keys():
+    base = {"format": "teachbot-world", "version": 1, "name": "w", "robot": {"x": 0, "y": 0}}
+    with pytest.raises(WorldError, match=r"landmarks\[0\]: unknown key\(s\) colour; allowed keys"):
+        world_from_dict({**base, "landmarks": [{"id": 1, "x": 0, "y": 0, "facing_deg": 0, "colour": 1}]})
+    with pytest.raises(WorldError, match="no world named"):
+        load_world("nowhere")
+
+
+def _run(base, seconds, dt=1 / 120, clearance=lambda pose: 1.0, t0=0.0):
+    t, ended = t0, []
+    speeds = []
+    while t < t0 + seconds:
+        end, _ = base.step(t, dt, clearance)
+        if end:
+            ended.append(end)
+        speeds.append(math.hypot(base.vel.vx, base.vel.vy))
+        t += dt
+    return ended, speeds, t
+
+
+def test_controller_clamps_speed_and_acceleration():
+    base = BaseController(Pose2D())
+    base.command_velocity(Twist(100.0, 0.0, 50.0), 0.0)
+    _, speeds, _ = _run(base, 0.4)
+    assert max(speeds) <= api.MAX_LINEAR_SPEED_MPS + 1e-9
+    assert speeds[0] <= api.MAX_LINEAR_ACCEL_MPS2 / 120 + 1e-9  # acceleration-limited start
+    assert abs(base.vel.wz) <= api.MAX_ANGULAR_SPEED_RADPS + 1e-9
+
+
+def test_controller_watchdog_stops_the_base():
+    base = BaseController(Pose2D())
+    base.command_velocity(Twist(0.5, 0.0, 0.0), 0.0)
+    _run(base, 0.45)
+    assert base.vel.vx > 0.4
+    _run(base, 0.2, t0=0.45)
+    assert base.vel == Twist()
+
+
+def test_controller_move_reaches_goal_and_blocked_move_stops():
+    base = BaseController(Pose2D())
+    base.start_move(MoveRequest(dx=1.0, dtheta=math.pi / 2), "q")
+    ended, _, _ = _run(base, 6.0)
+    assert [e.status for e in ended] == [MoveStatus.DONE]
+    assert math.hypot(base.x - 1.0, base.y) < 0.005 and abs(base.theta_total - math.pi / 2) < 0.005
+    wall = BaseController(Pose2D())
+    wall.start_move(MoveRequest(dx=2.0), "q")
+    ended, _, _ = _run(wall, 6.0, clearance=lambda pose: 0.5 - pose.x)  # a wall at x = 0.5 + r
+    assert [e.status for e in ended] == [MoveStatus.BLOCKED]
+    assert 0.45 < wall.x <= 0.5 and wall.vel.vx == 0.0
