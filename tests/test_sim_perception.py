@@ -1,0 +1,73 @@
+"""Perception from rendered frames (ArUco + solvePnP), checked against the sim's ground truth.
+
+Accuracy is measured at 640x480: at the default 320x240 a 0.2 m marker is only ~14 px wide at
+3 m and the renderer's hard pixel edges make the distance error grow to ~8 % there (see the
+README's perception notes); at 640x480 the error stays under 3 % out to 2.5 m.
+"""
+
+import json
+import math
+
+import pytest
+
+from sim import api
+
+# landmark 1 straight ahead, 2.5 m from the body; landmark 2 to the left behind a wall
+WORLD = {
+    "format": "teachbot-world", "version": 1, "name": "perception_range",
+    "robot": {"x": 0.0, "y": 0.0, "theta_deg": 0},
+    "walls": [{"from": [-1.0, 1.2], "to": [1.0, 1.2], "note": "hides landmark 2"}],
+    "landmarks": [{"id": 1, "x": 2.75, "y": 0.0, "facing_deg": 180},
+                  {"id": 2, "x": 0.0, "y": 2.5, "facing_deg": -90}],
+}
+
+
+@pytest.fixture
+def range_world(tmp_path):
+    path = tmp_path / "perception_range.json"
+    path.write_text(json.dumps(WORLD))
+    return path
+
+
+def _observed_and_true(sim, landmark_id):
+    sim.wait_sim_time(0.2)  # a few fresh frames at rest
+    truth = sim.truth
+    frame = min(sim.history["landmarks"][-6:], key=lambda m: abs(m.t - truth.t))
+    return frame.get(landmark_id), truth.landmark(landmark_id)
+
+
+def test_distance_and_bearing_match_ground_truth_over_the_range(sim_factory, range_world):
+    sim = sim_factory(world=str(range_world), speed=3, args=["--width", "640", "--height", "480"])
+    checked = []
+    for step in (0.0, 0.5, 0.5, 0.5, 0.5, 0.2):  # body distance 2.5, 2.0, 1.5, 1.0, 0.5, 0.3 m
+        if step:
+            assert sim.move(dx=step).ok
+        for turn in (0.0, math.radians(20), math.radians(-40), math.radians(20)):
+            if turn:
+                assert sim.move(dtheta=turn, vr=1.0).ok
+            seen, truth = _observed_and_true(sim, 1)
+            assert truth.in_view and seen is not None, (truth, sim.landmarks)
+            assert abs(seen.distance - truth.distance) < 0.03 * truth.distance, (seen, truth)
+            assert abs(math.degrees(seen.bearing - truth.bearing)) < 1.0, (seen, truth)
+            checked.append(round(truth.distance, 2))
+    assert min(checked) <= 0.31 and max(checked) >= 2.49
+
+
+def test_landmarks_leave_the_list_outside_the_view_or_behind_a_wall(sim_factory, range_world):
+    sim = sim_factory(world=str(range_world), speed=3)
+    seen, truth = _observed_and_true(sim, 1)
+    assert seen is not None and truth.in_view
+    assert sim.move(dtheta=math.radians(50), vr=1.0).ok  # landmark 1 now 50 deg right: outside the 37.5 deg
+    seen, truth = _observed_and_true(sim, 1)
+    assert seen is None and not truth.in_view
+    assert sim.move(dtheta=math.radians(40), vr=1.0).ok  # facing landmark 2, which the wall hides
+    sim.wait_sim_time(0.3)
+    assert all(frame.get(2) is None for frame in sim.history["landmarks"][-8:])
+    assert sim.truth.landmark(2).in_view is False
+    assert abs(sim.truth.landmark(2).bearing) < math.radians(2)  # it is straight ahead, occluded
+    # go round the wall's end (it ends at x = 1 m) to (1.6, 1.0) and face landmark 2: it appears
+    assert sim.move(dy=-1.6).ok
+    assert sim.move(dx=1.0).ok
+    assert sim.move(dtheta=math.radians(47), vr=1.0).ok
+    seen, truth = _observed_and_true(sim, 2)
+    assert truth.in_view and seen is not None, (truth, sim.landmarks)
