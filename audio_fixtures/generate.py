@@ -1,0 +1,252 @@
+"""Regenerate the recorded-instruction fixtures and their manifest (issue 4, audio_fixtures/).
+
+    .venv/bin/python audio_fixtures/generate.py
+
+Every utterance of the paper's conversations (Figures 4, 5, 7), its §4 paraphrases, every keyword
+and number form of the command language, the negatives, plus silence and noise, spoken by
+espeak-ng with several voices and rates, resampled to 16 kHz mono 16-bit and padded with
+silence (0.4 s before, 0.6 s after, as a push-to-talk recording has). Noisy copies at 20, 10 and
+5 dB SNR add white Gaussian noise from a fixed seed per file (SNR = speech power over the voiced
+part / noise power). Files are FLAC (soundfile reads it; half the size of WAV).
+
+`manifest.json` lists for each file its spoken text, its transcript (the words a recogniser should
+write: lower case, no punctuation) and the expected command: `nlu.parser.parse(transcript)
+.to_dict()` computed here, at generation time. Deterministic: same espeak-ng, same files.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import zlib
+from pathlib import Path
+
+import numpy as np
+import soundfile
+
+ROOT = Path(__file__).resolve().parent
+sys.path.insert(0, str(ROOT.parent))
+
+from nlu.parser import parse  # noqa: E402
+from voice.chunks import SAMPLE_RATE_HZ, Resampler, float_to_int16  # noqa: E402
+
+VOICES = ("en-us", "en", "en+m3", "en+f3")
+RATES_WPM = (140, 160, 180)
+SNRS_DB = (20, 10, 5)
+LEAD_S, TAIL_S = 0.4, 0.6
+PEAK = 0.5  # espeak's output normalised to -6 dBFS peak, a plausible microphone level
+
+# (set, id, spoken text). Ids are stable file-name stems.
+UTTERANCES: list[tuple[str, str, str]] = [
+    # Figure 4: "follow the sign"
+    ("fig4", "fig4_01", "While landmark 1 is visible"),
+    ("fig4", "fig4_02", "Turn until landmark 1 is ahead"),
+    ("fig4", "fig4_03", "Forward until 0.5 meters from Landmark 1 max 0.2 meters"),
+    ("fig4", "fig4_04", "End Loop"),
+    ("fig4", "fig4_05", "Stop"),
+    # Figure 5: "get coffee"
+    ("fig5", "fig5_01", "Move Forward until you are 0.1 meters from Landmark 1 max 5 meters"),
+    ("fig5", "fig5_02", "Turn right until you are 30 degrees from Landmark 2"),
+    ("fig5", "fig5_03", "Forward 5 meters"),
+    ("fig5", "fig5_04", "Turn left"),
+    ("fig5", "fig5_05", "If Landmark 3 is visible"),
+    ("fig5", "fig5_06", "Say I would like to order a cup of coffee"),
+    ("fig5", "fig5_07", "End If"),
+    ("fig5", "fig5_08", "Shutdown"),
+    ("fig5", "fig5_09", "Stop"),
+    # Figure 7: correction
+    ("fig7", "fig7_01", "Revert"),
+    ("fig7", "fig7_02", "Forward 6 meters"),
+    ("fig7", "fig7_03", "Confirm"),
+    # §4 paraphrases
+    ("paraphrase", "para_01", "turn right for 60 degrees"),
+    ("paraphrase", "para_02", "turn to your right 60 degrees"),
+    ("paraphrase", "para_03", "go forward 5 meters"),
+    # keywords
+    ("keywords", "kw_backward", "go backward 2 meters"),
+    ("keywords", "kw_backwards_cm", "move backwards 50 centimeters"),
+    ("keywords", "kw_turn_around", "turn around"),
+    ("keywords", "kw_rotate", "rotate left 90 degrees"),
+    ("keywords", "kw_drive", "drive forward 3 meters"),
+    ("keywords", "kw_talk", "talk hello"),
+    ("keywords", "kw_say_free", "say the kitchen is closed today"),
+    ("keywords", "kw_until_visible", "turn left until landmark 2 is visible"),
+    ("keywords", "kw_until_not_visible", "turn right until landmark 3 is not visible"),
+    ("keywords", "kw_until_see", "go forward until you see landmark 4"),
+    ("keywords", "kw_facing", "turn until you are facing landmark 1"),
+    ("keywords", "kw_distance_cm", "forward until you are 30 centimeters from landmark 2 max 3 meters"),
+    ("keywords", "kw_if_not", "if landmark 4 is not visible"),
+    ("keywords", "kw_if_seen", "if landmark 2 is seen"),
+    ("keywords", "kw_else", "else"),
+    ("keywords", "kw_otherwise", "otherwise"),
+    ("keywords", "kw_while_not", "while landmark 2 is not visible"),
+    ("keywords", "kw_end_while", "end while"),
+    ("keywords", "kw_do", "do the following"),
+    ("keywords", "kw_do_while", "do while landmark 1 is visible"),
+    ("keywords", "kw_repeat_while", "repeat while landmark 3 is not visible"),
+    ("keywords", "kw_end", "end"),
+    ("keywords", "kw_nothing", "nothing"),
+    ("keywords", "kw_save", "save as get coffee"),
+    ("keywords", "kw_save_follow", "save the task as follow the sign"),
+    ("keywords", "kw_load", "load get coffee"),
+    ("keywords", "kw_run", "run get coffee"),
+    ("keywords", "kw_shut_down", "shut down"),
+    ("keywords", "kw_cancel", "cancel"),
+    ("keywords", "kw_undo", "undo"),
+    ("keywords", "kw_confirmed", "confirmed"),
+    ("keywords", "kw_please", "please go forward 2 meters"),
+    # number forms
+    ("numbers", "num_zero_point_one", "go forward zero point one meters"),
+    ("numbers", "num_one_point_five", "go forward one point five meters"),
+    ("numbers", "num_forty_five", "turn left forty five degrees"),
+    ("numbers", "num_120_words", "turn right one hundred and twenty degrees"),
+    ("numbers", "num_180", "turn right 180 degrees"),
+    ("numbers", "num_half", "go forward half a meter"),
+    ("numbers", "num_and_a_half", "go forward one and a half meters"),
+    ("numbers", "num_seven", "forward 7 meters"),
+    ("numbers", "num_eight", "backward 8 meters"),
+    ("numbers", "num_nine", "forward 9 meters"),
+    ("numbers", "num_ten", "forward 10 meters"),
+    ("numbers", "num_twelve", "turn left 12 degrees"),
+    ("numbers", "num_fifteen", "turn right 15 degrees"),
+    ("numbers", "num_twenty", "go forward 20 centimeters"),
+    ("numbers", "num_seventy_five", "turn left 75 degrees"),
+    ("numbers", "num_radian", "turn left 1 radian"),
+    ("numbers", "num_landmark_9", "turn until landmark 9 is ahead"),
+    ("numbers", "num_landmark_6", "if landmark 6 is visible"),
+    ("numbers", "num_four", "forward 4 meters"),
+    # negatives: not commands (the paper's documented limit, and out-of-vocabulary speech)
+    ("negative", "neg_more_away", "it is 5 more meters away"),
+    ("negative", "neg_time", "what time is it"),
+    ("negative", "neg_weather", "how is the weather today"),
+    ("negative", "neg_hello", "hello there"),
+]
+
+# Two clean renderings of every utterance; the first one also gets the noisy copies.
+CLEAN_VARIANTS = 2
+
+
+def transcript_of(text: str) -> str:
+    """The words a recogniser should write for `text`: lower case (the pronoun I excepted), no
+    punctuation outside numbers."""
+    words = re.sub(r"[^\w.' ]", " ", text).split()
+    words = [w.strip(".") if not re.fullmatch(r"\d+(\.\d+)?", w) else w for w in words]
+    return " ".join("I" if w.lower() == "i" else w.lower() for w in words if w)
+
+
+def expected_command(transcript: str) -> dict:
+    return parse(transcript).to_dict()
+
+
+def voice_for(index: int, variant: int) -> tuple[str, int]:
+    """Deterministic voice/rate rotation so every voice and rate is used across the set."""
+    voice = VOICES[(index + 2 * variant) % len(VOICES)]
+    rate = RATES_WPM[(index + variant) % len(RATES_WPM)]
+    return voice, rate
+
+
+def speak(text: str, voice: str, rate: int) -> np.ndarray:
+    """espeak-ng -> float samples at 16 kHz, normalised to PEAK, padded with silence."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "s.wav"
+        subprocess.run(["espeak-ng", "-v", voice, "-s", str(rate), "-w", str(out), text],
+                       check=True, capture_output=True)
+        data, rate_hz = soundfile.read(out, dtype="float32", always_2d=True)
+    mono = data.mean(axis=1)
+    resampler = Resampler(rate_hz)
+    speech = np.concatenate([resampler.process(mono), resampler.flush()])
+    speech = speech / max(1e-6, float(np.max(np.abs(speech)))) * PEAK
+    lead = np.zeros(int(LEAD_S * SAMPLE_RATE_HZ), np.float32)
+    tail = np.zeros(int(TAIL_S * SAMPLE_RATE_HZ), np.float32)
+    return np.concatenate([lead, speech, tail]).astype(np.float32)
+
+
+def speech_power(x: np.ndarray) -> float:
+    """Mean power over the voiced 30 ms frames (those within 30 dB of the loudest)."""
+    frames = x[: len(x) // 480 * 480].reshape(-1, 480)
+    power = (frames.astype(np.float64) ** 2).mean(axis=1)
+    voiced = power[power > power.max() * 1e-3]
+    return float(voiced.mean())
+
+
+def add_noise(x: np.ndarray, snr_db: float, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    sigma = np.sqrt(speech_power(x) / 10 ** (snr_db / 10))
+    noisy = x + rng.normal(0.0, sigma, len(x)).astype(np.float32)
+    return np.clip(noisy, -1.0, 1.0)
+
+
+def seed_of(name: str) -> int:
+    return zlib.crc32(name.encode())
+
+
+def write(path: Path, x: np.ndarray) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    soundfile.write(path, float_to_int16(x), SAMPLE_RATE_HZ, format="FLAC", subtype="PCM_16")
+
+
+def entry(file: Path, set_: str, uid: str, text: str, voice: str | None, rate: int | None,
+          snr_db: float | None) -> dict:
+    transcript = transcript_of(text)
+    return {"file": file.relative_to(ROOT).as_posix(), "id": uid, "set": set_, "text": text,
+            "transcript": transcript, "voice": voice, "rate_wpm": rate, "snr_db": snr_db,
+            "expected": expected_command(transcript)}
+
+
+def generate() -> list[dict]:
+    for folder in ("clean", "noisy", "nonspeech"):
+        shutil.rmtree(ROOT / folder, ignore_errors=True)
+    manifest: list[dict] = []
+    for index, (set_, uid, text) in enumerate(UTTERANCES):
+        for variant in range(CLEAN_VARIANTS):
+            voice, rate = voice_for(index, variant)
+            x = speak(text, voice, rate)
+            stem = f"{uid}__{voice.replace('+', '-')}_{rate}"
+            path = ROOT / "clean" / f"{stem}.flac"
+            write(path, x)
+            manifest.append(entry(path, set_, uid, text, voice, rate, None))
+            if variant == 0:
+                for snr in SNRS_DB:
+                    noisy_path = ROOT / "noisy" / f"{stem}__snr{snr}.flac"
+                    write(noisy_path, add_noise(x, snr, seed_of(noisy_path.name)))
+                    manifest.append(entry(noisy_path, set_, uid, text, voice, rate, snr))
+    # Non-speech: nothing may come out of these but "not understood".
+    rng = np.random.default_rng(seed_of("nonspeech"))
+    n = 3 * SAMPLE_RATE_HZ
+    t = np.arange(n) / SAMPLE_RATE_HZ
+    nonspeech = {
+        "silence_digital": np.zeros(n, np.float32),
+        "silence_room_tone": rng.normal(0, 10 ** (-60 / 20), n).astype(np.float32),
+        "noise_white": rng.normal(0, 10 ** (-20 / 20), n).astype(np.float32),
+        "noise_hum_50hz": (0.1 * np.sin(2 * np.pi * 50 * t)).astype(np.float32),
+        "noise_click": np.where((t > 1.0) & (t < 1.02), 0.6, 0.0).astype(np.float32)
+        * rng.normal(0, 1, n).astype(np.float32),
+    }
+    for name, x in nonspeech.items():
+        path = ROOT / "nonspeech" / f"{name}.flac"
+        write(path, x)
+        manifest.append(entry(path, "nonspeech", name, "", None, None, None))
+    (ROOT / "manifest.json").write_text(json.dumps(
+        {"format": "teachbot-audio-fixtures", "version": 1, "sample_rate_hz": SAMPLE_RATE_HZ,
+         "generator": "audio_fixtures/generate.py", "espeak_ng": _espeak_version(),
+         "files": manifest}, indent=1) + "\n")
+    return manifest
+
+
+def _espeak_version() -> str:
+    run = subprocess.run(["espeak-ng", "--version"], capture_output=True, text=True)
+    return run.stdout.strip()
+
+
+if __name__ == "__main__":
+    files = generate()
+    size = sum((ROOT / f["file"]).stat().st_size for f in files)
+    print(f"{len(files)} files, {size / 1e6:.1f} MB, manifest {ROOT / 'manifest.json'}")
+    not_understood = [f["id"] for f in files if not f["expected"]["understood"] and f["set"] not in
+                      ("negative", "nonspeech")]
+    if not_understood:
+        print("warning: expected commands not understood by the parser:", sorted(set(not_understood)))
