@@ -20,6 +20,7 @@ the same code. Per chunk it measures the RMS level (dBFS) and keeps an adaptive 
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -75,6 +76,12 @@ class Utterance:
     end_s: float  # when the endpointer decided (speech_end_s + hangover for SILENCE)
     noise_floor_dbfs: float
     peak_dbfs: float
+    speech_dbfs: float | None = None  # mean power of the voiced chunks
+
+    @property
+    def snr_db(self) -> float | None:
+        """Speech level over the noise floor: how far the free recogniser can be trusted."""
+        return None if self.speech_dbfs is None else self.speech_dbfs - self.noise_floor_dbfs
 
     @property
     def heard_speech(self) -> bool:
@@ -111,6 +118,7 @@ class Endpointer:
         self.start_index: int | None = None
         self.last_voiced: int | None = None  # index of the last chunk above the stop threshold
         self.voiced_chunks = 0
+        self.voiced_power = 0.0
         self.peak = -120.0
         self.result: Utterance | None = None
         self.hangover_chunks = max(1, round(c.hangover_ms / CHUNK_MS))
@@ -135,10 +143,12 @@ class Endpointer:
         seconds = lambda i: None if i is None else i * CHUNK_S  # noqa: E731
         samples = np.concatenate(self.taken) if self.taken else np.empty(0, np.int16)
         speech_end = None if self.last_voiced is None else (self.last_voiced + 1) * CHUNK_S
+        speech = (10 * math.log10(self.voiced_power / self.voiced_chunks)
+                  if self.in_speech and self.voiced_chunks and self.voiced_power > 0 else None)
         self.result = Utterance(samples=samples, reason=reason, start_s=seconds(self.start_index),
                                 speech_end_s=speech_end if self.in_speech else None,
                                 end_s=self.index * CHUNK_S, noise_floor_dbfs=self.noise_floor_dbfs,
-                                peak_dbfs=self.peak)
+                                peak_dbfs=self.peak, speech_dbfs=speech)
         return self.result
 
     def push(self, chunk: np.ndarray) -> Step:
@@ -158,6 +168,7 @@ class Endpointer:
                     self.start_index = self.index - len(self.candidate)
                     self.last_voiced = self.index - 1
                     self.voiced_chunks = len(self.candidate)
+                    self.voiced_power = sum(10 ** (chunk_energy_dbfs(x) / 10) for x in self.candidate)
                     self.peak = level
                     self.taken = list(self.pre_roll) + self.candidate
                     feed = self.taken.copy()
@@ -178,6 +189,7 @@ class Endpointer:
         if level >= max(floor + c.stop_margin_db, c.min_level_dbfs):
             self.last_voiced = self.index - 1
             self.voiced_chunks += 1
+            self.voiced_power += 10 ** (level / 10)
         ended = None
         if self.index - 1 - self.last_voiced >= self.hangover_chunks:
             if self.voiced_chunks * CHUNK_MS < c.min_speech_ms:
@@ -194,6 +206,7 @@ class Endpointer:
         self.pre_roll.clear()
         self.pre_roll.extend(tail)
         self.taken, self.start_index, self.last_voiced, self.voiced_chunks = [], None, None, 0
+        self.voiced_power = 0.0
         self.peak = -120.0
         return Step(feed=[], started=False)
 

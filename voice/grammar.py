@@ -3,7 +3,7 @@
 Vosk does not take a grammar as a word list to loop over: `UpdateGrammarFst` (vosk-api
 recognizer.cc) estimates a *bigram language model* (discount 0.5, back-off) from the phrases it
 is given, each phrase a sentence. A bare word list makes every word equally likely after every
-other, and "landmark two" then loses to "landmark to", "four meters" to "for meters",
+other (and every word a likely whole utterance), and "landmark two" then loses to "landmark to", "four meters" to "for meters",
 "point one" to "point while". So the phrases are (1) `nlu.keywords.grammar_phrases()`, every word
 and phrase of the command language, so that each is reachable, plus (2) command sentences
 composed from the same table (keyword synonyms, units, number words, landmark numbers), which
@@ -114,5 +114,9 @@ def grammar_corpus() -> list[str]:
     `[unk]` included."""
     from nlu.keywords import grammar_phrases
 
-    phrases = [p.lower() for p in grammar_phrases()] + [s.lower() for s in command_sentences()]
-    return list(dict.fromkeys(p for p in phrases if p.strip())) + [UNK]
+    # Every word of the table in ONE sentence: each becomes a unigram of the model (reachable
+    # through back-off) without making a lone filler word ("and", "can") a likely whole utterance,
+    # which one sentence per word would.
+    vocabulary = " ".join(dict.fromkeys(w for p in grammar_phrases() for w in p.lower().split()))
+    sentences = [s.lower() for s in command_sentences()]
+    return [vocabulary] + list(dict.fromkeys(s for s in sentences if s.strip())) + [UNK]

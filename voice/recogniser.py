@@ -18,7 +18,9 @@ final decode remains. `choose()` then picks by the parsed command (README "two r
 2. otherwise, if most of the grammar's words are `[unk]`, the speech is out of vocabulary
    ("what time is it"): not understood, whatever words grammar mode forced onto the rest
    (decoder "free": the free transcript is shown when it parses as not understood too);
-3. otherwise the grammar transcript, `[unk]` dropped, is the command (decoder "grammar").
+3. otherwise the grammar transcript, `[unk]` dropped, is the command (decoder "grammar"), unless
+   the free recogniser heard a sentence and no word of it resembles one of the command's: then the grammar forced
+   out-of-vocabulary speech onto its words, and the utterance is not understood (as in 2).
 
 Each recogniser returns its N-best list (`SetMaxAlternatives`). With alternatives on, Vosk's JSON
 is `{"alternatives": [{"text", "confidence", "result": [{"word", "start", "end"}]}]}` and carries
@@ -41,6 +43,7 @@ from voice.chunks import SAMPLE_RATE_HZ
 UNK = "[unk]"
 MAX_ALTERNATIVES = 12
 OOV_UNK_FRACTION = 0.5  # more than this share of [unk] in the grammar hypothesis: out of vocabulary
+FREE_VETO_SNR_DB = 25.0  # speech this far above the noise floor: the free recogniser is reliable
 MIN_ALTERNATIVE_SHARE = 0.02  # N-best entries below this share are never promoted
 PAYLOAD_KINDS = frozenset({"save", "load", "run"})  # commands with open-vocabulary text (and say)
 PAYLOAD_WORDS = frozenset({"say", "talk", "save", "load", "run"})
@@ -245,11 +248,14 @@ def _splice(g: Hypothesis, free: list[Hypothesis], parse) -> str | None:
     return spliced if tail and is_payload(command) else None
 
 
-def choose(grammar: list[Hypothesis], free: list[Hypothesis], parse) -> Choice:
+def choose(grammar: list[Hypothesis], free: list[Hypothesis], parse, free_veto: bool = True) -> Choice:
     """Pick the transcript of one utterance from both recognisers' N-best lists, by the command
     the grammar hypothesis parses to (rules 1-3 of the module docstring). `parse` is
     `nlu.parser.parse`. With no grammar recogniser (`grammar == []` while `free` has words) the
     free transcript is used as is.
+
+    `free_veto`: whether the free recogniser may veto a grammar command (rule 3); the caller
+    allows it only for clean speech, where the free recogniser is reliable (FREE_VETO_SNR_DB).
 
     Within the grammar's N-best, the most likely hypothesis that parses is taken (the best one
     when none parses), so "landmark to" loses to its runner-up "landmark two"."""
@@ -288,7 +294,26 @@ def choose(grammar: list[Hypothesis], free: list[Hypothesis], parse) -> Choice:
             return Choice(spliced, Decoder.GRAMMAR_FREE, round(shares[best], 4),
                           [{"transcript": spliced, "confidence": round(posteriors(free)[0], 4)}]
                           + alternatives)
+    if command.understood and free_veto and not _free_agrees(g, free):
+        return _out_of_vocabulary(free_text, grammar_text, free, parse)
     return Choice(truecase(grammar_text), Decoder.GRAMMAR, round(shares[best], 4), alternatives)
+
+
+def _similar(a: str, b: str) -> bool:
+    """Two words that may be the same word heard differently ("shutdown" / "shut", "backward" /
+    "back"): a common start of three letters or more."""
+    return len(a) >= 3 and len(b) >= 3 and a[:3] == b[:3]
+
+
+def _free_agrees(g: Hypothesis, free: list[Hypothesis], top: int = 3) -> bool:
+    """The cross-check against forced words: when the free recogniser heard a sentence (three
+    words or more) and no word of it resembles a word of the grammar's command, the speech was
+    something else ("what time is it" forced onto "while five is eight"). When it heard little
+    (noise, a one- or two-word command) the grammar is trusted."""
+    if not free or len(free[0].words) < 3:
+        return True
+    heard = {w.word for h in free[:top] for w in h.words}
+    return any(_similar(w.word, f) for w in g.known_words for f in heard)
 
 
 def _out_of_vocabulary(free_text: str, grammar_text: str, free: list[Hypothesis], parse) -> Choice:

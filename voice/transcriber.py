@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from voice.endpointer import Endpointer, Utterance, VadConfig
-from voice.recogniser import Choice, CommandRecogniser, Decoder, Hypothesis, choose
+from voice.recogniser import FREE_VETO_SNR_DB, Choice, CommandRecogniser, Decoder, Hypothesis, choose
 
 
 @dataclass(frozen=True)
@@ -56,7 +56,8 @@ class Heard:
                       "free": self.free[0].text if self.free else None},
             "audio": {"speech": u.heard_speech, "start_s": _r(u.start_s),
                       "speech_end_s": _r(u.speech_end_s), "end_s": _r(u.end_s),
-                      "end_reason": str(u.reason), "noise_floor_dbfs": _r(u.noise_floor_dbfs, 1)},
+                      "end_reason": str(u.reason), "noise_floor_dbfs": _r(u.noise_floor_dbfs, 1),
+                      "snr_db": _r(u.snr_db, 1)},
         }
 
 
@@ -111,7 +112,12 @@ class Transcriber:
         else:
             self.recogniser.reset()
             grammar, free = [], []
-        choice = choose(grammar, free, parse) if utterance.heard_speech else Choice("", Decoder.NONE, None, [])
+        if utterance.heard_speech:
+            snr = utterance.snr_db
+            choice = choose(grammar, free, parse,
+                            free_veto=snr is not None and snr >= FREE_VETO_SNR_DB)
+        else:
+            choice = Choice("", Decoder.NONE, None, [])
         command = parse(choice.transcript)
         compute = time.perf_counter() - decided
         return Heard(transcript=choice.transcript, confidence=choice.confidence,
