@@ -6,8 +6,8 @@ never go past the action's bound (its dx/dy/dtheta, measured by odometry): reach
 is a real stop, reported as `bound reached`, and the run goes on with the next vertex.
 
 The controllers (one per predicate; a negated condition uses the plain "move until it holds"):
-- distance: drive along the action's direction until distance <= value, speed proportional to
-  the distance still to go (`DISTANCE_GAIN`), between `MIN_SPEED_MPS` and vt. The newest
+- distance: drive along the action's direction until distance <= value, at the speed from which
+  braking at `GOAL_DECEL_MPS2` stops at the goal (sqrt(2 a d)), between `MIN_SPEED_MPS` and vt. The newest
   detection is corrected for its age (the robot moved since the frame was taken); when the
   landmark is out of sight after having been seen, the distance is dead-reckoned by odometry.
 - angle: turn in the action's direction until | |bearing| - value | <= `ANGLE_STOP_RAD`, slowing
@@ -16,6 +16,11 @@ The controllers (one per predicate; a negated condition uses the plain "move unt
 - facing: turn in the action's direction (the search direction) until the landmark is seen, then
   towards it until |bearing| <= `FACING_STOP_RAD`, slowing near it.
 - visible: move as the action says until the landmark is in the newest frame.
+
+Braking: near the bound the speed follows sqrt(2 a d) with `BOUND_DECEL_MPS2`, so the robot stops
+at the bound, not after it. Exception (`carry`): when the next action may be closed-loop again
+(Figure 4's loop), the action ends at its bound without braking and hands its velocity on; the
+runner halts the robot if the run then goes elsewhere (it may then coast up to v^2/2a past it).
 """
 
 from __future__ import annotations
@@ -30,8 +35,9 @@ from executor.robot import Robot, Tick
 from graph.vertices import Condition, Move, Predicate
 from sim.api import RobotState, wrap_angle
 
-DISTANCE_GAIN = 1.2  # 1/s: commanded speed per meter still to go
-ANGLE_GAIN = 1.5  # 1/s: commanded turn rate per radian still to go
+GOAL_DECEL_MPS2 = 0.5  # approach profile to a distance goal: v = sqrt(2 a d), a below the robot's 1.0
+BOUND_DECEL_MPS2 = 0.8  # braking profile towards the bound
+TURN_DECEL_RADPS2 = 1.0  # turn-rate profile towards an angle or facing goal (robot limit 2.0)
 MIN_SPEED_MPS = 0.04  # slowest approach speed, so the goal is always reached
 MIN_TURN_RADPS = 0.06  # slowest turn rate near the goal
 ANGLE_STOP_RAD = math.radians(0.75)  # angle controller stops when this close to the value
@@ -71,6 +77,11 @@ class Progress:
         self.travelled_m = math.hypot(state.pose.x - self.start.pose.x, state.pose.y - self.start.pose.y)
         self.turned_rad += wrap_angle(state.pose.theta - self._last_theta)
         self._last_theta = state.pose.theta
+
+
+def _profile(decel: float, to_go: float) -> float:
+    """The speed from which braking at `decel` stops exactly `to_go` ahead: sqrt(2 a d)."""
+    return math.sqrt(2.0 * decel * max(0.0, to_go))
 
 
 def _sign(value: float, default: float = 1.0) -> float:
@@ -130,7 +141,7 @@ class DistanceController(Controller):
         to_go = distance - float(self.until.value)
         if to_go <= 0.0:
             return None
-        speed = min(self.action.vt, max(MIN_SPEED_MPS, DISTANCE_GAIN * to_go))
+        speed = min(self.action.vt, max(MIN_SPEED_MPS, _profile(GOAL_DECEL_MPS2, to_go)))
         return self.direction[0] * speed, self.direction[1] * speed, 0.0
 
 
@@ -156,7 +167,7 @@ class AngleController(Controller):
             if to_go <= ANGLE_STOP_RAD:
                 return None
             if math.isfinite(to_go):
-                rate = min(self.action.vr, max(MIN_TURN_RADPS, ANGLE_GAIN * to_go))
+                rate = min(self.action.vr, max(MIN_TURN_RADPS, _profile(TURN_DECEL_RADPS2, to_go)))
         return 0.0, 0.0, self.turn_sign * rate
 
 
@@ -173,7 +184,7 @@ class FacingController(Controller):
         bearing = seen.bearing - tick.state.vel.wz * max(0.0, tick.state.t - frame.t)
         if abs(bearing) <= FACING_STOP_RAD:
             return None
-        rate = min(self.action.vr, max(MIN_TURN_RADPS, ANGLE_GAIN * abs(bearing)))
+        rate = min(self.action.vr, max(MIN_TURN_RADPS, _profile(TURN_DECEL_RADPS2, abs(bearing))))
         return 0.0, 0.0, math.copysign(rate, bearing)
 
 
@@ -205,17 +216,24 @@ def _within_bound(velocity, action: Move, progress: Progress) -> tuple[float, fl
     speed = math.hypot(vx, vy)
     if speed > 0:
         left_m = math.hypot(action.dx, action.dy) - progress.travelled_m
-        cap = max(MIN_SPEED_MPS, DISTANCE_GAIN * left_m)
+        cap = max(MIN_SPEED_MPS, _profile(BOUND_DECEL_MPS2, left_m))
         if speed > cap:
             vx, vy = vx * cap / speed, vy * cap / speed
     if wz and action.dtheta:
         left_rad = abs(action.dtheta) - abs(progress.turned_rad)
-        wz = math.copysign(min(abs(wz), max(MIN_TURN_RADPS, ANGLE_GAIN * left_rad)), wz)
+        wz = math.copysign(min(abs(wz), max(MIN_TURN_RADPS, _profile(TURN_DECEL_RADPS2, left_rad))), wz)
     return vx, vy, wz
 
 
-def run_until(robot: Robot, action: Move, until: Condition, interrupted: Callable[[], bool]) -> LoopResult:
-    """Run one DoUntil on `robot`. Leaves zero velocity commanded on every way out."""
+def run_until(robot: Robot, action: Move, until: Condition, interrupted: Callable[[], bool],
+              carry: bool = False) -> LoopResult:
+    """Run one DoUntil on `robot`.
+
+    carry=False: brake so as to stop at the bound, and leave zero velocity commanded on every
+    way out. carry=True (the run may go straight on with another closed-loop action): the bound
+    ends the action without braking and the last velocity is left for the next action to take
+    over (the runner halts the robot if nothing does); an interruption still halts at once.
+    """
     controller = controller_for(action, until)
     tick = robot.latest()
     progress = Progress(tick.state)
@@ -232,13 +250,18 @@ def run_until(robot: Robot, action: Move, until: Condition, interrupted: Callabl
             if bound_reached(action, progress):
                 return LoopResult(LoopStatus.BOUND, progress.travelled_m, progress.turned_rad, ticks,
                                   tick.state.t)
-            robot.cmd_vel(*_within_bound(velocity, action, progress))
+            robot.cmd_vel(*(velocity if carry else _within_bound(velocity, action, progress)))
             ticks += 1
             nxt = robot.tick(tick.state.t, interrupted)
             if nxt is None:
+                carry = False
                 return LoopResult(LoopStatus.INTERRUPTED, progress.travelled_m, progress.turned_rad,
                                   ticks, tick.state.t)
             tick = nxt
             progress.update(tick.state)
+    except BaseException:
+        carry = False
+        raise
     finally:
-        robot.halt()
+        if not carry:
+            robot.halt()

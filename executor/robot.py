@@ -215,9 +215,10 @@ class ZenohRobot:
             return Tick(self._state, snapshot(self._perception))
 
     def wait_frames(self, after_t: float, count: int, interrupted: Callable[[], bool],
-                    max_wait_s: float = 0.5) -> Perception | None:
+                    max_wait_s: float = 0.5, window: int | None = None) -> Perception | None:
         """Wait for `count` perception frames taken after sim time `after_t`, or until `max_wait_s`
-        of sim time has passed since `after_t`; return the window then (None if interrupted)."""
+        of sim time has passed since `after_t`; return the newest `window` frames then (default:
+        the fresh ones only; None if interrupted)."""
         with self._cv:
             while True:
                 self._check()
@@ -225,7 +226,9 @@ class ZenohRobot:
                     return None
                 fresh = [f for f in self._perception.frames if f.t > after_t]
                 if len(fresh) >= count or (self._state is not None and self._state.t - after_t > max_wait_s):
-                    return Perception(count, type(self._perception.frames)(fresh[-count:]))
+                    if window is None:
+                        return Perception(count, type(self._perception.frames)(fresh[-count:]))
+                    return Perception(window, type(self._perception.frames)(list(self._perception.frames)[-window:]))
                 self._cv.wait(POLL_S)
 
     def cmd_vel(self, vx: float, vy: float, wz: float) -> None:

@@ -35,7 +35,8 @@ from sim.api import MoveRequest, MoveStatus, RobotError
 
 DEFAULT_MAX_STEPS = 1000
 DEFAULT_MAX_SIM_TIME_S = 600.0
-CONDITION_WAIT_S = 0.5  # sim s a Conditional waits for its fresh frames (5 frames take ~0.17 s)
+CONDITION_WAIT_S = 0.5  # sim s a Conditional waits at most for a frame taken after it starts
+CONDITION_FRESH_FRAMES = 1  # frames taken after the Conditional starts that it waits for
 
 
 @dataclass(frozen=True)
@@ -206,6 +207,7 @@ class Executor:
             raise _Abort(*why)
         vertex = self.graph[self.current]
         if self.corrector is not None and isinstance(vertex, (Do, DoUntil)):
+            self.robot.halt()
             vertex = self._review(vertex)
         t_start = self.robot.latest().state.t
         self._step_t0 = t_start
@@ -245,8 +247,9 @@ class Executor:
         if isinstance(vertex, GoTo):
             return StepStatus.JUMPED, vertex.target, ""
         if isinstance(vertex, Conditional):
-            perception = self.robot.wait_frames(self.robot.latest().state.t, VISIBLE_WINDOW_FRAMES,
-                                                self._interrupted, CONDITION_WAIT_S)
+            perception = self.robot.wait_frames(self.robot.latest().state.t, CONDITION_FRESH_FRAMES,
+                                                self._interrupted, CONDITION_WAIT_S,
+                                                window=VISIBLE_WINDOW_FRAMES)
             if perception is None:
                 self._raise_abort()
             value = holds(vertex.condition, perception)
@@ -257,12 +260,14 @@ class Executor:
             return (StepStatus.TRUE if value else StepStatus.FALSE), vertex.children[0 if value else 1], detail
         action = vertex.action
         if isinstance(vertex, DoUntil):
-            result = run_until(self.robot, action, vertex.until, self._interrupted)
+            carry = self.corrector is None and self._closed_loop_may_follow(vertex)
+            result = run_until(self.robot, action, vertex.until, self._interrupted, carry=carry)
             if result.status is LoopStatus.INTERRUPTED:
                 self._raise_abort()
             status = StepStatus.HELD if result.status is LoopStatus.HELD else StepStatus.BOUND
             return status, vertex.children[0], (f"travelled {result.travelled_m:.3f} m, turned "
                                                 f"{math.degrees(result.turned_rad):.1f} deg")
+        self.robot.halt()  # a carried closed-loop velocity ends before any open-loop action
         if isinstance(action, Shutdown):
             return StepStatus.SHUTDOWN, None, ""
         if isinstance(action, Say):
@@ -275,6 +280,23 @@ class Executor:
         if isinstance(action, Move):
             return self._move(vertex, action)
         raise TeachbotError(f"vertex {vertex.id}: unknown action {action!r}")
+
+    def _closed_loop_may_follow(self, vertex: DoUntil) -> bool:
+        """True when, through jumps and either branch of conditionals, the next action may be
+        another closed-loop one: then this one hands its velocity on instead of braking at its
+        bound (Figure 4's loop would otherwise stop and start every 0.2 m and fall behind)."""
+        todo, seen = list(vertex.children), set()
+        while todo:
+            vertex_id = todo.pop()
+            if vertex_id is None or vertex_id in seen:
+                continue
+            seen.add(vertex_id)
+            nxt = self.graph[vertex_id]
+            if isinstance(nxt, DoUntil):
+                return True
+            if isinstance(nxt, (GoTo, Conditional)):
+                todo.extend(nxt.children)
+        return False
 
     def _move(self, vertex: Do, action: Move) -> tuple[StepStatus, int | None, str]:
         request = MoveRequest(action.dx, action.dy, action.dtheta, action.vt, action.vr)

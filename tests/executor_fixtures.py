@@ -87,13 +87,15 @@ class KinematicRobot:
             raise RobotLostError("robot 'double' went away (its liveliness token disappeared)")
         return Tick(self.state(), Perception(self.perception.window, deque(self.perception.frames)))
 
-    def wait_frames(self, after_t, count, interrupted, max_wait_s=0.5):
+    def wait_frames(self, after_t, count, interrupted, max_wait_s=0.5, window=None):
         while True:
             if interrupted():
                 return None
             fresh = [f for f in self.perception.frames if f.t > after_t]
             if len(fresh) >= count or self.t - after_t > max_wait_s:
-                return Perception(count, deque(fresh[-count:]))
+                if window is None:
+                    return Perception(count, deque(fresh[-count:]))
+                return Perception(window, deque(list(self.perception.frames)[-window:]))
             self._advance()
 
     def cmd_vel(self, vx, vy, wz):
