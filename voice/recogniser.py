@@ -286,7 +286,7 @@ def choose(grammar: list[Hypothesis], free: list[Hypothesis], parse, free_veto: 
     keyword = _payload_head(g.words)
     payload_unknown = keyword is not None and any(
         w.word == UNK for w in g.words if w.start_s >= keyword.start_s)
-    if is_payload(command) and payload_unknown:
+    if payload_unknown and (is_payload(command) or _payload_head(g.known_words) == g.known_words[0]):
         # The grammar heard a say/save/load/run command but not all of its text: the free
         # recogniser supplies the text. A payload made only of grammar words stays as heard.
         spliced = _splice(g, free, parse)

@@ -1,0 +1,96 @@
+"""`teachbot hear`: one JSON line per file; `command` is exactly what `teachbot parse` prints for
+the transcript; unreadable files give an error line and exit status 2. Also `teachbot listen
+--help` and the scripted unit tests of the two-recogniser choice."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from voice.recogniser import Decoder, Hypothesis, Word, choose
+from voice_fixtures import FIXTURES, REPO, command_key, entries
+
+TEACHBOT = [sys.executable, "-m", "executor.cli"]
+
+
+def run(*args, **kw):
+    return subprocess.run([*TEACHBOT, *args], cwd=REPO, capture_output=True, text=True,
+                          timeout=300, **kw)
+
+
+def test_hear_prints_one_json_line_per_file_with_the_parse_output(tmp_path):
+    picks = [next(e for e in entries() if e["id"] == uid) for uid in ("fig5_01", "fig5_06", "neg_time")]
+    bad = tmp_path / "bad.wav"
+    bad.write_text("not audio")
+    result = run("hear", *[str(FIXTURES / e["file"]) for e in picks], str(bad))
+    assert result.returncode == 2  # one file could not be read
+    lines = [json.loads(line) for line in result.stdout.splitlines()]
+    assert len(lines) == 4
+    for e, line in zip(picks, lines):
+        assert set(line) >= {"file", "transcript", "confidence", "alternatives", "decoder", "command"}
+        assert line["file"] == str(FIXTURES / e["file"])
+        parsed = run("parse", line["transcript"])
+        assert line["command"] == json.loads(parsed.stdout)  # exactly `teachbot parse`
+        assert command_key(line["command"]) == command_key(e["expected"])
+        assert line["decoder"] in {"grammar", "free", "grammar+free", "none"}
+        assert line["confidence"] is None or 0.0 <= line["confidence"] <= 1.0
+        assert all(set(a) == {"transcript", "confidence"} for a in line["alternatives"])
+    assert lines[3]["file"] == str(bad) and "not an audio file" in lines[3]["error"]
+    assert "teachbot: error:" in result.stderr
+
+
+def test_help_texts_are_complete():
+    for command in ("hear", "listen"):
+        text = run(command, "--help").stdout
+        assert "--hangover-ms" in text and "--model" in text
+    assert "--calibrate" in run("listen", "--help").stdout
+
+
+def words(text, start=0.0, step=0.3):
+    return tuple(Word(w, start + i * step, start + (i + 1) * step) for i, w in enumerate(text.split()))
+
+
+def hyp(text, score=100.0, start=0.0):
+    return Hypothesis(words(text, start), score)
+
+
+def parse(text):
+    from nlu.parser import parse as real
+
+    return real(text)
+
+
+def test_grammar_command_is_used_and_misheard_numbers_are_repaired_from_the_n_best():
+    c = choose([hyp("turn right until you are thirty degrees from landmark to", 101),
+                hyp("turn right until you are thirty degrees from landmark two", 100)],
+               [hyp("turn right until you're thirty degrees from landmark to")], parse)
+    assert c.decoder == Decoder.GRAMMAR and c.transcript.endswith("landmark two")
+    assert 0 < c.confidence < 0.5  # the repaired hypothesis was the runner-up
+
+
+def test_out_of_vocabulary_speech_is_not_understood_even_if_forced_onto_grammar_words():
+    mostly_unk = choose([hyp("[unk] [unk] turn [unk] [unk]")], [hyp("i'd like to return the book")], parse)
+    assert not parse(mostly_unk.transcript).understood
+    forced = choose([hyp("while tag eleven is visible")], [hyp("what time is it")], parse, free_veto=True)
+    assert forced.transcript == "what time is it" and forced.decoder == Decoder.FREE
+    assert not parse(forced.transcript).understood
+    # in noise the free recogniser may not veto: the grammar is trusted
+    noisy = choose([hyp("forward six meters")], [hyp("home with me")], parse, free_veto=False)
+    assert parse(noisy.transcript).understood
+
+
+def test_say_payload_with_unknown_words_comes_from_the_free_recogniser():
+    c = choose([hyp("say [unk] [unk] closed today")], [hyp("say the kitchen is closed today")], parse)
+    assert c.decoder == Decoder.GRAMMAR_FREE and c.transcript == "say the kitchen is closed today"
+    # the free recogniser misheard the keyword: its words after the grammar's "say" are spliced on
+    c = choose([hyp("say [unk] [unk]")], [Hypothesis(words("so the kitchen", 0.0), 50.0)], parse)
+    assert c.transcript == "say the kitchen"
+    # every payload word known to the grammar: kept as heard, pronoun I restored
+    c = choose([hyp("say i would like to order a cup of coffee")], [hyp("so you would like to order a cup of coffee")], parse)
+    assert c.decoder == Decoder.GRAMMAR and c.transcript == "say I would like to order a cup of coffee"
+
+
+def test_nothing_heard_is_nothing():
+    c = choose([], [], parse)
+    assert c.transcript == "" and c.decoder == Decoder.NONE and c.confidence is None

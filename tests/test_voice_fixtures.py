@@ -1,0 +1,104 @@
+"""Recorded instructions (audio_fixtures/) through the real VAD and Vosk recognisers.
+
+Every clean fixture must give its expected command (the manifest's, computed by the parser from
+the transcript when the fixtures were generated). For the noisy copies the suite prints an
+accuracy summary; it asserts only floors well below what bench/voice_bench.py measures, so a
+real regression fails without making the test flaky.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from nlu.parser import parse
+from voice_fixtures import FIXTURES, command_key, entries, hear_all, manifest
+
+CLEAN = entries()
+# Clean fixtures the recognisers mishear today (measured; bench/voice_bench.py prints the rate).
+# Mostly espeak-ng's "one" heard as "while"/"twelve", "end" as "and", and free-text payloads the
+# small model gets wrong. strict: when one starts passing, the test says so and it leaves the list.
+KNOWN_MISHEARD = {
+    "fig4_01__en-us_140.flac", "fig4_02__en_160.flac", "fig4_03__en-us_140.flac",
+    "kw_talk__en_160.flac", "kw_say_free__en-m3_180.flac", "kw_say_free__en-us_140.flac",
+    "kw_facing__en-m3_140.flac", "kw_end__en_180.flac", "kw_end__en-f3_140.flac",
+    "kw_nothing__en-us_160.flac", "num_landmark_9__en-us_180.flac", "num_landmark_9__en-m3_140.flac",
+}
+
+
+def _param(e):
+    name = e["file"].split("/")[-1]
+    marks = [pytest.mark.xfail(strict=True, reason="known misrecognition (see KNOWN_MISHEARD)")] \
+        if name in KNOWN_MISHEARD else []
+    return pytest.param(e, id=name, marks=marks)
+# Floors for the whole-command accuracy (measured values are in the bench table / README).
+NOISY_FLOORS = {20: 0.85, 10: 0.75, 5: 0.40}
+
+
+@pytest.fixture(scope="module")
+def clean_heard():
+    return hear_all([e["file"] for e in CLEAN])
+
+
+def test_manifest_matches_the_files_and_the_parser():
+    files = manifest()
+    assert len({e["file"] for e in files}) == len(files)
+    for e in files:
+        assert (FIXTURES / e["file"]).is_file(), e["file"]
+        # the expected command is what the parser says today (regenerate when the parser changes)
+        assert command_key(parse(e["transcript"]).to_dict()) == command_key(e["expected"]), e["id"]
+    sets = {e["set"] for e in files}
+    assert sets >= {"fig4", "fig5", "fig7", "paraphrase", "keywords", "numbers", "negative", "nonspeech"}
+    assert {e["snr_db"] for e in files} == {None, 20, 10, 5}
+
+
+@pytest.mark.parametrize("entry", [_param(e) for e in CLEAN])
+def test_clean_fixture_gives_its_expected_command(entry, clean_heard):
+    heard = clean_heard[entry["file"]]
+    got = heard.command.to_dict()
+    assert command_key(got) == command_key(entry["expected"]), (
+        f"{entry['text']!r} heard as {heard.transcript!r} ({heard.decoder}; grammar "
+        f"{heard.grammar[0].text if heard.grammar else None!r}, free "
+        f"{heard.free[0].text if heard.free else None!r})")
+    assert got == parse(heard.transcript).to_dict()  # `command` is exactly parse(transcript)
+
+
+def test_out_of_vocabulary_speech_is_not_understood(clean_heard):
+    negatives = [e for e in CLEAN if e["set"] == "negative"]
+    assert {e["id"] for e in negatives} >= {"neg_time", "neg_more_away"}
+    for e in negatives:
+        assert not clean_heard[e["file"]].command.understood, e["file"]
+
+
+def test_clean_accuracy_and_known_failures(clean_heard, capsys):
+    wrong = sorted(e["file"].split("/")[-1] for e in CLEAN
+                   if command_key(clean_heard[e["file"]].command.to_dict()) != command_key(e["expected"]))
+    with capsys.disabled():
+        print(f"\nclean fixtures: {1 - len(wrong) / len(CLEAN):.1%} of {len(CLEAN)} whole commands right")
+    assert set(wrong) <= KNOWN_MISHEARD
+
+
+def test_say_payloads_come_from_the_free_recogniser_when_the_grammar_lacks_the_words(clean_heard):
+    say = [e for e in CLEAN if e["id"] == "kw_say_free"]
+    decoders = {clean_heard[e["file"]].decoder for e in say}
+    assert decoders == {"grammar+free"}
+    coffee = [e for e in CLEAN if e["id"] == "fig5_06"]  # all words in the grammar: kept as heard
+    assert all(clean_heard[e["file"]].command.action.text == "I would like to order a cup of coffee"
+               for e in coffee)
+
+
+def test_noisy_accuracy_summary(capsys):
+    rows = []
+    for snr in (20, 10, 5):
+        noisy = entries(snr)
+        heard = hear_all([e["file"] for e in noisy])
+        right = sum(command_key(heard[e["file"]].command.to_dict()) == command_key(e["expected"])
+                    for e in noisy)
+        spurious = sum(heard[e["file"]].command.understood and not e["expected"]["understood"]
+                       for e in noisy)
+        rows.append((snr, len(noisy), right / len(noisy), spurious))
+    with capsys.disabled():
+        print("\nnoisy fixtures, whole command right (grammar+free choice):")
+        for snr, n, accuracy, spurious in rows:
+            print(f"  {snr:>2} dB SNR: {accuracy:6.1%} of {n}   spurious commands: {spurious}")
+    for snr, n, accuracy, spurious in rows:
+        assert accuracy >= NOISY_FLOORS[snr], (snr, accuracy)

@@ -1,0 +1,71 @@
+"""The microphone path for real (issue 4): a PulseAudio null sink of the test's own is the
+virtual microphone; paplay plays a fixture into it; the sounddevice (PortAudio) recorder records
+from the `pulse` device, the VAD ends the recording, and Vosk recognises the right command.
+The test stops only the sound server it started (by pid)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from voice_fixtures import FIXTURES, REPO, command_key, entries, pulseaudio_available, virtual_microphone
+
+why_not = pulseaudio_available()
+pytestmark = pytest.mark.skipif(why_not is not None, reason=why_not or "")
+
+
+def fixture(uid: str) -> dict:
+    return next(e for e in entries() if e["id"] == uid)
+
+
+@pytest.fixture(scope="module")
+def vmic():
+    with virtual_microphone() as env:
+        yield env
+
+
+@pytest.mark.parametrize("uid", ["fig5_02", "fig5_06", "fig7_02"])
+def test_recorder_vad_and_vosk_hear_a_fixture_played_into_the_virtual_mic(vmic, uid):
+    from voice.endpointer import EndReason, VadConfig
+    from voice.recorder import Microphone
+    from voice_fixtures import transcriber
+
+    e = fixture(uid)
+    with Microphone("pulse") as mic:
+        player = subprocess.Popen(["paplay", "--device=vmic", str(FIXTURES / e["file"])], env=vmic)
+        try:
+            heard = transcriber().hear_chunks(mic.chunks(), vad=VadConfig(no_speech_timeout_s=10))
+        finally:
+            player.wait(timeout=30)
+    assert heard.utterance.reason == EndReason.SILENCE  # the VAD ended it, not the timeout
+    assert command_key(heard.command.to_dict()) == command_key(e["expected"]), heard.transcript
+
+
+def test_listen_once_through_the_cli(vmic):
+    e = fixture("fig5_03")
+    listen = subprocess.Popen(
+        [sys.executable, "-m", "voice", "listen", "--device", "pulse", "--once", "--json",
+         "--timeout", "15"], cwd=REPO, env=vmic, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True)
+    try:
+        listen.stdin.write("\n")  # "press Enter"
+        listen.stdin.flush()
+        # wait until it is recording (it says so on stderr) before playing
+        line = ""
+        while "press Enter" not in line:
+            line += listen.stderr.read(1)
+            assert listen.poll() is None, line
+        subprocess.run(["paplay", "--device=vmic", str(FIXTURES / e["file"])], env=vmic, timeout=30)
+        out, err = listen.communicate(timeout=60)
+    finally:
+        if listen.poll() is None:
+            listen.kill()
+            listen.wait()
+    assert listen.returncode == 0, err
+    import json
+
+    result = json.loads(out.strip().splitlines()[-1])
+    assert command_key(result["command"]) == command_key(e["expected"]), result["transcript"]
+    assert result["file"].startswith("mic:")
