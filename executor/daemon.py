@@ -206,12 +206,19 @@ class _Bridge:
             self.asking = False
             return None if self.closed else self._answers.popleft()
 
-    def exchange(self, answer: str | None, timeout_s: float = 600.0) -> list[str]:
-        """Give `answer` (None: just wait for the first question) and return what was said."""
+    def mark(self) -> int:
+        with self._cv:
+            return self._turn
+
+    def exchange(self, answer: str | None, timeout_s: float = 600.0,
+                 since: int | None = None) -> list[str]:
+        """Give `answer` (None: just wait for the first question) and return what was said
+        since then (or since the turn `since`, from `mark()`)."""
         deadline = time.monotonic() + timeout_s
         with self._cv:
-            self._spoken = []
-            start = self._turn
+            if since is None:
+                self._spoken = []
+            start = self._turn if since is None else since
             if answer is not None:
                 self._answers.append(answer)
                 self._cv.notify_all()
@@ -252,13 +259,14 @@ class Assistant:
     library: graph.store.TaskLibrary. session: a zenoh session for the robot (None: runs
     refused). speaker: TTS for replies and Say (None: silent). ears: the voice path (None: audio
     refused). lesson: the autosave file (None: no autosave). listeners: callables taking each
-    Event (the zenoh publisher, the terminal printer).
+    Event (the zenoh publisher, the terminal printer). robot: a ready `executor.robot.Robot`
+    instead of a ZenohRobot opened on `session` (unit tests).
     """
 
     def __init__(self, library, *, name: str = DEFAULT_ASSISTANT, robot_name: str = "cobot",
                  session=None, speaker: Speaker | None = None, ears: Ears | None = None,
                  lesson: Lesson | None = None, budget: Budget = Budget(),
-                 listeners: list[Callable[[Event], None]] | None = None):
+                 listeners: list[Callable[[Event], None]] | None = None, robot=None):
         from nlu.dialogue import Dialogue
 
         self.library = library
@@ -275,7 +283,8 @@ class Assistant:
         self.last_run: _Run | None = None
         self.resumed_steps = 0
         self._run: _Run | None = None
-        self._robot = None
+        self._robot = robot  # given: an executor.robot.Robot to use (unit tests); else opened
+        self._own_robot = robot is None
         self._lock = threading.RLock()
         self._seq = 0
         self._seq_lock = threading.Lock()
@@ -325,7 +334,7 @@ class Assistant:
             if run.thread is not None:
                 run.thread.join(30)
         self.mouth.close()
-        if self._robot is not None:
+        if self._robot is not None and self._own_robot:
             self._robot.__exit__(None, None, None)
             self._robot = None
         if self.ears is not None:
@@ -480,6 +489,8 @@ class Assistant:
     def _open_robot(self):
         from executor.robot import ZenohRobot
 
+        if not self._own_robot:
+            return self._robot
         if self._robot is not None:
             try:
                 self._robot.latest()
@@ -519,6 +530,7 @@ class Assistant:
         self._idle.clear()
         self._emit(EventKind.STATE, state=str(self.state), task=task,
                    graph=_graph_json(graph), correct=correct)
+        mark = bridge.mark() if bridge is not None else 0
         run.thread.start()
         if bridge is None:
             return f"Running {task}.", True
@@ -526,7 +538,7 @@ class Assistant:
         # confirm this action or revert it?"), spoken by the corrector itself.
         self._lock.release()
         try:
-            said = bridge.exchange(None)
+            said = bridge.exchange(None, since=mark)
         finally:
             self._lock.acquire()
         return " ".join(said) or f"Correcting {task}.", not said
@@ -629,6 +641,9 @@ def _pulse_estop(robot) -> None:
     """Latch the e-stop until the base is at rest, then release it (unless it was latched
     before: then it stays as the user left it)."""
     try:
+        if not hasattr(robot, "estop"):  # a robot without an e-stop: zero velocity is all we have
+            robot.halt()
+            return
         if robot.latest().state.estop:
             return
         robot.estop(True)

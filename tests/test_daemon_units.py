@@ -1,0 +1,130 @@
+"""The daemon's conversation rules, messages and lesson autosave, in process (narrow unit tests;
+the zenoh, sim and microphone paths are proved in tests/test_daemon_processes.py and
+tests/test_daemon_mic.py)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from executor_fixtures import KinematicRobot
+
+from executor.assistant import (MAX_TEXT_CHARS, AssistantError, Event, EventKind, Instruct, Reply,
+                                State, decode_object)
+from executor.daemon import Assistant
+from executor.lesson import Lesson, LessonError
+from graph.store import TaskLibrary
+from graph.vertices import Do, Move
+
+
+@pytest.fixture
+def library(tmp_path):
+    return TaskLibrary(tmp_path / "tasks")
+
+
+def assistant(library, tmp_path, **kw):
+    events: list[Event] = []
+    a = Assistant(library, lesson=Lesson.for_assistant("unit", tmp_path / "state"),
+                  listeners=[events.append], **kw).open()
+    return a, events
+
+
+def test_messages_round_trip_and_refuse_bad_input():
+    assert Instruct.from_dict(Instruct("turn left", "me").to_dict()) == Instruct("turn left", "me")
+    reply = Reply("I will turn left.", State.TEACHING, {"kind": "action"}, timing={"ready": 1.0})
+    assert Reply.from_dict(json.loads(json.dumps(reply.to_dict()))) == reply
+    event = Event(EventKind.STEP, 3, {"record": {"vertex": 0}}, 12.5)
+    assert Event.from_dict(event.to_dict()) == event
+    for bad, why in (({"txt": "x"}, "unknown key"), ({"text": 5}, "must be a string"),
+                     ({"text": "x" * (MAX_TEXT_CHARS + 1)}, "characters long"), ([1], "JSON object")):
+        with pytest.raises(AssistantError, match=why):
+            Instruct.from_dict(bad)
+    for payload, why in ((b"", "empty"), (b"{not json", "not JSON"), (b"[1, 2]", "JSON object"),
+                         (b"\xff\xfe", "not JSON"), (b"x" * 70000, "too large")):
+        with pytest.raises(AssistantError, match=why):
+            decode_object(payload, "instruct")
+    with pytest.raises(AssistantError, match="unknown kind"):
+        Event.from_dict({"kind": "party"})
+
+
+def test_every_confirmed_step_is_autosaved_and_resumed(library, tmp_path):
+    library.save("wave", _one_step("say", text="hello"))
+    a, events = assistant(library, tmp_path)
+    for text in ("forward 1 meter", "what time is it", "if landmark 3 is visible", "load wave",
+                 "end if"):
+        a.hear(text)
+    saved = json.loads((tmp_path / "state" / "lessons" / "unit.json").read_text())
+    assert [s["text"] for s in saved["steps"]] == ["forward 1 meter", "if landmark 3 is visible",
+                                                   "load wave", "end if"]  # not understood: not a step
+    before = a.graph()["graph"]
+    a.close()
+    library.save("wave", _one_step("say", text="changed since"))  # resume keeps what was loaded
+    b, events = assistant(library, tmp_path)
+    assert b.state is State.TEACHING
+    assert b.graph()["graph"] == before
+    resumed = [e for e in events if e.kind is EventKind.RESUMED]
+    assert resumed and "4 steps kept" in resumed[0].data["reply"]
+    b.hear("cancel")  # the undo is a step too, and is kept
+    b.close()
+    c, _ = assistant(library, tmp_path)
+    assert c.dialogue.builder.steps == 3  # forward, if, load: the "end if" was undone
+    assert str(c.dialogue.builder.innermost.kind) == "if"
+    c.hear("stop")
+    c.hear("save done")
+    assert library.exists("done")
+    assert not (tmp_path / "state" / "lessons" / "unit.json").exists()  # saved: nothing to lose
+    c.close()
+
+
+def test_a_broken_lesson_file_is_reported_not_fatal(library, tmp_path):
+    path = tmp_path / "state" / "lessons" / "unit.json"
+    path.parent.mkdir(parents=True)
+    path.write_text('{"format": "teachbot-lesson", "version": 1, "steps": [{"text": "gibberish", '
+                    '"kind": "action", "reply": ""}]}')
+    with pytest.raises(LessonError, match="does not replay"):
+        Lesson(path).resume(library)
+    a, events = assistant(library, tmp_path)
+    assert a.state is State.IDLE
+    assert any(e.kind is EventKind.ERROR and "resume" in e.data["error"] for e in events)
+    assert a.hear("forward 1 meter").state is State.TEACHING
+    a.close()
+
+
+def test_new_lesson_after_stop_and_run_refused_without_task(library, tmp_path):
+    a, _ = assistant(library, tmp_path)
+    a.hear("forward 1 meter")
+    assert "Say save NAME" in a.hear("stop").reply
+    assert a.state is State.IDLE
+    assert "saved the task as one" in a.hear("save one").reply
+    a.hear("turn left")  # a teaching command after the end starts a new lesson
+    assert a.state is State.TEACHING and len(a.graph()["graph"]["vertices"]) == 1
+    assert "I cannot run nothing" in a.hear("run nothing").reply
+    a.close()
+
+
+def test_correction_mode_takes_answers_from_the_same_inputs(library, tmp_path):
+    """Figure 7 through the daemon: correct, revert, replacement, confirm; saved as a new version."""
+    library.save("fetch", _one_step("move", dx=5.0))
+    robot = KinematicRobot()
+    a, events = assistant(library, tmp_path, robot=robot)
+    first = a.hear("correct fetch")
+    assert first.state is State.CORRECTING
+    assert first.reply == "Go forward for 5 meters. Should I confirm this action or revert it?"
+    assert a.hear("revert").reply == "Please give me a new command to replace this with."
+    revised = a.hear("forward 6 meters")
+    assert revised.reply.startswith("Action revised. The new action is go forward for 6 meters.")
+    assert a.wait_idle(30)
+    assert str(a.last_trace.outcome) == "completed"
+    assert robot.x == pytest.approx(6.0, abs=0.05)
+    assert library.load("fetch").vertices[0].action.dx == 6.0
+    assert len(library.versions("fetch")) == 1  # the old one is kept
+    assert any(e.kind is EventKind.OUTCOME for e in events)
+    a.close()
+
+
+def _one_step(primitive, **fields):
+    from graph.vertices import Graph, Say
+
+    action = Move(**{"dx": 0.0, "dy": 0.0, "dtheta": 0.0, "vt": 0.5, "vr": 0.5, **fields}) \
+        if primitive == "move" else Say(fields["text"])
+    return Graph((Do(0, action, (None,)),), 0, None)
