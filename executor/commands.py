@@ -101,6 +101,10 @@ def _print_step(result) -> None:
         what = record.action or record.condition or {}
         summary = ", ".join(f"{k}={v}" for k, v in what.items() if k != "primitive" and v not in (None, 0, 0.0, False))
         kind = (what.get("primitive") or what.get("predicate") or "") if what else ""
+        if record.until:
+            u = record.until
+            summary += f" until landmark {u['landmark']} {'not ' if u['negate'] else ''}{u['predicate']}" + \
+                       (f" {u['value']:g}" if u["value"] is not None else "")
         print(f"[{record.t_start:8.2f} s] vertex {record.vertex} {record.type} {kind} {summary}".rstrip()
               + f" -> {record.result}" + (f" ({record.detail})" if record.detail else ""), flush=True)
     if result.finished:
