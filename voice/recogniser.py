@@ -5,7 +5,7 @@ value". We decode offline with Vosk's streaming `KaldiRecognizer` at 16 kHz, twi
 
 * the **grammar** recogniser only knows the command language: `nlu.keywords.grammar_phrases()`
   (the parser's one vocabulary table, so a new keyword is heard as soon as it is parsed) plus
-  `[unk]`. It is robust in noise and about ten times cheaper (bench/voice_bench.py);
+  `[unk]`. It is more robust in noise and ~5x cheaper (bench/voice_bench.py: RTF 0.016 vs 0.073);
 * the **free** recogniser knows all of English. It serves the open-vocabulary payloads: the text
   after "say" / "talk" and the task name after "save" / "load" / "run".
 
