@@ -1,0 +1,244 @@
+"""The daemon end to end (issue 6): real processes over zenoh, each on its own loopback port.
+
+sim (`python -m sim`, tests/conftest.py's sim_factory) <-> daemon (`teachbot daemon`) <->
+clients (the test's zenoh session and `teachbot remote` processes). Ground truth is read by the
+tests only.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+
+import pytest
+from daemon_fixtures import DaemonProcess, Events, json_lines
+
+from executor.assistant import (AUDIO_ENCODING, AssistantClient, AssistantError, Leaf,
+                                assistant_key, task_key)
+from graph.store import TaskLibrary
+from sim.api import wrap_angle
+from sim.world import load_world
+
+REPO_FIXTURES = __import__("pathlib").Path(__file__).resolve().parents[1] / "audio_fixtures"
+COFFEE = "I would like to order a cup of coffee"
+COUNTER_TOLERANCE_M = 0.35  # as tests/test_executor_sim.py (issue 5)
+
+
+def fixture_files(*ids: str) -> list:
+    """One clean recording per fixture id, in the order given (the first voice listed)."""
+    manifest = json.loads((REPO_FIXTURES / "manifest.json").read_text())["files"]
+    chosen = []
+    for wanted in ids:
+        entry = next(f for f in manifest if f["id"] == wanted and f["snr_db"] is None)
+        chosen.append(entry)
+    return chosen
+
+
+FIGURE_5 = [f"fig5_{i:02d}" for i in range(1, 10)]  # ... "Shutdown", "Stop"
+
+
+@pytest.fixture
+def daemons(tmp_path):
+    started: list[DaemonProcess] = []
+
+    def start(robot_endpoint=None, sub="d", **kw) -> DaemonProcess:
+        daemon = DaemonProcess(tmp_path / sub, robot_endpoint, **kw)
+        started.append(daemon)
+        return daemon
+
+    yield start
+    for daemon in reversed(started):
+        daemon.close()
+
+
+def test_teaching_by_audio_equals_typing_and_the_task_runs(sim_factory, daemons):
+    """Figure 5 taught twice over zenoh, typed and as recordings: the same replies and the same
+    task; "run get coffee" (spoken) then reaches the counter and asks for coffee."""
+    sim = sim_factory(world="get_coffee", speed=3)
+    daemon = daemons(sim.endpoint)
+    session = daemon.session()
+    try:
+        client = AssistantClient(session, timeout_s=60)
+        client.wait_alive()
+        events = Events(session)
+        entries = fixture_files(*FIGURE_5)
+        typed = [client.instruct(e["text"]).reply for e in entries]
+        assert client.instruct("save as typed coffee").reply == "I saved the task as typed coffee."
+        spoken = []
+        for entry in entries:
+            reply = client.audio((REPO_FIXTURES / entry["file"]).read_bytes())
+            assert reply.transcript and reply.command["kind"] == entry["expected"]["kind"], entry
+            assert reply.decoder in ("grammar", "grammar+free", "free")
+            spoken.append(reply.reply)
+        assert spoken == typed
+        save, run = fixture_files("kw_save", "kw_run")  # "save as get coffee", "run get coffee"
+        assert client.audio((REPO_FIXTURES / save["file"]).read_bytes()).reply == \
+            "I saved the task as get coffee."
+        library = TaskLibrary(daemon.tasks)
+        assert library.load("get coffee").vertices == library.load("typed coffee").vertices
+        assert len(library.load("get coffee").vertices) == 7  # Figure 5b
+
+        reply = client.audio((REPO_FIXTURES / run["file"]).read_bytes())
+        assert reply.reply == "Running get coffee." and str(reply.state) == "running"
+        outcome = events.wait("outcome", timeout_s=180).data
+        # Figure 5: Shutdown is the other case of the if, so an open counter completes the task.
+        assert outcome["outcome"] == "completed", outcome
+        assert outcome["said"] == [COFFEE]
+        steps = [e.data["record"] for e in events.of("step")]
+        assert [s["vertex"] for s in steps] == [0, 1, 2, 3, 4, 5], steps
+        assert steps[4]["result"] == "true"  # landmark 3 (the counter is open) was seen
+        wavs = sorted(daemon.say_to.glob("*i-would-like-to-order*.wav"))
+        assert wavs and wavs[0].stat().st_size > 10_000
+        counter = load_world("get_coffee").places["counter"]
+        sim.wait_for(lambda: sim.truth is not None)
+        end = sim.truth.robot
+        assert math.hypot(end.x - counter.x, end.y - counter.y) <= COUNTER_TOLERANCE_M
+        assert abs(math.degrees(wrap_angle(end.theta - counter.theta))) <= 10.0
+        events.close()
+    finally:
+        session.close()
+
+
+def test_a_remote_client_teaches_and_runs_while_another_follows_every_step(sim_factory, daemons):
+    sim = sim_factory(world="empty", speed=3)
+    daemon = daemons(sim.endpoint)
+    follower = daemon.follower("--until", "outcome", "--for", "150")
+    try:
+        assert follower.stdout.readline().startswith('{"following"')
+        time.sleep(0.5)  # the follower's subscription reaches the daemon
+        lines = ["forward 0.5 meters", "turn left for 45 degrees", "say step three", "stop",
+                 "save hop", "run hop"]
+        replies = []
+        for line in lines:
+            result = daemon.remote(line)
+            assert result.returncode == 0, result.stderr
+            replies.append(result.stdout.strip())
+        assert replies[0] == "I will go forward for 0.5 meters. What should I do next?"
+        assert replies[-1] == "Running hop."
+        out, err = follower.communicate(timeout=150)
+    finally:
+        if follower.poll() is None:
+            follower.kill()
+            follower.wait()
+    events = json_lines(out)
+    heard = [e["text"] for e in events if e["kind"] == "heard"]
+    assert heard == lines
+    said_back = [e["text"] for e in events if e["kind"] == "reply"]
+    assert said_back[:len(replies)] == replies
+    graphs = [e for e in events if e["kind"] == "graph"]
+    assert [len(g["graph"]["vertices"]) for g in graphs] == [1, 2, 3, 3]  # 3 steps, then stop
+    steps = [e["record"] for e in events if e["kind"] == "step"]
+    outcome = next(e for e in events if e["kind"] == "outcome")
+    assert outcome["outcome"] == "completed" and outcome["steps"] == 3
+    assert [(s["vertex"], s["result"]) for s in steps] == [(0, "done"), (1, "done"), (2, "said")]
+    assert outcome["said"] == ["step three"]
+    assert [e["seq"] for e in events] == sorted(e["seq"] for e in events)
+
+
+def test_stop_while_running_halts_the_robot_within_half_a_second_of_sim_time(sim_factory, daemons):
+    sim = sim_factory(world="empty", speed=2)
+    daemon = daemons(sim.endpoint)
+    session = daemon.session()
+    try:
+        client = AssistantClient(session)
+        client.wait_alive()
+        events = Events(session)
+        for line in ("forward 6 meters", "save far", "stop"):
+            client.instruct(line)
+        assert client.instruct("run far").reply == "Running far."
+        sim.wait_for(lambda: sim.state.vel.vx > 0.45, timeout_s=30)  # cruising at 0.5 m/s
+        t_stop = sim.state.t
+        assert client.instruct("stop").reply == "Stopping far."
+        def at_rest(state):
+            return math.hypot(state.vel.vx, state.vel.vy) < 0.01 and abs(state.vel.wz) < 0.01
+
+        sim.wait_for(lambda: at_rest(sim.state), timeout_s=10)
+        t_rest = next(s.t for s in list(sim.history["state"]) if s.t >= t_stop and at_rest(s))
+        assert t_rest - t_stop <= 0.5, (t_stop, t_rest)
+        outcome = events.wait("outcome", timeout_s=20).data
+        assert outcome["outcome"] == "stopped"
+        x_rest = sim.truth.robot.x
+        sim.wait_sim_time(1.0)
+        assert abs(sim.truth.robot.x - x_rest) < 0.01  # and it stays stopped
+        assert not sim.state.estop  # the stop pulse released the latch: the robot can go on
+        assert client.instruct("run far").reply == "Running far."  # and it does
+        sim.wait_for(lambda: sim.state.vel.vx > 0.1, timeout_s=30)
+        client.instruct("cancel")
+        assert events.wait("outcome", timeout_s=20, count=2).data["outcome"] == "stopped"
+        events.close()
+    finally:
+        session.close()
+
+
+def test_sigkill_mid_lesson_then_restart_resumes_every_confirmed_step(daemons):
+    daemon = daemons(None, extra=("--no-voice",))
+    lesson = ["forward 2 meters", "if landmark 3 is visible", "say the counter is open",
+              "end if", "turn right"]
+    session = daemon.session()
+    try:
+        client = AssistantClient(session)
+        client.wait_alive()
+        for line in lesson:
+            client.instruct(line)
+        before = client.graph()
+    finally:
+        session.close()
+    daemon.kill()
+    daemon.start()  # same task library and autosave dir, new process
+    daemon.wait_log("I resumed the lesson you were teaching me, with 5 steps kept.")
+    session = daemon.session()
+    try:
+        client = AssistantClient(session)
+        client.wait_alive()
+        after = client.graph()
+        assert after["graph"] == before["graph"] and after["state"] == "teaching"
+        assert after["depth"] == 1  # still in the other case of the if
+        assert client.instruct("end if").reply == "If ended. What should I do next?"
+        assert "with 4 steps" in client.instruct("stop").reply
+        client.instruct("save resumed")
+        assert len(TaskLibrary(daemon.tasks).load("resumed").vertices) == 4
+    finally:
+        session.close()
+    assert sorted(daemon.say_to.glob("*i-resumed-the-lesson*.wav"))  # and it said so aloud
+
+
+def test_bad_input_on_every_key_is_refused_clearly_and_nothing_is_lost(daemons):
+    daemon = daemons(None)
+    session = daemon.session()
+    try:
+        client = AssistantClient(session, timeout_s=30)
+        client.wait_alive()
+        client.instruct("forward 1 meter")
+        client.instruct("turn left")
+        client.instruct("save keep")
+        good = client.graph()
+        instruct = assistant_key("teachbot", Leaf.INSTRUCT)
+        audio = assistant_key("teachbot", Leaf.AUDIO)
+        bad = [
+            (instruct, b"{not json", None, "not JSON"),
+            (instruct, b'["forward 1 meter"]', None, "JSON object"),
+            (instruct, b'{"text": "forward", "extra": 1}', None, "unknown key"),
+            (instruct, b'{"text": 42}', None, "must be a string"),
+            (instruct, json.dumps({"text": "forward " * 500}).encode(), None, "characters long"),
+            (instruct, json.dumps({"text": "x" * 200_000}).encode(), None, "too large"),
+            (instruct, None, None, "empty payload"),
+            (audio, b"this is not a wav file at all" * 50, AUDIO_ENCODING, "not an audio file"),
+            (audio, b"RIFF\x24\x00\x00\x00WAVEfmt ", AUDIO_ENCODING, "audio"),
+            (audio, None, AUDIO_ENCODING, "empty"),
+            (task_key("teachbot", "no such task"), None, None, "no task named 'no such task'"),
+        ]
+        for key, payload, encoding, message in bad:
+            with pytest.raises(AssistantError, match=message):
+                client.query(key, payload, encoding)
+        session.put(assistant_key("teachbot", Leaf.EVENTS), b"\x00garbage")  # nobody's input
+        assert client.graph() == good  # nothing lost
+        assert client.tasks() == ["keep"]
+        assert client.task("keep")["task"]["vertices"][1]["action"]["dtheta"] == pytest.approx(
+            math.pi / 2)
+        reply = client.instruct("forward 2 meters")  # and it still listens
+        assert reply.reply == "I will go forward for 2 meters. What should I do next?"
+        assert len(client.graph()["graph"]["vertices"]) == 3
+        assert daemon.process.poll() is None
+    finally:
+        session.close()
