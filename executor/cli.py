@@ -14,7 +14,7 @@ import sys
 from graph.errors import TeachbotError
 
 # Packages whose cli.py contributes subcommands, in the order `--help` lists them.
-COMMAND_MODULES = ("nlu.cli", "graph.cli", "voice.cli", "sim.cli", "executor.commands", "executor.demo")
+COMMAND_MODULES = ("nlu.cli", "graph.cli", "voice.cli", "sim.cli", "executor.commands", "executor.daemon_cli", "executor.demo")
 
 
 def build_parser(modules: tuple[str, ...] = COMMAND_MODULES) -> argparse.ArgumentParser:
