@@ -1,18 +1,39 @@
-"""`teachbot demo`: the README's main job. Teaches the paper's "get coffee" task (Figure 5)
-from its typed conversation, prints the dialogue, saves the task and draws its graph.
+"""`teachbot demo`: the README's main job, the whole paper from the user's mouth to the wheels.
 
-For now the steps are text only: teach -> save -> draw. Later issues add the voice (the same
-conversation spoken), the simulated robot and the executor as further steps of `run_demo`.
+1. The simulated CoBot starts headless as a child process (`python -m sim --world get_coffee`)
+   on a free loopback port; the demo's assistant (executor/daemon.py, in this process) joins it
+   over zenoh.
+2. The paper's "get coffee" conversation (Figure 5) is replayed from the recorded fixtures in
+   audio_fixtures/ (issue 4): each recording goes through the VAD and Vosk, and the recognised
+   text, the robot's replies and its prompts are printed as they happen. "Save as get coffee"
+   (spoken too) saves the task; the demo draws its graph (like Figure 5b) with Graphviz.
+3. "Run get coffee" (spoken) runs it in get_coffee: the robot drives to the cafe counter, sees
+   landmark 3 (open) and says the coffee sentence, to a WAV file and to the speaker if there is
+   one.
+4. A summary: transcripts, the graph, the path taken, the files written. Every process the demo
+   started is stopped.
+
+Without the recordings (a checkout without audio_fixtures/) the same conversation is typed
+instead, and the demo says so. `--typed` asks for that explicitly.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import signal
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 TASK_NAME = "get coffee"
 DEFAULT_OUT = Path("out/demo")
+FIXTURES = Path(__file__).resolve().parents[1] / "audio_fixtures"
+WORLD = "get_coffee"
+DEFAULT_SPEED = 3.0
+COFFEE = "I would like to order a cup of coffee"
 
 # Figure 5a, the instruction conversation for the "get coffee" task (user side).
 GET_COFFEE = (
@@ -26,12 +47,18 @@ GET_COFFEE = (
     "Shutdown",
     "Stop",
 )
+# The same conversation as recorded fixtures (manifest ids), then the Save and the Run.
+SPOKEN = tuple(f"fig5_{i:02d}" for i in range(1, 10))
+SAVE_ID, RUN_ID = "kw_save", "kw_run"  # "save as get coffee", "run get coffee"
 
 DEMO_HELP = """\
-Run the demonstration: teach the robot the paper's "get coffee" task (Mericli et al. 2014,
-Figure 5) from its typed conversation, print the dialogue, save the task as "get coffee" in
-the task library, and draw its instruction graph (like Figure 5b) to OUT/get-coffee.svg
-(and .dot) with Graphviz.
+Run the demonstration of the paper (Mericli et al. 2014) end to end: start the simulated robot
+(headless, world get_coffee, as a child process), replay the recorded "get coffee" conversation
+of Figure 5 through voice activity detection and Vosk into the assistant, print what it heard and
+answered, save the task as "get coffee" in the task library, draw its instruction graph
+(OUT/get-coffee.svg and .dot), run it in the sim until the robot is at the cafe counter and
+asks for coffee (spoken to OUT/speech/*.wav, and to the speaker when there is one), and print a
+summary. Takes well under a minute; every process it starts is stopped.
 """
 
 
@@ -39,10 +66,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     from graph.cli import add_tasks_argument
 
     parser = subparsers.add_parser(
-        "demo", help="teach the paper's \"get coffee\" task, save it and draw it",
+        "demo", help="the paper end to end: speak \"get coffee\", save, draw, run it in the sim",
         description=DEMO_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", metavar="DIR", type=Path, default=DEFAULT_OUT,
-                        help=f"folder for the pictures (default: ./{DEFAULT_OUT})")
+                        help=f"folder for the pictures, speech WAVs and trace (default: ./{DEFAULT_OUT})")
+    parser.add_argument("--speed", type=float, default=DEFAULT_SPEED, metavar="N",
+                        help=f"run the sim N times faster than real time (default: {DEFAULT_SPEED:g})")
+    parser.add_argument("--typed", action="store_true",
+                        help="type the conversation instead of replaying the recordings")
+    parser.add_argument("--no-speaker", action="store_true",
+                        help="speech to WAV files only, never to the audio device")
+    parser.add_argument("--no-run", action="store_true",
+                        help="teach, save and draw only (no sim, no run)")
     add_tasks_argument(parser)
     parser.set_defaults(func=run_demo)
 
@@ -52,22 +87,237 @@ def run_demo(args: argparse.Namespace) -> int:
     from graph.cli import library_from_args
 
     library = library_from_args(args)
-    print(f"== Teaching \"{TASK_NAME}\" (Figure 5), typed ==")
-    dialogue = teach_step(library)
-    print("\n== Saved ==")
-    saved = [turn.saved for turn in dialogue.turns if turn.saved is not None]
-    if not saved:
-        print("teachbot: error: the task was not saved", file=sys.stderr)
-        return 1
-    print(f"\"{TASK_NAME}\" is in the task library: {saved[-1]}")
-    print("\n== Drawing ==")
-    for picture in draw_step(dialogue.graph, args.out):
-        print(f"Drew the instruction graph to {picture}")
-    return 0
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    recordings = None if args.typed else recorded_conversation()
+    started = time.monotonic()
+    with DemoRobot(out, args.speed, enabled=not args.no_run) as robot:
+        assistant, printer = make_assistant(library, robot, out, args.no_speaker)
+        try:
+            if recordings is None:
+                why = "--typed" if args.typed else f"no recordings in {FIXTURES}"
+                print(f"== Teaching \"{TASK_NAME}\" (Figure 5), typed ({why}) ==")
+                for text in (*GET_COFFEE, f"Save {TASK_NAME}"):
+                    print(f"User: {text}", flush=True)
+                    assistant.hear(text, source="typed")
+            else:
+                print(f"== Teaching \"{TASK_NAME}\" (Figure 5), spoken: {len(recordings) - 1} "
+                      f"recordings through VAD + Vosk ==", flush=True)
+                for path in recordings[:-1]:
+                    assistant.hear_heard(assistant.ears.hear_file(path), source=path.name)
+            print("\n== Saved ==")
+            saved = [turn.saved for turn in assistant.dialogue.turns if turn.saved is not None]
+            if not library.exists(TASK_NAME) or not saved:
+                print("teachbot: error: the task was not saved", file=sys.stderr)
+                return 1
+            graph = library.load(TASK_NAME)
+            print(f"\"{TASK_NAME}\" is in the task library: {saved[-1]}")
+            print("\n== Drawing ==")
+            pictures = draw_step(graph, out)
+            for picture in pictures:
+                print(f"Drew the instruction graph to {picture}")
+            trace = None
+            if robot.enabled:
+                print(f"\n== Running \"{TASK_NAME}\" in the sim ({WORLD}, {args.speed:g}x real "
+                      f"time) ==", flush=True)
+                if recordings is None:
+                    print(f"User: run {TASK_NAME}", flush=True)
+                    assistant.hear(f"run {TASK_NAME}", source="typed")
+                else:
+                    assistant.hear_heard(assistant.ears.hear_file(recordings[-1]),
+                                         source=recordings[-1].name)
+                assistant.wait_idle(300)
+                assistant.mouth.wait_quiet(60)
+                trace = assistant.last_trace
+                if trace is not None:
+                    trace.write(out / "trace.json")
+            summary(printer, graph, pictures, trace, robot, out, library, started)
+            if trace is not None and str(trace.outcome) not in ("completed", "shutdown"):
+                return 1
+            return 0
+        finally:
+            assistant.close()
+
+
+def recorded_conversation() -> list[Path] | None:
+    """The recordings of Figure 5 (one voice each), then "save as get coffee", "run get coffee";
+    None when the fixtures are not there."""
+    manifest_path = FIXTURES / "manifest.json"
+    if not manifest_path.is_file():
+        return None
+    files = json.loads(manifest_path.read_text())["files"]
+    chosen = []
+    for wanted in (*SPOKEN, SAVE_ID, RUN_ID):
+        entry = next((f for f in files if f["id"] == wanted and f["snr_db"] is None), None)
+        if entry is None or not (FIXTURES / entry["file"]).is_file():
+            return None
+        chosen.append(FIXTURES / entry["file"])
+    return chosen
+
+
+class _Printer:
+    """Prints the conversation as it happens (User / Robot lines) and keeps what it printed."""
+
+    def __init__(self):
+        self.heard: list[tuple[str, str, str]] = []  # (source, transcript, decoder)
+        self.poses: list[dict] = []
+
+    def __call__(self, event) -> None:
+        d, kind = event.data, str(event.kind)
+        if kind == "heard" and d.get("text") and d.get("source") != "typed":
+            self.heard.append((d.get("source"), d["text"], d.get("decoder") or ""))
+            print(f"User: {d['text']}    [heard from {d.get('source')}, {d.get('decoder')}]",
+                  flush=True)
+        elif kind == "reply":
+            print(f"Robot: {d['text']}", flush=True)
+        elif kind == "said":
+            print(f"Robot (Say): {d['text']}", flush=True)
+        elif kind == "step" and d.get("record"):
+            r = d["record"]
+            self.poses.append(r["pose"])
+            what = r.get("action") or r.get("condition") or {}
+            label = what.get("primitive") or what.get("predicate") or ""
+            print(f"  [{r['t_start']:7.2f} s] vertex {r['vertex']} {r['type']} {label} -> "
+                  f"{r['result']}  pose ({r['pose']['x']:.2f}, {r['pose']['y']:.2f}, "
+                  f"{r['pose']['theta']:.2f})", flush=True)
+        elif kind == "outcome":
+            print(f"  outcome: {d['outcome']} ({d['reason']})", flush=True)
+        elif kind == "error":
+            print(f"teachbot: error: {d.get('error')}", flush=True)
+
+
+def make_assistant(library, robot: "DemoRobot", out: Path, no_speaker: bool):
+    from executor.daemon import Assistant, Ears
+    from executor.speech import TextToSpeech
+
+    printer = _Printer()
+    speaker = TextToSpeech(out / "speech", device=False if no_speaker else True,
+                           warn=lambda message: print(f"(speech: {message})", flush=True))
+    assistant = Assistant(library, name="demo", session=robot.session, speaker=speaker,
+                          ears=Ears(), listeners=[printer])
+    return assistant.open(), printer
+
+
+class DemoRobot:
+    """The sim as a child process on a free loopback port, and a zenoh session joined to it."""
+
+    def __init__(self, out: Path, speed: float, enabled: bool = True):
+        self.out, self.speed, self.enabled = out, speed, enabled
+        self.process = None
+        self.session = None
+        self.truth = None
+        self._truth_sub = None
+        self.log_path = out / "sim.log"
+
+    def __enter__(self) -> "DemoRobot":
+        if not self.enabled:
+            return self
+        from sim.fabric import free_endpoint, open_session
+
+        endpoint = free_endpoint()
+        self._log = open(self.log_path, "wb")
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "sim", "--world", WORLD, "--speed", str(self.speed),
+             "--listen", endpoint], stdout=self._log, stderr=subprocess.STDOUT,
+            env=dict(os.environ, PYTHONUNBUFFERED="1"))
+        print(f"(started the sim, pid {self.process.pid}, world {WORLD}, on {endpoint}; "
+              f"log {self.log_path})", flush=True)
+        try:
+            self.session = open_session(connect=[endpoint], listen=[])
+            self._wait_alive()
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
+        return self
+
+    def _wait_alive(self, timeout_s: float = 60.0) -> None:
+        from sim import api
+
+        deadline = time.monotonic() + timeout_s
+        key = api.robot_key(api.DEFAULT_ROBOT, api.ALIVE)
+        while not any(r.ok is not None for r in self.session.liveliness().get(key, timeout=1.0)):
+            if self.process.poll() is not None or time.monotonic() > deadline:
+                from graph.errors import TeachbotError
+
+                raise TeachbotError(f"the sim did not start: {self.log_path.read_text()[-1500:]}")
+            time.sleep(0.1)
+
+        def on_truth(sample):  # ground truth, for the demo's summary only (never the executor)
+            try:
+                self.truth = api.Truth.from_dict(json.loads(sample.payload.to_bytes()))
+            except (ValueError, api.RobotError):
+                pass
+
+        self._truth_sub = self.session.declare_subscriber(
+            api.robot_key(api.DEFAULT_ROBOT, api.TRUTH), on_truth)
+
+    def __exit__(self, *exc) -> None:
+        if self._truth_sub is not None:
+            self._truth_sub.undeclare()
+        if self.session is not None:
+            self.session.close()
+            self.session = None
+        if self.process is not None:
+            if self.process.poll() is None:
+                self.process.send_signal(signal.SIGTERM)
+                try:
+                    self.process.wait(10)
+                except subprocess.TimeoutExpired:
+                    self.process.kill()
+                    self.process.wait(10)
+            print(f"(stopped the sim, pid {self.process.pid})", flush=True)
+            self._log.close()
+
+
+def summary(printer: _Printer, graph, pictures, trace, robot: DemoRobot, out: Path, library,
+            started: float) -> None:
+    from graph.render import to_dot  # noqa: F401 - the picture is the file; text here
+
+    print("\n== Summary ==")
+    if printer.heard:
+        print("Recognised (VAD + Vosk):")
+        for source, text, decoder in printer.heard:
+            print(f"  {source:32s} {text!r} [{decoder}]")
+    print("Graph:")
+    for vertex in graph.vertices:
+        body = ""
+        if hasattr(vertex, "action"):
+            body = json.dumps(vertex.action.to_dict())
+        if getattr(vertex, "until", None) is not None:
+            body += " UNTIL " + json.dumps(vertex.until.to_dict())
+        if getattr(vertex, "condition", None) is not None:
+            body = json.dumps(vertex.condition.to_dict())
+        print(f"  {vertex.id}: {vertex.type} {body} -> {list(vertex.children)}")
+    if trace is not None:
+        print(f"Run: {trace.outcome} ({trace.reason}), {len(trace.steps)} steps, "
+              f"{trace.sim_time_s:.1f} s of sim time")
+        path = " -> ".join(f"({s.pose['x']:.2f}, {s.pose['y']:.2f})" for s in trace.steps)
+        print(f"Path taken (odometry after each step): {path}")
+        print(f"Said: {trace.said}")
+        if robot.truth is not None:
+            from sim.world import load_world
+
+            counter = load_world(WORLD).places.get("counter")
+            if counter is not None:
+                import math
+
+                gap = math.hypot(robot.truth.robot.x - counter.x, robot.truth.robot.y - counter.y)
+                print(f"Ground truth (sim only): the robot ended {gap:.2f} m from the counter")
+    print("Files written:")
+    print(f"  task: {library.path(TASK_NAME)}")
+    for picture in pictures:
+        print(f"  graph: {picture}")
+    if trace is not None:
+        print(f"  trace: {out / 'trace.json'}")
+        for wav in trace.wavs:
+            print(f"  the Say WAV: {wav}")
+    speech = sorted((out / "speech").glob("*.wav"))
+    print(f"  replies as WAVs: {len(speech)} in {out / 'speech'}")
+    print(f"Done in {time.monotonic() - started:.1f} s.")
 
 
 def teach_step(library, out=None):
-    """Teach the Figure 5 conversation, then save it with the paper's Save command (§3.3)."""
+    """Teach the typed Figure 5 conversation, then save it with the paper's Save command (§3.3)."""
     from nlu.dialogue import Dialogue, teach
 
     dialogue = Dialogue(library)
