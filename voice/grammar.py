@@ -50,7 +50,20 @@ def landmark_numbers() -> list[str]:
 
 
 def command_sentences() -> list[str]:
-    """Sentences of the command language, composed from the keyword table (see module doc)."""
+    """Sentences of the command language, composed from the keyword table (see module doc).
+
+    Vosk's grammar model (vosk-api `UpdateGrammarFst`, kaldi `LanguageModelEstimator` with
+    ngram_order 2, discount 0.5) is a bigram model whose start state IS its back-off (unigram)
+    state: a word's chance to begin an utterance, and to follow any word by back-off, is its share
+    of all tokens of the corpus. Two consequences shape the corpus:
+
+    * every bigram the language has must be in it: each landmark word is followed by every
+      landmark number (a rotation that pairs "landmark" with only every fourth number makes
+      "landmark one" reachable only by back-off, where "landmark while" competes with it);
+    * the command families are weighted so that each command's first word has a fair share of
+      the tokens: one-word commands ("end", "stop") are repeated, or "and" (a number word) would
+      be a likelier utterance than "end".
+    """
     from nlu.keywords import ANGLE_UNITS_RAD, DISTANCE_UNITS_M, Keyword
 
     kw = _synonyms
@@ -61,57 +74,61 @@ def command_sentences() -> list[str]:
     directions = kw(Keyword.LEFT) + kw(Keyword.RIGHT)
     landmark, marks = kw(Keyword.LANDMARK), landmark_numbers()
     visible, until, maximum = kw(Keyword.VISIBLE), kw(Keyword.UNTIL), kw(Keyword.MAX)
-    out: list[str] = []
     c = lambda items: cycle(items)  # noqa: E731
     go_c, fw_c, bw_c, du_c, tu_c, dir_c = c(go), c(forward), c(backward), c(d_units), c(turn), c(directions)
-    au_c = c(a_units)
+    au_c, un_c, mx_c, num_c = c(a_units), c(until), c(maximum), c(numbers)
+    motion: list[str] = []
     for n in numbers:  # every number once in each position, words rotating
-        out += [f"{next(go_c)} {next(fw_c)} {n} {next(du_c)}", f"{next(fw_c)} {n} {next(du_c)}",
-                f"{next(go_c)} {next(bw_c)} {n} {next(du_c)}", f"{next(bw_c)} {n} {next(du_c)}",
-                f"{next(fw_c)} for {n} {next(du_c)}",
-                f"{next(tu_c)} {next(dir_c)} {n} {next(au_c)}",
-                f"{next(tu_c)} {next(dir_c)} for {n} {next(au_c)}",
-                f"{next(tu_c)} to your {next(dir_c)} {n} {next(au_c)}"]
-    out += [f"{t} {d}" for t in turn for d in directions] + [f"{t} around" for t in turn]
-    # conditions on landmarks
-    lm_c, num_c = c(landmark), c(numbers)
-    conditions: list[str] = []
-    for m in marks:
-        lm = next(lm_c)
-        conditions += [f"{lm} {m} is {v}" for v in visible]
-        conditions += [f"{lm} {m} is not {v}" for v in visible]
-        conditions += [f"{lm} {m} is no longer visible", f"{lm} {m} is ahead",
-                       f"{lm} {m} is in front", f"{lm} {m} is straight ahead",
-                       f"you see {lm} {m}", f"you are facing {lm} {m}", f"facing {lm} {m}",
-                       f"you are {next(num_c)} {next(du_c)} from {lm} {m}",
-                       f"{next(num_c)} {next(du_c)} from {lm} {m}",
-                       f"you are {next(num_c)} {next(au_c)} from {lm} {m}"]
-    cond_c = c(conditions)
-    for _ in range(len(conditions)):
-        cond = next(cond_c)
-        out += [f"{next(go_c)} {next(fw_c)} {next(c(until))} {cond}",
-                f"{next(fw_c)} until {cond} {next(c(maximum))} {next(num_c)} {next(du_c)}",
-                f"{next(tu_c)} {next(dir_c)} until {cond}", f"{next(tu_c)} until {cond}",
-                f"if {cond}", f"while {cond}", f"do while {cond}", f"repeat while {cond}"]
-    # blocks, task library, control
-    out += ["else", "otherwise", "end", "end if", "end else", "end while", "end loop", "end do",
-            "do", "do the following", "repeat", "nothing", "stop", "shutdown", "shut down",
-            "confirm", "confirmed", "revert", "cancel", "undo", "cancel that", "undo that"]
+        motion += [f"{next(go_c)} {next(fw_c)} {n} {next(du_c)}", f"{next(fw_c)} {n} {next(du_c)}",
+                   f"{next(go_c)} {next(bw_c)} {n} {next(du_c)}", f"{next(bw_c)} {n} {next(du_c)}",
+                   f"{next(fw_c)} for {n} {next(du_c)}",
+                   f"{next(tu_c)} {next(dir_c)} {n} {next(au_c)}",
+                   f"{next(tu_c)} {next(dir_c)} for {n} {next(au_c)}",
+                   f"{next(tu_c)} to your {next(dir_c)} {n} {next(au_c)}"]
+    motion += [f"{t} {d}" for t in turn for d in directions] + [f"{t} around" for t in turn]
+    # conditions: every landmark word with every landmark number, the condition forms rotating
+    forms = [lambda lm, m: f"{lm} {m} is {next(vi_c)}", lambda lm, m: f"{lm} {m} is not {next(vi_c)}",
+             lambda lm, m: f"{lm} {m} is no longer visible", lambda lm, m: f"{lm} {m} is ahead",
+             lambda lm, m: f"{lm} {m} is in front", lambda lm, m: f"{lm} {m} is straight ahead",
+             lambda lm, m: f"you see {lm} {m}", lambda lm, m: f"you are facing {lm} {m}",
+             lambda lm, m: f"facing {lm} {m}",
+             lambda lm, m: f"you are {next(num_c)} {next(du_c)} from {lm} {m}",
+             lambda lm, m: f"{next(num_c)} {next(du_c)} from {lm} {m}",
+             lambda lm, m: f"you are {next(num_c)} {next(au_c)} from {lm} {m}"]
+    vi_c, form_c = c(visible), c(forms)
+    conditions = [next(form_c)(lm, m) for m in marks for lm in landmark for _ in range(4)]
+    templates = [lambda cond: f"{next(go_c)} {next(fw_c)} {next(un_c)} {cond}",
+                 lambda cond: f"{next(fw_c)} {next(un_c)} {cond} {next(mx_c)} {next(num_c)} {next(du_c)}",
+                 lambda cond: f"{next(tu_c)} {next(dir_c)} {next(un_c)} {cond}",
+                 lambda cond: f"{next(tu_c)} {next(un_c)} {cond}",
+                 lambda cond: f"if {cond}", lambda cond: f"while {cond}",
+                 lambda cond: f"do while {cond}", lambda cond: f"repeat while {cond}"]
+    tpl_c = c(templates)
+    closed_loop = [next(tpl_c)(cond) for cond in conditions for _ in range(4)]
+    # blocks, control; each repeated so that its first word has a share of the tokens like a
+    # condition command's (e.g. "if": one template in eight)
+    control = ["else", "otherwise", "end", "end if", "end else", "end while", "end loop", "end do",
+               "finish", "do", "do the following", "repeat", "nothing", "stop", "shutdown",
+               "shut down", "confirm", "confirmed", "revert", "cancel", "undo", "cancel that",
+               "undo that"]
+    repeats = max(1, len(closed_loop) // len(templates) // 4)
+    library: list[str] = []
     for verb in kw(Keyword.SAY):
-        out += [f"{verb} {UNK}", f"{verb} {UNK} {UNK}", f"{verb} {UNK} {UNK} {UNK} {UNK}",
-                f"{verb} I would like to order a cup of coffee", f"{verb} hello"]
+        library += [f"{verb} {UNK}", f"{verb} {UNK} {UNK}", f"{verb} {UNK} {UNK} {UNK} {UNK}",
+                    f"{verb} I would like to order a cup of coffee", f"{verb} hello"]
     for verb in kw(Keyword.SAVE) + kw(Keyword.LOAD) + kw(Keyword.RUN):
-        out += [f"{verb} {UNK}", f"{verb} {UNK} {UNK}", f"{verb} as {UNK}",
-                f"{verb} the task as {UNK} {UNK}", f"{verb} get coffee", f"{verb} follow the sign",
-                f"{verb} as get coffee", f"{verb} the task as follow the sign"]
-    out += [f"please {s}" for s in out[:40]] + [f"{s} please" for s in out[:10]]
+        library += [f"{verb} {UNK}", f"{verb} {UNK} {UNK}", f"{verb} as {UNK}",
+                    f"{verb} the task as {UNK} {UNK}", f"{verb} get coffee", f"{verb} follow the sign",
+                    f"{verb} as get coffee", f"{verb} the task as follow the sign"]
+    out = motion + closed_loop + control * repeats + library * max(1, repeats // 4)
+    out += [f"please {s}" for s in motion[:40]] + [f"{s} please" for s in motion[:10]]
     out += [UNK, f"{UNK} {UNK}", f"{UNK} {UNK} {UNK}", f"{UNK} {UNK} {UNK} {UNK} {UNK}"]
     return out
 
 
 def grammar_corpus() -> list[str]:
-    """All phrases for `KaldiRecognizer(model, 16000, json.dumps(corpus))`, lower case, unique,
-    `[unk]` included."""
+    """All phrases for `KaldiRecognizer(model, 16000, json.dumps(corpus))`, lower case, `[unk]`
+    included. Repeated sentences are kept: their counts are the weights of the bigram model."""
     from nlu.keywords import grammar_phrases
 
     # Every word of the table in ONE sentence: each becomes a unigram of the model (reachable
@@ -119,4 +136,4 @@ def grammar_corpus() -> list[str]:
     # which one sentence per word would.
     vocabulary = " ".join(dict.fromkeys(w for p in grammar_phrases() for w in p.lower().split()))
     sentences = [s.lower() for s in command_sentences()]
-    return [vocabulary] + list(dict.fromkeys(s for s in sentences if s.strip())) + [UNK]
+    return [vocabulary] + [s for s in sentences if s.strip()] + [UNK]

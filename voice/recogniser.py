@@ -161,7 +161,8 @@ class VoskDecoder:
 
 
 def grammar_vocabulary(model, phrases: list[str]) -> tuple[list[str], list[str]]:
-    """The grammar phrases whose every word the model knows, plus `[unk]`; and the words it does
+    """The grammar phrases whose every word the model knows, in order and with their repeats
+    (a phrase's count is its weight in Vosk's bigram model), plus `[unk]`; and the words it does
     not know (Vosk would drop them with a warning; we report them instead)."""
     kept, missing = [], set()
     for phrase in phrases:
@@ -171,7 +172,7 @@ def grammar_vocabulary(model, phrases: list[str]) -> tuple[list[str], list[str]]
             missing.update(unknown)
         elif words:
             kept.append(" ".join(words))
-    return sorted(set(kept)) + [UNK], sorted(missing)
+    return kept + [UNK], sorted(missing)
 
 
 _PRONOUN_I = re.compile(r"\b(i)('m|'d|'ll|'ve)?\b")
