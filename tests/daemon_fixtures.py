@@ -30,7 +30,8 @@ def teachbot(*args: str) -> list[str]:
 
 class DaemonProcess:
     def __init__(self, root: Path, robot_endpoint: str | None = None, extra: tuple = (),
-                 name: str = "teachbot", env: dict | None = None, stdin=None):
+                 name: str = "teachbot", env: dict | None = None, stdin=None,
+                 speaker: bool = False):
         from sim.fabric import free_endpoint
 
         self.root = Path(root)
@@ -41,13 +42,15 @@ class DaemonProcess:
         self.extra = tuple(extra)
         self.env = dict(env or os.environ, PYTHONUNBUFFERED="1")
         self.stdin = stdin
+        self.speaker = speaker
         self.logs: list[Path] = []
         self.process = None
         self.start()
 
     def start(self) -> None:
         args = ["daemon", "--name", self.name, "--tasks", self.tasks, "--state", self.state,
-                "--no-speaker", "--say-to", self.say_to, "--listen", self.endpoint, *self.extra]
+                *(() if self.speaker else ("--no-speaker",)), "--say-to", self.say_to,
+                "--listen", self.endpoint, *self.extra]
         if self.robot_endpoint:
             args += ["--connect", self.robot_endpoint]
         log = Path(tempfile.mkstemp(prefix="teachbot-daemon-", suffix=".log")[1])
