@@ -6,16 +6,31 @@ frame to `sim.perception`. The pinhole model is exact and documented so percepti
 
     fx = fy = (width / 2) / tan(hfov / 2),  cx = width / 2,  cy = height / 2
 
-(measured against TinyRenderer: with cx = width / 2 the bearing of a marker straight ahead comes
-out unbiased). With the default hfov of 75 deg at 4:3 the vertical field of
-view is 60 deg. The camera frame is OpenCV's: z out of the lens, x right, y down.
+in OpenCV's pixel convention (pixel (i, j) has its centre at u = i, v = j). With the default hfov
+of 75 deg at 4:3 the vertical field of view is 60 deg. The camera frame is OpenCV's: z out of the
+lens, x right, y down.
+
+Two properties of TinyRenderer make a naive frame disagree with that model, and both are handled
+here rather than in perception:
+- Pixel centres. TinyRenderer samples pixel column i at viewport x = i and row j at viewport y = j
+  (y up), then flips the image vertically, so with pybullet's symmetric projection matrix the
+  principal point is at (W/2, H/2 - 1), one row off (measured: every marker corner 1.0 px high).
+  We build the OpenGL projection matrix from K instead, so the frame matches K exactly.
+- Point sampling. A real camera's pixel integrates the light over its area; TinyRenderer samples
+  one point per pixel, so an edge's position is quantised to a whole pixel and carries no sub-pixel
+  information (at 3 m a 0.2 m marker is 13 px wide: +-1 px of width is +-8 % of distance). The
+  image regions given to `render(..., integrate=...)` (the scene passes the marker panels'
+  footprints) are rendered again at s x s samples per pixel and box-filtered: area integration,
+  i.e. the same camera, just without the aliasing. Elsewhere the frame stays point-sampled.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 DEFAULT_WIDTH = 320
@@ -25,6 +40,20 @@ CAMERA_HEIGHT_M = 0.8  # lens height above the floor, on a mast at the base cent
 CAMERA_FORWARD_M = 0.0  # lens offset forward of the base centre
 NEAR_M = 0.05
 FAR_M = 30.0
+# Area integration: up to MAX_SAMPLES x MAX_SAMPLES samples per pixel, and a region's re-render at
+# most REGION_BUDGET_PX on a side (a near marker is large, so its edges need fewer samples).
+MAX_SAMPLES = 4
+REGION_BUDGET_PX = 128
+
+
+@dataclass(frozen=True)
+class Region:
+    """A rectangle of image pixels [u0, u0 + width) x [v0, v0 + height) (columns, rows)."""
+
+    u0: int
+    v0: int
+    width: int
+    height: int
 
 
 @dataclass(frozen=True)
@@ -43,14 +72,22 @@ class CameraModel:
         return (self.width / 2) / math.tan(math.radians(self.hfov_deg) / 2)
 
     @property
+    def cx(self) -> float:
+        return self.width / 2
+
+    @property
+    def cy(self) -> float:
+        return self.height / 2
+
+    @property
     def vfov_deg(self) -> float:
         return math.degrees(2 * math.atan((self.height / 2) / self.fx))
 
     @property
     def K(self) -> np.ndarray:  # noqa: N802 - the standard name of the intrinsic matrix
         """The 3x3 intrinsic matrix (OpenCV convention)."""
-        return np.array([[self.fx, 0.0, self.width / 2],
-                         [0.0, self.fx, self.height / 2],
+        return np.array([[self.fx, 0.0, self.cx],
+                         [0.0, self.fx, self.cy],
                          [0.0, 0.0, 1.0]])
 
     @property
@@ -66,9 +103,42 @@ class CameraModel:
         transform[:3, 3] = (self.forward_m, 0.0, self.height_m)
         return transform
 
-    def projection_matrix(self, pb) -> list[float]:
-        return pb.computeProjectionMatrixFOV(fov=self.vfov_deg, aspect=self.width / self.height,
-                                             nearVal=NEAR_M, farVal=FAR_M)
+    def project(self, points_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pixels (N x 2, u right, v down) and depths (N, m along the optical axis) of base-frame
+        points (N x 3)."""
+        base_to_camera = np.linalg.inv(self.camera_to_base())
+        points = np.asarray(points_base, dtype=np.float64) @ base_to_camera[:3, :3].T + base_to_camera[:3, 3]
+        depth = points[:, 2]
+        safe = np.where(depth > 1e-9, depth, np.nan)
+        pixels = np.stack([self.fx * points[:, 0] / safe + self.cx,
+                           self.fx * points[:, 1] / safe + self.cy], axis=1)
+        return pixels, depth
+
+    def projection_matrix(self, pb=None, region: Region | None = None, samples: int = 1) -> list[float]:
+        """The OpenGL projection matrix (column-major, as pybullet takes it) under which a
+        TinyRenderer image matches K: of the whole frame, or of `region` at `samples` x `samples`
+        samples per pixel (sample k of pixel i at u = i - 1/2 + (k + 1/2) / samples).
+
+        TinyRenderer's column c of a w'-wide image sees ndc x = 2c / w' - 1; its row r (after the
+        vertical flip) sees ndc y = 1 - 2 (r + 1) / h'. Solving ndc = P00 x/z - P02 (and the same
+        in y, with y up) for those sample positions gives the four terms below.
+        """
+        region = region or Region(0, 0, self.width, self.height)
+        s = samples
+        w, h = region.width * s, region.height * s
+        first_u = region.u0 - 0.5 + 0.5 / s  # u of the first sample column / row
+        first_v = region.v0 - 0.5 + 0.5 / s
+        p00 = 2 * s * self.fx / w
+        p11 = 2 * s * self.fx / h
+        p02 = 1 + (2 * s / w) * (first_u - self.cx)
+        p12 = 2 / h - 1 - (2 * s / h) * (first_v - self.cy)
+        a = -(FAR_M + NEAR_M) / (FAR_M - NEAR_M)
+        b = -2 * FAR_M * NEAR_M / (FAR_M - NEAR_M)
+        # column-major: [col0 | col1 | col2 | col3]
+        return [p00, 0.0, 0.0, 0.0,
+                0.0, p11, 0.0, 0.0,
+                p02, p12, a, -1.0,
+                0.0, 0.0, b, 0.0]
 
     def view_matrix(self, pb, x: float, y: float, theta: float) -> list[float]:
         """The OpenGL view matrix for a robot base at (x, y, theta) in the world."""
@@ -78,15 +148,33 @@ class CameraModel:
         return pb.computeViewMatrix(cameraEyePosition=eye, cameraTargetPosition=target,
                                     cameraUpVector=(0.0, 0.0, 1.0))
 
-    def render(self, pb, client: int, x: float, y: float, theta: float) -> np.ndarray:
+    def samples_for(self, region: Region) -> int:
+        """Samples per pixel (per axis) used to integrate `region`: 1 means as rendered."""
+        return max(1, min(MAX_SAMPLES, REGION_BUDGET_PX // max(region.width, region.height, 1)))
+
+    def render(self, pb, client: int, x: float, y: float, theta: float, light: dict | None = None,
+               integrate: Iterable[Region] = ()) -> np.ndarray:
         """One RGB frame (height x width x 3, uint8) from the robot base pose (x, y, theta).
 
-        TinyRenderer in DIRECT mode, no shadows, no segmentation mask: what a camera needs and
-        no more (the cheapest settings, see bench/sim_bench.py).
+        TinyRenderer in DIRECT mode, no shadows, no segmentation mask. The `integrate` regions are
+        re-rendered with several samples per pixel and box-filtered (area integration, see the
+        module docstring); `light` is passed to getCameraImage (lightDirection etc.).
         """
+        view = self.view_matrix(pb, x, y, theta)
+        image = self._render(pb, client, view, self.width, self.height, self.projection_matrix(), light)
+        for region in integrate:
+            samples = self.samples_for(region)
+            if samples < 2:
+                continue
+            fine = self._render(pb, client, view, region.width * samples, region.height * samples,
+                                self.projection_matrix(region=region, samples=samples), light)
+            image[region.v0:region.v0 + region.height, region.u0:region.u0 + region.width] = cv2.resize(
+                fine, (region.width, region.height), interpolation=cv2.INTER_AREA)
+        return image
+
+    @staticmethod
+    def _render(pb, client: int, view, width: int, height: int, projection, light) -> np.ndarray:
         _, _, rgba, _, _ = pb.getCameraImage(
-            self.width, self.height, self.view_matrix(pb, x, y, theta), self.projection_matrix(pb),
-            shadow=0, renderer=pb.ER_TINY_RENDERER,
-            flags=pb.ER_NO_SEGMENTATION_MASK, physicsClientId=client)
-        image = np.asarray(rgba, dtype=np.uint8).reshape(self.height, self.width, 4)
-        return image[:, :, :3]
+            width, height, view, projection, shadow=0, renderer=pb.ER_TINY_RENDERER,
+            flags=pb.ER_NO_SEGMENTATION_MASK, physicsClientId=client, **(light or {}))
+        return np.array(np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3])

@@ -26,6 +26,11 @@ MAX_MARKER_ID = 49
 MARKER_SIZE_M = 0.2  # side of the black square (the white quiet border is outside it)
 MARKER_BORDER_CELLS = 1  # white quiet zone around the black square, in marker cells
 MARKER_CELLS = 6  # 4x4 data bits plus a one-bit black border on each side
+# Edge refinement (see `refine_corners`): each side is measured at EDGE_SAMPLES points spread over
+# its middle, across a band EDGE_REACH_PX either side of it, then lines are fitted and intersected.
+EDGE_SAMPLES = 9
+EDGE_REACH_PX = 1.5
+EDGE_STEP_PX = 0.25
 
 
 def dictionary() -> cv2.aruco.Dictionary:
@@ -64,6 +69,66 @@ def rotation_to_quaternion(rotation: np.ndarray) -> tuple[float, float, float, f
     return tuple(c / norm for c in q)  # type: ignore[return-value]
 
 
+def refine_corners(gray: np.ndarray, corners: np.ndarray, rounds: int = 2) -> np.ndarray:
+    """Sub-pixel marker corners (4 x 2, clockwise from top-left) from the grey levels of its edges.
+
+    Each side of the black square borders the white quiet zone. Across a step edge in an image
+    whose pixels integrate light over their area, the normalised darkness d(t) (1 black, 0 white)
+    along the outward normal integrates to the edge's offset: the integral of d over [-r, r] is
+    r + e. That gives a side's offset at several points away from the corners (where the data
+    bits and the other side interfere); a line fitted to them per side, the corners are the
+    intersections of adjacent lines. ArUco's own corners come from the thresholded blob, whose
+    outline runs through the centres of its boundary pixels, half a pixel inside the true edge,
+    and cornerSubPix's few-pixel window at small scales only moves them part of the way (measured
+    bias ~0.3-0.5 px of width, +2-4 % of distance at 2-3 m, 320x240).
+    """
+    corners = corners.astype(np.float64).copy()
+    image = gray.astype(np.float32)
+    offsets = np.arange(-EDGE_REACH_PX, EDGE_REACH_PX + 1e-9, EDGE_STEP_PX)
+    along = np.linspace(0.2, 0.8, EDGE_SAMPLES)
+    for _ in range(rounds):
+        centre = corners.mean(axis=0)
+        lines = []
+        profiles = []
+        for k in range(4):
+            a, b = corners[k], corners[(k + 1) % 4]
+            direction = (b - a) / max(np.linalg.norm(b - a), 1e-9)
+            normal = np.array([direction[1], -direction[0]])
+            if normal @ (a - centre) < 0:
+                normal = -normal  # outwards
+            points = a + np.outer(along, b - a)
+            samples = points[:, None, :] + offsets[None, :, None] * normal  # (points, offsets, 2)
+            values = cv2.remap(image, samples[..., 0].astype(np.float32), samples[..., 1].astype(np.float32),
+                               cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            profiles.append((points, normal, direction, values))
+        every = np.concatenate([v for *_, v in profiles])
+        black = float(np.median(every[:, 0]))   # one reach inside: the black border
+        white = float(np.median(every[:, -1]))  # one reach outside: the quiet zone
+        if white - black < 20:
+            return corners  # too little contrast to measure: keep ArUco's corners
+        for points, normal, direction, values in profiles:
+            darkness = np.clip((white - values) / (white - black), 0.0, 1.0)
+            edge = np.trapezoid(darkness, offsets, axis=1) - EDGE_REACH_PX  # offset of the edge (px)
+            shifted = points + edge[:, None] * normal
+            # line through the shifted points: mean point and the side's direction refitted
+            mean = shifted.mean(axis=0)
+            _, _, vt = np.linalg.svd(shifted - mean)
+            lines.append((mean, vt[0]))
+        refined = []
+        for k in range(4):
+            (p1, d1), (p2, d2) = lines[k - 1], lines[k]  # corner k joins side k-1 and side k
+            matrix = np.array([d1, -d2]).T
+            if abs(np.linalg.det(matrix)) < 1e-6:
+                return corners
+            t = np.linalg.solve(matrix, p2 - p1)
+            refined.append(p1 + t[0] * d1)
+        refined = np.array(refined)
+        if not np.all(np.isfinite(refined)) or np.max(np.abs(refined - corners)) > 2.0:
+            return corners  # not a clean square edge (occluded, clipped): keep ArUco's corners
+        corners = refined
+    return corners
+
+
 class LandmarkDetector:
     """Turns one RGB frame into the landmarks it shows, in the robot base frame."""
 
@@ -71,7 +136,11 @@ class LandmarkDetector:
         self.camera = camera
         self.marker_size_m = marker_size_m
         parameters = cv2.aruco.DetectorParameters()
-        parameters.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+        parameters.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX  # then refine_corners
+        # read each bit from 8x8 samples of the unwarped cell (default 4x4): with area-integrated
+        # (anti-aliased) frames a 2-3 px cell's blended edges otherwise flip bits (measured:
+        # detection at 2 m fell to 50/60 poses and at 3.5-4 m to 2-8/60; with 8: 60/60 and 54/60)
+        parameters.perspectiveRemovePixelPerCell = 8
         self._detector = cv2.aruco.ArucoDetector(dictionary(), parameters)
         half = marker_size_m / 2
         # IPPE_SQUARE's required corner order: top-left, top-right, bottom-right, bottom-left
@@ -88,7 +157,7 @@ class LandmarkDetector:
             return []
         seen: list[LandmarkObservation] = []
         for marker_corners, marker_id in zip(corners, ids.ravel()):
-            image_points = marker_corners.reshape(4, 2).astype(np.float64)
+            image_points = refine_corners(gray, marker_corners.reshape(4, 2))
             found, rvec, tvec = cv2.solvePnP(self._object_points, image_points, self._K,
                                              self._distortion, flags=cv2.SOLVEPNP_IPPE_SQUARE)
             if not found or not (np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec))):

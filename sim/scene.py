@@ -19,7 +19,7 @@ import numpy as np
 import pybullet as pb
 
 from sim.api import ROBOT_RADIUS_M, LandmarkTruth, Pose2D, Pose3D, wrap_angle
-from sim.camera import CameraModel
+from sim.camera import NEAR_M, CameraModel, Region
 from sim.perception import marker_image, panel_size_m
 from sim.world import Landmark, Mover, World
 
@@ -192,12 +192,38 @@ class Scene:
         return nearest
 
     def render(self, pose: Pose2D) -> np.ndarray:
+        """The camera frame from base pose `pose`; the marker panels in view are area-integrated
+        (sim.camera: TinyRenderer point-samples, a real camera's pixels do not)."""
+        return self.camera.render(pb, self.client, pose.x, pose.y, pose.theta, light=LIGHT,
+                                  integrate=self.panel_regions(pose))
+
+    def panel_regions(self, pose: Pose2D, margin_px: int = 2) -> list[Region]:
+        """The image rectangles covered by the printed faces that face the camera from `pose`,
+        grown by `margin_px` (the corner refinement looks a pixel or two beyond the edges)."""
         camera = self.camera
-        _, _, rgba, _, _ = pb.getCameraImage(
-            camera.width, camera.height, camera.view_matrix(pb, pose.x, pose.y, pose.theta),
-            camera.projection_matrix(pb), shadow=0, renderer=pb.ER_TINY_RENDERER,
-            flags=pb.ER_NO_SEGMENTATION_MASK, physicsClientId=self.client, **LIGHT)
-        return np.asarray(rgba, dtype=np.uint8).reshape(camera.height, camera.width, 4)[:, :, :3]
+        half = panel_size_m() / 2
+        c, s = math.cos(pose.theta), math.sin(pose.theta)
+        eye = np.array([pose.x + camera.forward_m * c, pose.y + camera.forward_m * s])
+        regions = []
+        for x, y, z, facing in self.landmark_poses().values():
+            normal = np.array([math.cos(facing), math.sin(facing)])
+            if normal @ (eye - (x, y)) <= 0:
+                continue  # seen from behind: the board, no marker
+            along = np.array([-normal[1], normal[0]]) * half
+            corners = [(x + sx * along[0], y + sx * along[1], z + sz * half)
+                       for sx in (-1, 1) for sz in (-1, 1)]
+            base = np.array([(c * (cx - pose.x) + s * (cy - pose.y),
+                              -s * (cx - pose.x) + c * (cy - pose.y), cz) for cx, cy, cz in corners])
+            pixels, depth = camera.project(base)
+            if np.any(depth < NEAR_M):
+                continue  # beside or behind the lens
+            u0 = max(0, int(math.floor(pixels[:, 0].min())) - margin_px)
+            v0 = max(0, int(math.floor(pixels[:, 1].min())) - margin_px)
+            u1 = min(camera.width, int(math.ceil(pixels[:, 0].max())) + margin_px + 1)
+            v1 = min(camera.height, int(math.ceil(pixels[:, 1].max())) + margin_px + 1)
+            if u1 - u0 >= 4 and v1 - v0 >= 4:
+                regions.append(Region(u0, v0, u1 - u0, v1 - v0))
+        return regions
 
     def landmark_poses(self) -> dict[int, tuple[float, float, float, float]]:
         """Every landmark's true marker centre (x, y, z) and facing (rad), world frame."""
