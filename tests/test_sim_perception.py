@@ -1,8 +1,7 @@
 """Perception from rendered frames (ArUco + solvePnP), checked against the sim's ground truth.
 
-Accuracy is measured at 640x480: at the default 320x240 a 0.2 m marker is only ~14 px wide at
-3 m and the renderer's hard pixel edges make the distance error grow to ~8 % there (see the
-README's perception notes); at 640x480 the error stays under 3 % out to 2.5 m.
+Issue 3's accuracy bound (distance error < 3 %, bearing error < 1 deg over 0.3-3 m), at the
+default 320x240 camera, where a 0.2 m marker is only ~13 px wide at 3 m.
 """
 
 import json
@@ -12,12 +11,12 @@ import pytest
 
 from sim import api
 
-# landmark 1 straight ahead, 2.5 m from the body; landmark 2 to the left behind a wall
+# landmark 1 straight ahead, 3 m from the body; landmark 2 to the left behind a wall
 WORLD = {
     "format": "teachbot-world", "version": 1, "name": "perception_range",
     "robot": {"x": 0.0, "y": 0.0, "theta_deg": 0},
     "walls": [{"from": [-1.0, 1.2], "to": [1.0, 1.2], "note": "hides landmark 2"}],
-    "landmarks": [{"id": 1, "x": 2.75, "y": 0.0, "facing_deg": 180},
+    "landmarks": [{"id": 1, "x": 3.25, "y": 0.0, "facing_deg": 180},
                   {"id": 2, "x": 0.0, "y": 2.5, "facing_deg": -90}],
 }
 
@@ -37,9 +36,9 @@ def _observed_and_true(sim, landmark_id):
 
 
 def test_distance_and_bearing_match_ground_truth_over_the_range(sim_factory, range_world):
-    sim = sim_factory(world=str(range_world), speed=3, args=["--width", "640", "--height", "480"])
+    sim = sim_factory(world=str(range_world), speed=3)  # the default 320x240 camera
     checked = []
-    for step in (0.0, 0.5, 0.5, 0.5, 0.5, 0.2):  # body distance 2.5, 2.0, 1.5, 1.0, 0.5, 0.3 m
+    for step in (0.0, 0.5, 0.5, 0.5, 0.5, 0.5, 0.2):  # body distance 3.0, 2.5, ..., 0.5, 0.3 m
         if step:
             assert sim.move(dx=step).ok
         for turn in (0.0, math.radians(20), math.radians(-40), math.radians(20)):
@@ -50,7 +49,7 @@ def test_distance_and_bearing_match_ground_truth_over_the_range(sim_factory, ran
             assert abs(seen.distance - truth.distance) < 0.03 * truth.distance, (seen, truth)
             assert abs(math.degrees(seen.bearing - truth.bearing)) < 1.0, (seen, truth)
             checked.append(round(truth.distance, 2))
-    assert min(checked) <= 0.31 and max(checked) >= 2.49
+    assert min(checked) <= 0.31 and max(checked) >= 2.99
 
 
 def test_landmarks_leave_the_list_outside_the_view_or_behind_a_wall(sim_factory, range_world):
