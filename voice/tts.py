@@ -53,6 +53,7 @@ ESPEAK = "espeak-ng"
 VOICE = "en-us"
 WORDS_PER_MINUTE = 160  # a little slower than espeak's default 175: clearer for Vosk and people
 TTS_RATE_HZ = 22_050  # espeak-ng's output rate (pyttsx3's driver writes its WAVs at this rate)
+LEAD_IN_S = 0.2  # silence played before each sentence: a new PulseAudio stream loses its first ~0.1 s
 SYNTH_TIMEOUT_S = 30.0  # plus SYNTH_TIMEOUT_S_PER_CHAR per character: espeak-ng runs ~100x real time
 SYNTH_TIMEOUT_S_PER_CHAR = 0.05
 
@@ -221,7 +222,8 @@ def read_wav(path: Path) -> tuple[np.ndarray, int]:
 
 def play_wav(path: Path, device: str | int | None = None) -> None:
     """Play a WAV to an output device through PortAudio, blocking until it has been played; at
-    the file's rate, or resampled to the device's default rate if the device refuses it."""
+    the file's rate, or resampled to the device's default rate if the device refuses it; after
+    LEAD_IN_S of silence, so the stream's start-up does not swallow the first syllable."""
     from voice.chunks import Resampler
 
     sd = _sounddevice()
@@ -237,6 +239,7 @@ def play_wav(path: Path, device: str | int | None = None) -> None:
             resampler = Resampler(rate_hz, device_rate_hz)
             data = np.concatenate([resampler.process(data), resampler.flush()])
             rate_hz = device_rate_hz
+        data = np.concatenate([np.zeros(int(LEAD_IN_S * rate_hz), np.float32), data])
         with _playback_lock:
             sd.play(data, rate_hz, device=index)
             sd.wait()
