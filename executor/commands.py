@@ -84,8 +84,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="also render every sentence the robot says to a WAV file in DIR")
     parser.add_argument("--no-speaker", action="store_true",
                         help="do not speak to the audio device (WAV files only, with --say-to)")
-    parser.add_argument("--tts", choices=("espeak-ng", "pyttsx3"), default="espeak-ng",
-                        help="text-to-speech backend (default: espeak-ng)")
+    parser.add_argument("--tts", choices=("pyttsx3", "espeak-ng"), default="pyttsx3",
+                        help="text-to-speech backend: pyttsx3 with its espeak-ng driver "
+                             "(default), or the espeak-ng command line as a fallback")
     parser.add_argument("--budget", type=_budget, default=Budget(), metavar="steps=N,time=S",
                         help=f"run budget (default: steps={DEFAULT_MAX_STEPS},"
                              f"time={DEFAULT_MAX_SIM_TIME_S:g})")
