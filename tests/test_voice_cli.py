@@ -72,11 +72,12 @@ def test_grammar_command_is_used_and_misheard_numbers_are_repaired_from_the_n_be
 def test_out_of_vocabulary_speech_is_not_understood_even_if_forced_onto_grammar_words():
     mostly_unk = choose([hyp("[unk] [unk] turn [unk] [unk]")], [hyp("i'd like to return the book")], parse)
     assert not parse(mostly_unk.transcript).understood
-    forced = choose([hyp("while tag eleven is visible")], [hyp("what time is it")], parse, free_veto=True)
+    # forced words fit the audio badly: the free hypothesis scores far higher (measured ~40/s)
+    forced = choose([hyp("while tag eleven is visible", 100.0)], [hyp("what time is it", 150.0)], parse)
     assert forced.transcript == "what time is it" and forced.decoder == Decoder.FREE
     assert not parse(forced.transcript).understood
-    # in noise the free recogniser may not veto: the grammar is trusted
-    noisy = choose([hyp("forward six meters")], [hyp("home with me")], parse, free_veto=False)
+    # a command the free recogniser merely misheard fits about as well: the grammar is trusted
+    noisy = choose([hyp("forward six meters", 100.0)], [hyp("home with me", 101.0)], parse)
     assert parse(noisy.transcript).understood
 
 

@@ -19,8 +19,10 @@ final decode remains. `choose()` then picks by the parsed command (README "two r
    ("what time is it"): not understood, whatever words grammar mode forced onto the rest
    (decoder "free": the free transcript is shown when it parses as not understood too);
 3. otherwise the grammar transcript, `[unk]` dropped, is the command (decoder "grammar"), unless
-   the free recogniser heard a sentence and no word of it resembles one of the command's: then the grammar forced
-   out-of-vocabulary speech onto its words, and the utterance is not understood (as in 2).
+   the free recogniser heard a sentence, no word of it resembles a content word of the command's,
+   and it fits the audio clearly better (its lattice score leads by FREE_VETO_MARGIN_PER_S per
+   second of speech): then the grammar forced out-of-vocabulary speech onto its words, and the
+   utterance is not understood (as in 2).
 
 Each recogniser returns its N-best list (`SetMaxAlternatives`). With alternatives on, Vosk's JSON
 is `{"alternatives": [{"text", "confidence", "result": [{"word", "start", "end"}]}]}` and carries
@@ -43,7 +45,12 @@ from voice.chunks import SAMPLE_RATE_HZ
 UNK = "[unk]"
 MAX_ALTERNATIVES = 12
 OOV_UNK_FRACTION = 0.5  # more than this share of [unk] in the grammar hypothesis: out of vocabulary
-FREE_VETO_SNR_DB = 25.0  # speech this far above the noise floor: the free recogniser is reliable
+# The free recogniser vetoes a grammar command it shares no content word with only when its
+# lattice score beats the grammar's by this much per second of speech: forced out-of-vocabulary
+# speech fits the grammar badly (measured on audio_fixtures/: 12..42 per s for "what time is it"
+# and the other negatives, clean to 10 dB), a command the free recogniser merely misheard fits it
+# about as well (-14..+10 per s, e.g. "talk hello" heard as "thought the low").
+FREE_VETO_MARGIN_PER_S = 11.0
 MIN_ALTERNATIVE_SHARE = 0.02  # N-best entries below this share are never promoted
 PAYLOAD_KINDS = frozenset({"save", "load", "run"})  # commands with open-vocabulary text (and say)
 PAYLOAD_WORDS = frozenset({"say", "talk", "save", "load", "run"})
@@ -224,6 +231,32 @@ def has_head_keyword(text: str) -> bool:
     return any(spot.keyword in HEADS for spot in spot_keywords(text.lower().split()))
 
 
+def open_slots(text: str) -> int:
+    """How many parameters the words leave open: a unit without its number ("forward meter"),
+    a landmark without its number ("until landmark visible"), "max" or "point" without what
+    follows. The vocabulary is nlu's (units, landmark words, number words); a hypothesis with no
+    open slot is a complete command and is preferred in the N-best (rule 1)."""
+    from nlu.keywords import ANGLE_UNITS_RAD, DISTANCE_UNITS_M, WORDS, Keyword
+    from nlu.numbers import HALF, POINT, SCALES, TEENS, TENS, UNITS
+
+    numbers = {*UNITS, *TEENS, *TENS, *SCALES}
+    words = text.lower().split()
+    open_ = 0
+    for i, w in enumerate(words):
+        before = words[i - 1] if i else ""
+        after = words[i + 1] if i + 1 < len(words) else ""
+        if w in DISTANCE_UNITS_M or w in ANGLE_UNITS_RAD:
+            open_ += not (before in numbers or before in (HALF, "a") or before.replace(".", "").isdigit())
+        elif WORDS.get(w) in (Keyword.LANDMARK, Keyword.MAX) or w == POINT:
+            open_ += not (after in numbers or after.replace(".", "").isdigit())
+    return open_
+
+
+def _incomplete(text: str, parse) -> bool:
+    """A command with an open parameter slot; payload text (say/save/load/run) is free."""
+    return not is_payload(parse(text)) and open_slots(text) > 0
+
+
 def _payload_head(words: tuple[Word, ...]) -> Word | None:
     return next((w for w in words if w.word in PAYLOAD_WORDS), None)
 
@@ -255,8 +288,8 @@ def choose(grammar: list[Hypothesis], free: list[Hypothesis], parse, free_veto: 
     `nlu.parser.parse`. With no grammar recogniser (`grammar == []` while `free` has words) the
     free transcript is used as is.
 
-    `free_veto`: whether the free recogniser may veto a grammar command (rule 3); the caller
-    allows it only for clean speech, where the free recogniser is reliable (FREE_VETO_SNR_DB).
+    `free_veto`: whether the free recogniser may veto a grammar command (rule 3, which also
+    needs the free hypothesis to fit the audio clearly better: FREE_VETO_MARGIN_PER_S).
 
     Within the grammar's N-best, the most likely hypothesis that parses is taken (the best one
     when none parses), so "landmark to" loses to its runner-up "landmark two"."""
@@ -274,12 +307,18 @@ def choose(grammar: list[Hypothesis], free: list[Hypothesis], parse, free_veto: 
         return _out_of_vocabulary(free_text, grammar[0].text, free, parse)
     best = 0
     first_text = " ".join(w.word for w in grammar[0].known_words)
-    repairable = not parse(first_text).understood and has_head_keyword(first_text)
-    for i, h in enumerate(grammar if repairable else []):
-        if shares[i] >= MIN_ALTERNATIVE_SHARE and h.unk_fraction <= OOV_UNK_FRACTION and \
-                parse(" ".join(w.word for w in h.known_words)).understood:
-            best = i
-            break
+    first_parses = parse(first_text).understood
+    repairable = (not first_parses and has_head_keyword(first_text)) or \
+        (first_parses and _incomplete(first_text, parse))
+    eligible = [i for i, h in enumerate(grammar if repairable else [])
+                if shares[i] >= MIN_ALTERNATIVE_SHARE and h.unk_fraction <= OOV_UNK_FRACTION and
+                parse(" ".join(w.word for w in h.known_words)).understood]
+    # the most likely complete command (every unit, landmark and "max" with its number), else
+    # the most likely one that parses at all
+    complete = [i for i in eligible
+                if not _incomplete(" ".join(w.word for w in grammar[i].known_words), parse)]
+    if complete or eligible:
+        best = (complete or eligible)[0]
     g = grammar[best]
     grammar_text = " ".join(w.word for w in g.known_words)
     command = parse(grammar_text)
@@ -295,7 +334,7 @@ def choose(grammar: list[Hypothesis], free: list[Hypothesis], parse, free_veto: 
             return Choice(spliced, Decoder.GRAMMAR_FREE, round(shares[best], 4),
                           [{"transcript": spliced, "confidence": round(posteriors(free)[0], 4)}]
                           + alternatives)
-    if command.understood and free_veto and not _free_agrees(g, free):
+    if command.understood and free_veto and not _free_agrees(g, free) and _free_fits_better(g, free):
         return _out_of_vocabulary(free_text, grammar_text, free, parse)
     return Choice(truecase(grammar_text), Decoder.GRAMMAR, round(shares[best], 4), alternatives)
 
@@ -314,7 +353,25 @@ def _free_agrees(g: Hypothesis, free: list[Hypothesis], top: int = 3) -> bool:
     if not free or len(free[0].words) < 3:
         return True
     heard = {w.word for h in free[:top] for w in h.words}
-    return any(_similar(w.word, f) for w in g.known_words for f in heard)
+    return any(_similar(w.word, f) for w in _content_words(g) for f in heard)
+
+
+def _content_words(g: Hypothesis) -> list[Word]:
+    """The grammar words that carry the command (keywords, numbers, units), not the fillers
+    between them ("the", "you", "is"), which any English sentence shares."""
+    from nlu.keywords import FILLER_WORDS, NAME_FILLER, POLITE_WORDS
+
+    filler = set(FILLER_WORDS) | NAME_FILLER | POLITE_WORDS
+    return [w for w in g.known_words if w.word not in filler] or list(g.known_words)
+
+
+def _free_fits_better(g: Hypothesis, free: list[Hypothesis]) -> bool:
+    """Whether the free recogniser's best hypothesis fits the audio clearly better than the
+    grammar's: its lattice score leads by FREE_VETO_MARGIN_PER_S per second of speech."""
+    f = free[0]
+    spoken = [w for w in f.words + g.words]
+    duration_s = max(w.end_s for w in spoken) - min(w.start_s for w in spoken)
+    return (f.score - g.score) / max(duration_s, 0.3) >= FREE_VETO_MARGIN_PER_S
 
 
 def _out_of_vocabulary(free_text: str, grammar_text: str, free: list[Hypothesis], parse) -> Choice:

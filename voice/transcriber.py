@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from voice.endpointer import Endpointer, Utterance, VadConfig
-from voice.recogniser import FREE_VETO_SNR_DB, Choice, CommandRecogniser, Decoder, Hypothesis, choose
+from voice.recogniser import Choice, CommandRecogniser, Decoder, Hypothesis, choose
 
 
 @dataclass(frozen=True)
@@ -113,9 +113,7 @@ class Transcriber:
             self.recogniser.reset()
             grammar, free = [], []
         if utterance.heard_speech:
-            snr = utterance.snr_db
-            choice = choose(grammar, free, parse,
-                            free_veto=snr is not None and snr >= FREE_VETO_SNR_DB)
+            choice = choose(grammar, free, parse)
         else:
             choice = Choice("", Decoder.NONE, None, [])
         command = parse(choice.transcript)
