@@ -11,7 +11,10 @@ script as the zenoh client. Recordings are the clean fixtures of audio_fixtures/
 - end of speech -> robot moving: a spoken "run get coffee" (a task starting with a move):
   hangover + wall time from the end decision until the sim's `state` first shows motion.
 - memory: the daemon's RSS (/proc) after 0, 100, 250, 500, 1000 utterances (every 5th one a
-  recording, the rest typed lessons of 10 utterances ending in "stop", each step autosaved).
+  recording, the rest typed lessons of 10 utterances ending in "stop", each step autosaved),
+  counted after a warm-up of WARM_UP_RECORDINGS recordings: Vosk's native decoder buffers grow
+  to their working size over the first ~150 utterances (+50 MiB, then flat; measured with the
+  voice Transcriber alone), which is not a leak and is reported separately.
 
     .venv/bin/python bench/daemon_bench.py [--utterances 1000] [--runs 10]
 """
@@ -122,9 +125,18 @@ def moving_latency(sim, client, run_recording, runs):
     return latencies, stop_sim_s
 
 
-def memory(daemon, client, recordings, total):
+WARM_UP_RECORDINGS = 150  # Vosk's decoders grow their buffers over the first ~150 utterances
+
+
+def memory(daemon, client, recordings, total, warmed: int):
+    """RSS before and after a warm-up, then over `total` utterances (every 5th a recording)."""
+    before = rss_mib(daemon.process.pid)
+    for n in range(max(0, WARM_UP_RECORDINGS - warmed)):
+        client.audio(recordings[n % len(recordings)].read_bytes())
+        if n % 10 == 9:
+            client.instruct("stop")
     marks = {0, 100, 250, 500, total}
-    table = [(0, rss_mib(daemon.process.pid))]
+    table = [("before warm-up", before), (0, rss_mib(daemon.process.pid))]
     lesson_i = 0
     for n in range(1, total + 1):
         if n % 5 == 0:
@@ -157,7 +169,8 @@ def main() -> int:
             latencies, stops = moving_latency(sim, client, run_recording, args.runs)
             ready, at_client = reply_latency(client, recordings, args.replies)
             client.instruct("stop")
-            mem = memory(daemon, client, recordings, args.utterances)
+            mem = memory(daemon, client, recordings, args.utterances,
+                         warmed=args.replies + args.runs)
         finally:
             session.close()
             daemon.close()
@@ -175,12 +188,12 @@ def main() -> int:
           f"{ms(statistics.median(latencies))} | {ms(pct(latencies, 0.95))} |")
     print(f"| \"stop\" sent -> robot at rest (sim ms) | {ms(statistics.median(stops))} | "
           f"{ms(pct(stops, 0.95))} |")
-    print("\n| utterances | daemon RSS (MiB) |")
+    print(f"\n| utterances (after {WARM_UP_RECORDINGS} warm-up recordings) | daemon RSS (MiB) |")
     print("|---|---|")
     for n, rss in mem:
         print(f"| {n} | {rss:.1f} |")
-    base = mem[2] if len(mem) > 2 else mem[0]  # after warm-up (model buffers, caches)
-    print(f"\nRSS change from {base[0]} to {mem[-1][0]} utterances: {mem[-1][1] - base[1]:+.1f} MiB")
+    print(f"\nRSS change over {mem[-1][0]} utterances after the warm-up: "
+          f"{mem[-1][1] - mem[1][1]:+.1f} MiB")
     return 0
 
 

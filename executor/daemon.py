@@ -46,6 +46,8 @@ _TEACHING_KINDS = frozenset({"action", "if", "while", "do", "load", "shutdown"})
 _STOP_KINDS = frozenset({"stop", "cancel"})
 _CORRECT = re.compile(r"^\s*(?:please\s+)?correct(?:ion)?(?:\s+mode)?(?:\s+(?:for|of))?\s+(?P<name>.+?)"
                       r"[\s.!?]*$", re.IGNORECASE)
+_RUN_IT = re.compile(r"^\s*(?:please\s+)?(?:run|do|start)(?:\s+(?:it|this|that|the task|this task))?"
+                     r"(?:\s+now)?[\s.!?]*$", re.IGNORECASE)
 SPEECH_GUARD_S = 0.3  # audio recorded up to this long after the robot stops speaking is dropped
 ESTOP_PULSE_MAX_S = 3.0  # wall s the stop pulse keeps the e-stop latched while waiting for rest
 AT_REST_MPS = 0.01
@@ -459,6 +461,14 @@ class Assistant:
         correct = _CORRECT.match(text) if not command.understood else None
         if correct:
             return self._start_run(correct.group("name"), correct=True)
+        if not command.understood and _RUN_IT.match(text):
+            # "run it" right after "stop": the task just taught, saved or not (a daemon phrase;
+            # the parser's run needs a name)
+            if self.dialogue.done and len(self.dialogue.graph):
+                graph = self.dialogue.graph
+                return self._start_run(self.dialogue.name or "the new task", correct=False,
+                                       graph=graph)
+            return "Which task should I run? Say run and its name.", True
         if kind == "run":
             return self._start_run(command.name, correct=False)
         if kind == "stop" and self._robot is not None:
@@ -500,14 +510,21 @@ class Assistant:
                 self._robot = None
         if self.session is None:
             raise AssistantError("this assistant has no robot connection")
+        from sim import api
+
+        key = api.robot_key(self.robot_name, api.ALIVE)
+        if not any(r.ok is not None for r in self.session.liveliness().get(key, timeout=1.0)):
+            # fail in a second rather than hold the conversation for ZenohRobot's ready timeout
+            raise AssistantError(f"no robot named {self.robot_name!r} answers on {key} (is "
+                                 "`teachbot sim` running, and are --connect/--listen right?)")
         self._robot = ZenohRobot(self.session, self.robot_name).open()
         return self._robot
 
-    def _start_run(self, name: str, correct: bool) -> tuple[str, bool]:
+    def _start_run(self, name: str, correct: bool, graph: Graph | None = None) -> tuple[str, bool]:
         from executor.correction import Corrector
 
         try:
-            graph = self.library.load(name)
+            graph = graph if graph is not None else self.library.load(name)
         except TeachbotError as error:
             return f"I cannot run {name}: {error}", True
         if not len(graph):
@@ -564,7 +581,7 @@ class Assistant:
         trace = None
         try:
             trace = run.executor.run()
-            if trace.revisions:
+            if trace.revisions and self.library.exists(run.name):
                 saved = self.library.save(run.name, run.executor.graph)
                 trace.saved = str(saved)
         except BaseException as error:  # noqa: BLE001 - reported, the daemon goes on

@@ -242,3 +242,32 @@ def test_bad_input_on_every_key_is_refused_clearly_and_nothing_is_lost(daemons):
         assert daemon.process.poll() is None
     finally:
         session.close()
+
+
+def test_wav_replay_at_start_up_feeds_the_same_conversation(daemons, tmp_path):
+    """`teachbot daemon --replay FILE...`: recordings (any rate and channels: here a 44.1 kHz
+    stereo WAV made from a 16 kHz mono fixture) go through the VAD and Vosk, in order."""
+    import soundfile
+
+    import numpy as np
+
+    samples, rate = soundfile.read(REPO_FIXTURES / "clean" / "fig5_03__en-f3_160.flac")
+    stereo = tmp_path / "forward.wav"
+    resampled = np.interp(np.arange(int(len(samples) * 44100 / rate)) * rate / 44100,
+                          np.arange(len(samples)), samples)
+    soundfile.write(stereo, np.stack([resampled, resampled], axis=1), 44100)
+    files = [stereo, REPO_FIXTURES / "clean" / "fig5_04__en-us_180.flac",
+             REPO_FIXTURES / "clean" / "kw_cancel__en-us_140.flac"]
+    daemon = daemons(None, extra=("--replay", *map(str, files)))
+    daemon.wait_log("robot: I removed the last step: turn left for 90 degrees.")
+    log = daemon.log()
+    assert "robot: I will go forward for 5 meters. What should I do next?" in log
+    assert log.index("I will go forward") < log.index("I will turn left") < log.index("I removed")
+    session = daemon.session()
+    try:
+        client = AssistantClient(session)
+        client.wait_alive()
+        graph = client.graph()["graph"]
+        assert [v["action"]["dx"] for v in graph["vertices"]] == [5.0]
+    finally:
+        session.close()

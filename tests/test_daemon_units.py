@@ -128,3 +128,17 @@ def _one_step(primitive, **fields):
     action = Move(**{"dx": 0.0, "dy": 0.0, "dtheta": 0.0, "vt": 0.5, "vr": 0.5, **fields}) \
         if primitive == "move" else Say(fields["text"])
     return Graph((Do(0, action, (None,)),), 0, None)
+
+
+def test_run_it_right_after_stop_runs_the_task_just_taught(library, tmp_path):
+    robot = KinematicRobot()
+    a, events = assistant(library, tmp_path, robot=robot)
+    assert "Which task" in a.hear("run it").reply  # nothing taught yet
+    a.hear("forward 1 meter")
+    a.hear("stop")
+    assert a.hear("run it").reply == "Running the new task."
+    assert a.wait_idle(30) and str(a.last_trace.outcome) == "completed"
+    assert robot.x == pytest.approx(1.0, abs=0.02)
+    steps = [e for e in events if e.kind is EventKind.STEP]
+    assert [e.data["record"]["vertex"] for e in steps] == [0]
+    a.close()
