@@ -4,8 +4,9 @@
 
 Prints a table. Measures:
 - perception rate: TinyRenderer frame + ArUco detection + solvePnP, frames per second in this
-  process pinned to one core, over three views (the get_coffee lab looking at the door, the
-  corridor wall filling the view, the empty world);
+  process pinned to one core, over four views (the get_coffee lab looking at the door, the
+  corridor wall filling the view, the empty world with landmark 1 2 m ahead, and landmark 1 1 m
+  ahead, where its area-integrated panel costs most);
 - sim real-time factor: a `python -m sim` process asked for --speed 100 (as fast as it can),
   camera and detector running at 30 Hz of sim time: sim seconds per wall second;
 - robots at 30 Hz perception: K robot processes at --speed 1 side by side; the largest K for
@@ -45,7 +46,9 @@ def perception_rate(width: int, height: int, frames: int = 60) -> dict[str, floa
     detector = LandmarkDetector(camera)
     views = {"lab door": ("get_coffee", Pose2D(-1.0, 0.0, 0.0)),
              "wall fills view": ("get_coffee", Pose2D(2.15, 0.0, 0.0)),
-             "empty world": ("empty", Pose2D(0.0, 0.0, 0.0))}
+             "empty world": ("empty", Pose2D(0.0, 0.0, 0.0)),
+             # the sign close up: its panel is area-integrated with the most samples (sim.camera)
+             "sign at 1 m": ("empty", Pose2D(1.0, 0.0, 0.0))}
     rates = {}
     for label, (world, pose) in views.items():
         scene = Scene(load_world(world), camera)
@@ -128,7 +131,7 @@ def main() -> int:
             else:
                 break
         rows.append((f"{width}x{height}", rates, fast, robots_ok, trials))
-    print("| camera | perception fps, 1 core (lab door / wall fills view / empty) | sim RTF flat out "
+    print("| camera | perception fps, 1 core (lab door / wall fills view / empty, sign 2 m / sign 1 m) | sim RTF flat out "
           "(get_coffee, camera 30 Hz) | robots at 30 Hz (speed 1, get_coffee) | trials: K robots -> min RTF, min fps |")
     print("|---|---|---|---|---|")
     for size, rates, fast, robots_ok, trials in rows:

@@ -20,7 +20,7 @@ here rather than in perception:
   one point per pixel, so an edge's position is quantised to a whole pixel and carries no sub-pixel
   information (at 3 m a 0.2 m marker is 13 px wide: +-1 px of width is +-8 % of distance). The
   image regions given to `render(..., integrate=...)` (the scene passes the marker panels'
-  footprints) are rendered again at s x s samples per pixel and box-filtered: area integration,
+  footprints) are rendered again with several samples per pixel and averaged: area integration,
   i.e. the same camera, just without the aliasing. Elsewhere the frame stays point-sampled.
 """
 
@@ -30,7 +30,6 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 DEFAULT_WIDTH = 320
@@ -40,10 +39,18 @@ CAMERA_HEIGHT_M = 0.8  # lens height above the floor, on a mast at the base cent
 CAMERA_FORWARD_M = 0.0  # lens offset forward of the base centre
 NEAR_M = 0.05
 FAR_M = 30.0
-# Area integration: up to MAX_SAMPLES x MAX_SAMPLES samples per pixel, and a region's re-render at
-# most REGION_BUDGET_PX on a side (a near marker is large, so its edges need fewer samples).
-MAX_SAMPLES = 4
-REGION_BUDGET_PX = 128
+# Area integration of a region: the mean of n renders, each sampling every pixel once at its own
+# sub-pixel offset, the offsets an n-rooks pattern (every row and column of an n x n grid used
+# once, as in GPUs' rotated-grid anti-aliasing): an edge's coverage then comes in n steps for n
+# samples instead of n*n. n = INTEGRATION_LEVELS / (region side, px), within [2, 8], so a marker
+# edge is located to ~1 % of the marker's size whatever its distance. Regions wider than
+# INTEGRATION_MAX_PX (a marker closer than ~0.45 m, already ~60 px wide) stay point-sampled.
+INTEGRATION_LEVELS = 120
+INTEGRATION_MIN_SAMPLES = 2
+INTEGRATION_MAX_SAMPLES = 8
+INTEGRATION_MAX_PX = 64
+ROOK_ROWS = {2: (0, 1), 3: (0, 2, 1), 4: (1, 3, 0, 2), 5: (0, 2, 4, 1, 3), 6: (2, 5, 1, 4, 0, 3),
+             7: (0, 3, 6, 2, 5, 1, 4), 8: (0, 3, 6, 1, 4, 7, 2, 5)}
 
 
 @dataclass(frozen=True)
@@ -114,24 +121,24 @@ class CameraModel:
                            self.fx * points[:, 1] / safe + self.cy], axis=1)
         return pixels, depth
 
-    def projection_matrix(self, pb=None, region: Region | None = None, samples: int = 1) -> list[float]:
+    def projection_matrix(self, pb=None, region: Region | None = None,
+                          offset: tuple[float, float] = (0.0, 0.0)) -> list[float]:
         """The OpenGL projection matrix (column-major, as pybullet takes it) under which a
-        TinyRenderer image matches K: of the whole frame, or of `region` at `samples` x `samples`
-        samples per pixel (sample k of pixel i at u = i - 1/2 + (k + 1/2) / samples).
+        TinyRenderer image matches K: of the whole frame, or of `region`, each pixel (i, j)
+        sampled at (u, v) = (i + offset[0], j + offset[1]).
 
-        TinyRenderer's column c of a w'-wide image sees ndc x = 2c / w' - 1; its row r (after the
-        vertical flip) sees ndc y = 1 - 2 (r + 1) / h'. Solving ndc = P00 x/z - P02 (and the same
+        TinyRenderer's column c of a w-wide image sees ndc x = 2c / w - 1; its row r (after the
+        vertical flip) sees ndc y = 1 - 2 (r + 1) / h. Solving ndc = P00 x/z - P02 (and the same
         in y, with y up) for those sample positions gives the four terms below.
         """
         region = region or Region(0, 0, self.width, self.height)
-        s = samples
-        w, h = region.width * s, region.height * s
-        first_u = region.u0 - 0.5 + 0.5 / s  # u of the first sample column / row
-        first_v = region.v0 - 0.5 + 0.5 / s
-        p00 = 2 * s * self.fx / w
-        p11 = 2 * s * self.fx / h
-        p02 = 1 + (2 * s / w) * (first_u - self.cx)
-        p12 = 2 / h - 1 - (2 * s / h) * (first_v - self.cy)
+        w, h = region.width, region.height
+        first_u = region.u0 + offset[0]  # u of the first column's samples
+        first_v = region.v0 + offset[1]
+        p00 = 2 * self.fx / w
+        p11 = 2 * self.fx / h
+        p02 = 1 + (2 / w) * (first_u - self.cx)
+        p12 = 2 / h - 1 - (2 / h) * (first_v - self.cy)
         a = -(FAR_M + NEAR_M) / (FAR_M - NEAR_M)
         b = -2 * FAR_M * NEAR_M / (FAR_M - NEAR_M)
         # column-major: [col0 | col1 | col2 | col3]
@@ -139,6 +146,21 @@ class CameraModel:
                 0.0, p11, 0.0, 0.0,
                 p02, p12, a, -1.0,
                 0.0, 0.0, b, 0.0]
+
+    @staticmethod
+    def integration_samples(region: Region) -> int:
+        """How many sub-pixel samples per pixel `region` is integrated with (1: point-sampled)."""
+        side = max(region.width, region.height)
+        if side > INTEGRATION_MAX_PX:
+            return 1
+        return max(INTEGRATION_MIN_SAMPLES, min(INTEGRATION_MAX_SAMPLES, math.ceil(INTEGRATION_LEVELS / side)))
+
+    @staticmethod
+    def integration_offsets(samples: int) -> list[tuple[float, float]]:
+        """Sub-pixel sample offsets (pixels, in [-1/2, 1/2)) of an n-rooks pattern: sample k in
+        column k and row ROOK_ROWS[n][k] (well spread, not a diagonal where n allows)."""
+        rows = ROOK_ROWS[samples]
+        return [((k + 0.5) / samples - 0.5, (row + 0.5) / samples - 0.5) for k, row in enumerate(rows)]
 
     def view_matrix(self, pb, x: float, y: float, theta: float) -> list[float]:
         """The OpenGL view matrix for a robot base at (x, y, theta) in the world."""
@@ -148,28 +170,27 @@ class CameraModel:
         return pb.computeViewMatrix(cameraEyePosition=eye, cameraTargetPosition=target,
                                     cameraUpVector=(0.0, 0.0, 1.0))
 
-    def samples_for(self, region: Region) -> int:
-        """Samples per pixel (per axis) used to integrate `region`: 1 means as rendered."""
-        return max(1, min(MAX_SAMPLES, REGION_BUDGET_PX // max(region.width, region.height, 1)))
-
     def render(self, pb, client: int, x: float, y: float, theta: float, light: dict | None = None,
                integrate: Iterable[Region] = ()) -> np.ndarray:
         """One RGB frame (height x width x 3, uint8) from the robot base pose (x, y, theta).
 
-        TinyRenderer in DIRECT mode, no shadows, no segmentation mask. The `integrate` regions are
-        re-rendered with several samples per pixel and box-filtered (area integration, see the
-        module docstring); `light` is passed to getCameraImage (lightDirection etc.).
+        TinyRenderer in DIRECT mode, no shadows, no segmentation mask. The `integrate` regions
+        (up to INTEGRATION_MAX_PX on a side) are re-rendered at `integration_samples` sub-pixel
+        offsets and averaged (area integration, see the module docstring); `light` is passed to
+        getCameraImage (lightDirection etc.).
         """
         view = self.view_matrix(pb, x, y, theta)
         image = self._render(pb, client, view, self.width, self.height, self.projection_matrix(), light)
         for region in integrate:
-            samples = self.samples_for(region)
+            samples = self.integration_samples(region)
             if samples < 2:
                 continue
-            fine = self._render(pb, client, view, region.width * samples, region.height * samples,
-                                self.projection_matrix(region=region, samples=samples), light)
-            image[region.v0:region.v0 + region.height, region.u0:region.u0 + region.width] = cv2.resize(
-                fine, (region.width, region.height), interpolation=cv2.INTER_AREA)
+            total = np.zeros((region.height, region.width, 3), dtype=np.float32)
+            for offset in self.integration_offsets(samples):
+                total += self._render(pb, client, view, region.width, region.height,
+                                      self.projection_matrix(region=region, offset=offset), light)
+            image[region.v0:region.v0 + region.height, region.u0:region.u0 + region.width] = np.rint(
+                total / samples).astype(np.uint8)
         return image
 
     @staticmethod

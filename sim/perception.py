@@ -69,7 +69,7 @@ def rotation_to_quaternion(rotation: np.ndarray) -> tuple[float, float, float, f
     return tuple(c / norm for c in q)  # type: ignore[return-value]
 
 
-def refine_corners(gray: np.ndarray, corners: np.ndarray, rounds: int = 2) -> np.ndarray:
+def refine_corners(gray: np.ndarray, corners: np.ndarray, rounds: int = 3) -> np.ndarray:
     """Sub-pixel marker corners (4 x 2, clockwise from top-left) from the grey levels of its edges.
 
     Each side of the black square borders the white quiet zone. Across a step edge in an image
@@ -80,9 +80,14 @@ def refine_corners(gray: np.ndarray, corners: np.ndarray, rounds: int = 2) -> np
     intersections of adjacent lines. ArUco's own corners come from the thresholded blob, whose
     outline runs through the centres of its boundary pixels, half a pixel inside the true edge,
     and cornerSubPix's few-pixel window at small scales only moves them part of the way (measured
-    bias ~0.3-0.5 px of width, +2-4 % of distance at 2-3 m, 320x240).
+    bias ~0.3-0.5 px of width, +2-4 % of distance at 2-3 m, 320x240); its polygon fit also cuts
+    a corner of a small marker now and then (seen: 2.6 px, a 15 % distance error).
     """
     corners = corners.astype(np.float64).copy()
+    start = corners.copy()
+    # a corner may move this far in all (ArUco's polygon fit cuts a small marker's corner by up
+    # to a few px; each round moves an edge by at most EDGE_REACH_PX, so the rounds converge)
+    max_move = max(2.0, 0.3 * float(np.min(np.linalg.norm(corners - np.roll(corners, 1, axis=0), axis=1))))
     image = gray.astype(np.float32)
     offsets = np.arange(-EDGE_REACH_PX, EDGE_REACH_PX + 1e-9, EDGE_STEP_PX)
     along = np.linspace(0.2, 0.8, EDGE_SAMPLES)
@@ -123,7 +128,7 @@ def refine_corners(gray: np.ndarray, corners: np.ndarray, rounds: int = 2) -> np
             t = np.linalg.solve(matrix, p2 - p1)
             refined.append(p1 + t[0] * d1)
         refined = np.array(refined)
-        if not np.all(np.isfinite(refined)) or np.max(np.abs(refined - corners)) > 2.0:
+        if not np.all(np.isfinite(refined)) or np.max(np.linalg.norm(refined - start, axis=1)) > max_move:
             return corners  # not a clean square edge (occluded, clipped): keep ArUco's corners
         corners = refined
     return corners

@@ -20,7 +20,7 @@ import pybullet as pb
 
 from sim.api import ROBOT_RADIUS_M, LandmarkTruth, Pose2D, Pose3D, wrap_angle
 from sim.camera import NEAR_M, CameraModel, Region
-from sim.perception import marker_image, panel_size_m
+from sim.perception import MARKER_SIZE_M, marker_image, panel_size_m
 from sim.world import Landmark, Mover, World
 
 ROBOT_HEIGHT_M = 0.5  # the base's body; the camera sits above it on a thin mast
@@ -198,10 +198,10 @@ class Scene:
                                   integrate=self.panel_regions(pose))
 
     def panel_regions(self, pose: Pose2D, margin_px: int = 2) -> list[Region]:
-        """The image rectangles covered by the printed faces that face the camera from `pose`,
-        grown by `margin_px` (the corner refinement looks a pixel or two beyond the edges)."""
+        """The image rectangles covered by the black marker squares that face the camera from
+        `pose`, grown by `margin_px` (the corner refinement looks 1.5 px beyond the edges)."""
         camera = self.camera
-        half = panel_size_m() / 2
+        half = MARKER_SIZE_M / 2
         c, s = math.cos(pose.theta), math.sin(pose.theta)
         eye = np.array([pose.x + camera.forward_m * c, pose.y + camera.forward_m * s])
         regions = []
