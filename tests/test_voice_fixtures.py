@@ -14,22 +14,29 @@ from nlu.parser import parse
 from voice_fixtures import FIXTURES, command_key, entries, hear_all, manifest
 
 CLEAN = entries()
-# Clean fixtures the recognisers mishear today (measured; bench/voice_bench.py prints the rate).
-# Mostly espeak-ng's "one" heard as "while"/"twelve", "end" as "and", and free-text payloads the
-# small model gets wrong. strict: when one starts passing, the test says so and it leaves the list.
+# Clean fixtures the recognisers mishear today (measured; bench/voice_bench.py prints the rate):
+# espeak-ng's en-us "one" after "landmark" heard as "while"/"twelve", "nine is" as "nineteen" /
+# "eighteen", and the free-text payload "the kitchen is closed today" (small model). strict: when
+# one starts passing, the test says so and it leaves the list. NEAR_TIES are within a fraction of
+# a lattice-score point of the right answer, and which wins depends on which utterances the same
+# recogniser decoded before (Vosk carries its speaker adaptation over), so they may pass.
 KNOWN_MISHEARD = {
-    "fig4_01__en-us_140.flac", "fig4_02__en_160.flac", "fig4_03__en-us_140.flac",
-    "kw_talk__en_160.flac", "kw_say_free__en-m3_180.flac", "kw_say_free__en-us_140.flac",
-    "kw_facing__en-m3_140.flac", "kw_end__en_180.flac", "kw_end__en-f3_140.flac",
-    "kw_nothing__en-us_160.flac", "num_landmark_9__en-us_180.flac", "num_landmark_9__en-m3_140.flac",
+    "fig4_01__en-us_140.flac", "kw_say_free__en-m3_180.flac",
+    "num_landmark_9__en-us_180.flac", "num_landmark_9__en-m3_140.flac",
 }
+NEAR_TIES = {"fig4_03__en-us_140.flac", "kw_say_free__en-us_140.flac"}
 
 
 def _param(e):
     name = e["file"].split("/")[-1]
-    marks = [pytest.mark.xfail(strict=True, reason="known misrecognition (see KNOWN_MISHEARD)")] \
-        if name in KNOWN_MISHEARD else []
+    marks = []
+    if name in KNOWN_MISHEARD:
+        marks = [pytest.mark.xfail(strict=True, reason="known misrecognition (see KNOWN_MISHEARD)")]
+    elif name in NEAR_TIES:
+        marks = [pytest.mark.xfail(strict=False, reason="near tie (see NEAR_TIES)")]
     return pytest.param(e, id=name, marks=marks)
+
+
 # Floors for the whole-command accuracy (measured values are in the bench table / README).
 NOISY_FLOORS = {20: 0.85, 10: 0.75, 5: 0.40}
 
@@ -74,7 +81,7 @@ def test_clean_accuracy_and_known_failures(clean_heard, capsys):
                    if command_key(clean_heard[e["file"]].command.to_dict()) != command_key(e["expected"]))
     with capsys.disabled():
         print(f"\nclean fixtures: {1 - len(wrong) / len(CLEAN):.1%} of {len(CLEAN)} whole commands right")
-    assert set(wrong) <= KNOWN_MISHEARD
+    assert set(wrong) <= KNOWN_MISHEARD | NEAR_TIES
 
 
 def test_say_payloads_come_from_the_free_recogniser_when_the_grammar_lacks_the_words(clean_heard):
