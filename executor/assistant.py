@@ -241,12 +241,17 @@ class AssistantServer:
         self._entities: list = []
         self._publisher = None
         self._slots = None
+        self._pool = None
         self.errors = 0  # bad queries refused (for tests and logs)
 
     def open(self) -> "AssistantServer":
         import threading
 
+        from concurrent.futures import ThreadPoolExecutor
+
         self._slots = threading.BoundedSemaphore(MAX_CONCURRENT_QUERIES)
+        # A pool, not a thread per query: reused threads keep the daemon's memory flat.
+        self._pool = ThreadPoolExecutor(MAX_CONCURRENT_QUERIES, thread_name_prefix="teachbot-query")
         self._publisher = self.session.declare_publisher(self.key[Leaf.EVENTS])
         self.assistant.listeners.append(self.publish)
         for key, handler in ((self.key[Leaf.INSTRUCT], self._instruct),
@@ -267,6 +272,8 @@ class AssistantServer:
             except Exception:  # noqa: BLE001 - the session may be closing
                 pass
         self._entities.clear()
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
         if self._publisher is not None:
             try:
                 self._publisher.undeclare()
@@ -286,13 +293,14 @@ class AssistantServer:
 
     # -- queries ------------------------------------------------------------------------------
     def _dispatch(self, query, handler) -> None:
-        import threading
-
         if not self._slots.acquire(blocking=False):
             self._refuse(query, f"busy: {MAX_CONCURRENT_QUERIES} queries are in progress; try again")
             return
-        threading.Thread(target=self._answer, args=(query, handler), daemon=True,
-                         name="teachbot-query").start()
+        try:
+            self._pool.submit(self._answer, query, handler)
+        except RuntimeError:  # the pool is shut down: the daemon is closing
+            self._slots.release()
+            self._refuse(query, "the daemon is shutting down")
 
     def _answer(self, query, handler) -> None:
         try:

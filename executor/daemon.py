@@ -414,7 +414,13 @@ class Assistant:
             self._say_reply(text)
             return Reply(text, self.state, None, "", str(heard.decoder), None, [],
                          self._task_name(), {**details["timing"], "ready": time.time()})
-        return self.hear(heard.transcript, source=source, _details=details)
+        transcript = heard.transcript
+        free = heard.free[0].text if getattr(heard, "free", None) else ""
+        if not heard.command.understood and free and (_CORRECT.match(free) or _RUN_IT.match(free)):
+            # "correct NAME" / "run it" are daemon phrases the grammar does not know (it forces
+            # "correct" onto [unk]); the free recogniser heard them
+            transcript, details["transcript"], details["decoder"] = free, free, "free"
+        return self.hear(transcript, source=source, _details=details)
 
     def hear(self, text: str, source: str = "text", _details: dict | None = None) -> Reply:
         """One utterance from any input; returns the robot's reply (also spoken and published)."""
@@ -471,6 +477,8 @@ class Assistant:
             return "Which task should I run? Say run and its name.", True
         if kind == "run":
             return self._start_run(command.name, correct=False)
+        if kind == "correct" and command.name:  # should the parser learn the word
+            return self._start_run(command.name, correct=True)
         if kind == "stop" and self._robot is not None:
             self._robot.halt()  # nothing runs, but "stop" always means the wheels too
         if self.dialogue.done and kind in _TEACHING_KINDS:

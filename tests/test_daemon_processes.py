@@ -166,6 +166,16 @@ def test_stop_while_running_halts_the_robot_within_half_a_second_of_sim_time(sim
         sim.wait_for(lambda: sim.state.vel.vx > 0.1, timeout_s=30)
         client.instruct("cancel")
         assert events.wait("outcome", timeout_s=20, count=2).data["outcome"] == "stopped"
+        latch = daemon.remote("--estop")  # the remote drives the robot's own stop key
+        assert latch.returncode == 0 and "e-stop latched" in latch.stdout, latch.stderr
+        assert sim.state.estop
+        assert client.instruct("run far").reply == "Running far."  # refused by the robot
+        refused = events.wait("outcome", timeout_s=20, count=3).data
+        assert refused["outcome"] == "stopped" and "e-stop" in refused["reason"]
+        assert sim.state.estop  # the daemon's stop pulse never releases the user's latch
+        release = daemon.remote("--release")
+        assert release.returncode == 0 and "e-stop released" in release.stdout
+        sim.wait_for(lambda: not sim.state.estop, timeout_s=5)
         events.close()
     finally:
         session.close()
