@@ -42,10 +42,11 @@ FAR_M = 30.0
 # Area integration of a region: the mean of n renders, each sampling every pixel once at its own
 # sub-pixel offset, the offsets an n-rooks pattern (every row and column of an n x n grid used
 # once, as in GPUs' rotated-grid anti-aliasing): an edge's coverage then comes in n steps for n
-# samples instead of n*n. n = INTEGRATION_LEVELS / (region side, px), within [2, 8], so a marker
-# edge is located to ~1 % of the marker's size whatever its distance. Regions wider than
+# samples instead of n*n. n = INTEGRATION_LEVELS / (region side, px), within [2, 8], so an edge's
+# coverage step (1/n px) is at most 1/72 of the marker's size whatever its distance (cost: n
+# small renders, each ~0.2-0.4 ms of scene overhead plus its textured pixels). Regions wider than
 # INTEGRATION_MAX_PX (a marker closer than ~0.45 m, already ~60 px wide) stay point-sampled.
-INTEGRATION_LEVELS = 120
+INTEGRATION_LEVELS = 72
 INTEGRATION_MIN_SAMPLES = 2
 INTEGRATION_MAX_SAMPLES = 8
 INTEGRATION_MAX_PX = 64

@@ -92,45 +92,38 @@ def refine_corners(gray: np.ndarray, corners: np.ndarray, rounds: int = 3) -> np
     offsets = np.arange(-EDGE_REACH_PX, EDGE_REACH_PX + 1e-9, EDGE_STEP_PX)
     along = np.linspace(0.2, 0.8, EDGE_SAMPLES)
     for _ in range(rounds):
-        centre = corners.mean(axis=0)
-        lines = []
-        profiles = []
-        for k in range(4):
-            a, b = corners[k], corners[(k + 1) % 4]
-            direction = (b - a) / max(np.linalg.norm(b - a), 1e-9)
-            normal = np.array([direction[1], -direction[0]])
-            if normal @ (a - centre) < 0:
-                normal = -normal  # outwards
-            points = a + np.outer(along, b - a)
-            samples = points[:, None, :] + offsets[None, :, None] * normal  # (points, offsets, 2)
-            values = cv2.remap(image, samples[..., 0].astype(np.float32), samples[..., 1].astype(np.float32),
-                               cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            profiles.append((points, normal, direction, values))
-        every = np.concatenate([v for *_, v in profiles])
-        black = float(np.median(every[:, 0]))   # one reach inside: the black border
-        white = float(np.median(every[:, -1]))  # one reach outside: the quiet zone
+        ends = np.roll(corners, -1, axis=0)  # side k runs from corner k to corner k + 1
+        direction = ends - corners
+        direction /= np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-9)
+        normal = np.stack([direction[:, 1], -direction[:, 0]], axis=1)
+        normal *= np.sign(np.sum(normal * (corners - corners.mean(axis=0)), axis=1, keepdims=True))  # outwards
+        points = corners[:, None, :] + along[None, :, None] * (ends - corners)[:, None, :]  # (4, n, 2)
+        samples = points[:, :, None, :] + offsets[None, None, :, None] * normal[:, None, None, :]
+        flat = samples.reshape(-1, len(offsets), 2).astype(np.float32)
+        values = cv2.remap(image, flat[..., 0], flat[..., 1], cv2.INTER_LINEAR,
+                           borderMode=cv2.BORDER_REPLICATE).reshape(4, EDGE_SAMPLES, len(offsets))
+        black = float(np.median(values[..., 0]))   # one reach inside: the black border
+        white = float(np.median(values[..., -1]))  # one reach outside: the quiet zone
         if white - black < 20:
             return corners  # too little contrast to measure: keep ArUco's corners
-        for points, normal, direction, values in profiles:
-            darkness = np.clip((white - values) / (white - black), 0.0, 1.0)
-            edge = np.trapezoid(darkness, offsets, axis=1) - EDGE_REACH_PX  # offset of the edge (px)
-            shifted = points + edge[:, None] * normal
-            # line through the shifted points: mean point and the side's direction refitted
-            mean = shifted.mean(axis=0)
-            _, _, vt = np.linalg.svd(shifted - mean)
-            lines.append((mean, vt[0]))
-        refined = []
-        for k in range(4):
-            (p1, d1), (p2, d2) = lines[k - 1], lines[k]  # corner k joins side k-1 and side k
-            matrix = np.array([d1, -d2]).T
-            if abs(np.linalg.det(matrix)) < 1e-6:
-                return corners
-            t = np.linalg.solve(matrix, p2 - p1)
-            refined.append(p1 + t[0] * d1)
-        refined = np.array(refined)
+        darkness = np.clip((white - values) / (white - black), 0.0, 1.0)
+        edge = np.trapezoid(darkness, offsets, axis=2) - EDGE_REACH_PX  # (4, n) edge offsets, px
+        shifted = points + edge[..., None] * normal[:, None, :]
+        mean = shifted.mean(axis=1)  # a line per side: its mean point and principal direction
+        line_dir = np.linalg.svd(shifted - mean[:, None, :])[2][:, 0, :]
+        # corner k joins side k - 1 and side k: p1 + t d1 = p2 + u d2
+        p1, d1 = np.roll(mean, 1, axis=0), np.roll(line_dir, 1, axis=0)
+        matrix = np.stack([d1, -line_dir], axis=2)  # (4, 2, 2), columns d1 and -d2
+        if np.min(np.abs(np.linalg.det(matrix))) < 1e-6:
+            return corners
+        t = np.linalg.solve(matrix, (mean - p1)[..., None])[:, 0, 0]
+        refined = p1 + t[:, None] * d1
         if not np.all(np.isfinite(refined)) or np.max(np.linalg.norm(refined - start, axis=1)) > max_move:
-            return corners  # not a clean square edge (occluded, clipped): keep ArUco's corners
+            return corners  # not a clean square edge (occluded, clipped): keep the last corners
+        moved = np.max(np.abs(refined - corners))
         corners = refined
+        if moved < 0.01:
+            break
     return corners
 
 
