@@ -127,13 +127,17 @@ class Mouth:
 
 class Ears:
     """The voice path (VAD + Vosk, voice/transcriber.py), opened on first use and shared by the
-    inputs under a lock (a Transcriber is one stream at a time)."""
+    inputs. Every utterance is recognised on one worker thread of its own: a Transcriber is one
+    stream at a time, and Kaldi's buffers then live in one malloc arena (recognising on whichever
+    query thread asked made each thread's arena grow its own copy: +25 MiB per 1,000 utterances)."""
 
     def __init__(self, model: str | None = None, vad=None):
+        from concurrent.futures import ThreadPoolExecutor
+
         self.model = model
         self.vad = vad
         self._transcriber = None
-        self._lock = threading.Lock()
+        self._worker = ThreadPoolExecutor(1, thread_name_prefix="teachbot-ears")
 
     def _open(self):
         if self._transcriber is None:
@@ -142,28 +146,33 @@ class Ears:
             self._transcriber = Transcriber(self.model, vad=self.vad).open()
         return self._transcriber
 
+    def _call(self, method: str, *args, **kwargs):
+        return self._worker.submit(lambda: getattr(self._open(), method)(*args, **kwargs)).result()
+
     def open(self) -> "Ears":
-        with self._lock:
-            self._open()
+        self._worker.submit(self._open).result()
         return self
 
     def hear_bytes(self, data: bytes, name: str):
-        with self._lock:
-            return self._open().hear_bytes(data, name=name)
+        return self._call("hear_bytes", data, name=name)
 
     def hear_file(self, path):
-        with self._lock:
-            return self._open().hear_file(path)
+        return self._call("hear_file", path)
 
     def hear_chunks(self, chunks, source: str, on_start=None):
-        with self._lock:
-            return self._open().hear_chunks(chunks, source=source, on_start=on_start)
+        return self._call("hear_chunks", chunks, source=source, on_start=on_start)
 
     def close(self) -> None:
-        with self._lock:
+        def shut():
             if self._transcriber is not None:
                 self._transcriber.__exit__(None, None, None)
                 self._transcriber = None
+
+        try:
+            self._worker.submit(shut).result()
+        except RuntimeError:
+            pass  # already closed
+        self._worker.shutdown(wait=True)
 
 
 class _Bridge:

@@ -281,3 +281,36 @@ def test_wav_replay_at_start_up_feeds_the_same_conversation(daemons, tmp_path):
         assert [v["action"]["dx"] for v in graph["vertices"]] == [5.0]
     finally:
         session.close()
+
+
+def test_correction_mode_over_zenoh_with_a_spoken_answer(sim_factory, daemons):
+    """Figure 7 through the daemon: "correct NAME" typed, the answers typed and spoken."""
+    sim = sim_factory(world="empty", speed=3)
+    daemon = daemons(sim.endpoint)
+    session = daemon.session()
+    try:
+        client = AssistantClient(session)
+        client.wait_alive()
+        events = Events(session)
+        for line in ("forward 5 meters", "save errand", "stop"):
+            client.instruct(line)
+        start = sim.truth.robot
+        first = client.instruct("correct errand")
+        assert first.reply == "Go forward for 5 meters. Should I confirm this action or revert it?"
+        assert str(first.state) == "correcting"
+        revert = fixture_files("fig7_01")[0]  # "Revert", spoken
+        answer = client.audio((REPO_FIXTURES / revert["file"]).read_bytes())
+        assert answer.reply == "Please give me a new command to replace this with."
+        revised = client.instruct("forward 1 meter")
+        assert revised.reply == "Action revised. The new action is go forward for 1 meter."
+        outcome = events.wait("outcome", timeout_s=60).data
+        assert outcome["outcome"] == "completed" and outcome["saved"]
+        sim.wait_for(lambda: abs(sim.state.vel.vx) < 0.01, timeout_s=10)
+        end = sim.truth.robot
+        assert math.hypot(end.x - start.x, end.y - start.y) == pytest.approx(1.0, abs=0.05)
+        library = TaskLibrary(daemon.tasks)
+        assert library.load("errand").vertices[0].action.dx == 1.0
+        assert len(library.versions("errand")) == 1  # the old one is kept
+        events.close()
+    finally:
+        session.close()
