@@ -47,14 +47,33 @@ def resolve_device(device: str | int | None):
     text = str(device)
     if text.isdigit():
         return int(text)
-    devices = input_devices()
-    exact = [d for d in devices if d["name"] == text]
-    partial = [d for d in devices if text.lower() in d["name"].lower()]
-    match = exact or partial
+    match = _matching(text)
     if not match:
+        # PortAudio lists devices once, when it starts; a sound server that came up later (a
+        # PulseAudio started after us) is seen only after PortAudio is restarted.
+        _refresh_portaudio()
+        match = _matching(text)
+    if not match:
+        devices = input_devices()
         names = ", ".join(f"{d['index']}: {d['name']}" for d in devices) or "none"
         raise AudioError(f"no input device matches {text!r}; input devices: {names}")
     return match[0]["index"]
+
+
+def _matching(text: str) -> list[dict]:
+    devices = input_devices()
+    exact = [d for d in devices if d["name"] == text]
+    return exact or [d for d in devices if text.lower() in d["name"].lower()]
+
+
+def _refresh_portaudio() -> None:
+    """Re-read PortAudio's device list (sounddevice has no public call for it)."""
+    sd = _sounddevice()
+    try:
+        sd._terminate()
+        sd._initialize()
+    except (AttributeError, sd.PortAudioError):
+        pass
 
 
 class Microphone:
