@@ -260,6 +260,7 @@ class _Run:
     executor: Executor
     bridge: _Bridge | None
     thread: threading.Thread | None = None
+    pulse: threading.Thread | None = None  # the e-stop pulse of a "stop"
     started: float = field(default_factory=time.time)
 
 
@@ -582,8 +583,9 @@ class Assistant:
         run.executor.stop(reason)
         robot = self._robot
         if robot is not None:
-            threading.Thread(target=_pulse_estop, args=(robot,), daemon=True,
-                             name="teachbot-stop").start()
+            run.pulse = threading.Thread(target=_pulse_estop, args=(robot,), daemon=True,
+                                         name="teachbot-stop")
+            run.pulse.start()
         if run.bridge is not None:
             run.bridge.close()
 
@@ -606,6 +608,13 @@ class Assistant:
         finally:
             if run.bridge is not None:
                 run.bridge.close()
+            if run.pulse is not None:
+                run.pulse.join(ESTOP_PULSE_MAX_S + 1.0)
+            if self._own_robot and self._robot is not None:
+                # An idle assistant does not follow the robot's 90 messages a second; the next
+                # run opens it again (a few ms: the robot is already there).
+                self._robot.__exit__(None, None, None)
+                self._robot = None
             with self._lock:
                 self._run = None
                 self.last_run = run

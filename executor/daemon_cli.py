@@ -73,8 +73,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="do not speak to the audio device (WAV files only, with --say-to)")
     parser.add_argument("--say-to", type=Path, metavar="DIR",
                         help="also render every sentence the robot says to a WAV file in DIR")
-    parser.add_argument("--tts", choices=("espeak-ng", "pyttsx3"), default="espeak-ng",
-                        help="text-to-speech backend (default: espeak-ng)")
+    parser.add_argument("--tts", choices=("pyttsx3", "espeak-ng"), default="pyttsx3",
+                        help="text-to-speech backend, as teachbot run (default: pyttsx3)")
     parser.add_argument("--no-voice", action="store_true",
                         help="no speech recogniser (audio is refused; starts faster)")
     parser.add_argument("--state", type=Path, metavar="DIR", default=None,
