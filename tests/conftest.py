@@ -32,6 +32,8 @@ import time
 from pathlib import Path
 from typing import Callable
 
+import shutil
+
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -233,3 +235,21 @@ def sim(request, sim_factory) -> SimProcess:
     marker = request.node.get_closest_marker("sim")
     options = dict(marker.kwargs) if marker else {}
     return sim_factory(**options)
+
+
+# Tools the suite needs from Debian. `make test` installs them, so a missing one is a failure, not
+# a skip: a skipped test would hide a missing part.
+def _require(tools: list[str], packages: str) -> None:
+    missing = [tool for tool in tools if shutil.which(tool) is None]
+    if missing:
+        pytest.fail(f"{', '.join(missing)} not installed (Debian {packages}; `make test` installs it)")
+
+
+@pytest.fixture
+def graphviz() -> None:
+    _require(["dot"], "package graphviz")
+
+
+@pytest.fixture
+def pulseaudio() -> None:
+    _require(["pulseaudio", "pactl", "paplay"], "packages pulseaudio, pulseaudio-utils")

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -16,7 +15,7 @@ from graph.store import TaskLibrary, read_task, write_task
 from test_store import FOLLOW, GET_COFFEE
 
 BAD = Path(__file__).parent / "bad_tasks"
-needs_dot = pytest.mark.skipif(shutil.which("dot") is None, reason="Graphviz `dot` not installed")
+needs_dot = pytest.mark.usefixtures("graphviz")
 
 
 def run(*argv: str) -> int:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import shutil
 import subprocess
 
 import pytest
@@ -15,8 +14,7 @@ from graph.vertices import (Condition, Conditional, Do, DoUntil, GoTo, Graph, Mo
                             Say, Shutdown)
 from test_store import FOLLOW, GET_COFFEE
 
-needs_dot = pytest.mark.skipif(shutil.which("dot") is None,
-                               reason="Graphviz `dot` is not installed (make test installs it)")
+needs_dot = pytest.mark.usefixtures("graphviz")
 
 
 def test_labels_follow_the_figures():

@@ -10,10 +10,9 @@ import sys
 
 import pytest
 
-from voice_fixtures import FIXTURES, REPO, command_key, entries, pulseaudio_available, virtual_microphone
+from voice_fixtures import FIXTURES, REPO, command_key, entries, virtual_microphone
 
-why_not = pulseaudio_available()
-pytestmark = pytest.mark.skipif(why_not is not None, reason=why_not or "")
+pytestmark = pytest.mark.usefixtures("pulseaudio")
 
 
 def fixture(uid: str) -> dict:

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from voice.tts import LEAD_IN_S, TTS_RATE_HZ, VOICE, WORDS_PER_MINUTE, Backend, TextToSpeech, play_wav
-from voice_fixtures import REPO, pulseaudio_available, virtual_microphone
+from voice_fixtures import REPO, virtual_microphone
 
 SENTENCES = [  # what the robot says (§3.4, §3.5), chosen among those the small model hears well
     "I would like to order a cup of coffee",
@@ -201,7 +201,7 @@ print(all(tts.say(text).played for text in sys.argv[2:]), warnings)
 """
 
 
-@pytest.mark.skipif(pulseaudio_available() is not None, reason=pulseaudio_available() or "")
+@pytest.mark.usefixtures("pulseaudio")
 def test_playback_through_portaudio_into_a_null_sink_is_heard_by_vosk(tmp_path):
     recording = tmp_path / "sink.wav"
     texts = SENTENCES[:2]
