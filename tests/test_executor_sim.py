@@ -25,6 +25,7 @@ import wave
 import pytest
 from conftest import REPO
 from executor_fixtures import RecordingSpeaker, settled_truth, truth_since
+from paper import FOLLOW_THE_SIGN, GET_COFFEE
 
 from executor.answers import ScriptedAnswers
 from executor.correction import Corrector
@@ -40,24 +41,6 @@ from sim.world import load_world
 COUNTER_TOLERANCE_M = 0.35
 COUNTER_TOLERANCE_DEG = 10.0
 COFFEE = "I would like to order a cup of coffee"
-GET_COFFEE = [  # Figure 5a, typed
-    "Move Forward until you are 0.1 meters from Landmark 1 max 5 meters.",
-    "Turn right until you are 30 degrees from Landmark 2.",
-    "Forward 5 meters",
-    "Turn left",
-    "If Landmark 3 is visible",
-    "Say 'I would like to order a cup of coffee'",
-    "End If",
-    "Shutdown",
-    "Stop",
-]
-FOLLOW_THE_SIGN = [  # Figure 4a, typed
-    "While landmark 1 is visible",
-    "Turn until landmark 1 is ahead",
-    "Forward until 0.5 meters from Landmark 1 max 0.2 meters",
-    "End Loop",
-    "Stop",
-]
 
 
 def taught(lines):

@@ -21,18 +21,8 @@ from graph.vertices import Condition, Do, DoUntil, Move, Predicate
 from nlu.dialogue import Dialogue
 from sim.api import Landmarks, LandmarkObservation, Pose3D
 from executor_fixtures import KinematicRobot, RecordingSpeaker
+from paper import GET_COFFEE
 
-GET_COFFEE = [
-    "Move Forward until you are 0.1 meters from Landmark 1 max 5 meters.",
-    "Turn right until you are 30 degrees from Landmark 2.",
-    "Forward 5 meters",
-    "Turn left",
-    "If Landmark 3 is visible",
-    "Say 'I would like to order a cup of coffee'",
-    "End If",
-    "Shutdown",
-    "Stop",
-]
 COFFEE = "I would like to order a cup of coffee"
 
 
