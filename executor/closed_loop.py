@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from enum import StrEnum
 from typing import Callable
 
-from executor.perception import Perception, holds
+from executor.perception import holds
 from executor.robot import Robot, Tick
 from graph.vertices import Condition, Move, Predicate
 from sim.api import RobotState, wrap_angle

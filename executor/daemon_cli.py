@@ -13,6 +13,7 @@ import threading
 from pathlib import Path
 
 from executor.assistant import DEFAULT_ASSISTANT
+from voice.push_to_talk import wait_for_key
 
 DAEMON_HELP = """\
 Run the teachbot assistant: one long-running conversation that is taught tasks by voice or text,
@@ -101,28 +102,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     remote.set_defaults(func=remote_command)
 
 
-def _wait_for_key(prompt: str) -> bool:
-    """Block until Enter or Space (True), or q / end of input (False)."""
-    print(prompt, end="", flush=True, file=sys.stderr)
-    if not sys.stdin.isatty():
-        line = sys.stdin.readline()
-        return bool(line) and line.strip().lower() != "q"
-    import termios
-    import tty
-
-    fd = sys.stdin.fileno()
-    saved = termios.tcgetattr(fd)
-    try:
-        tty.setcbreak(fd)
-        while True:
-            key = sys.stdin.read(1)
-            if key in ("", "q", "Q", "\x04"):
-                return False
-            if key in ("\n", "\r", " "):
-                return True
-    finally:
-        termios.tcsetattr(fd, termios.TCSADRAIN, saved)
-        print(file=sys.stderr)
 
 
 def muted(chunks, mouth):
@@ -140,7 +119,7 @@ def push_to_talk(assistant, device, stop: threading.Event, vad=None) -> None:
 
     with Microphone(device) as mic:
         print(f"push-to-talk on {mic.device_name!r} ({mic.rate_hz} Hz)", file=sys.stderr, flush=True)
-        while not stop.is_set() and _wait_for_key("press Enter or Space and speak (q to quit) > "):
+        while not stop.is_set() and wait_for_key("press Enter or Space and speak (q to quit) > "):
             assistant.mouth.wait_quiet()
             mic.drain()  # nothing recorded before the key press (or while the robot spoke) counts
             heard = assistant.ears.hear_chunks(

@@ -271,8 +271,6 @@ class DemoRobot:
 
 def summary(printer: _Printer, graph, pictures, trace, robot: DemoRobot, out: Path, library,
             started: float) -> None:
-    from graph.render import to_dot  # noqa: F401 - the picture is the file; text here
-
     print("\n== Summary ==")
     if printer.heard:
         print("Recognised (VAD + Vosk):")

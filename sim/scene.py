@@ -21,7 +21,7 @@ import pybullet as pb
 from sim.api import ROBOT_RADIUS_M, LandmarkTruth, Pose2D, Pose3D, wrap_angle
 from sim.camera import NEAR_M, CameraModel, Region
 from sim.perception import MARKER_SIZE_M, marker_image, panel_size_m
-from sim.world import Landmark, Mover, World
+from sim.world import Mover, World
 
 ROBOT_HEIGHT_M = 0.5  # the base's body; the camera sits above it on a thin mast
 PANEL_BACK_M = 0.02  # thickness of the board behind each printed marker face

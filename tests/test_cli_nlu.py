@@ -57,11 +57,13 @@ def test_teach_reads_stdin_uses_the_env_library_and_saves_only_when_asked(tmp_pa
     assert TaskLibrary(tmp_path).names() == ["greet"]
 
 
-def test_demo_teaches_saves_and_draws_figure_5(tmp_path, capsys):
+def test_typed_demo_teaches_saves_and_draws_figure_5(tmp_path, capsys):
+    # the spoken demo with the robot run is tests/test_daemon_demo.py
     golden = json.loads((GOLDEN / "fig5_get_coffee.graph.json").read_text())
     conversation = json.loads((GOLDEN / "fig5_get_coffee.json").read_text())
     assert len(GET_COFFEE) == len(conversation["turns"])
-    assert main(["demo", "--tasks", str(tmp_path / "tasks"), "--out", str(tmp_path / "out")]) == 0
+    assert main(["demo", "--typed", "--no-run", "--tasks", str(tmp_path / "tasks"),
+                 "--out", str(tmp_path / "out")]) == 0
     out = capsys.readouterr().out
     for turn in conversation["turns"]:
         assert f"Robot: {turn['reply']}" in out

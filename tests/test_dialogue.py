@@ -227,7 +227,7 @@ def test_load_appends_a_saved_task_and_composes(tmp_path):
     converse(first, "if landmark 3 is visible", "say coffee please", "end if", "shutdown", "stop",
              "save order")
     second = Dialogue(library)
-    turn = second.hear("forward 2 meters")
+    second.hear("forward 2 meters")
     assert second.hear("load order").reply == f"I loaded order, 3 steps. {replies.NEXT}"
     converse(second, "say bye", "stop", "save errand")
     graph = library.load("errand")

@@ -10,7 +10,7 @@ import pytest
 
 from graph.errors import GraphFormatError
 from graph.render import RenderError, describe_condition, label, number, render, to_dot
-from graph.vertices import (Condition, Conditional, Do, DoUntil, GoTo, Graph, Move, Predicate,
+from graph.vertices import (Condition, Conditional, Do, Graph, Move, Predicate,
                             Say, Shutdown)
 from test_store import FOLLOW, GET_COFFEE
 

@@ -9,7 +9,6 @@ import math
 
 import pytest
 
-from sim import api
 
 # landmark 1 straight ahead, 3 m from the body; landmark 2 to the left behind a wall
 WORLD = {

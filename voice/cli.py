@@ -10,6 +10,8 @@ import argparse
 import json
 import sys
 
+from voice.push_to_talk import wait_for_key
+
 VAD_HELP = """\
 VAD (energy endpointer) settings; defaults in brackets. Levels are dBFS (0 = int16 full scale).
 A recording starts when the level is --start-margin-db above the adaptive noise floor (and above
@@ -119,28 +121,6 @@ def _hear(args: argparse.Namespace) -> int:
     return status
 
 
-def _wait_for_key(prompt: str) -> bool:
-    """Block until Enter or Space (True) or q / end of input (False)."""
-    print(prompt, end="", flush=True, file=sys.stderr)
-    if not sys.stdin.isatty():
-        line = sys.stdin.readline()
-        return bool(line) and line.strip().lower() != "q"
-    import termios
-    import tty
-
-    fd = sys.stdin.fileno()
-    saved = termios.tcgetattr(fd)
-    try:
-        tty.setcbreak(fd)
-        while True:
-            key = sys.stdin.read(1)
-            if key in ("", "q", "Q", "\x04"):
-                return False
-            if key in ("\n", "\r", " "):
-                return True
-    finally:
-        termios.tcsetattr(fd, termios.TCSADRAIN, saved)
-        print(file=sys.stderr)
 
 
 def _listen(args: argparse.Namespace) -> int:
@@ -166,7 +146,7 @@ def _listen(args: argparse.Namespace) -> int:
     vad = vad_from_args(args, timeout_s=args.timeout)
     with Transcriber(args.model, vad=vad) as transcriber, Microphone(args.device, args.rate) as mic:
         print(f"listening on {mic.device_name!r} ({mic.rate_hz} Hz -> 16 kHz)", file=sys.stderr)
-        while _wait_for_key("press Enter or Space and speak (q to quit) > "):
+        while wait_for_key("press Enter or Space and speak (q to quit) > "):
             mic.drain()
             heard = transcriber.hear_chunks(mic.chunks(), source=f"mic:{mic.device_name}",
                                             on_start=lambda: print("... recording", file=sys.stderr,
