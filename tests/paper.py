@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from nlu.dialogue import Dialogue
+
 GOLDEN = Path(__file__).parent / "golden"
 
 
@@ -16,3 +18,12 @@ def conversation(name: str) -> list[str]:
 
 GET_COFFEE = conversation("fig5_get_coffee")  # Figure 5a
 FOLLOW_THE_SIGN = conversation("fig4_follow_the_sign")  # Figure 4a
+COFFEE = "I would like to order a cup of coffee"  # what Figure 5's task says at the counter
+
+
+def taught(lines: list[str]):
+    """The graph a typed conversation teaches."""
+    dialogue = Dialogue()
+    for line in lines:
+        dialogue.hear(line)
+    return dialogue.graph

@@ -25,7 +25,7 @@ import wave
 import pytest
 from conftest import REPO
 from executor_fixtures import RecordingSpeaker, settled_truth, truth_since
-from paper import FOLLOW_THE_SIGN, GET_COFFEE
+from paper import COFFEE, FOLLOW_THE_SIGN, GET_COFFEE, taught
 
 from executor.answers import ScriptedAnswers
 from executor.correction import Corrector
@@ -34,20 +34,11 @@ from executor.runner import Budget, Executor
 from executor.trace import Outcome, StepStatus
 from graph.store import TaskLibrary
 from graph.vertices import DoUntil
-from nlu.dialogue import Dialogue
 from sim.api import MoveRequest, wrap_angle
 from sim.world import load_world
 
 COUNTER_TOLERANCE_M = 0.35
 COUNTER_TOLERANCE_DEG = 10.0
-COFFEE = "I would like to order a cup of coffee"
-
-
-def taught(lines):
-    dialogue = Dialogue()
-    for line in lines:
-        dialogue.hear(line)
-    return dialogue.graph
 
 
 def teachbot_run(*args, timeout=180):

@@ -18,19 +18,10 @@ from executor.runner import Budget, Executor
 from executor.trace import Outcome, StepStatus
 from graph.errors import TeachbotError
 from graph.vertices import Condition, Do, DoUntil, Move, Predicate
-from nlu.dialogue import Dialogue
 from sim.api import Landmarks, LandmarkObservation, Pose3D
 from executor_fixtures import KinematicRobot, RecordingSpeaker
-from paper import GET_COFFEE
+from paper import COFFEE, GET_COFFEE, taught
 
-COFFEE = "I would like to order a cup of coffee"
-
-
-def taught(lines):
-    dialogue = Dialogue()
-    for line in lines:
-        dialogue.hear(line)
-    return dialogue.graph
 
 
 def coffee_world(open_: bool = True) -> dict:
