@@ -18,26 +18,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from voice.chunks import CHUNK_S, ChunkStream, chunk_energy_dbfs
+from voice.devices import devices as list_devices, portaudio
 from voice.errors import AudioError
 
 BLOCK_S = 0.02  # PortAudio block length: 20 ms
 STALL_TIMEOUT_S = 3.0  # no audio at all for this long: the device is gone
 
 
-def _sounddevice():
-    try:
-        import sounddevice
-    except OSError as error:  # libportaudio2 missing
-        raise AudioError(f"PortAudio is not available ({error}); install libportaudio2") from error
-    return sounddevice
-
 
 def input_devices() -> list[dict]:
     """The input devices PortAudio sees: index, name, channels, default rate."""
-    sd = _sounddevice()
-    return [{"index": i, "name": d["name"], "channels": d["max_input_channels"],
-             "default_rate_hz": d["default_samplerate"]}
-            for i, d in enumerate(sd.query_devices()) if d["max_input_channels"] > 0]
+    return list_devices("input")
 
 
 def resolve_device(device: str | int | None):
@@ -68,7 +59,7 @@ def _matching(text: str) -> list[dict]:
 
 def _refresh_portaudio() -> None:
     """Re-read PortAudio's device list (sounddevice has no public call for it)."""
-    sd = _sounddevice()
+    sd = portaudio()
     try:
         sd._terminate()
         sd._initialize()
@@ -88,7 +79,7 @@ class Microphone:
         self.lock = threading.Lock()
 
     def open(self) -> "Microphone":
-        sd = _sounddevice()
+        sd = portaudio()
         try:
             index = resolve_device(self.device)
             info = sd.query_devices(index, "input")

@@ -45,6 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
+from voice.devices import devices as list_devices, portaudio
 from voice.errors import AudioError, VoiceError
 
 log = logging.getLogger(__name__)
@@ -175,25 +176,15 @@ def _render_espeak_ng(text: str, path: Path) -> None:
 _playback_lock = threading.Lock()  # one loudspeaker; sounddevice.play's stream is a global too
 
 
-def _sounddevice():
-    try:
-        import sounddevice
-    except OSError as error:  # libportaudio2 missing
-        raise AudioError(f"PortAudio is not available ({error}); install libportaudio2") from error
-    return sounddevice
-
 
 def output_devices() -> list[dict]:
     """The output devices PortAudio sees: index, name, channels, default rate."""
-    sd = _sounddevice()
-    return [{"index": i, "name": d["name"], "channels": d["max_output_channels"],
-             "default_rate_hz": d["default_samplerate"]}
-            for i, d in enumerate(sd.query_devices()) if d["max_output_channels"] > 0]
+    return list_devices("output")
 
 
 def resolve_output_device(device: str | int | None) -> int:
     """A PortAudio output device index from an index, (part of) a name, or None: the default."""
-    sd = _sounddevice()
+    sd = portaudio()
     if device is None:
         index = sd.default.device[1]
         if index is None or index < 0:
@@ -226,7 +217,7 @@ def play_wav(path: Path, device: str | int | None = None) -> None:
     LEAD_IN_S of silence, so the stream's start-up does not swallow the first syllable."""
     from voice.chunks import Resampler
 
-    sd = _sounddevice()
+    sd = portaudio()
     samples, rate_hz = read_wav(path)
     data = samples.astype(np.float32) / 32768.0
     try:
