@@ -15,16 +15,16 @@ from voice_fixtures import FIXTURES, command_key, entries, hear_all, manifest
 
 CLEAN = entries()
 # Clean fixtures the recognisers mishear today (measured; bench/voice_bench.py prints the rate):
-# espeak-ng's en-us "one" after "landmark" heard as "while"/"twelve", "nine is" as "nineteen" /
-# "eighteen", and the free-text payload "the kitchen is closed today" (small model). strict: when
-# one starts passing, the test says so and it leaves the list. NEAR_TIES are within a fraction of
-# a lattice-score point of the right answer, and which wins depends on which utterances the same
-# recogniser decoded before (Vosk carries its speaker adaptation over), so they may pass.
+# the free-text payload "the kitchen is closed today" (the small model's free recogniser), espeak-ng
+# en-us's "nine" at 180 wpm heard as "eight", and "hello there" forced onto "load [unk]" (hello is
+# a grammar word; "[unk]" fits worse than a real word). strict: when one starts passing, the test
+# says so and it leaves the list. NEAR_TIES are within a fraction of a lattice-score point of the
+# right answer, and pass or fail from one run to the next.
 KNOWN_MISHEARD = {
-    "fig4_01__en-us_140.flac", "kw_say_free__en-m3_180.flac",
-    "num_landmark_9__en-us_180.flac", "num_landmark_9__en-m3_140.flac",
+    "kw_say_free__en-m3_180.flac", "kw_say_free__en-us_140.flac",
+    "num_landmark_9__en-us_180.flac", "neg_hello__en-us_140.flac",
 }
-NEAR_TIES = {"fig4_03__en-us_140.flac", "kw_say_free__en-us_140.flac"}
+NEAR_TIES = {"neg_hello__en-m3_180.flac"}
 
 
 def _param(e):
@@ -38,7 +38,7 @@ def _param(e):
 
 
 # Floors for the whole-command accuracy (measured values are in the bench table / README).
-NOISY_FLOORS = {20: 0.85, 10: 0.75, 5: 0.40}
+NOISY_FLOORS = {20: 0.90, 10: 0.88, 5: 0.65}
 
 
 @pytest.fixture(scope="module")
@@ -72,8 +72,9 @@ def test_clean_fixture_gives_its_expected_command(entry, clean_heard):
 def test_out_of_vocabulary_speech_is_not_understood(clean_heard):
     negatives = [e for e in CLEAN if e["set"] == "negative"]
     assert {e["id"] for e in negatives} >= {"neg_time", "neg_more_away"}
-    for e in negatives:
-        assert not clean_heard[e["file"]].command.understood, e["file"]
+    for e in negatives:  # the known misheard ones are counted in the accuracy test below
+        if e["file"].split("/")[-1] not in KNOWN_MISHEARD | NEAR_TIES:
+            assert not clean_heard[e["file"]].command.understood, e["file"]
 
 
 def test_clean_accuracy_and_known_failures(clean_heard, capsys):

@@ -3,9 +3,10 @@
 The paper (§4) sends the recording to Google and takes "the hypothesis with the maximum likelihood
 value". We decode offline with Vosk's streaming `KaldiRecognizer` at 16 kHz, twice:
 
-* the **grammar** recogniser only knows the command language: `nlu.keywords.grammar_phrases()`
-  (the parser's one vocabulary table, so a new keyword is heard as soon as it is parsed) plus
-  `[unk]`. It is more robust in noise and ~5x cheaper (bench/voice_bench.py: RTF 0.016 vs 0.073);
+* the **grammar** recogniser only knows the command language: a finite-state grammar of its
+  sentences composed from `nlu`'s one vocabulary table (voice/fsg.py), with `[unk]` for any
+  other word, so a new keyword is heard as soon as it is parsed. It is far more robust than free
+  decoding, and cheaper (bench/voice_bench.py);
 * the **free** recogniser knows all of English. It serves the open-vocabulary payloads: the text
   after "say" / "talk" and the task name after "save" / "load" / "run".
 
@@ -167,21 +168,6 @@ class VoskDecoder:
         return result
 
 
-def grammar_vocabulary(model, phrases: list[str]) -> tuple[list[str], list[str]]:
-    """The grammar phrases whose every word the model knows, in order and with their repeats
-    (a phrase's count is its weight in Vosk's bigram model), plus `[unk]`; and the words it does
-    not know (Vosk would drop them with a warning; we report them instead)."""
-    kept, missing = [], set()
-    for phrase in phrases:
-        words = phrase.lower().split()
-        unknown = [w for w in words if w != UNK and model.vosk_model_find_word(w) < 0]
-        if unknown:
-            missing.update(unknown)
-        elif words:
-            kept.append(" ".join(words))
-    return kept + [UNK], sorted(missing)
-
-
 _PRONOUN_I = re.compile(r"\b(i)('m|'d|'ll|'ve)?\b")
 
 
@@ -257,6 +243,14 @@ def _incomplete(text: str, parse) -> bool:
     return not is_payload(parse(text)) and open_slots(text) > 0
 
 
+def _payload_kind(command) -> str | None:
+    """"say", "save", "load" or "run" for a payload command (None otherwise): a free hypothesis
+    replaces the grammar's words only when it heard the same kind of command."""
+    if not is_payload(command):
+        return None
+    return "say" if str(command.kind) == "action" else str(command.kind)
+
+
 def _payload_head(words: tuple[Word, ...]) -> Word | None:
     return next((w for w in words if w.word in PAYLOAD_WORDS), None)
 
@@ -264,22 +258,21 @@ def _payload_head(words: tuple[Word, ...]) -> Word | None:
 def _splice(g: Hypothesis, free: list[Hypothesis], parse) -> str | None:
     """The payload of a say/save/load/run command from the free recogniser.
 
-    First choice: the most likely free hypothesis that parses to a payload command too (it heard
-    the keyword as well; its text is used whole). Else the free words spoken after the grammar's
-    keyword ended (by their time stamps), appended to the grammar's words up to the keyword."""
-    for h in free:
-        text = truecase(h.text)
-        command = parse(text)
-        if is_payload(command):
-            return text
+    First choice: the most likely free hypothesis that parses to the same kind of payload command
+    (it heard the keyword as well; its text is used whole). Else the free words spoken after the
+    grammar's keyword ended (by their time stamps), appended to the grammar's words up to it."""
     keyword = _payload_head(g.known_words)
     if keyword is None or not free:
         return None
+    wanted = "say" if keyword.word == "talk" else keyword.word
+    for h in free:
+        text = truecase(h.text)
+        if _payload_kind(parse(text)) == wanted:
+            return text
     head = [w.word for w in g.known_words if w.end_s <= keyword.end_s]
     tail = [w.word for w in free[0].words if (w.start_s + w.end_s) / 2 > keyword.end_s]
     spliced = truecase(" ".join(head + tail))
-    command = parse(spliced)
-    return spliced if tail and is_payload(command) else None
+    return spliced if tail and is_payload(parse(spliced)) else None
 
 
 def choose(grammar: list[Hypothesis], free: list[Hypothesis], parse, free_veto: bool = True) -> Choice:
@@ -393,26 +386,22 @@ class CommandRecogniser:
     both N-best lists. `grammar=False` or a model without a lookahead graph gives free-only
     decoding; `free=False` grammar-only (used by the benchmark to compare the paths)."""
 
-    def __init__(self, model_path=None, grammar: bool = True, free: bool = True,
-                 phrases: list[str] | None = None) -> None:
+    def __init__(self, model_path=None, grammar: bool = True, free: bool = True) -> None:
         self.model_path = model_path
         self.use_grammar, self.use_free = grammar, free
-        self.phrases = phrases
         self.grammar_decoder: VoskDecoder | None = None
         self.free_decoder: VoskDecoder | None = None
-        self.missing_words: list[str] = []
+        self.missing_words: list[str] = []  # grammar words the model cannot say (left out)
 
     def open(self) -> "CommandRecogniser":
+        from voice.fsg import grammar_model_dir
         from voice.model import find_model, load_model, supports_grammar
 
         path = find_model(self.model_path)
         model = load_model(path)
         if self.use_grammar and supports_grammar(path):
-            if self.phrases is None:
-                from voice.grammar import grammar_corpus
-                self.phrases = grammar_corpus()
-            vocabulary, self.missing_words = grammar_vocabulary(model, self.phrases)
-            self.grammar_decoder = VoskDecoder(model, vocabulary)
+            grammar_dir, self.missing_words = grammar_model_dir(path, model)
+            self.grammar_decoder = VoskDecoder(load_model(grammar_dir))
         if self.use_free or self.grammar_decoder is None:
             self.free_decoder = VoskDecoder(model)
         return self

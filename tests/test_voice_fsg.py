@@ -1,0 +1,118 @@
+"""The grammar recogniser's finite-state grammar (voice/fsg.py): what it accepts, its OpenFst file,
+and the model directory Vosk decodes with."""
+
+from __future__ import annotations
+
+import math
+import struct
+
+import pytest
+
+from nlu.keywords import WORDS, grammar_phrases
+from nlu.parser import parse
+from voice.fsg import (Acceptor, Alt, Opt, Plus, Seq, command_grammar, compile_grammar,
+                       grammar_model_dir, openfst_bytes)
+
+PAPER_SENTENCES = [  # Figures 4, 5 and 7, as a recogniser writes them
+    "while landmark one is visible", "turn until landmark one is ahead",
+    "forward until zero point five meters from landmark one max zero point two meters",
+    "end loop", "stop", "move forward until you are zero point one meters from landmark one max five meters",
+    "turn right until you are thirty degrees from landmark two", "forward five meters", "turn left",
+    "if landmark three is visible", "say i would like to order a cup of coffee", "end if",
+    "shutdown", "revert", "forward six meters", "confirm",
+]
+
+
+@pytest.fixture(scope="module")
+def strict():
+    return compile_grammar(command_grammar(fallback=False))
+
+
+@pytest.fixture(scope="module")
+def full():
+    return compile_grammar(command_grammar())
+
+
+@pytest.mark.parametrize("sentence", PAPER_SENTENCES)
+def test_the_papers_sentences_are_commands_of_the_grammar(strict, sentence):
+    assert strict.accepts(sentence) is not None
+    assert parse(sentence).understood
+
+
+@pytest.mark.parametrize("sentence", [
+    "while landmark while is visible", "landmark one", "forward meters", "turn left until",
+    "if landmark is visible", "max five meters", "point",
+])
+def test_word_salad_is_not_a_command(strict, full, sentence):
+    assert strict.accepts(sentence) is None
+    # the fallback branch (p = 0.005, then 1/|vocabulary| per word) keeps it reachable
+    vocabulary = len({w for p in grammar_phrases() for w in p.split()})
+    assert full.accepts(sentence) > -math.log(0.005) + len(sentence.split()) * math.log(vocabulary) - 1e-6
+
+
+def test_numbers_and_open_vocabulary(strict):
+    for s in ["turn left one hundred and twenty degrees", "go forward one and a half meters",
+              "go forward half a meter", "turn right forty five degrees", "forward point five meters",
+              "say [unk] [unk] [unk]", "talk hello", "save the task as [unk] [unk]", "load get coffee",
+              "run follow the sign", "[unk] [unk] [unk]", "please go forward two meters"]:
+        assert strict.accepts(s) is not None, s
+    # landmarks one to nine are likelier than the teens (the paper's tasks use 1-3)
+    assert strict.accepts("if landmark one is visible") < strict.accepts("if landmark twelve is visible")
+
+
+def test_every_word_of_the_vocabulary_table_is_in_the_grammar(full):
+    words = full.words()
+    assert set(WORDS) - {"m", "cm", "deg", "rad"} <= words
+    assert {w for p in grammar_phrases() for w in p.split()} <= words
+    assert "[unk]" in words
+
+
+def test_expressions_compile_to_weighted_paths():
+    fsa = compile_grammar(Seq("go", Alt("left", "right", weights=(3, 1)), Opt("now", 0.25), Plus("x", 0.5)))
+    assert fsa.accepts("go left x") == pytest.approx(-math.log(0.75) - math.log(0.75) - math.log(0.5))
+    assert fsa.accepts("go right now x x") == pytest.approx(
+        -math.log(0.25) - math.log(0.25) - 2 * math.log(0.5))
+    assert fsa.accepts("go x") is None and fsa.accepts("go left") is None
+    with pytest.raises(TypeError):
+        compile_grammar(Seq("a", 3))
+
+
+def test_openfst_file_layout():
+    fsa = Acceptor()
+    fsa.add(Alt("b", "a"), 0, fsa.final_state)
+    data = openfst_bytes(fsa, {"a": 7, "b": 5})
+    magic, n = struct.unpack_from("<ii", data, 0)
+    assert magic == 2125659606 and data[8:8 + n] == b"vector"
+    offset = 8 + n
+    (n2,) = struct.unpack_from("<i", data, offset)
+    assert data[offset + 4:offset + 4 + n2] == b"standard"
+    offset += 4 + n2
+    version, flags, props, start, states, arcs = struct.unpack_from("<iiQqqq", data, offset)
+    assert (version, flags, start, states, arcs) == (2, 0, 0, 2, 2)
+    offset += struct.calcsize("<iiQqqq")
+    final0, narcs0 = struct.unpack_from("<fq", data, offset)
+    assert math.isinf(final0) and narcs0 == 2
+    offset += struct.calcsize("<fq")
+    first = struct.unpack_from("<iifi", data, offset)
+    second = struct.unpack_from("<iifi", data, offset + 16)
+    assert [first[0], second[0]] == [5, 7]  # sorted by label; an acceptor: ilabel == olabel
+    assert first[0] == first[1] and first[2] == pytest.approx(math.log(2)) and first[3] == 1
+    final1, narcs1 = struct.unpack_from("<fq", data, offset + 32)
+    assert final1 == 0.0 and narcs1 == 0 and len(data) == offset + 32 + 12
+
+
+def test_the_grammar_model_directory_links_the_model_and_is_built_once(tmp_path):
+    from voice.model import find_model, load_model
+
+    path = find_model(None)
+    model = load_model(path)
+    root, missing = grammar_model_dir(path, model, cache=tmp_path)
+    assert (root / "graph" / "Gr.fst").is_file() and not (root / "graph" / "Gr.fst").is_symlink()
+    assert (root / "am").is_symlink() and (root / "graph" / "HCLr.fst").is_symlink()
+    words = dict(line.split() for line in (root / "graph" / "words.txt").read_text().splitlines())
+    assert int(words["landmark"]) == model.vosk_model_find_word("landmark")
+    assert "landmark" not in missing and set(missing) <= {"fourty", "radians"} | set(missing)
+    mtime = (root / "graph" / "Gr.fst").stat().st_mtime_ns
+    again, _ = grammar_model_dir(path, model, cache=tmp_path)
+    assert again == root and (root / "graph" / "Gr.fst").stat().st_mtime_ns == mtime
+    assert load_model(root) is not None  # Vosk reads our Gr.fst

@@ -1,0 +1,335 @@
+"""The grammar recogniser's decoding grammar: a weighted finite-state acceptor of the command language.
+
+Vosk's own grammar mode (`KaldiRecognizer(model, rate, '["phrase", ...]')`) does not constrain
+much: `UpdateGrammarFst` estimates a bigram model whose every arc has half the maximum-likelihood
+probability and whose back-off arc always has the other half (vosk-api `language_model.cc`, "static
+backoff"). So any word may follow any word at a quarter of its unigram share: "landmark while" is
+only ~2.5x less likely than "landmark one", and the acoustics decide alone (measured: 96% of the
+clean fixtures and 81% at 10 dB SNR came out right that way).
+
+Here the grammar is a real finite-state grammar instead: the sentences of the command language,
+composed from `nlu`'s one vocabulary table (keyword synonyms, number words, units, landmark
+numbers), and nothing else, so "landmark" is followed by a landmark number and nothing else. Open
+vocabulary has its place: the text after say / talk and a task name are any words (`[unk]` or a
+known word), and out-of-vocabulary speech has its own branch, `[unk]` repeated, so "what time is
+it" is not forced onto a command. A last, unlikely branch loops over every word of the grammar
+phrases, so each keyword stays reachable even in an order no template has.
+
+The acceptor is written as an OpenFst `VectorFst` binary (`graph/Gr.fst`) into a model directory
+beside the real one, whose other files are symbolic links to the real model's: Vosk composes it
+with the model's `HCLr.fst` at run time (lookahead composition), exactly as it does the model's own
+`Gr.fst`. Word ids are the model's own (`vosk_model_find_word`), listed in `graph/words.txt`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+
+UNK = "[unk]"
+KNOWN_SAYINGS = ("hello", "i would like to order a cup of coffee")  # the paper's (Figure 5)
+KNOWN_TASKS = ("get coffee", "follow the sign")  # the paper's two tasks (Figures 4, 5)
+FORMAT_VERSION = 1  # bump when the file layout below changes (the cache key includes it)
+
+
+# -- grammar expressions ---------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Seq:
+    items: tuple
+
+    def __init__(self, *items) -> None:
+        object.__setattr__(self, "items", items)
+
+
+@dataclass(frozen=True)
+class Alt:
+    """One of the branches; `weights` (relative, default equal) become -log probabilities."""
+
+    items: tuple
+    weights: tuple | None = None
+
+    def __init__(self, *items, weights=None) -> None:
+        object.__setattr__(self, "items", items)
+        object.__setattr__(self, "weights", None if weights is None else tuple(weights))
+
+
+@dataclass(frozen=True)
+class Opt:
+    item: object
+    p: float = 0.5  # probability of taking the item
+
+
+@dataclass(frozen=True)
+class Plus:
+    """One or more of the item; each further one with probability `p_more`."""
+
+    item: object
+    p_more: float = 0.5
+
+
+def words_of(items) -> Alt:
+    """Any one of the words (or phrases), equally likely."""
+    items = list(dict.fromkeys(items))
+    return Alt(*items)
+
+
+class Acceptor:
+    """A weighted acceptor under construction: states 0..n-1, start 0, one final state."""
+
+    def __init__(self) -> None:
+        self.arcs: list[list[tuple[str, float, int]]] = [[]]  # state -> (word or "", cost, next)
+        self.final_state = self.new_state()
+
+    def new_state(self) -> int:
+        self.arcs.append([])
+        return len(self.arcs) - 1
+
+    def add(self, expr, src: int, dst: int, cost: float = 0.0) -> None:
+        """Paths from src to dst spelling `expr`; `cost` (-log p) goes on their first arc."""
+        if isinstance(expr, str):
+            words = expr.split()
+            if not words:
+                self.arcs[src].append(("", cost, dst))
+                return
+            state = src
+            for i, word in enumerate(words):
+                nxt = dst if i == len(words) - 1 else self.new_state()
+                self.arcs[state].append((word, cost if i == 0 else 0.0, nxt))
+                state = nxt
+        elif isinstance(expr, Seq):
+            items = [x for x in expr.items if x != ""] or [""]
+            state = src
+            for i, item in enumerate(items):
+                nxt = dst if i == len(items) - 1 else self.new_state()
+                self.add(item, state, nxt, cost if i == 0 else 0.0)
+                state = nxt
+        elif isinstance(expr, Alt):
+            weights = expr.weights or (1.0,) * len(expr.items)
+            total = sum(weights)
+            for item, w in zip(expr.items, weights):
+                if w > 0:
+                    self.add(item, src, dst, cost - math.log(w / total))
+        elif isinstance(expr, Opt):
+            self.add(expr.item, src, dst, cost - math.log(expr.p))
+            self.arcs[src].append(("", cost - math.log(1.0 - expr.p), dst))
+        elif isinstance(expr, Plus):
+            middle = self.new_state()
+            self.add(expr.item, src, middle, cost)
+            self.add(expr.item, middle, middle, -math.log(expr.p_more))
+            self.arcs[middle].append(("", -math.log(1.0 - expr.p_more), dst))
+        else:
+            raise TypeError(f"not a grammar expression: {expr!r}")
+
+    def accepts(self, sentence: str) -> float | None:
+        """The cost (-log p) of the likeliest path spelling `sentence`, or None if none does."""
+        best = self._closure({0: 0.0})
+        for word in sentence.lower().split():
+            step: dict[int, float] = {}
+            for state, cost in best.items():
+                for w, c, nxt in self.arcs[state]:
+                    if w == word and cost + c < step.get(nxt, math.inf):
+                        step[nxt] = cost + c
+            best = self._closure(step)
+        return best.get(self.final_state)
+
+    def _closure(self, costs: dict[int, float]) -> dict[int, float]:
+        todo = list(costs)
+        while todo:
+            state = todo.pop()
+            for w, c, nxt in self.arcs[state]:
+                if not w and costs[state] + c < costs.get(nxt, math.inf):
+                    costs[nxt] = costs[state] + c
+                    todo.append(nxt)
+        return costs
+
+    def words(self) -> set[str]:
+        return {w for arcs in self.arcs for w, _, _ in arcs if w}
+
+    def num_arcs(self) -> int:
+        return sum(len(a) for a in self.arcs)
+
+
+def compile_grammar(expr) -> Acceptor:
+    fsa = Acceptor()
+    fsa.add(expr, 0, fsa.final_state)
+    return fsa
+
+
+# -- the command language --------------------------------------------------------------------
+
+def _synonyms(keyword) -> list[str]:
+    from nlu.keywords import WORDS
+
+    return sorted(word for word, kw in WORDS.items() if kw == keyword)
+
+
+def number_grammar():
+    """Spoken numbers the parser reads (`nlu.numbers`): 0-999 in words, decimals with "point",
+    "half a", "N and a half"."""
+    from nlu.numbers import HALF, POINT, TEENS, TENS, UNITS
+
+    digits = words_of(w for w in UNITS if w != "oh")
+    nonzero = words_of(w for w in UNITS if w not in ("oh", "zero"))
+    tens = words_of(w for w in TENS if w != "fourty")
+    below_100 = Alt(nonzero, words_of(TEENS), tens, Seq(tens, nonzero), weights=(3, 2, 2, 2))
+    hundreds = Seq(Alt("a", nonzero, weights=(1, 3)), "hundred", Opt(Seq(Opt("and"), below_100), 0.6))
+    whole = Alt(digits, words_of(TEENS), tens, Seq(tens, nonzero), hundreds, weights=(6, 2, 2, 2, 1))
+    decimal = Seq(Opt(digits, 0.8), POINT, digits, Opt(digits, 0.2))
+    halves = Alt(f"{HALF} a", Seq(whole, f"and a {HALF}"))
+    return Alt(whole, decimal, halves, weights=(6, 2, 1))
+
+
+def landmark_number_grammar():
+    from nlu.numbers import TEENS, UNITS
+
+    # Landmarks are numbered from one; rooms have a few, so one to nine are the usual numbers
+    # (the paper's tasks use 1-3) and a teen is twenty times less likely than a digit.
+    return Alt(words_of(w for w in UNITS if w != "oh"), words_of(TEENS), weights=(20, 1))
+
+
+def command_grammar(fallback: bool = True):
+    """The command language as one grammar expression (see the module docstring); `fallback`
+    adds the unlikely any-word-in-any-order branch that keeps every word reachable."""
+    from nlu.keywords import (ANGLE_UNITS_RAD, DISTANCE_UNITS_M, POLITE_WORDS, Keyword,
+                              grammar_phrases)
+
+    kw = lambda k: words_of(_synonyms(k))  # noqa: E731
+    number = number_grammar()
+    d_unit = words_of(u for u in DISTANCE_UNITS_M if len(u) > 2)  # spoken: not "m" / "cm"
+    a_unit = words_of(u for u in ANGLE_UNITS_RAD if len(u) > 3)
+    distance, angle = Seq(number, d_unit), Seq(number, a_unit)
+    direction = Alt(kw(Keyword.LEFT), kw(Keyword.RIGHT))
+    go, forward, backward, turn = kw(Keyword.GO), kw(Keyword.FORWARD), kw(Keyword.BACKWARD), kw(Keyword.TURN)
+    translate = Alt(Seq(go, Opt(Alt(forward, backward), 0.8)), forward, backward, weights=(2, 2, 1))
+    rotate = Alt(Seq(turn, Opt(Alt(direction, Seq("to your", direction)), 0.6)))
+    landmark = Seq(kw(Keyword.LANDMARK), landmark_number_grammar())
+    visible, not_ = kw(Keyword.VISIBLE), kw(Keyword.NOT)
+
+    condition = Alt(
+        Seq(landmark, Opt("is", 0.97), Alt(visible, Seq(not_, visible), "no longer visible",
+                                          "ahead", "in front", "straight ahead")),
+        Seq(Opt("you", 0.7), Opt(Alt("can", "cannot"), 0.3), "see", landmark),
+        Seq(Opt("you are", 0.6), kw(Keyword.FACING), landmark),
+        Seq(Opt("you are", 0.6), Alt(distance, angle, weights=(2, 1)), "from", landmark),
+        weights=(4, 1, 1, 3))
+    until = kw(Keyword.UNTIL)
+    bound = Seq(Alt(kw(Keyword.MAX), "at most", weights=(3, 1)), Alt(distance, angle, weights=(2, 1)))
+    motion = Alt(
+        Seq(translate, Opt("for", 0.2), distance),
+        Seq(turn, Alt(direction, Seq("to your", direction)), Opt(Seq(Opt(Alt("for", "by"), 0.2), angle), 0.6)),
+        Seq(turn, "around"),
+        Seq(Alt(translate, rotate), until, condition, Opt(bound, 0.3)),
+        weights=(3, 3, 0.5, 4))
+    blocks = Alt(Seq(Alt("if", "while", Seq(kw(Keyword.DO), "while"), weights=(3, 3, 2)), condition),
+                 Seq(kw(Keyword.END), Opt(Alt("if", "else", "while", "loop", "do"), 0.5)),
+                 kw(Keyword.ELSE), Seq(kw(Keyword.DO), Opt("the following", 0.3)), "nothing",
+                 weights=(6, 3, 1, 1, 0.5))
+    control = words_of([*_synonyms(Keyword.STOP), *_synonyms(Keyword.CONFIRM),
+                        *_synonyms(Keyword.REVERT), *_synonyms(Keyword.CANCEL),
+                        *_synonyms(Keyword.SHUTDOWN), "shut down", "cancel that", "undo that"])
+    vocabulary = sorted({w for p in grammar_phrases() for w in p.lower().split()})
+    # Say text and task names are open vocabulary: the free recogniser supplies their words
+    # (voice/recogniser.py). Here they are any words, `[unk]` first, or the paper's own sayings
+    # and task names, which users of the paper's tasks say most.
+    any_word = Alt(UNK, words_of(vocabulary), weights=(3, 1))
+    payload = Alt(*KNOWN_SAYINGS, Plus(any_word, 0.75), weights=(1,) * len(KNOWN_SAYINGS) + (3,))
+    task_name = Alt(*KNOWN_TASKS, Plus(any_word, 0.6), weights=(1,) * len(KNOWN_TASKS) + (3,))
+    name = Seq(Opt(Alt("the task", "this task", "it", "this"), 0.3),
+               Opt(Alt("as", "called", "named"), 0.5), task_name)
+    library = Alt(Seq(kw(Keyword.SAY), payload),
+                  Seq(Alt(kw(Keyword.SAVE), kw(Keyword.LOAD), kw(Keyword.RUN)), name),
+                  weights=(1, 1))
+    polite = words_of(POLITE_WORDS - {"you"})
+    command = Seq(Opt(polite, 0.05), Alt(motion, blocks, control, library, weights=(8, 5, 2, 2)),
+                  Opt(polite, 0.05))
+    out_of_vocabulary = Plus(UNK, 0.7)
+    anything = Plus(words_of(vocabulary), 0.8)  # every word stays reachable, in any order
+    return Alt(command, out_of_vocabulary, anything, weights=(0.975, 0.02, 0.005 if fallback else 0))
+
+
+# -- OpenFst binary and the grammar model directory ----------------------------------------
+
+_FST_MAGIC = 2125659606
+_PROPERTIES = 0x1 | 0x2 | 0x10000 | 0x10000000 | 0x40000000  # expanded, mutable, acceptor, i/o sorted
+
+
+def _string(s: str) -> bytes:
+    b = s.encode()
+    return struct.pack("<i", len(b)) + b
+
+
+def openfst_bytes(fsa: Acceptor, word_ids: dict[str, int]) -> bytes:
+    """`fsa` as an OpenFst VectorFst<StdArc> file (version 2, no symbol tables), arcs sorted by
+    label (an acceptor: input = output label; 0 is epsilon)."""
+    num_arcs = fsa.num_arcs()
+    out = [struct.pack("<i", _FST_MAGIC), _string("vector"), _string("standard"),
+           struct.pack("<iiQqqq", 2, 0, _PROPERTIES, 0, len(fsa.arcs), num_arcs)]
+    for state, arcs in enumerate(fsa.arcs):
+        final = 0.0 if state == fsa.final_state else math.inf
+        labelled = sorted((word_ids[w] if w else 0, cost, nxt) for w, cost, nxt in arcs)
+        out.append(struct.pack("<fq", final, len(labelled)))
+        out.extend(struct.pack("<iifi", label, label, cost, nxt) for label, cost, nxt in labelled)
+    return b"".join(out)
+
+
+def grammar_model_dir(model_path: str | os.PathLike, model, cache: Path | None = None) -> tuple[Path, list[str]]:
+    """A model directory that decodes with the command grammar: the real model's files linked,
+    `graph/Gr.fst` and `graph/words.txt` ours. Built once per grammar and model (cached by their
+    hash); returns it and the grammar words the model does not know (left out of the grammar)."""
+    model_path = Path(model_path).resolve()
+    fsa = compile_grammar(command_grammar())
+    ids = {w: model.vosk_model_find_word(w) for w in sorted(fsa.words())}
+    missing = sorted(w for w, i in ids.items() if i < 0)
+    if missing:
+        fsa = _without(fsa, set(missing))
+        ids = {w: i for w, i in ids.items() if i >= 0}
+    data = openfst_bytes(fsa, ids)
+    digest = hashlib.sha256(data + str(model_path).encode() + bytes([FORMAT_VERSION])).hexdigest()[:16]
+    root = (cache or _cache_root()) / f"{model_path.name}-grammar-{digest}"
+    if not (root / "graph" / "Gr.fst").is_file():
+        _write_model_dir(root, model_path, data, ids)
+    return root, missing
+
+
+def _without(fsa: Acceptor, words: set[str]) -> Acceptor:
+    """The acceptor without arcs on the given words (a model lacking a word cannot say it)."""
+    fsa.arcs = [[a for a in arcs if a[0] not in words] for arcs in fsa.arcs]
+    return fsa
+
+
+def _cache_root() -> Path:
+    from voice.model import project_cache_dir
+
+    return project_cache_dir()
+
+
+def _write_model_dir(root: Path, model_path: Path, fst_data: bytes, ids: dict[str, int]) -> None:
+    import shutil
+    import tempfile
+
+    root.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=root.name + ".", dir=root.parent))
+    try:
+        for entry in model_path.iterdir():
+            if entry.name != "graph":
+                (tmp / entry.name).symlink_to(entry)
+        graph = tmp / "graph"
+        graph.mkdir()
+        for entry in (model_path / "graph").iterdir():
+            if entry.name not in ("Gr.fst", "HCLG.fst", "words.txt"):
+                (graph / entry.name).symlink_to(entry)
+        (graph / "Gr.fst").write_bytes(fst_data)
+        lines = ["<eps> 0"] + [f"{w} {i}" for w, i in sorted(ids.items(), key=lambda kv: kv[1])]
+        (graph / "words.txt").write_text("\n".join(lines) + "\n")
+        try:
+            tmp.rename(root)  # atomic: another process may have built the same directory
+        except OSError:
+            shutil.rmtree(tmp, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
