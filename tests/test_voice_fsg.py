@@ -25,7 +25,7 @@ PAPER_SENTENCES = [  # Figures 4, 5 and 7, as a recogniser writes them
 
 @pytest.fixture(scope="module")
 def strict():
-    return compile_grammar(command_grammar(fallback=False))
+    return compile_grammar(command_grammar(commands_only=True))
 
 
 @pytest.fixture(scope="module")
@@ -45,16 +45,15 @@ def test_the_papers_sentences_are_commands_of_the_grammar(strict, sentence):
 ])
 def test_word_salad_is_not_a_command(strict, full, sentence):
     assert strict.accepts(sentence) is None
-    # the fallback branch (p = 0.005, then 1/|vocabulary| per word) keeps it reachable
-    vocabulary = len({w for p in grammar_phrases() for w in p.split()})
-    assert full.accepts(sentence) > -math.log(0.005) + len(sentence.split()) * math.log(vocabulary) - 1e-6
+    # still reachable, through the out-of-vocabulary branch (p = 0.02) or the fallback (0.005)
+    assert full.accepts(sentence) > -math.log(0.02)
 
 
 def test_numbers_and_open_vocabulary(strict):
     for s in ["turn left one hundred and twenty degrees", "go forward one and a half meters",
               "go forward half a meter", "turn right forty five degrees", "forward point five meters",
               "say [unk] [unk] [unk]", "talk hello", "save the task as [unk] [unk]", "load get coffee",
-              "run follow the sign", "[unk] [unk] [unk]", "please go forward two meters"]:
+              "run follow the sign", "please go forward two meters"]:
         assert strict.accepts(s) is not None, s
     # landmarks one to nine are likelier than the teens (the paper's tasks use 1-3)
     assert strict.accepts("if landmark one is visible") < strict.accepts("if landmark twelve is visible")
@@ -65,6 +64,8 @@ def test_every_word_of_the_vocabulary_table_is_in_the_grammar(full):
     assert set(WORDS) - {"m", "cm", "deg", "rad"} <= words
     assert {w for p in grammar_phrases() for w in p.split()} <= words
     assert "[unk]" in words
+    assert full.accepts("[unk] [unk] [unk]") is not None  # out-of-vocabulary speech
+    assert full.accepts("what [unk] is it") is not None  # ... with known words among it
 
 
 def test_expressions_compile_to_weighted_paths():

@@ -192,9 +192,10 @@ def landmark_number_grammar():
     return Alt(words_of(w for w in UNITS if w != "oh"), words_of(TEENS), weights=(20, 1))
 
 
-def command_grammar(fallback: bool = True):
-    """The command language as one grammar expression (see the module docstring); `fallback`
-    adds the unlikely any-word-in-any-order branch that keeps every word reachable."""
+def command_grammar(commands_only: bool = False):
+    """The command language as one grammar expression (see the module docstring): the commands,
+    the out-of-vocabulary branch and the unlikely any-word fallback; `commands_only`: the
+    commands alone."""
     from nlu.keywords import (ANGLE_UNITS_RAD, DISTANCE_UNITS_M, POLITE_WORDS, Keyword,
                               grammar_phrases)
 
@@ -247,9 +248,11 @@ def command_grammar(fallback: bool = True):
     polite = words_of(POLITE_WORDS - {"you"})
     command = Seq(Opt(polite, 0.05), Alt(motion, blocks, control, library, weights=(8, 5, 2, 2)),
                   Opt(polite, 0.05))
-    out_of_vocabulary = Plus(UNK, 0.7)
+    if commands_only:
+        return command
+    out_of_vocabulary = Plus(any_word, 0.7)  # unknown words, and known ones among them
     anything = Plus(words_of(vocabulary), 0.8)  # every word stays reachable, in any order
-    return Alt(command, out_of_vocabulary, anything, weights=(0.975, 0.02, 0.005 if fallback else 0))
+    return Alt(command, out_of_vocabulary, anything, weights=(0.975, 0.02, 0.005))
 
 
 # -- OpenFst binary and the grammar model directory ----------------------------------------

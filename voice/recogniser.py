@@ -36,6 +36,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import weakref
 from dataclasses import dataclass, field
 from enum import StrEnum
 
@@ -378,6 +379,62 @@ def _out_of_vocabulary(free_text: str, grammar_text: str, free: list[Hypothesis]
     return Choice("", Decoder.NONE, None, [])
 
 
+class _Lane:
+    """One decoder's own worker thread: its calls run there, in order. The two decoders then
+    decode the same chunks at once, on two cores, and each one's Kaldi buffers stay in one
+    thread's malloc arena (daemon memory stays flat: a decoder hopping between threads grows one
+    arena per thread)."""
+
+    def __init__(self, name: str) -> None:
+        import queue
+        import threading
+
+        self.jobs: queue.SimpleQueue = queue.SimpleQueue()
+        self.error: BaseException | None = None
+        self.thread = threading.Thread(target=self._work, name=name, daemon=True)
+        self.thread.start()
+
+    def _work(self) -> None:
+        while True:
+            job = self.jobs.get()
+            if job is None:
+                return
+            fn, args, done = job
+            try:
+                result = fn(*args)
+            except BaseException as error:  # kept, and raised in the caller's thread
+                self.error = self.error or error
+                result = None
+            if done is not None:
+                done.append(result)
+                done[0].set()
+
+    def submit(self, fn, *args) -> None:
+        self.jobs.put((fn, args, None))
+
+    def call(self, fn, *args):
+        import threading
+
+        done = [threading.Event()]
+        self.jobs.put((fn, args, done))
+        return done
+
+    def wait(self, done):
+        done[0].wait()
+        error, self.error = self.error, None
+        if error is not None:
+            raise error
+        return done[1]
+
+    def close(self) -> None:
+        self.jobs.put(None)
+
+
+def _close_lanes(lanes) -> None:
+    for lane in lanes:
+        lane.close()
+
+
 class CommandRecogniser:
     """The grammar and free recognisers fed the same chunks; one utterance at a time.
 
@@ -392,6 +449,7 @@ class CommandRecogniser:
         self.grammar_decoder: VoskDecoder | None = None
         self.free_decoder: VoskDecoder | None = None
         self.missing_words: list[str] = []  # grammar words the model cannot say (left out)
+        self._lanes: dict[int, _Lane] = {}
 
     def open(self) -> "CommandRecogniser":
         from voice.fsg import grammar_model_dir
@@ -404,27 +462,49 @@ class CommandRecogniser:
             self.grammar_decoder = VoskDecoder(load_model(grammar_dir))
         if self.use_free or self.grammar_decoder is None:
             self.free_decoder = VoskDecoder(model)
+        self._lanes = {id(d): _Lane(f"vosk-{kind}") for kind, d in
+                       (("grammar", self.grammar_decoder), ("free", self.free_decoder)) if d}
+        weakref.finalize(self, _close_lanes, list(self._lanes.values()))  # threads end with it
         return self
 
     def __enter__(self) -> "CommandRecogniser":
         return self.open()
 
     def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        _close_lanes(self._lanes.values())
+        self._lanes = {}
         self.grammar_decoder = self.free_decoder = None
 
     def _decoders(self) -> list[VoskDecoder]:
         return [d for d in (self.grammar_decoder, self.free_decoder) if d is not None]
 
+    def _each(self, method: str, *args) -> list:
+        """Run `method` on every decoder, each on its own lane, and wait for all."""
+        pending = [(self._lanes[id(d)], self._lanes[id(d)].call(getattr(d, method), *args))
+                   for d in self._decoders()]
+        return [lane.wait(done) for lane, done in pending]
+
     def reset(self) -> None:
-        for decoder in self._decoders():
-            decoder.reset()
+        self._each("reset")
 
     def accept(self, chunk: np.ndarray) -> None:
+        """Queue the chunk for both decoders and return at once (see `sync`)."""
         for decoder in self._decoders():
-            decoder.accept(chunk)
+            self._lanes[id(decoder)].submit(decoder.accept, chunk)
+
+    def sync(self) -> None:
+        """Wait until every chunk accepted so far is decoded (live audio never waits here: both
+        decoders run several times faster than real time)."""
+        pending = [lane.call(lambda: None) for lane in self._lanes.values()]  # behind the chunks
+        for lane, done in zip(self._lanes.values(), pending):
+            lane.wait(done)
 
     def finish(self) -> tuple[list[Hypothesis], list[Hypothesis]]:
-        """(grammar N-best, free N-best); an absent recogniser gives []."""
-        grammar = self.grammar_decoder.finish() if self.grammar_decoder else []
-        free = self.free_decoder.finish() if self.free_decoder else []
+        """(grammar N-best, free N-best); an absent recogniser gives []. Both decode at once."""
+        results = dict(zip((id(d) for d in self._decoders()), self._each("finish")))
+        grammar = results.get(id(self.grammar_decoder), []) if self.grammar_decoder else []
+        free = results.get(id(self.free_decoder), []) if self.free_decoder else []
         return grammar, free

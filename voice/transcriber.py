@@ -106,6 +106,7 @@ class Transcriber:
                 break
         if utterance is None:
             utterance = endpointer.finish()
+        self.recogniser.sync()  # replay feeds faster than real time; live audio is decoded by now
         decided = time.perf_counter()
         if utterance.heard_speech and fed:
             grammar, free = self.recogniser.finish()
