@@ -15,8 +15,8 @@ corrected step by step; here that is one object, `Assistant`, and every input fe
   brakes at the base's soft acceleration limit, and "stop" means now;
 - "correct NAME" runs it in correction mode (§3.5, Figure 7); the answers ("confirm", "revert",
   the replacement) come from the same inputs, and the reply to each answer is what the robot
-  says next. The corrected task is saved as a new version. ("correct" is a daemon word: the
-  parser has no keyword for it, so it is matched here before parsing.)
+  says next. The corrected task is saved as a new version. ("correct NAME" is a parser command;
+  wordier forms, "correction mode for NAME", are matched here.)
 - every reply is spoken by TTS (executor/speech.py) on a worker thread and published as an
   event; while the robot speaks, `Mouth.busy` is true and the microphone loop drops what it
   records (the robot's own voice must not become a command).
@@ -427,8 +427,8 @@ class Assistant:
         transcript = heard.transcript
         free = heard.free[0].text if getattr(heard, "free", None) else ""
         if not heard.command.understood and free and (_CORRECT.match(free) or _RUN_IT.match(free)):
-            # "correct NAME" / "run it" are daemon phrases the grammar does not know (it forces
-            # "correct" onto [unk]); the free recogniser heard them
+            # wordier daemon phrases ("correction mode for NAME", "start the task now") that
+            # the grammar does not know; the free recogniser heard them
             transcript, details["transcript"], details["decoder"] = free, free, "free"
         return self.hear(transcript, source=source, _details=details)
 
@@ -487,7 +487,7 @@ class Assistant:
             return "Which task should I run? Say run and its name.", True
         if kind == "run":
             return self._start_run(command.name, correct=False)
-        if kind == "correct" and command.name:  # should the parser learn the word
+        if kind == "correct":
             return self._start_run(command.name, correct=True)
         if kind == "stop" and self._robot is not None:
             self._robot.halt()  # nothing runs, but "stop" always means the wheels too

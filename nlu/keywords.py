@@ -40,6 +40,7 @@ class Keyword(StrEnum):
     SAVE = "save"
     LOAD = "load"
     RUN = "run"
+    CORRECT = "correct"  # correct NAME: run a task in correction mode (§3.5)
     SHUTDOWN = "shutdown"
     STOP = "stop"
     CONFIRM = "confirm"
@@ -72,7 +73,7 @@ WORDS: dict[str, Keyword] = {
     "end": Keyword.END, "finish": Keyword.END,
     "loop": Keyword.LOOP,
     "nothing": Keyword.NOTHING,
-    "save": Keyword.SAVE, "load": Keyword.LOAD, "run": Keyword.RUN,
+    "save": Keyword.SAVE, "load": Keyword.LOAD, "run": Keyword.RUN, "correct": Keyword.CORRECT,
     "shutdown": Keyword.SHUTDOWN,
     "stop": Keyword.STOP,
     "confirm": Keyword.CONFIRM, "confirmed": Keyword.CONFIRM,

@@ -42,6 +42,7 @@ class CommandKind(StrEnum):
     SAVE = "save"
     LOAD = "load"
     RUN = "run"
+    CORRECT = "correct"  # run a task in correction mode (§3.5, Figure 7)
     SHUTDOWN = "shutdown"
     STOP = "stop"
     CONFIRM = "confirm"
@@ -133,7 +134,8 @@ class Command:
         if kind in (CommandKind.IF, CommandKind.WHILE, CommandKind.DO_WHILE) and condition is None:
             raise ParseError(f"command: kind {kind.value!r} needs a 'condition'")
         name = _str_field(data, "name", default=None)
-        if kind in (CommandKind.SAVE, CommandKind.LOAD, CommandKind.RUN) and not name:
+        if kind in (CommandKind.SAVE, CommandKind.LOAD, CommandKind.RUN, CommandKind.CORRECT) \
+                and not name:
             raise ParseError(f"command: kind {kind.value!r} needs a 'name'")
         block = data.get("block")
         try:
@@ -261,7 +263,7 @@ def spot_keywords(words: list[str]) -> list[Spot]:
 
 # Keywords that decide what kind of command an utterance is: the first one found wins.
 HEADS = frozenset({
-    Keyword.SAY, Keyword.SAVE, Keyword.LOAD, Keyword.RUN, Keyword.END, Keyword.DO,
+    Keyword.SAY, Keyword.SAVE, Keyword.LOAD, Keyword.RUN, Keyword.CORRECT, Keyword.END, Keyword.DO,
     Keyword.WHILE, Keyword.IF, Keyword.ELSE, Keyword.FORWARD, Keyword.BACKWARD, Keyword.GO,
     Keyword.TURN, Keyword.SHUTDOWN, Keyword.STOP, Keyword.CONFIRM, Keyword.REVERT,
     Keyword.CANCEL, Keyword.NOTHING,
@@ -561,6 +563,7 @@ _RULES = {
     Keyword.SAVE: _named(CommandKind.SAVE, "save", "I will save the task as {name}."),
     Keyword.LOAD: _named(CommandKind.LOAD, "load", "I will load {name}."),
     Keyword.RUN: _named(CommandKind.RUN, "run", "I will run {name}."),
+    Keyword.CORRECT: _named(CommandKind.CORRECT, "correct", "I will run {name} in correction mode."),
     Keyword.END: _end,
     Keyword.NOTHING: _nothing,
     Keyword.DO: _do,

@@ -13,6 +13,7 @@ from graph.validate import problems
 from graph.vertices import Condition, Conditional, Do, DoUntil, GoTo, Graph, Move, Predicate, Say, Shutdown
 from nlu import replies
 from nlu.dialogue import Dialogue, teach
+from nlu.parser import parse
 
 GOLDEN = Path(__file__).parent / "golden"
 CONVERSATIONS = sorted(p for p in GOLDEN.glob("*.json") if not p.name.endswith(".graph.json"))
@@ -180,6 +181,9 @@ def test_confirm_revert_and_run_are_answered_outside_their_modes():
     assert dialogue.hear("run get coffee").reply == "Running get coffee."
     assert ran == ["get coffee"]
     assert dialogue.graph == Graph()
+    turn = dialogue.hear("correct get coffee")  # correction mode is the daemon's, after teaching
+    assert "cannot correct a task while I am being taught" in turn.reply and turn.run is None
+    assert not parse("correct").understood  # it needs a name
 
 
 # --- save and load -------------------------------------------------------------------------

@@ -252,6 +252,8 @@ def test_shutdown_is_an_action():
     ("load the get coffee task", CommandKind.LOAD, "get coffee"),
     ("run follow the sign", CommandKind.RUN, "follow the sign"),
     ("run task 2", CommandKind.RUN, "2"),
+    ("correct get coffee", CommandKind.CORRECT, "get coffee"),
+    ("please correct the task follow the sign", CommandKind.CORRECT, "follow the sign"),
 ])
 def test_task_names_are_the_rest_of_the_utterance(text, kind, name):
     command = parse(text)

@@ -53,7 +53,7 @@ def test_numbers_and_open_vocabulary(strict):
     for s in ["turn left one hundred and twenty degrees", "go forward one and a half meters",
               "go forward half a meter", "turn right forty five degrees", "forward point five meters",
               "say [unk] [unk] [unk]", "talk hello", "save the task as [unk] [unk]", "load get coffee",
-              "run follow the sign", "please go forward two meters"]:
+              "run follow the sign", "correct get coffee", "run it", "please go forward two meters"]:
         assert strict.accepts(s) is not None, s
     # landmarks one to nine are likelier than the teens (the paper's tasks use 1-3)
     assert strict.accepts("if landmark one is visible") < strict.accepts("if landmark twelve is visible")

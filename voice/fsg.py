@@ -243,8 +243,9 @@ def command_grammar(commands_only: bool = False):
     name = Seq(Opt(Alt("the task", "this task", "it", "this"), 0.3),
                Opt(Alt("as", "called", "named"), 0.5), task_name)
     library = Alt(Seq(kw(Keyword.SAY), payload),
-                  Seq(Alt(kw(Keyword.SAVE), kw(Keyword.LOAD), kw(Keyword.RUN)), name),
-                  weights=(1, 1))
+                  Seq(Alt(kw(Keyword.SAVE), kw(Keyword.LOAD), kw(Keyword.RUN), kw(Keyword.CORRECT)), name),
+                  Seq(kw(Keyword.RUN), Alt("it", "this", "the task", "this task")),  # the daemon's "run it"
+                  weights=(1, 1, 0.2))
     polite = words_of(POLITE_WORDS - {"you"})
     command = Seq(Opt(polite, 0.05), Alt(motion, blocks, control, library, weights=(8, 5, 2, 2)),
                   Opt(polite, 0.05))

@@ -54,8 +54,8 @@ OOV_UNK_FRACTION = 0.5  # more than this share of [unk] in the grammar hypothesi
 # about as well (-14..+10 per s, e.g. "talk hello" heard as "thought the low").
 FREE_VETO_MARGIN_PER_S = 11.0
 MIN_ALTERNATIVE_SHARE = 0.02  # N-best entries below this share are never promoted
-PAYLOAD_KINDS = frozenset({"save", "load", "run"})  # commands with open-vocabulary text (and say)
-PAYLOAD_WORDS = frozenset({"say", "talk", "save", "load", "run"})
+PAYLOAD_KINDS = frozenset({"save", "load", "run", "correct"})  # commands with open-vocabulary text (and say)
+PAYLOAD_WORDS = frozenset({"say", "talk", "save", "load", "run", "correct"})
 
 
 class Decoder(StrEnum):
