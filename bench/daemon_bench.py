@@ -12,9 +12,11 @@ script as the zenoh client. Recordings are the clean fixtures of audio_fixtures/
   hangover + wall time from the end decision until the sim's `state` first shows motion.
 - memory: the daemon's RSS (/proc) after 0, 100, 250, 500, 1000 utterances (every 5th one a
   recording, the rest typed lessons of 10 utterances ending in "stop", each step autosaved),
-  counted after a warm-up of WARM_UP_RECORDINGS recordings: Vosk's native decoder buffers grow
-  to their working size over the first ~150 utterances (+50 MiB, then flat; measured with the
-  voice Transcriber alone), which is not a leak and is reported separately.
+  counted after a warm-up in which every recording is heard once: the free recogniser caches the
+  part of its lazily composed decoding graph each new recording explores (about 0.4 MiB for
+  each recording heard for the first time, kept for the recogniser's life; glibc's in-use bytes
+  grow with it, its free bytes do not, so it is a cache and not fragmentation). It grows with the
+  distinct audio heard, not with the number of utterances, and is reported separately.
 
     .venv/bin/python bench/daemon_bench.py [--utterances 1000] [--runs 10]
 """
@@ -125,13 +127,11 @@ def moving_latency(sim, client, run_recording, runs):
     return latencies, stop_sim_s
 
 
-WARM_UP_RECORDINGS = 150  # Vosk's decoders grow their buffers over the first ~150 utterances
-
-
-def memory(daemon, client, recordings, total, warmed: int):
-    """RSS before and after a warm-up, then over `total` utterances (every 5th a recording)."""
+def memory(daemon, client, recordings, total):
+    """RSS before and after a warm-up that plays every recording once (see the module doc), then
+    over `total` utterances (every 5th a recording, the rest typed)."""
     before = rss_mib(daemon.process.pid)
-    for n in range(max(0, WARM_UP_RECORDINGS - warmed)):
+    for n in range(len(recordings)):
         client.audio(recordings[n % len(recordings)].read_bytes())
         if n % 10 == 9:
             client.instruct("stop")
@@ -169,8 +169,7 @@ def main() -> int:
             latencies, stops = moving_latency(sim, client, run_recording, args.runs)
             ready, at_client = reply_latency(client, recordings, args.replies)
             client.instruct("stop")
-            mem = memory(daemon, client, recordings, args.utterances,
-                         warmed=args.replies + args.runs)
+            mem = memory(daemon, client, recordings, args.utterances)
         finally:
             session.close()
             daemon.close()
@@ -188,7 +187,8 @@ def main() -> int:
           f"{ms(statistics.median(latencies))} | {ms(pct(latencies, 0.95))} |")
     print(f"| \"stop\" sent -> robot at rest (sim ms) | {ms(statistics.median(stops))} | "
           f"{ms(pct(stops, 0.95))} |")
-    print(f"\n| utterances (after {WARM_UP_RECORDINGS} warm-up recordings) | daemon RSS (MiB) |")
+    print(f"\n| utterances (after a warm-up hearing each of the {len(recordings)} recordings once) "
+          f"| daemon RSS (MiB) |")
     print("|---|---|")
     for n, rss in mem:
         print(f"| {n} | {rss:.1f} |")
