@@ -7,7 +7,7 @@
   for the grammar path alone (grammar best hypothesis -> parser), the free path alone
   (free best hypothesis -> parser) and the combination `teachbot hear` uses;
 * real-time factor of the grammar recogniser, the free one and both (CPU seconds per second of
-  audio fed, single thread);
+  audio fed, each recogniser on its own worker thread);
 * latency from the end of speech to the parsed command: the VAD hangover (end of speech -> end
   decision, set by --hangover-ms) plus compute (end decision -> parsed command: the two final
   decodes, the choice and the parse). The recognisers are fed while the utterance is spoken, so
@@ -107,7 +107,7 @@ def main() -> int:
             latencies = [r[4] for r in rows if r[4].utterance.reason == "silence"]
     sample = groups[0][1][:40]
     rtf_g, rtf_f, rtf_b = rtf(sample, True, False), rtf(sample, False, True), rtf(sample, True, True)
-    print("\n| real-time factor (CPU s per audio s, 1 thread) | value |")
+    print("\n| real-time factor (CPU s per audio s; each recogniser on its own thread) | value |")
     print("|---|---:|")
     print(f"| grammar recogniser | {rtf_g:.3f} |")
     print(f"| free recogniser | {rtf_f:.3f} |")
