@@ -124,6 +124,7 @@ UTTERANCES: list[tuple[str, str, str]] = [
     ("negative", "neg_time", "what time is it"),
     ("negative", "neg_weather", "how is the weather today"),
     ("negative", "neg_hello", "hello there"),
+    ("keywords", "kw_correct", "correct get coffee"),  # appended: earlier files keep their voices
 ]
 
 # Two clean renderings of every utterance; the first one also gets the noisy copies.

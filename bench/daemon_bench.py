@@ -56,7 +56,7 @@ def pct(values, q):
     return values[lo] + (values[hi] - values[lo]) * (k - lo)
 
 
-def clean_recordings(exclude=("kw_run", "kw_load")) -> list[Path]:
+def clean_recordings(exclude=("kw_run", "kw_load", "kw_correct")) -> list[Path]:
     manifest = json.loads((REPO / "audio_fixtures" / "manifest.json").read_text())["files"]
     return [REPO / "audio_fixtures" / f["file"] for f in manifest
             if f["snr_db"] is None and f["set"] not in ("nonspeech",) and f["id"] not in exclude

@@ -284,7 +284,7 @@ def test_wav_replay_at_start_up_feeds_the_same_conversation(daemons, tmp_path):
 
 
 def test_correction_mode_over_zenoh_with_a_spoken_answer(sim_factory, daemons):
-    """Figure 7 through the daemon: "correct NAME" typed, the answers typed and spoken."""
+    """Figure 7 through the daemon: "correct get coffee" spoken, the answers spoken and typed."""
     sim = sim_factory(world="empty", speed=3)
     daemon = daemons(sim.endpoint)
     session = daemon.session()
@@ -292,10 +292,12 @@ def test_correction_mode_over_zenoh_with_a_spoken_answer(sim_factory, daemons):
         client = AssistantClient(session)
         client.wait_alive()
         events = Events(session)
-        for line in ("forward 5 meters", "save errand", "stop"):
+        for line in ("forward 5 meters", "save get coffee", "stop"):
             client.instruct(line)
         start = sim.truth.robot
-        first = client.instruct("correct errand")
+        correct = fixture_files("kw_correct")[0]  # "correct get coffee", spoken
+        first = client.audio((REPO_FIXTURES / correct["file"]).read_bytes())
+        assert first.command["kind"] == "correct" and first.decoder == "grammar"
         assert first.reply == "Go forward for 5 meters. Should I confirm this action or revert it?"
         assert str(first.state) == "correcting"
         revert = fixture_files("fig7_01")[0]  # "Revert", spoken
@@ -309,8 +311,8 @@ def test_correction_mode_over_zenoh_with_a_spoken_answer(sim_factory, daemons):
         end = sim.truth.robot
         assert math.hypot(end.x - start.x, end.y - start.y) == pytest.approx(1.0, abs=0.05)
         library = TaskLibrary(daemon.tasks)
-        assert library.load("errand").vertices[0].action.dx == 1.0
-        assert len(library.versions("errand")) == 1  # the old one is kept
+        assert library.load("get coffee").vertices[0].action.dx == 1.0
+        assert len(library.versions("get coffee")) == 1  # the old one is kept
         events.close()
     finally:
         session.close()
