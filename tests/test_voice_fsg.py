@@ -117,3 +117,13 @@ def test_the_grammar_model_directory_links_the_model_and_is_built_once(tmp_path)
     again, _ = grammar_model_dir(path, model, cache=tmp_path)
     assert again == root and (root / "graph" / "Gr.fst").stat().st_mtime_ns == mtime
     assert load_model(root) is not None  # Vosk reads our Gr.fst
+
+
+def test_an_unwritable_cache_falls_back_to_a_temporary_folder(tmp_path):
+    from voice.model import find_model, load_model
+
+    path = find_model(None)
+    cache = tmp_path / "not-a-folder"
+    cache.write_text("a file where the cache folder should be")  # unwritable even for root
+    root, _ = grammar_model_dir(path, load_model(path), cache=cache)
+    assert not root.is_relative_to(cache) and (root / "graph" / "Gr.fst").is_file()

@@ -294,9 +294,20 @@ def grammar_model_dir(model_path: str | os.PathLike, model, cache: Path | None =
         ids = {w: i for w, i in ids.items() if i >= 0}
     data = openfst_bytes(fsa, ids)
     digest = hashlib.sha256(data + str(model_path).encode() + bytes([FORMAT_VERSION])).hexdigest()[:16]
-    root = (cache or _cache_root()) / f"{model_path.name}-grammar-{digest}"
+    name = f"{model_path.name}-grammar-{digest}"
+    root = (cache or _cache_root()) / name
     if not (root / "graph" / "Gr.fst").is_file():
-        _write_model_dir(root, model_path, data, ids)
+        try:
+            _write_model_dir(root, model_path, data, ids)
+        except OSError:  # a read-only cache: build it for this process in a temporary folder
+            import atexit
+            import shutil
+            import tempfile
+
+            folder = Path(tempfile.mkdtemp(prefix="teachbot-grammar-"))
+            atexit.register(shutil.rmtree, folder, True)
+            root = folder / name
+            _write_model_dir(root, model_path, data, ids)
     return root, missing
 
 
