@@ -210,7 +210,11 @@ def test_sigkill_mid_lesson_then_restart_resumes_every_confirmed_step(daemons):
         assert len(TaskLibrary(daemon.tasks).load("resumed").vertices) == 4
     finally:
         session.close()
-    assert sorted(daemon.say_to.glob("*i-resumed-the-lesson*.wav"))  # and it said so aloud
+    # and it said so aloud: replies are rendered on the TTS worker thread, so the WAV may follow
+    deadline = time.monotonic() + 30
+    while not sorted(daemon.say_to.glob("*i-resumed-the-lesson*.wav")) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert sorted(daemon.say_to.glob("*i-resumed-the-lesson*.wav"))
 
 
 def test_bad_input_on_every_key_is_refused_clearly_and_nothing_is_lost(daemons):
