@@ -15,16 +15,14 @@ from voice_fixtures import FIXTURES, command_key, entries, hear_all, manifest
 
 CLEAN = entries()
 # Clean fixtures the recognisers mishear today (measured; bench/voice_bench.py prints the rate):
-# the free-text payload "the kitchen is closed today" (the small model's free recogniser), espeak-ng
-# en-us's "nine" at 180 wpm heard as "eight", and "hello there" forced onto "load [unk]" (hello is
-# a grammar word; "[unk]" fits worse than a real word). strict: when one starts passing, the test
-# says so and it leaves the list. NEAR_TIES are within a fraction of a lattice-score point of the
-# right answer, and pass or fail from one run to the next.
+# the free-text payload "the kitchen is closed today" (the small model's free recogniser) and
+# espeak-ng en-us's "nine" at 180 wpm heard as "eight". strict: when one starts passing, the test
+# says so and it leaves the list. NEAR_TIES pass or fail from one run to the next: "hello there"
+# is forced onto "load [unk]" ("[unk]" fits worse than a real word) or comes out not understood.
 KNOWN_MISHEARD = {
-    "kw_say_free__en-m3_180.flac", "kw_say_free__en-us_140.flac",
-    "num_landmark_9__en-us_180.flac", "neg_hello__en-us_140.flac",
+    "kw_say_free__en-m3_180.flac", "kw_say_free__en-us_140.flac", "num_landmark_9__en-us_180.flac",
 }
-NEAR_TIES = {"neg_hello__en-m3_180.flac"}
+NEAR_TIES = {"neg_hello__en-m3_180.flac", "neg_hello__en-us_140.flac"}
 
 
 def _param(e):

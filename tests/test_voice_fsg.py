@@ -62,7 +62,9 @@ def test_numbers_and_open_vocabulary(strict):
 def test_every_word_of_the_vocabulary_table_is_in_the_grammar(full):
     words = full.words()
     assert set(WORDS) - {"m", "cm", "deg", "rad"} <= words
-    assert {w for p in grammar_phrases() for w in p.split()} <= words
+    written = {"m", "cm", "deg", "rad"}  # unit abbreviations are written, not said
+    assert {w for p in grammar_phrases() for w in p.split()} - written <= words
+    assert not written & words
     assert "[unk]" in words
     assert full.accepts("[unk] [unk] [unk]") is not None  # out-of-vocabulary speech
     assert full.accepts("what [unk] is it") is not None  # ... with known words among it

@@ -233,7 +233,9 @@ def command_grammar(commands_only: bool = False):
     control = words_of([*_synonyms(Keyword.STOP), *_synonyms(Keyword.CONFIRM),
                         *_synonyms(Keyword.REVERT), *_synonyms(Keyword.CANCEL),
                         *_synonyms(Keyword.SHUTDOWN), "shut down", "cancel that", "undo that"])
-    vocabulary = sorted({w for p in grammar_phrases() for w in p.lower().split()})
+    written_only = {u for u in [*DISTANCE_UNITS_M, *ANGLE_UNITS_RAD] if u not in d_unit.items + a_unit.items}
+    # the words people say (not the written unit abbreviations "m", "cm", "deg", "rad")
+    vocabulary = sorted({w for p in grammar_phrases() for w in p.lower().split()} - written_only)
     # Say text and task names are open vocabulary: the free recogniser supplies their words
     # (voice/recogniser.py). Here they are any words, `[unk]` first, or the paper's own sayings
     # and task names, which users of the paper's tasks say most.
@@ -251,7 +253,7 @@ def command_grammar(commands_only: bool = False):
                   Opt(polite, 0.05))
     if commands_only:
         return command
-    out_of_vocabulary = Plus(any_word, 0.7)  # unknown words, and known ones among them
+    out_of_vocabulary = Plus(Alt(UNK, words_of(vocabulary), weights=(1, 1)), 0.7)  # unknown words, and known ones among them
     anything = Plus(words_of(vocabulary), 0.8)  # every word stays reachable, in any order
     return Alt(command, out_of_vocabulary, anything, weights=(0.975, 0.02, 0.005))
 

@@ -209,13 +209,19 @@ def is_payload(command) -> bool:
     return str(command.kind) == "action" and str(getattr(action, "primitive", "")) == "say"
 
 
+def head_keyword(text: str):
+    """The keyword that decides what command the text is ("turn", "while", "load"), or None."""
+    from nlu.parser import HEADS, spot_keywords
+
+    return next((spot.keyword for spot in spot_keywords(text.lower().split())
+                 if spot.keyword in HEADS), None)
+
+
 def has_head_keyword(text: str) -> bool:
     """Whether the text names a command at all (a keyword that starts one, e.g. "turn", "while").
     Only then may a lower-ranked hypothesis that parses replace the best one: a command whose
     parameter was misheard ("landmark to") is repaired, out-of-vocabulary speech is not."""
-    from nlu.parser import HEADS, spot_keywords
-
-    return any(spot.keyword in HEADS for spot in spot_keywords(text.lower().split()))
+    return head_keyword(text) is not None
 
 
 def open_slots(text: str) -> int:
@@ -304,8 +310,12 @@ def choose(grammar: list[Hypothesis], free: list[Hypothesis], parse, free_veto: 
     first_parses = parse(first_text).understood
     repairable = (not first_parses and has_head_keyword(first_text)) or \
         (first_parses and _incomplete(first_text, parse))
+    # a repair keeps the command the best hypothesis names ("landmark to" -> "landmark two"); it
+    # never turns one command into another ("load that" into "say hello now")
+    head = head_keyword(first_text)
     eligible = [i for i, h in enumerate(grammar if repairable else [])
                 if shares[i] >= MIN_ALTERNATIVE_SHARE and h.unk_fraction <= OOV_UNK_FRACTION and
+                head_keyword(" ".join(w.word for w in h.known_words)) == head and
                 parse(" ".join(w.word for w in h.known_words)).understood]
     # the most likely complete command (every unit, landmark and "max" with its number), else
     # the most likely one that parses at all
