@@ -128,8 +128,7 @@ class Mouth:
 class Ears:
     """The voice path (VAD + Vosk, voice/transcriber.py), opened on first use and shared by the
     inputs. Every utterance is recognised on one worker thread of its own: a Transcriber is one
-    stream at a time, and Kaldi's buffers then live in one malloc arena (recognising on whichever
-    query thread asked made each thread's arena grow its own copy: +25 MiB per 1,000 utterances)."""
+    stream at a time (its decoders then run on their own threads, voice/recogniser.py)."""
 
     def __init__(self, model: str | None = None, vad=None):
         from concurrent.futures import ThreadPoolExecutor

@@ -1,14 +1,18 @@
 """`teachbot hear`: one JSON line per file; `command` is exactly what `teachbot parse` prints for
 the transcript; unreadable files give an error line and exit status 2. Also `teachbot listen
---help` and the scripted unit tests of the two-recogniser choice."""
+--help`, the scripted unit tests of the two-recogniser choice, and the decoders' threads."""
 
 from __future__ import annotations
 
 import json
 import subprocess
 import sys
+import threading
 
-from voice.recogniser import Decoder, Hypothesis, Word, choose
+import numpy as np
+import pytest
+
+from voice.recogniser import CommandRecogniser, Decoder, Hypothesis, Word, choose
 from voice_fixtures import FIXTURES, REPO, command_key, entries
 
 TEACHBOT = [sys.executable, "-m", "executor.cli"]
@@ -95,3 +99,27 @@ def test_say_payload_with_unknown_words_comes_from_the_free_recogniser():
 def test_nothing_heard_is_nothing():
     c = choose([], [], parse)
     assert c.transcript == "" and c.decoder == Decoder.NONE and c.confidence is None
+
+
+def test_both_decoders_hear_the_same_chunks_on_their_own_threads_and_errors_surface():
+    with CommandRecogniser() as recogniser:
+        seen = {}
+        for kind, decoder in (("grammar", recogniser.grammar_decoder), ("free", recogniser.free_decoder)):
+            real = decoder.accept
+            decoder.accept = lambda chunk, kind=kind, real=real: (
+                seen.setdefault(kind, []).append((threading.current_thread().name, len(chunk))),
+                real(chunk))
+        recogniser.reset()
+        for _ in range(5):
+            recogniser.accept(np.zeros(480, np.int16))
+        recogniser.sync()
+        assert [n for _, n in seen["grammar"]] == [n for _, n in seen["free"]] == [480] * 5
+        threads = {kind: {name for name, _ in calls} for kind, calls in seen.items()}
+        assert threads["grammar"] != threads["free"] and threading.current_thread().name not in \
+            threads["grammar"] | threads["free"]
+        recogniser.finish()
+        recogniser.free_decoder.accept = lambda chunk: 1 / 0  # a decoder failing on a chunk
+        recogniser.reset()
+        recogniser.accept(np.zeros(480, np.int16))
+        with pytest.raises(ZeroDivisionError):
+            recogniser.sync()

@@ -201,13 +201,18 @@ def command_grammar(commands_only: bool = False):
 
     kw = lambda k: words_of(_synonyms(k))  # noqa: E731
     number = number_grammar()
-    d_unit = words_of(u for u in DISTANCE_UNITS_M if len(u) > 2)  # spoken: not "m" / "cm"
-    a_unit = words_of(u for u in ANGLE_UNITS_RAD if len(u) > 3)
+    # units as they are said: not the written "m", "cm", "deg", "rad"
+    said_d_units = [u for u in DISTANCE_UNITS_M if len(u) > 2]
+    said_a_units = [u for u in ANGLE_UNITS_RAD if len(u) > 3]
+    written = set(DISTANCE_UNITS_M) | set(ANGLE_UNITS_RAD)
+    written -= {*said_d_units, *said_a_units}
+    d_unit, a_unit = words_of(said_d_units), words_of(said_a_units)
     distance, angle = Seq(number, d_unit), Seq(number, a_unit)
     direction = Alt(kw(Keyword.LEFT), kw(Keyword.RIGHT))
     go, forward, backward, turn = kw(Keyword.GO), kw(Keyword.FORWARD), kw(Keyword.BACKWARD), kw(Keyword.TURN)
     translate = Alt(Seq(go, Opt(Alt(forward, backward), 0.8)), forward, backward, weights=(2, 2, 1))
-    rotate = Alt(Seq(turn, Opt(Alt(direction, Seq("to your", direction)), 0.6)))
+    side = Alt(direction, Seq("to your", direction))  # "left", "to your left"
+    rotate = Seq(turn, Opt(side, 0.6))
     landmark = Seq(kw(Keyword.LANDMARK), landmark_number_grammar())
     visible, not_ = kw(Keyword.VISIBLE), kw(Keyword.NOT)
 
@@ -222,7 +227,7 @@ def command_grammar(commands_only: bool = False):
     bound = Seq(Alt(kw(Keyword.MAX), "at most", weights=(3, 1)), Alt(distance, angle, weights=(2, 1)))
     motion = Alt(
         Seq(translate, Opt("for", 0.2), distance),
-        Seq(turn, Alt(direction, Seq("to your", direction)), Opt(Seq(Opt(Alt("for", "by"), 0.2), angle), 0.6)),
+        Seq(turn, side, Opt(Seq(Opt(Alt("for", "by"), 0.2), angle), 0.6)),
         Seq(turn, "around"),
         Seq(Alt(translate, rotate), until, condition, Opt(bound, 0.3)),
         weights=(3, 3, 0.5, 4))
@@ -233,9 +238,7 @@ def command_grammar(commands_only: bool = False):
     control = words_of([*_synonyms(Keyword.STOP), *_synonyms(Keyword.CONFIRM),
                         *_synonyms(Keyword.REVERT), *_synonyms(Keyword.CANCEL),
                         *_synonyms(Keyword.SHUTDOWN), "shut down", "cancel that", "undo that"])
-    written_only = {u for u in [*DISTANCE_UNITS_M, *ANGLE_UNITS_RAD] if u not in d_unit.items + a_unit.items}
-    # the words people say (not the written unit abbreviations "m", "cm", "deg", "rad")
-    vocabulary = sorted({w for p in grammar_phrases() for w in p.lower().split()} - written_only)
+    vocabulary = sorted({w for p in grammar_phrases() for w in p.lower().split()} - written)
     # Say text and task names are open vocabulary: the free recogniser supplies their words
     # (voice/recogniser.py). Here they are any words, `[unk]` first, or the paper's own sayings
     # and task names, which users of the paper's tasks say most.
@@ -244,16 +247,16 @@ def command_grammar(commands_only: bool = False):
     task_name = Alt(*KNOWN_TASKS, Plus(any_word, 0.6), weights=(1,) * len(KNOWN_TASKS) + (3,))
     name = Seq(Opt(Alt("the task", "this task", "it", "this"), 0.3),
                Opt(Alt("as", "called", "named"), 0.5), task_name)
-    library = Alt(Seq(kw(Keyword.SAY), payload),
-                  Seq(Alt(kw(Keyword.SAVE), kw(Keyword.LOAD), kw(Keyword.RUN), kw(Keyword.CORRECT)), name),
-                  Seq(kw(Keyword.RUN), Alt("it", "this", "the task", "this task")),  # the daemon's "run it"
-                  weights=(1, 1, 0.2))
+    named = Alt(*(kw(k) for k in (Keyword.SAVE, Keyword.LOAD, Keyword.RUN, Keyword.CORRECT)))
+    run_it = Seq(kw(Keyword.RUN), Alt("it", "this", "the task", "this task"))  # the daemon's
+    library = Alt(Seq(kw(Keyword.SAY), payload), Seq(named, name), run_it, weights=(1, 1, 0.2))
     polite = words_of(POLITE_WORDS - {"you"})
     command = Seq(Opt(polite, 0.05), Alt(motion, blocks, control, library, weights=(8, 5, 2, 2)),
                   Opt(polite, 0.05))
     if commands_only:
         return command
-    out_of_vocabulary = Plus(Alt(UNK, words_of(vocabulary), weights=(1, 1)), 0.7)  # unknown words, and known ones among them
+    # unknown words, and known ones among them ("what time is it": "what [unk] is it")
+    out_of_vocabulary = Plus(Alt(UNK, words_of(vocabulary), weights=(1, 1)), 0.7)
     anything = Plus(words_of(vocabulary), 0.8)  # every word stays reachable, in any order
     return Alt(command, out_of_vocabulary, anything, weights=(0.975, 0.02, 0.005))
 
@@ -283,7 +286,8 @@ def openfst_bytes(fsa: Acceptor, word_ids: dict[str, int]) -> bytes:
     return b"".join(out)
 
 
-def grammar_model_dir(model_path: str | os.PathLike, model, cache: Path | None = None) -> tuple[Path, list[str]]:
+def grammar_model_dir(model_path: str | os.PathLike, model,
+                      cache: Path | None = None) -> tuple[Path, list[str]]:
     """A model directory that decodes with the command grammar: the real model's files linked,
     `graph/Gr.fst` and `graph/words.txt` ours. Built once per grammar and model (cached by their
     hash); returns it and the grammar words the model does not know (left out of the grammar)."""

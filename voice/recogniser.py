@@ -37,6 +37,7 @@ import json
 import math
 import re
 import weakref
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from enum import StrEnum
 
@@ -54,7 +55,8 @@ OOV_UNK_FRACTION = 0.5  # more than this share of [unk] in the grammar hypothesi
 # about as well (-14..+10 per s, e.g. "talk hello" heard as "thought the low").
 FREE_VETO_MARGIN_PER_S = 11.0
 MIN_ALTERNATIVE_SHARE = 0.02  # N-best entries below this share are never promoted
-PAYLOAD_KINDS = frozenset({"save", "load", "run", "correct"})  # commands with open-vocabulary text (and say)
+# commands with open-vocabulary text (and say)
+PAYLOAD_KINDS = frozenset({"save", "load", "run", "correct"})
 PAYLOAD_WORDS = frozenset({"say", "talk", "save", "load", "run", "correct"})
 
 
@@ -217,13 +219,6 @@ def head_keyword(text: str):
                  if spot.keyword in HEADS), None)
 
 
-def has_head_keyword(text: str) -> bool:
-    """Whether the text names a command at all (a keyword that starts one, e.g. "turn", "while").
-    Only then may a lower-ranked hypothesis that parses replace the best one: a command whose
-    parameter was misheard ("landmark to") is repaired, out-of-vocabulary speech is not."""
-    return head_keyword(text) is not None
-
-
 def open_slots(text: str) -> int:
     """How many parameters the words leave open: a unit without its number ("forward meter"),
     a landmark without its number ("until landmark visible"), "max" or "point" without what
@@ -251,7 +246,7 @@ def _incomplete(text: str, parse) -> bool:
 
 
 def _payload_kind(command) -> str | None:
-    """"say", "save", "load" or "run" for a payload command (None otherwise): a free hypothesis
+    """"say", "save", "load", "run" or "correct" for a payload command (None otherwise): a free hypothesis
     replaces the grammar's words only when it heard the same kind of command."""
     if not is_payload(command):
         return None
@@ -308,11 +303,12 @@ def choose(grammar: list[Hypothesis], free: list[Hypothesis], parse, free_veto: 
     best = 0
     first_text = " ".join(w.word for w in grammar[0].known_words)
     first_parses = parse(first_text).understood
-    repairable = (not first_parses and has_head_keyword(first_text)) or \
-        (first_parses and _incomplete(first_text, parse))
-    # a repair keeps the command the best hypothesis names ("landmark to" -> "landmark two"); it
-    # never turns one command into another ("load that" into "say hello now")
+    # Only a hypothesis that names a command may be repaired from a lower-ranked one that parses
+    # ("landmark to" -> "landmark two"), never out-of-vocabulary speech; and a repair keeps the
+    # command it names: it never turns "load that" into "say hello now".
     head = head_keyword(first_text)
+    repairable = (not first_parses and head is not None) or \
+        (first_parses and _incomplete(first_text, parse))
     eligible = [i for i, h in enumerate(grammar if repairable else [])
                 if shares[i] >= MIN_ALTERNATIVE_SHARE and h.unk_fraction <= OOV_UNK_FRACTION and
                 head_keyword(" ".join(w.word for w in h.known_words)) == head and
@@ -389,60 +385,9 @@ def _out_of_vocabulary(free_text: str, grammar_text: str, free: list[Hypothesis]
     return Choice("", Decoder.NONE, None, [])
 
 
-class _Lane:
-    """One decoder's own worker thread: its calls run there, in order. The two decoders then
-    decode the same chunks at once, on two cores, and each one's Kaldi buffers stay in one
-    thread's malloc arena (daemon memory stays flat: a decoder hopping between threads grows one
-    arena per thread)."""
-
-    def __init__(self, name: str) -> None:
-        import queue
-        import threading
-
-        self.jobs: queue.SimpleQueue = queue.SimpleQueue()
-        self.error: BaseException | None = None
-        self.thread = threading.Thread(target=self._work, name=name, daemon=True)
-        self.thread.start()
-
-    def _work(self) -> None:
-        while True:
-            job = self.jobs.get()
-            if job is None:
-                return
-            fn, args, done = job
-            try:
-                result = fn(*args)
-            except BaseException as error:  # kept, and raised in the caller's thread
-                self.error = self.error or error
-                result = None
-            if done is not None:
-                done.append(result)
-                done[0].set()
-
-    def submit(self, fn, *args) -> None:
-        self.jobs.put((fn, args, None))
-
-    def call(self, fn, *args):
-        import threading
-
-        done = [threading.Event()]
-        self.jobs.put((fn, args, done))
-        return done
-
-    def wait(self, done):
-        done[0].wait()
-        error, self.error = self.error, None
-        if error is not None:
-            raise error
-        return done[1]
-
-    def close(self) -> None:
-        self.jobs.put(None)
-
-
-def _close_lanes(lanes) -> None:
-    for lane in lanes:
-        lane.close()
+def _shut_down(workers) -> None:
+    for worker in workers:
+        worker.shutdown(wait=False)
 
 
 class CommandRecogniser:
@@ -459,7 +404,10 @@ class CommandRecogniser:
         self.grammar_decoder: VoskDecoder | None = None
         self.free_decoder: VoskDecoder | None = None
         self.missing_words: list[str] = []  # grammar words the model cannot say (left out)
-        self._lanes: dict[int, _Lane] = {}
+        # each decoder on its own worker thread: both decode the same chunks at once, on two
+        # cores, and each one's calls run in the order they were made
+        self._workers: dict[str, ThreadPoolExecutor] = {}
+        self._queued: list[Future] = []  # accepted chunks not yet checked for errors
 
     def open(self) -> "CommandRecogniser":
         from voice.fsg import grammar_model_dir
@@ -472,9 +420,10 @@ class CommandRecogniser:
             self.grammar_decoder = VoskDecoder(load_model(grammar_dir))
         if self.use_free or self.grammar_decoder is None:
             self.free_decoder = VoskDecoder(model)
-        self._lanes = {id(d): _Lane(f"vosk-{kind}") for kind, d in
-                       (("grammar", self.grammar_decoder), ("free", self.free_decoder)) if d}
-        weakref.finalize(self, _close_lanes, list(self._lanes.values()))  # threads end with it
+        self._workers = {kind: ThreadPoolExecutor(1, thread_name_prefix=f"vosk-{kind}")
+                         for kind in self._decoders()}
+        # the threads end with the recogniser, closed or not
+        weakref.finalize(self, _shut_down, list(self._workers.values()))
         return self
 
     def __enter__(self) -> "CommandRecogniser":
@@ -484,37 +433,40 @@ class CommandRecogniser:
         self.close()
 
     def close(self) -> None:
-        _close_lanes(self._lanes.values())
-        self._lanes = {}
+        _shut_down(self._workers.values())
+        self._workers = {}
         self.grammar_decoder = self.free_decoder = None
 
-    def _decoders(self) -> list[VoskDecoder]:
-        return [d for d in (self.grammar_decoder, self.free_decoder) if d is not None]
+    def _decoders(self) -> dict[str, VoskDecoder]:
+        return {kind: d for kind, d in (("grammar", self.grammar_decoder),
+                                        ("free", self.free_decoder)) if d is not None}
 
-    def _each(self, method: str, *args) -> list:
-        """Run `method` on every decoder, each on its own lane, and wait for all."""
-        pending = [(self._lanes[id(d)], self._lanes[id(d)].call(getattr(d, method), *args))
-                   for d in self._decoders()]
-        return [lane.wait(done) for lane, done in pending]
+    def _each(self, method: str) -> dict[str, object]:
+        """Run `method` on every decoder, each on its own thread behind the chunks queued
+        there, and wait for all: {"grammar": result, "free": result}."""
+        futures = {kind: self._workers[kind].submit(getattr(d, method))
+                   for kind, d in self._decoders().items()}
+        queued, self._queued = self._queued, []
+        for future in queued:
+            future.result()  # an error while decoding a chunk is raised here
+        return {kind: future.result() for kind, future in futures.items()}
 
     def reset(self) -> None:
         self._each("reset")
 
     def accept(self, chunk: np.ndarray) -> None:
         """Queue the chunk for both decoders and return at once (see `sync`)."""
-        for decoder in self._decoders():
-            self._lanes[id(decoder)].submit(decoder.accept, chunk)
+        for kind, decoder in self._decoders().items():
+            self._queued.append(self._workers[kind].submit(decoder.accept, chunk))
 
     def sync(self) -> None:
         """Wait until every chunk accepted so far is decoded (live audio never waits here: both
         decoders run several times faster than real time)."""
-        pending = [lane.call(lambda: None) for lane in self._lanes.values()]  # behind the chunks
-        for lane, done in zip(self._lanes.values(), pending):
-            lane.wait(done)
+        for future in self._queued:
+            future.result()
+        self._queued = []
 
     def finish(self) -> tuple[list[Hypothesis], list[Hypothesis]]:
         """(grammar N-best, free N-best); an absent recogniser gives []. Both decode at once."""
-        results = dict(zip((id(d) for d in self._decoders()), self._each("finish")))
-        grammar = results.get(id(self.grammar_decoder), []) if self.grammar_decoder else []
-        free = results.get(id(self.free_decoder), []) if self.free_decoder else []
-        return grammar, free
+        results = self._each("finish")
+        return results.get("grammar", []), results.get("free", [])
