@@ -96,6 +96,38 @@ def test_say_payload_with_unknown_words_comes_from_the_free_recogniser():
     assert c.decoder == Decoder.GRAMMAR and c.transcript == "say I would like to order a cup of coffee"
 
 
+def test_the_payload_keyword_is_the_one_both_recognisers_heard():
+    # "say" and "save" differ by a consonant: the grammar's runner-up "say", which the free
+    # recogniser heard throughout, beats its "save" that the free recogniser never heard
+    grammar = [hyp("save [unk] load [unk]", 142.4), hyp("say [unk] load named [unk]", 140.8)]
+    free = [hyp("say the kitchen is closed today", 120.0), hyp("say lucky is closed today", 119.0)]
+    c = choose(grammar, free, parse)
+    assert c.transcript == "say the kitchen is closed today" and c.decoder == Decoder.GRAMMAR_FREE
+    # ... but not a "say" the grammar holds below MIN_ALTERNATIVE_SHARE (here e^-6 = 0.25 %)
+    grammar = [hyp("save as [unk] [unk]", 142.4), hyp("say [unk] [unk]", 136.4)]
+    c = choose(grammar, [hyp("say as get coffee", 120.0)], parse)
+    assert parse(c.transcript).kind == "save"
+    # and when they agree nothing changes
+    c = choose([hyp("save as [unk]", 142.4), hyp("say [unk]", 141.0)], [hyp("save as lunch", 120.0)], parse)
+    assert c.transcript == "save as lunch"
+
+
+def test_the_same_audio_gives_the_same_hypotheses_every_time():
+    """Kaldi's dither drew from a generator shared by both decoder threads, so a near tie such as
+    "hello there" came out one way or the other from run to run; ours restarts per utterance."""
+    from voice.transcriber import Transcriber
+
+    picks = [FIXTURES / next(e for e in entries() if e["id"] == uid)["file"] for uid in ("neg_hello", "fig5_01")]
+    with Transcriber() as first, Transcriber() as second:
+        before = first.hear_file(picks[0])
+        second.hear_file(picks[1])  # another utterance first, and another recogniser
+        again = [second.hear_file(picks[0]), first.hear_file(picks[0])]
+    for heard in again:
+        assert [(h.text, h.score) for h in heard.grammar] == [(h.text, h.score) for h in before.grammar]
+        assert [(h.text, h.score) for h in heard.free] == [(h.text, h.score) for h in before.free]
+        assert heard.transcript == before.transcript
+
+
 def test_nothing_heard_is_nothing():
     c = choose([], [], parse)
     assert c.transcript == "" and c.decoder == Decoder.NONE and c.confidence is None

@@ -15,14 +15,14 @@ from voice_fixtures import FIXTURES, command_key, entries, hear_all, manifest
 
 CLEAN = entries()
 # Clean fixtures the recognisers mishear today (measured; bench/voice_bench.py prints the rate):
-# the free-text payload "the kitchen is closed today" (the small model's free recogniser) and
-# espeak-ng en-us's "nine" at 180 wpm heard as "eight". strict: when one starts passing, the test
-# says so and it leaves the list. NEAR_TIES pass or fail from one run to the next: "hello there"
-# is forced onto "load [unk]" ("[unk]" fits worse than a real word) or comes out not understood.
+# the free-text payload "the kitchen is closed today" in espeak-ng en-m3 at 180 wpm (the small
+# model's free recogniser), en-us's "nine" at 180 wpm heard as "eight", and en-us's "hello there"
+# heard as "the load their" (a load command). Recognition is deterministic (voice/recogniser.py:
+# our own dither), so these fail on every run; strict: when one starts passing, the test says so
+# and it leaves the list.
 KNOWN_MISHEARD = {
-    "kw_say_free__en-m3_180.flac", "kw_say_free__en-us_140.flac", "num_landmark_9__en-us_180.flac",
+    "kw_say_free__en-m3_180.flac", "num_landmark_9__en-us_180.flac", "neg_hello__en-us_140.flac",
 }
-NEAR_TIES = {"neg_hello__en-m3_180.flac", "neg_hello__en-us_140.flac"}
 
 
 def _param(e):
@@ -30,13 +30,11 @@ def _param(e):
     marks = []
     if name in KNOWN_MISHEARD:
         marks = [pytest.mark.xfail(strict=True, reason="known misrecognition (see KNOWN_MISHEARD)")]
-    elif name in NEAR_TIES:
-        marks = [pytest.mark.xfail(strict=False, reason="near tie (see NEAR_TIES)")]
     return pytest.param(e, id=name, marks=marks)
 
 
 # Floors for the whole-command accuracy (measured values are in the bench table / README).
-NOISY_FLOORS = {20: 0.90, 10: 0.88, 5: 0.65}
+NOISY_FLOORS = {20: 0.92, 10: 0.92, 5: 0.70}
 
 
 @pytest.fixture(scope="module")
@@ -71,7 +69,7 @@ def test_out_of_vocabulary_speech_is_not_understood(clean_heard):
     negatives = [e for e in CLEAN if e["set"] == "negative"]
     assert {e["id"] for e in negatives} >= {"neg_time", "neg_more_away"}
     for e in negatives:  # the known misheard ones are counted in the accuracy test below
-        if e["file"].split("/")[-1] not in KNOWN_MISHEARD | NEAR_TIES:
+        if e["file"].split("/")[-1] not in KNOWN_MISHEARD:
             assert not clean_heard[e["file"]].command.understood, e["file"]
 
 
@@ -80,7 +78,7 @@ def test_clean_accuracy_and_known_failures(clean_heard, capsys):
                    if command_key(clean_heard[e["file"]].command.to_dict()) != command_key(e["expected"]))
     with capsys.disabled():
         print(f"\nclean fixtures: {1 - len(wrong) / len(CLEAN):.1%} of {len(CLEAN)} whole commands right")
-    assert set(wrong) <= KNOWN_MISHEARD | NEAR_TIES
+    assert set(wrong) <= KNOWN_MISHEARD
 
 
 def test_say_payloads_come_from_the_free_recogniser_when_the_grammar_lacks_the_words(clean_heard):

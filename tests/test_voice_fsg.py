@@ -57,6 +57,13 @@ def test_numbers_and_open_vocabulary(strict):
         assert strict.accepts(s) is not None, s
     # landmarks one to nine are likelier than the teens (the paper's tasks use 1-3)
     assert strict.accepts("if landmark one is visible") < strict.accepts("if landmark twelve is visible")
+    # people round: after a tens word "five" is likelier than its neighbours, in degrees and metres
+    for unit in ("degrees", "meters"):
+        five = strict.accepts(f"turn left seventy five {unit}" if unit == "degrees" else f"forward twenty five {unit}")
+        for other in ("four", "six", "eight"):
+            heard = f"turn left seventy {other} {unit}" if unit == "degrees" else f"forward twenty {other} {unit}"
+            assert five < strict.accepts(heard), heard
+    assert strict.accepts("turn left seventy six degrees") == pytest.approx(strict.accepts("turn left seventy eight degrees"))
 
 
 def test_every_word_of_the_vocabulary_table_is_in_the_grammar(full):
@@ -129,3 +136,27 @@ def test_an_unwritable_cache_falls_back_to_a_temporary_folder(tmp_path):
     cache.write_text("a file where the cache folder should be")  # unwritable even for root
     root, _ = grammar_model_dir(path, load_model(path), cache=cache)
     assert not root.is_relative_to(cache) and (root / "graph" / "Gr.fst").is_file()
+
+
+def test_the_decoding_folders_switch_kaldis_dither_off_and_link_the_rest(tmp_path):
+    from voice.model import decoding_model_dir, decoding_overrides, find_model, load_model
+
+    path = find_model(None)
+    files, dither = decoding_overrides(path)
+    assert dither == 1.0  # the model's mfcc.conf sets none: Kaldi's default, added by our decoder
+    free, _ = decoding_model_dir(path, cache=tmp_path)
+    mfcc = (free / "conf" / "mfcc.conf").read_text()
+    assert mfcc.startswith((path / "conf" / "mfcc.conf").read_text().rstrip("\n"))
+    assert mfcc.splitlines()[-1] == "--dither=0" and not (free / "conf" / "mfcc.conf").is_symlink()
+    assert (free / "conf" / "model.conf").is_symlink() and (free / "am").is_symlink()
+    assert (free / "graph").is_symlink()  # nothing changed there: the whole folder is linked
+    grammar, _ = grammar_model_dir(path, load_model(path), cache=tmp_path)
+    assert (grammar / "conf" / "mfcc.conf").read_text() == mfcc
+    assert not (grammar / "graph" / "HCLG.fst").exists()  # hidden (the small model has none anyway)
+    # a model that already decodes without dither is used as it is
+    quiet = tmp_path / "quiet-model"
+    (quiet / "conf").mkdir(parents=True)
+    (quiet / "conf" / "mfcc.conf").write_text("--use-energy=false\n--dither=0.0\n")
+    assert decoding_overrides(quiet) == ({}, 0.0) and decoding_model_dir(quiet)[0] == quiet
+    (quiet / "conf" / "mfcc.conf").write_text("--dither=0\n--dither=2.5\n")  # the last one counts
+    assert decoding_overrides(quiet)[1] == 2.5

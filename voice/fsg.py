@@ -23,7 +23,6 @@ with the model's `HCLr.fst` at run time (lookahead composition), exactly as it d
 
 from __future__ import annotations
 
-import hashlib
 import math
 import os
 import struct
@@ -33,7 +32,6 @@ from pathlib import Path
 UNK = "[unk]"
 KNOWN_SAYINGS = ("hello", "i would like to order a cup of coffee")  # the paper's (Figure 5)
 KNOWN_TASKS = ("get coffee", "follow the sign")  # the paper's two tasks (Figures 4, 5)
-FORMAT_VERSION = 1  # bump when the file layout below changes (the cache key includes it)
 
 
 # -- grammar expressions ---------------------------------------------------------------------
@@ -176,9 +174,14 @@ def number_grammar():
     digits = words_of(w for w in UNITS if w != "oh")
     nonzero = words_of(w for w in UNITS if w not in ("oh", "zero"))
     tens = words_of(w for w in TENS if w != "fourty")
-    below_100 = Alt(nonzero, words_of(TEENS), tens, Seq(tens, nonzero), weights=(3, 2, 2, 2))
+    # People round: a number that ends in five is several times more frequent than its neighbours
+    # (Dehaene & Mehler 1992, "Cross-linguistic regularities in the frequency of number words";
+    # Jansen & Pollmann 2001, "On round numbers"), so after a tens word "five" is 3x the others.
+    others = [w for w in UNITS if w not in ("oh", "zero", "five")]
+    tens_units = Seq(tens, Alt(words_of(others), "five", weights=(len(others), 3)))
+    below_100 = Alt(nonzero, words_of(TEENS), tens, tens_units, weights=(3, 2, 2, 2))
     hundreds = Seq(Alt("a", nonzero, weights=(1, 3)), "hundred", Opt(Seq(Opt("and"), below_100), 0.6))
-    whole = Alt(digits, words_of(TEENS), tens, Seq(tens, nonzero), hundreds, weights=(6, 2, 2, 2, 1))
+    whole = Alt(digits, words_of(TEENS), tens, tens_units, hundreds, weights=(6, 2, 2, 2, 1))
     decimal = Seq(Opt(digits, 0.8), POINT, digits, Opt(digits, 0.2))
     halves = Alt(f"{HALF} a", Seq(whole, f"and a {HALF}"))
     return Alt(whole, decimal, halves, weights=(6, 2, 1))
@@ -289,31 +292,23 @@ def openfst_bytes(fsa: Acceptor, word_ids: dict[str, int]) -> bytes:
 def grammar_model_dir(model_path: str | os.PathLike, model,
                       cache: Path | None = None) -> tuple[Path, list[str]]:
     """A model directory that decodes with the command grammar: the real model's files linked,
-    `graph/Gr.fst` and `graph/words.txt` ours. Built once per grammar and model (cached by their
-    hash); returns it and the grammar words the model does not know (left out of the grammar)."""
-    model_path = Path(model_path).resolve()
+    `graph/Gr.fst` and `graph/words.txt` ours (and Kaldi's dither off, as for the free
+    recogniser: `voice.model.decoding_overrides`). Built once per grammar and model (cached by
+    their hash); returns it and the grammar words the model does not know (left out)."""
+    from voice.model import decoding_overrides, overlay_model_dir
+
     fsa = compile_grammar(command_grammar())
     ids = {w: model.vosk_model_find_word(w) for w in sorted(fsa.words())}
     missing = sorted(w for w, i in ids.items() if i < 0)
     if missing:
         fsa = _without(fsa, set(missing))
         ids = {w: i for w, i in ids.items() if i >= 0}
-    data = openfst_bytes(fsa, ids)
-    digest = hashlib.sha256(data + str(model_path).encode() + bytes([FORMAT_VERSION])).hexdigest()[:16]
-    name = f"{model_path.name}-grammar-{digest}"
-    root = (cache or _cache_root()) / name
-    if not (root / "graph" / "Gr.fst").is_file():
-        try:
-            _write_model_dir(root, model_path, data, ids)
-        except OSError:  # a read-only cache: build it for this process in a temporary folder
-            import atexit
-            import shutil
-            import tempfile
-
-            folder = Path(tempfile.mkdtemp(prefix="teachbot-grammar-"))
-            atexit.register(shutil.rmtree, folder, True)
-            root = folder / name
-            _write_model_dir(root, model_path, data, ids)
+    lines = ["<eps> 0"] + [f"{w} {i}" for w, i in sorted(ids.items(), key=lambda kv: kv[1])]
+    files, _ = decoding_overrides(model_path)
+    files = files | {"graph/Gr.fst": openfst_bytes(fsa, ids),
+                     "graph/words.txt": ("\n".join(lines) + "\n").encode()}
+    root = overlay_model_dir(model_path, "grammar", files,
+                             hide=frozenset({"graph/HCLG.fst"}), cache=cache)
     return root, missing
 
 
@@ -321,36 +316,3 @@ def _without(fsa: Acceptor, words: set[str]) -> Acceptor:
     """The acceptor without arcs on the given words (a model lacking a word cannot say it)."""
     fsa.arcs = [[a for a in arcs if a[0] not in words] for arcs in fsa.arcs]
     return fsa
-
-
-def _cache_root() -> Path:
-    from voice.model import project_cache_dir
-
-    return project_cache_dir()
-
-
-def _write_model_dir(root: Path, model_path: Path, fst_data: bytes, ids: dict[str, int]) -> None:
-    import shutil
-    import tempfile
-
-    root.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=root.name + ".", dir=root.parent))
-    try:
-        for entry in model_path.iterdir():
-            if entry.name != "graph":
-                (tmp / entry.name).symlink_to(entry)
-        graph = tmp / "graph"
-        graph.mkdir()
-        for entry in (model_path / "graph").iterdir():
-            if entry.name not in ("Gr.fst", "HCLG.fst", "words.txt"):
-                (graph / entry.name).symlink_to(entry)
-        (graph / "Gr.fst").write_bytes(fst_data)
-        lines = ["<eps> 0"] + [f"{w} {i}" for w, i in sorted(ids.items(), key=lambda kv: kv[1])]
-        (graph / "words.txt").write_text("\n".join(lines) + "\n")
-        try:
-            tmp.rename(root)  # atomic: another process may have built the same directory
-        except OSError:
-            shutil.rmtree(tmp, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise

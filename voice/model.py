@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import hashlib
 import os
 import shutil
 import subprocess
@@ -265,6 +266,105 @@ def _load(path: str):
 def load_model(explicit: str | os.PathLike | None = None):
     """The loaded `vosk.Model` (loaded once per process and folder; loading takes ~1 s)."""
     return _load(str(find_model(explicit)))
+
+
+# -- derived model folders -------------------------------------------------------------------
+
+MFCC_CONF = "conf/mfcc.conf"
+KALDI_DEFAULT_DITHER = 1.0  # Kaldi's --dither when a model's mfcc.conf does not set it
+
+
+def overlay_model_dir(model_path: str | os.PathLike, tag: str, files: dict[str, bytes],
+                      hide: frozenset[str] = frozenset(), cache: Path | None = None) -> Path:
+    """A model folder beside `model_path` that is the same model except for `files` (relative
+    path -> contents, written) and `hide` (relative paths left out): every other entry is a
+    symbolic link into the real model, so it costs a few kilobytes. Built once (the folder name
+    hashes the model path and the contents) and atomically; when the cache is not writable it is
+    built for this process in a temporary folder."""
+    model_path = Path(model_path).resolve()
+    digest = hashlib.sha256(str(model_path).encode() + b"".join(
+        name.encode() + b"\0" + data + b"\0" for name, data in sorted(files.items())) +
+        "\0".join(sorted(hide)).encode()).hexdigest()[:16]
+    name = f"{model_path.name}-{tag}-{digest}"
+    root = (cache or project_cache_dir()) / name
+    if root.is_dir():
+        return root
+    try:
+        _write_overlay(root, model_path, files, hide)
+    except OSError:  # a read-only cache
+        import atexit
+
+        folder = Path(tempfile.mkdtemp(prefix=f"teachbot-{tag}-"))
+        atexit.register(shutil.rmtree, folder, True)
+        root = folder / name
+        _write_overlay(root, model_path, files, hide)
+    return root
+
+
+def _write_overlay(root: Path, model_path: Path, files: dict[str, bytes], hide: frozenset[str]) -> None:
+    # the folders on the way to a written or hidden file are real folders; the rest are links
+    folders = {str(Path(rel).parents[i]) for rel in set(files) | hide
+               for i in range(len(Path(rel).parents) - 1)}
+
+    def mirror(source: Path, target: Path, rel: str) -> None:
+        for entry in source.iterdir():
+            path = f"{rel}{entry.name}"
+            if path in files or path in hide:
+                continue
+            if path in folders:
+                (target / entry.name).mkdir()
+                mirror(entry, target / entry.name, path + "/")
+            else:
+                (target / entry.name).symlink_to(entry)
+
+    root.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=root.name + ".", dir=root.parent))
+    try:
+        mirror(model_path, tmp, "")
+        for rel, data in files.items():
+            (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
+            (tmp / rel).write_bytes(data)
+        try:
+            tmp.rename(root)  # atomic: another process may have built the same folder
+        except OSError:
+            shutil.rmtree(tmp, ignore_errors=True)
+            if not root.is_dir():
+                raise
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def decoding_overrides(model_path: str | os.PathLike) -> tuple[dict[str, bytes], float]:
+    """The files our decoders change in a model, and the dither they add themselves.
+
+    Kaldi dithers every frame (adds Gaussian noise of `--dither` standard deviation, in sample
+    units, so that digital silence has a finite log energy), drawing from one process-wide random
+    generator that every recogniser thread shares. So the same audio decoded twice gave different
+    scores (by 1-3, enough to flip a near tie). We switch Kaldi's dither off and add the same
+    noise ourselves from a generator restarted at each utterance (`VoskDecoder`): one file, one
+    answer. Returns ({"conf/mfcc.conf": text with --dither=0 appended}, the model's dither), or
+    ({}, 0.0) when the model has no mfcc.conf or already decodes without dither."""
+    conf = Path(model_path) / MFCC_CONF
+    if not conf.is_file():
+        return {}, 0.0
+    text = conf.read_text()
+    dither = KALDI_DEFAULT_DITHER
+    for line in text.splitlines():
+        if line.strip().startswith("--dither="):
+            dither = float(line.strip().split("=", 1)[1])  # the last one counts, as in Kaldi
+    if dither == 0.0:
+        return {}, 0.0
+    return {MFCC_CONF: (text.rstrip("\n") + "\n--dither=0\n").encode()}, dither
+
+
+def decoding_model_dir(model_path: str | os.PathLike, cache: Path | None = None) -> tuple[Path, float]:
+    """The model folder the free recogniser loads (the model with Kaldi's dither off, see
+    `decoding_overrides`) and the dither the decoder adds itself."""
+    files, dither = decoding_overrides(model_path)
+    if not files:
+        return Path(model_path), dither
+    return overlay_model_dir(model_path, "decode", files, cache=cache), dither
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -29,6 +29,11 @@ Each recogniser returns its N-best list (`SetMaxAlternatives`). With alternative
 is `{"alternatives": [{"text", "confidence", "result": [{"word", "start", "end"}]}]}` and carries
 no per-word `conf`; the `confidence` is a total lattice score (higher is better), so we report the
 softmax of the N-best scores: the best hypothesis's share, in [0, 1].
+
+Decoding is deterministic: the same audio gives the same hypotheses, in any order and on any
+thread. Kaldi's own dither (noise added to every frame) draws from a generator shared by the whole
+process, so it is switched off in the model folders we load and each decoder adds the same noise
+from its own generator, restarted at every utterance (`voice.model.decoding_overrides`).
 """
 
 from __future__ import annotations
@@ -47,6 +52,7 @@ from voice.chunks import SAMPLE_RATE_HZ
 
 UNK = "[unk]"
 MAX_ALTERNATIVES = 12
+DITHER_SEED = 0  # each utterance's dither noise starts from this seed (one file, one answer)
 OOV_UNK_FRACTION = 0.5  # more than this share of [unk] in the grammar hypothesis: out of vocabulary
 # The free recogniser vetoes a grammar command it shares no content word with only when its
 # lattice score beats the grammar's by this much per second of speech: forced out-of-vocabulary
@@ -142,7 +148,7 @@ class VoskDecoder:
     time: `accept(chunk)` while it is spoken, `finish()` for its N-best list, then reusable."""
 
     def __init__(self, model, grammar: list[str] | None = None,
-                 max_alternatives: int = MAX_ALTERNATIVES) -> None:
+                 max_alternatives: int = MAX_ALTERNATIVES, dither: float = 0.0) -> None:
         import vosk
 
         self.grammar = grammar
@@ -154,12 +160,19 @@ class VoskDecoder:
         self.recognizer.SetWords(True)
         self.recognizer.SetMaxAlternatives(max_alternatives)
         self.segments: list[list[Hypothesis]] = []
+        # Kaldi's dither, added here (the model's is off): Gaussian, `dither` sample units
+        self.dither = dither
+        self.noise = np.random.default_rng(DITHER_SEED)
 
     def reset(self) -> None:
         self.recognizer.Reset()
         self.segments = []
+        self.noise = np.random.default_rng(DITHER_SEED)
 
     def accept(self, chunk: np.ndarray) -> None:
+        if self.dither:
+            noisy = chunk + self.dither * self.noise.standard_normal(len(chunk), dtype=np.float32)
+            chunk = np.clip(np.rint(noisy), -32768, 32767)
         # Vosk ends a segment at its own endpoint (a long pause); keep every segment.
         if self.recognizer.AcceptWaveform(np.ascontiguousarray(chunk, dtype=np.int16).tobytes()):
             self.segments.append(_segment_hypotheses(self.recognizer.Result()))
@@ -319,6 +332,7 @@ def choose(grammar: list[Hypothesis], free: list[Hypothesis], parse, free_veto: 
                 if not _incomplete(" ".join(w.word for w in grammar[i].known_words), parse)]
     if complete or eligible:
         best = (complete or eligible)[0]
+    best = _agreed_payload(grammar, shares, free, best, parse)
     g = grammar[best]
     grammar_text = " ".join(w.word for w in g.known_words)
     command = parse(grammar_text)
@@ -337,6 +351,36 @@ def choose(grammar: list[Hypothesis], free: list[Hypothesis], parse, free_veto: 
     if command.understood and free_veto and not _free_agrees(g, free) and _free_fits_better(g, free):
         return _out_of_vocabulary(free_text, grammar_text, free, parse)
     return Choice(truecase(grammar_text), Decoder.GRAMMAR, round(shares[best], 4), alternatives)
+
+
+def _agreed_payload(grammar: list[Hypothesis], shares: list[float], free: list[Hypothesis],
+                    best: int, parse) -> int:
+    """Which payload command ("say", "save", "load", ...) both recognisers heard.
+
+    "say" and "save" differ by one consonant, and the grammar knows no more than the free
+    recogniser about the words after them. When the grammar's chosen hypothesis is a payload
+    command, each payload kind in its N-best (share >= MIN_ALTERNATIVE_SHARE) is scored by its
+    grammar share times its share in the free N-best (floored at MIN_ALTERNATIVE_SHARE: the free
+    recogniser may miss a keyword altogether), and the grammar's most likely hypothesis of the
+    best-scoring kind is taken. Returns the index to use (`best` when they agree)."""
+    chosen = _payload_kind(parse(" ".join(w.word for w in grammar[best].known_words)))
+    if chosen is None or not free:
+        return best
+    first: dict[str, int] = {}
+    in_grammar: dict[str, float] = {}
+    for i, (h, share) in enumerate(zip(grammar, shares)):
+        kind = _payload_kind(parse(" ".join(w.word for w in h.known_words)))
+        if kind is not None and (share >= MIN_ALTERNATIVE_SHARE or i == best):
+            first.setdefault(kind, i)
+            in_grammar[kind] = in_grammar.get(kind, 0.0) + share
+    in_free: dict[str, float] = {}
+    for h, share in zip(free, posteriors(free)):
+        kind = _payload_kind(parse(truecase(h.text)))
+        if kind is not None:
+            in_free[kind] = in_free.get(kind, 0.0) + share
+    joint = {k: in_grammar[k] * max(in_free.get(k, 0.0), MIN_ALTERNATIVE_SHARE) for k in in_grammar}
+    agreed = max(joint, key=lambda k: (joint[k], k == chosen))
+    return best if agreed == chosen else first[agreed]
 
 
 def _similar(a: str, b: str) -> bool:
@@ -411,15 +455,16 @@ class CommandRecogniser:
 
     def open(self) -> "CommandRecogniser":
         from voice.fsg import grammar_model_dir
-        from voice.model import find_model, load_model, supports_grammar
+        from voice.model import decoding_model_dir, find_model, load_model, supports_grammar
 
         path = find_model(self.model_path)
-        model = load_model(path)
+        free_dir, dither = decoding_model_dir(path)  # the model, Kaldi's dither off
+        model = load_model(free_dir)
         if self.use_grammar and supports_grammar(path):
             grammar_dir, self.missing_words = grammar_model_dir(path, model)
-            self.grammar_decoder = VoskDecoder(load_model(grammar_dir))
+            self.grammar_decoder = VoskDecoder(load_model(grammar_dir), dither=dither)
         if self.use_free or self.grammar_decoder is None:
-            self.free_decoder = VoskDecoder(model)
+            self.free_decoder = VoskDecoder(model, dither=dither)
         self._workers = {kind: ThreadPoolExecutor(1, thread_name_prefix=f"vosk-{kind}")
                          for kind in self._decoders()}
         # the threads end with the recogniser, closed or not
