@@ -110,6 +110,10 @@ DEGREE_SIGN = "°"  # the tokenizer reads "30°" as "30 degrees"
 # Words that introduce a task name after save / load / run ("save the task as get coffee").
 NAME_FILLER = frozenset({"as", "the", "this", "that", "it", "task", "called", "named", "my"})
 POLITE_WORDS = frozenset({"please", "now", "thanks", "thank", "you"})
+# Words that point at something rather than name it: a task name made only of these, NAME_FILLER
+# and POLITE_WORDS is no name ("load their", "run those", like "load that").
+POINTING_WORDS = frozenset({"their", "there", "these", "those", "them", "here", "its", "his", "her",
+                            "our", "your", "a", "an"})
 
 # Defaults from the paper's figures (Figure 4b, 5b).
 FORWARD_VT_MPS = 0.5  # m/s, translational speed of forward/backward moves

@@ -353,8 +353,9 @@ def _task_name(u: _Utterance, head: Spot) -> str:
 def _named(kind: CommandKind, verb: str, reply: str):
     def rule(u: _Utterance, head: Spot) -> Command:
         name = _task_name(u, head)
-        if not name or all(w in keywords.NAME_FILLER | keywords.POLITE_WORDS for w in name.split()):
-            # "load that", "run now": no name at all ("run it" is the daemon's own phrase)
+        if not name or all(w in keywords.NAME_FILLER | keywords.POLITE_WORDS | keywords.POINTING_WORDS
+                           for w in name.split()):
+            # "load that", "run now", "load their": no name at all ("run it" is the daemon's own phrase)
             return _not_understood(u.text, f"{verb} needs a task name ({verb} get coffee)")
         return Command(True, u.text, reply.format(name=name), kind=kind, name=name)
     return rule

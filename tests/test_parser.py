@@ -153,6 +153,8 @@ def test_closed_loop_bounds_default_to_the_documented_constants():
     ("save", "save needs a task name"),
     ("load the task", "load needs a task name"),
     ("run", "run needs a task name"),
+    ("load their", "load needs a task name"),  # "hello there" heard as "the load their"
+    ("run those please", "run needs a task name"),
     ("", "no action keyword"),
     ("hello robot", "no action keyword"),
 ])

@@ -96,6 +96,18 @@ def test_say_payload_with_unknown_words_comes_from_the_free_recogniser():
     assert c.decoder == Decoder.GRAMMAR and c.transcript == "say I would like to order a cup of coffee"
 
 
+def test_a_keyword_the_free_recogniser_heard_without_a_name_is_no_command():
+    # "hello there" (espeak-ng en-us): the free recogniser's own hypotheses with "load" name no
+    # task, so no lower-ranked "the load air" is taken and nothing is spliced on
+    grammar = [Hypothesis((Word("load", 0.33, 0.75), Word("[unk]", 0.81, 1.2)), 95.7)]
+    free = [hyp("the load their", 98.9), hyp("the load there", 98.9), hyp("the load air", 97.9)]
+    c = choose(grammar, free, parse)
+    assert not parse(c.transcript).understood
+    # with a name it is the free recogniser's most likely hypothesis that heard the keyword
+    free = [hyp("the low their", 99.0), hyp("the load get coffee", 98.0), hyp("the load air", 97.9)]
+    assert parse(choose(grammar, free, parse).transcript).name == "get coffee"
+
+
 def test_the_payload_keyword_is_the_one_both_recognisers_heard():
     # "say" and "save" differ by a consonant: the grammar's runner-up "say", which the free
     # recogniser heard throughout, beats its "save" that the free recogniser never heard

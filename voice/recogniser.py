@@ -270,20 +270,27 @@ def _payload_head(words: tuple[Word, ...]) -> Word | None:
     return next((w for w in words if w.word in PAYLOAD_WORDS), None)
 
 
+def _kind_of_word(word: str) -> str:
+    return "say" if word == "talk" else word
+
+
 def _splice(g: Hypothesis, free: list[Hypothesis], parse) -> str | None:
     """The payload of a say/save/load/run command from the free recogniser.
 
-    First choice: the most likely free hypothesis that parses to the same kind of payload command
-    (it heard the keyword as well; its text is used whole). Else the free words spoken after the
-    grammar's keyword ended (by their time stamps), appended to the grammar's words up to it."""
+    First choice: the most likely free hypothesis that heard the same keyword; its text is used
+    whole when it parses to that kind of command, and when it does not ("hello there" heard as
+    "the load their": no task name) there is no payload, and None. Else (the free recogniser
+    misheard the keyword itself, "so the kitchen") the free words spoken after the grammar's
+    keyword ended, by their time stamps, appended to the grammar's words up to it."""
     keyword = _payload_head(g.known_words)
     if keyword is None or not free:
         return None
-    wanted = "say" if keyword.word == "talk" else keyword.word
+    wanted = _kind_of_word(keyword.word)
     for h in free:
-        text = truecase(h.text)
-        if _payload_kind(parse(text)) == wanted:
-            return text
+        head = _payload_head(h.words)
+        if head is not None and _kind_of_word(head.word) == wanted:
+            text = truecase(h.text)
+            return text if _payload_kind(parse(text)) == wanted else None
     head = [w.word for w in g.known_words if w.end_s <= keyword.end_s]
     tail = [w.word for w in free[0].words if (w.start_s + w.end_s) / 2 > keyword.end_s]
     spliced = truecase(" ".join(head + tail))
