@@ -12,7 +12,7 @@ import threading
 import numpy as np
 import pytest
 
-from voice.recogniser import CommandRecogniser, Decoder, Hypothesis, Word, choose
+from voice.recogniser import CommandRecogniser, Decoder, Hypothesis, Word, choose, vote
 from voice_fixtures import FIXTURES, REPO, command_key, entries
 
 TEACHBOT = [sys.executable, "-m", "executor.cli"]
@@ -145,10 +145,12 @@ def test_nothing_heard_is_nothing():
     assert c.transcript == "" and c.decoder == Decoder.NONE and c.confidence is None
 
 
-def test_both_decoders_hear_the_same_chunks_on_their_own_threads_and_errors_surface():
+def test_every_decoder_hears_the_same_chunks_on_its_own_thread_and_errors_surface():
     with CommandRecogniser() as recogniser:
+        decoders = recogniser._decoders()
+        assert list(decoders) == ["grammar", "grammar+10ms", "grammar+20ms", "free"]
         seen = {}
-        for kind, decoder in (("grammar", recogniser.grammar_decoder), ("free", recogniser.free_decoder)):
+        for kind, decoder in decoders.items():
             real = decoder.accept
             decoder.accept = lambda chunk, kind=kind, real=real: (
                 seen.setdefault(kind, []).append((threading.current_thread().name, len(chunk))),
@@ -157,13 +159,68 @@ def test_both_decoders_hear_the_same_chunks_on_their_own_threads_and_errors_surf
         for _ in range(5):
             recogniser.accept(np.zeros(480, np.int16))
         recogniser.sync()
-        assert [n for _, n in seen["grammar"]] == [n for _, n in seen["free"]] == [480] * 5
+        assert all([n for _, n in seen[kind]] == [480] * 5 for kind in decoders)
         threads = {kind: {name for name, _ in calls} for kind, calls in seen.items()}
-        assert threads["grammar"] != threads["free"] and threading.current_thread().name not in \
-            threads["grammar"] | threads["free"]
-        recogniser.finish()
+        assert all(len(names) == 1 for names in threads.values())  # one thread each ...
+        assert len(set.union(*threads.values())) == len(decoders)  # ... of its own
+        assert threading.current_thread().name not in set.union(*threads.values())
+        readings, free = recogniser.finish()
+        assert len(readings) == 3 and isinstance(free, list)
         recogniser.free_decoder.accept = lambda chunk: 1 / 0  # a decoder failing on a chunk
         recogniser.reset()
         recogniser.accept(np.zeros(480, np.int16))
         with pytest.raises(ZeroDivisionError):
             recogniser.sync()
+
+
+def test_audio_thrown_away_does_not_change_how_the_next_utterance_is_heard():
+    """Vosk's Reset() kept the feature pipeline: after a burst the VAD discarded, "please go
+    forward two meters" at 5 dB came out as "if tag four is see"."""
+    from voice.replay import file_chunks
+
+    command = list(file_chunks(FIXTURES / next(e for e in entries(10) if e["id"] == "kw_please")["file"]))
+    burst = list(file_chunks(FIXTURES / next(e for e in entries(5) if e["id"] == "kw_undo")["file"]))
+
+    def hear(recogniser, chunks):
+        recogniser.reset()
+        for chunk in chunks:
+            recogniser.accept(chunk)
+        return recogniser
+
+    with CommandRecogniser() as fresh, CommandRecogniser() as used:
+        expected = hear(fresh, command).finish()
+        hear(used, burst[:40])  # fed, then dropped: the next utterance starts with reset()
+        got = hear(used, command).finish()
+    as_text = lambda result: ([[(h.text, h.score) for h in r] for r in result[0]],
+                              [(h.text, h.score) for h in result[1]])
+    assert as_text(got) == as_text(expected)
+
+
+def test_the_grammar_readings_of_the_frame_shifts_vote():
+    nine, eight = "turn until landmark nine is ahead", "turn until landmark eight is ahead"
+    free = [hyp("don't feel landmark idea of head", 150.0)]
+    choice, index = vote([[hyp(eight, 172.6), hyp(nine, 171.0)], [hyp(nine, 170.0)], [hyp(nine, 171.3)]],
+                         free, parse)
+    assert choice.transcript == nine and index == 1  # two of three: the first of them
+    choice, index = vote([[hyp(eight)], [hyp("turn until landmark six is ahead")], [hyp(nine)]], free, parse)
+    assert choice.transcript == eight and index == 0  # no majority: the unshifted reading
+    choice, index = vote([], [hyp("go forward two meters")], parse)  # no grammar recogniser
+    assert choice.decoder == Decoder.FREE and choice.transcript == "go forward two meters"
+    # a reading that heard nothing (the grammar recogniser exists) never passes a free command
+    choice, index = vote([[], [], []], [hyp("go forward two meters")], parse)
+    assert not parse(choice.transcript).understood
+
+
+def test_word_times_leave_the_lead_out():
+    from voice.replay import file_chunks
+
+    chunks = list(file_chunks(FIXTURES / next(e for e in entries() if e["id"] == "fig7_02")["file"]))
+    with CommandRecogniser() as recogniser:
+        recogniser.reset()
+        for chunk in chunks:
+            recogniser.accept(chunk)
+        readings, _ = recogniser.finish()
+    starts = [[w.start_s for w in reading[0].words] for reading in readings]
+    assert len({len(s) for s in starts}) == 1  # the same words ...
+    for shifted in starts[1:]:
+        assert all(abs(a - b) <= 0.035 for a, b in zip(starts[0], shifted))  # ... at the same times

@@ -16,11 +16,10 @@ from voice_fixtures import FIXTURES, command_key, entries, hear_all, manifest
 CLEAN = entries()
 # Clean fixtures the recognisers mishear today (measured; bench/voice_bench.py prints the rate):
 # the free-text payload "the kitchen is closed today" in espeak-ng en-m3 at 180 wpm (the small
-# model's free recogniser heard "say look you to close the night") and en-us's "nine" at 180 wpm
-# heard as "eight" (by both recognisers). Recognition is deterministic (voice/recogniser.py: our
-# own dither), so these fail on every run; strict: when one starts passing, the test says so and
-# it leaves the list.
-KNOWN_MISHEARD = {"kw_say_free__en-m3_180.flac", "num_landmark_9__en-us_180.flac"}
+# model's free recogniser heard "say look you to close the night"). Recognition is deterministic
+# (voice/recogniser.py: our own dither, a fresh feature pipeline per utterance), so it fails on
+# every run; strict: when it starts passing, the test says so and it leaves the list.
+KNOWN_MISHEARD = {"kw_say_free__en-m3_180.flac"}
 
 
 def _param(e):

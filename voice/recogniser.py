@@ -11,7 +11,9 @@ value". We decode offline with Vosk's streaming `KaldiRecognizer` at 16 kHz, twi
   after "say" / "talk" and the task name after "save" / "load" / "run".
 
 Both get every chunk of the utterance while it is spoken, so after the VAD's hangover only their
-final decode remains. `choose()` then picks by the parsed command (README "two recognisers"):
+final decode remains. The grammar recogniser reads the utterance three times, at the acoustic
+model's three frame shifts (GRAMMAR_LEADS_MS). For each reading `choose()` picks by the parsed
+command (README "two recognisers"), and `vote()` takes the command most readings agree on:
 
 1. the grammar's best hypothesis is parsed; if it is a say/save/load/run command, its words up to
    the keyword are kept and the free recogniser's words spoken after the keyword's end time are
@@ -53,6 +55,12 @@ from voice.chunks import SAMPLE_RATE_HZ
 UNK = "[unk]"
 MAX_ALTERNATIVES = 12
 DITHER_SEED = 0  # each utterance's dither noise starts from this seed (one file, one answer)
+# The grammar recogniser decodes each utterance three times, the audio led by 0, 10 and 20 ms of
+# silence: the acoustic model emits one output per 30 ms (frame subsampling 3) and was trained on
+# all three frame shifts (Kaldi's chain examples), so each is an equally valid reading; which one
+# the audio happens to start on decided near ties ("nine" heard as "eight" on one shift, "nine" on
+# the other two). The command most shifts agree on is taken (`vote`).
+GRAMMAR_LEADS_MS = (0, 10, 20)
 OOV_UNK_FRACTION = 0.5  # more than this share of [unk] in the grammar hypothesis: out of vocabulary
 # The free recogniser vetoes a grammar command it shares no content word with only when its
 # lattice score beats the grammar's by this much per second of speech: forced out-of-vocabulary
@@ -148,7 +156,8 @@ class VoskDecoder:
     time: `accept(chunk)` while it is spoken, `finish()` for its N-best list, then reusable."""
 
     def __init__(self, model, grammar: list[str] | None = None,
-                 max_alternatives: int = MAX_ALTERNATIVES, dither: float = 0.0) -> None:
+                 max_alternatives: int = MAX_ALTERNATIVES, dither: float = 0.0,
+                 lead_ms: int = 0) -> None:
         import vosk
 
         self.grammar = grammar
@@ -163,24 +172,39 @@ class VoskDecoder:
         # Kaldi's dither, added here (the model's is off): Gaussian, `dither` sample units
         self.dither = dither
         self.noise = np.random.default_rng(DITHER_SEED)
+        # silence fed before each utterance (a frame shift, GRAMMAR_LEADS_MS); times exclude it
+        self.lead_ms = lead_ms
+        self.lead = np.zeros(SAMPLE_RATE_HZ * lead_ms // 1000, dtype=np.int16)
+        self.lead_pending = True
 
     def reset(self) -> None:
-        self.recognizer.Reset()
+        # Vosk's Reset() only ends the search: the feature pipeline (the i-vector and CMVN
+        # statistics) and the frame count go on into the next utterance, so audio the VAD threw
+        # away (a click, noise) changed how the next command was heard. A final result drops
+        # them: feed nothing, so that the recogniser is running, and finish.
+        self.recognizer.AcceptWaveform(b"")
+        self.recognizer.FinalResult()
         self.segments = []
         self.noise = np.random.default_rng(DITHER_SEED)
+        self.lead_pending = True
 
     def accept(self, chunk: np.ndarray) -> None:
+        if self.lead_pending:
+            self.lead_pending = False
+            if len(self.lead):
+                chunk = np.concatenate([self.lead, np.asarray(chunk, dtype=np.int16)])
         if self.dither:
             noisy = chunk + self.dither * self.noise.standard_normal(len(chunk), dtype=np.float32)
             chunk = np.clip(np.rint(noisy), -32768, 32767)
         # Vosk ends a segment at its own endpoint (a long pause); keep every segment.
         if self.recognizer.AcceptWaveform(np.ascontiguousarray(chunk, dtype=np.int16).tobytes()):
-            self.segments.append(_segment_hypotheses(self.recognizer.Result()))
+            self.segments.append(_segment_hypotheses(self.recognizer.Result(), -self.lead_ms / 1000))
 
     def finish(self) -> list[Hypothesis]:
-        self.segments.append(_segment_hypotheses(self.recognizer.FinalResult()))
+        self.segments.append(_segment_hypotheses(self.recognizer.FinalResult(), -self.lead_ms / 1000))
         result = _join_segments(self.segments, self.max_alternatives)
         self.segments = []
+        self.lead_pending = True
         return result
 
 
@@ -297,11 +321,35 @@ def _splice(g: Hypothesis, free: list[Hypothesis], parse) -> str | None:
     return spliced if tail and is_payload(parse(spliced)) else None
 
 
-def choose(grammar: list[Hypothesis], free: list[Hypothesis], parse, free_veto: bool = True) -> Choice:
+def vote(readings: list[list[Hypothesis]], free: list[Hypothesis], parse) -> tuple[Choice, int]:
+    """The choice for one utterance from every frame shift's grammar N-best (GRAMMAR_LEADS_MS):
+    `choose` on each reading, then the command most readings chose (on a tie, the earliest
+    reading's). Returns it and the index of its reading. No readings (no grammar recogniser):
+    the free transcript as it is."""
+    if not readings:
+        return choose([], free, parse, free_only=True), 0
+    choices = [choose(g, free, parse) for g in readings]
+    keys = [_command_key(parse(c.transcript)) for c in choices]
+    counts = {k: keys.count(k) for k in keys}
+    best = max(range(len(choices)), key=lambda i: (counts[keys[i]], -i))
+    return choices[best], best
+
+
+def _command_key(command) -> str:
+    """What a command means, without the words it was said in (all not-understood are one)."""
+    if not command.understood:
+        return "not understood"
+    data = command.to_dict()
+    data.pop("text", None)
+    return json.dumps(data, sort_keys=True)
+
+
+def choose(grammar: list[Hypothesis], free: list[Hypothesis], parse, free_veto: bool = True,
+           free_only: bool = False) -> Choice:
     """Pick the transcript of one utterance from both recognisers' N-best lists, by the command
     the grammar hypothesis parses to (rules 1-3 of the module docstring). `parse` is
-    `nlu.parser.parse`. With no grammar recogniser (`grammar == []` while `free` has words) the
-    free transcript is used as is.
+    `nlu.parser.parse`. `free_only`: there is no grammar recogniser, and the free transcript is
+    used as it is.
 
     `free_veto`: whether the free recogniser may veto a grammar command (rule 3, which also
     needs the free hypothesis to fit the audio clearly better: FREE_VETO_MARGIN_PER_S).
@@ -313,7 +361,7 @@ def choose(grammar: list[Hypothesis], free: list[Hypothesis], parse, free_veto: 
     if not grammar or not grammar[0].words:
         if f is None or not f.words:
             return Choice("", Decoder.NONE, None, [])
-        if grammar == []:  # free-only mode (a model without grammar support)
+        if free_only:  # a model without grammar support
             return Choice(free_text, Decoder.FREE, round(posteriors(free)[0], 4), _alternatives(free))
         return _out_of_vocabulary(free_text, "", free, parse)
     shares = posteriors(grammar)
@@ -446,19 +494,27 @@ class CommandRecogniser:
 
     `open()` builds the recognisers (the model itself is loaded once per process by
     `voice.model.load_model`); `reset()` starts an utterance; `accept(chunk)`; `finish()` gives
-    both N-best lists. `grammar=False` or a model without a lookahead graph gives free-only
+    the N-best lists. The grammar recogniser is one decoder per frame shift (`leads_ms`, see
+    GRAMMAR_LEADS_MS). `grammar=False` or a model without a lookahead graph gives free-only
     decoding; `free=False` grammar-only (used by the benchmark to compare the paths)."""
 
-    def __init__(self, model_path=None, grammar: bool = True, free: bool = True) -> None:
+    def __init__(self, model_path=None, grammar: bool = True, free: bool = True,
+                 leads_ms: tuple[int, ...] = GRAMMAR_LEADS_MS) -> None:
         self.model_path = model_path
         self.use_grammar, self.use_free = grammar, free
-        self.grammar_decoder: VoskDecoder | None = None
+        self.leads_ms = tuple(leads_ms)
+        self.grammar_decoders: list[VoskDecoder] = []
         self.free_decoder: VoskDecoder | None = None
         self.missing_words: list[str] = []  # grammar words the model cannot say (left out)
-        # each decoder on its own worker thread: both decode the same chunks at once, on two
-        # cores, and each one's calls run in the order they were made
+        # each decoder on its own worker thread: all decode the same chunks at once, on the
+        # machine's cores, and each one's calls run in the order they were made
         self._workers: dict[str, ThreadPoolExecutor] = {}
         self._queued: list[Future] = []  # accepted chunks not yet checked for errors
+
+    @property
+    def grammar_decoder(self) -> VoskDecoder | None:
+        """The grammar decoder without lead (the first frame shift)."""
+        return self.grammar_decoders[0] if self.grammar_decoders else None
 
     def open(self) -> "CommandRecogniser":
         from voice.fsg import grammar_model_dir
@@ -469,8 +525,10 @@ class CommandRecogniser:
         model = load_model(free_dir)
         if self.use_grammar and supports_grammar(path):
             grammar_dir, self.missing_words = grammar_model_dir(path, model)
-            self.grammar_decoder = VoskDecoder(load_model(grammar_dir), dither=dither)
-        if self.use_free or self.grammar_decoder is None:
+            grammar_model = load_model(grammar_dir)
+            self.grammar_decoders = [VoskDecoder(grammar_model, dither=dither, lead_ms=lead)
+                                     for lead in self.leads_ms]
+        if self.use_free or not self.grammar_decoders:
             self.free_decoder = VoskDecoder(model, dither=dither)
         self._workers = {kind: ThreadPoolExecutor(1, thread_name_prefix=f"vosk-{kind}")
                          for kind in self._decoders()}
@@ -487,11 +545,15 @@ class CommandRecogniser:
     def close(self) -> None:
         _shut_down(self._workers.values())
         self._workers = {}
-        self.grammar_decoder = self.free_decoder = None
+        self.grammar_decoders, self.free_decoder = [], None
 
     def _decoders(self) -> dict[str, VoskDecoder]:
-        return {kind: d for kind, d in (("grammar", self.grammar_decoder),
-                                        ("free", self.free_decoder)) if d is not None}
+        """{"grammar": ..., "grammar+10ms": ..., "free": ...}: the decoders there are."""
+        decoders = {"grammar" + (f"+{d.lead_ms}ms" if d.lead_ms else ""): d
+                    for d in self.grammar_decoders}
+        if self.free_decoder is not None:
+            decoders["free"] = self.free_decoder
+        return decoders
 
     def _each(self, method: str) -> dict[str, object]:
         """Run `method` on every decoder, each on its own thread behind the chunks queued
@@ -518,7 +580,9 @@ class CommandRecogniser:
             future.result()
         self._queued = []
 
-    def finish(self) -> tuple[list[Hypothesis], list[Hypothesis]]:
-        """(grammar N-best, free N-best); an absent recogniser gives []. Both decode at once."""
+    def finish(self) -> tuple[list[list[Hypothesis]], list[Hypothesis]]:
+        """([grammar N-best per frame shift], free N-best); an absent recogniser gives [] (no
+        grammar readings, or no free hypotheses). All decode at once."""
         results = self._each("finish")
-        return results.get("grammar", []), results.get("free", [])
+        readings = [results[kind] for kind in self._decoders() if kind.startswith("grammar")]
+        return readings, results.get("free", [])

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from voice.endpointer import Endpointer, Utterance, VadConfig
-from voice.recogniser import Choice, CommandRecogniser, Decoder, Hypothesis, choose
+from voice.recogniser import GRAMMAR_LEADS_MS, Choice, CommandRecogniser, Decoder, Hypothesis, vote
 
 
 @dataclass(frozen=True)
@@ -70,9 +70,10 @@ class Transcriber:
     model takes ~1 s) and hear many utterances with it; not thread-safe (one per thread)."""
 
     def __init__(self, model_path: str | os.PathLike | None = None, vad: VadConfig | None = None,
-                 grammar: bool = True, free: bool = True) -> None:
+                 grammar: bool = True, free: bool = True,
+                 leads_ms: tuple[int, ...] = GRAMMAR_LEADS_MS) -> None:
         self.vad = vad or VadConfig()
-        self.recogniser = CommandRecogniser(model_path, grammar=grammar, free=free)
+        self.recogniser = CommandRecogniser(model_path, grammar=grammar, free=free, leads_ms=leads_ms)
 
     def open(self) -> "Transcriber":
         self.recogniser.open()
@@ -108,13 +109,15 @@ class Transcriber:
             utterance = endpointer.finish()
         self.recogniser.sync()  # replay feeds faster than real time; live audio is decoded by now
         decided = time.perf_counter()
+        readings, free = [], []
         if utterance.heard_speech and fed:
-            grammar, free = self.recogniser.finish()
+            readings, free = self.recogniser.finish()
         else:
             self.recogniser.reset()
-            grammar, free = [], []
-        if utterance.heard_speech:
-            choice = choose(grammar, free, parse)
+        grammar = []
+        if utterance.heard_speech and fed:
+            choice, index = vote(readings, free, parse)
+            grammar = readings[index] if readings else []
         else:
             choice = Choice("", Decoder.NONE, None, [])
         command = parse(choice.transcript)
