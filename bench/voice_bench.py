@@ -4,8 +4,9 @@
 
 * command accuracy (whole command right: the wire-format dict without its `text` echo; for
   not-understood input, that it is not understood) on the clean fixtures and at 20/10/5 dB SNR,
-  for the grammar path alone (grammar best hypothesis -> parser), the free path alone
-  (free best hypothesis -> parser) and the combination `teachbot hear` uses;
+  for the grammar path alone (the unshifted grammar reading's best hypothesis -> parser), the
+  free path alone (free best hypothesis -> parser), the combination with the grammar's
+  unshifted reading only, and the combination `teachbot hear` uses (three frame shifts voting);
 * real-time factor of the grammar recogniser, the free one and both (CPU seconds per second of
   audio fed, each recogniser on its own worker thread);
 * latency from the end of speech to the parsed command: the VAD hangover (end of speech -> end
@@ -32,6 +33,7 @@ sys.path.insert(0, str(ROOT))
 from nlu.parser import parse  # noqa: E402
 from voice.chunks import CHUNK_S  # noqa: E402
 from voice.replay import file_chunks  # noqa: E402
+from voice.recogniser import GRAMMAR_LEADS_MS  # noqa: E402
 from voice.transcriber import Transcriber  # noqa: E402
 
 FIXTURES = ROOT / "audio_fixtures"
@@ -54,12 +56,14 @@ def accuracy_table(entries, workers):
     def hear(e):
         if not hasattr(local, "t"):
             local.t = Transcriber().open()
+            local.one = Transcriber(leads_ms=(0,)).open()  # the grammar's unshifted reading only
         h = local.t.hear_file(FIXTURES / e["file"])
+        one = local.one.hear_file(FIXTURES / e["file"])
         expected = key(e["expected"])
-        grammar = " ".join(w.word for w in h.grammar[0].known_words) if h.grammar else ""
+        grammar = " ".join(w.word for w in one.grammar[0].known_words) if one.grammar else ""
         free = h.free[0].text if h.free else ""
         return (e, key(h.command.to_dict()) == expected, key(parse(grammar).to_dict()) == expected,
-                key(parse(free).to_dict()) == expected, h)
+                key(parse(free).to_dict()) == expected, h, key(one.command.to_dict()) == expected)
 
     with ThreadPoolExecutor(workers) as pool:
         return list(pool.map(hear, entries))
@@ -94,25 +98,26 @@ def main() -> int:
         groups = [(name, g[: args.limit]) for name, g in groups]
     print(f"teachbot voice benchmark: {sum(len(g) for _, g in groups)} fixture files, "
           f"{args.workers} worker threads\n")
-    print("| fixtures | n | grammar path | free path | combination (hear) | spurious commands |")
-    print("|---|---:|---:|---:|---:|---:|")
+    print("| fixtures | n | grammar path | free path | combination, 1 frame shift | combination (hear) "
+          "| spurious commands |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
     latencies = []
     for name, group in groups:
         rows = accuracy_table(group, args.workers)
         n = len(rows)
-        comb, gram, free = (sum(r[i] for r in rows) / n for i in (1, 2, 3))
+        comb, gram, free, one = (sum(r[i] for r in rows) / n for i in (1, 2, 3, 5))
         spurious = sum(r[4].command.understood and not r[0]["expected"]["understood"] for r in rows)
-        print(f"| {name} | {n} | {gram:.1%} | {free:.1%} | {comb:.1%} | {spurious} |")
+        print(f"| {name} | {n} | {gram:.1%} | {free:.1%} | {one:.1%} | {comb:.1%} | {spurious} |")
         if name == "clean":
             latencies = [r[4] for r in rows if r[4].utterance.reason == "silence"]
     sample = groups[0][1][:40]
     rtf_g, rtf_f, rtf_b = rtf(sample, True, False), rtf(sample, False, True), rtf(sample, True, True)
     print("\n| real-time factor (CPU s per audio s; each recogniser on its own thread) | value |")
     print("|---|---:|")
-    print(f"| grammar recogniser | {rtf_g:.3f} |")
+    print(f"| grammar recogniser (3 frame shifts) | {rtf_g:.3f} |")
     print(f"| free recogniser | {rtf_f:.3f} |")
     print(f"| both (as used) | {rtf_b:.3f} |")
-    print(f"| free / grammar cost ratio | {rtf_f / rtf_g:.1f}x |")
+    print(f"| free / one grammar reading cost ratio | {rtf_f / (rtf_g / len(GRAMMAR_LEADS_MS)):.1f}x |")
     # latency: serial, one thread, so compute is not shared with another decode
     t = Transcriber().open()
     compute, hangover = [], []
