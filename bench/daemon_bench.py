@@ -170,6 +170,11 @@ def main() -> int:
             ready, at_client = reply_latency(client, recordings, args.replies)
             client.instruct("stop")
             mem = memory(daemon, client, recordings, args.utterances)
+        except BaseException:
+            # the daemon's log goes with it on close: show its end (and whether it still runs)
+            state = "running" if daemon.process.poll() is None else f"exited {daemon.process.returncode}"
+            print(f"daemon ({state}), end of its log:\n{daemon.log()[-6000:]}", file=sys.stderr)
+            raise
         finally:
             session.close()
             daemon.close()
