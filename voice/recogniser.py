@@ -569,13 +569,13 @@ class CommandRecogniser:
         self._each("reset")
 
     def accept(self, chunk: np.ndarray) -> None:
-        """Queue the chunk for both decoders and return at once (see `sync`)."""
+        """Queue the chunk for every decoder and return at once (see `sync`)."""
         for kind, decoder in self._decoders().items():
             self._queued.append(self._workers[kind].submit(decoder.accept, chunk))
 
     def sync(self) -> None:
-        """Wait until every chunk accepted so far is decoded (live audio never waits here: both
-        decoders run several times faster than real time)."""
+        """Wait until every chunk accepted so far is decoded (live audio never waits here: all
+        four decoders together run several times faster than real time on two cores)."""
         for future in self._queued:
             future.result()
         self._queued = []
