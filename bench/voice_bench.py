@@ -10,8 +10,8 @@
 * real-time factor of the grammar recogniser, the free one and both (CPU seconds per second of
   audio fed, each recogniser on its own worker thread);
 * latency from the end of speech to the parsed command: the VAD hangover (end of speech -> end
-  decision, set by --hangover-ms) plus compute (end decision -> parsed command: the two final
-  decodes, the choice and the parse). The recognisers are fed while the utterance is spoken, so
+  decision, set by --hangover-ms) plus compute (end decision -> parsed command: the four final
+  decodes, the vote and the parse). The recognisers are fed while the utterance is spoken, so
   compute is what remains after the hangover; this holds on a live microphone as long as the
   real-time factor of both is below 1, which the table shows.
 """

@@ -152,20 +152,16 @@ def _join_segments(segments: list[list[Hypothesis]], n: int) -> list[Hypothesis]
 
 
 class VoskDecoder:
-    """One streaming `KaldiRecognizer` (free, or constrained to a grammar) for one utterance at a
-    time: `accept(chunk)` while it is spoken, `finish()` for its N-best list, then reusable."""
+    """One streaming `KaldiRecognizer` for one utterance at a time: `accept(chunk)` while it is
+    spoken, `finish()` for its N-best list, then reusable. The model decides what it can hear:
+    the real one (free), or a grammar model folder (voice/fsg.py)."""
 
-    def __init__(self, model, grammar: list[str] | None = None,
-                 max_alternatives: int = MAX_ALTERNATIVES, dither: float = 0.0,
+    def __init__(self, model, max_alternatives: int = MAX_ALTERNATIVES, dither: float = 0.0,
                  lead_ms: int = 0) -> None:
         import vosk
 
-        self.grammar = grammar
         self.max_alternatives = max_alternatives
-        if grammar is None:
-            self.recognizer = vosk.KaldiRecognizer(model, SAMPLE_RATE_HZ)
-        else:
-            self.recognizer = vosk.KaldiRecognizer(model, SAMPLE_RATE_HZ, json.dumps(grammar))
+        self.recognizer = vosk.KaldiRecognizer(model, SAMPLE_RATE_HZ)
         self.recognizer.SetWords(True)
         self.recognizer.SetMaxAlternatives(max_alternatives)
         self.segments: list[list[Hypothesis]] = []

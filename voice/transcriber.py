@@ -109,16 +109,13 @@ class Transcriber:
             utterance = endpointer.finish()
         self.recogniser.sync()  # replay feeds faster than real time; live audio is decoded by now
         decided = time.perf_counter()
-        readings, free = [], []
+        grammar, free = [], []
         if utterance.heard_speech and fed:
             readings, free = self.recogniser.finish()
-        else:
-            self.recogniser.reset()
-        grammar = []
-        if utterance.heard_speech and fed:
             choice, index = vote(readings, free, parse)
             grammar = readings[index] if readings else []
         else:
+            self.recogniser.reset()
             choice = Choice("", Decoder.NONE, None, [])
         command = parse(choice.transcript)
         compute = time.perf_counter() - decided
