@@ -43,6 +43,9 @@ START_TIMEOUT_S = 60.0
 def pytest_configure(config):
     config.addinivalue_line("markers", "sim(world=..., speed=..., name=..., args=[...]): "
                                        "options for the `sim` fixture's robot process")
+    config.addinivalue_line("markers", "integration: starts processes (sim, daemon, CLI) or "
+                                       "plays audio through devices; `-m 'not integration'` "
+                                       "runs the quick unit tests only")
 
 
 class SimProcess:
