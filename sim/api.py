@@ -1,14 +1,31 @@
 """The robot API: zenoh key expressions and message types the sim serves and the executor uses.
 
-This is the project's robot interface (issue 3's table; contracts §4). It sits between
-`executor/` and `sim/` and is deliberately free of pybullet and zenoh, so any process (and any
-real robot that serves the same keys) can import it. Everything lives under
-`teachbot/robot/<name>/<leaf>`; payloads are UTF-8 JSON objects except `camera` (JPEG bytes).
+This is the project's robot interface (contracts §4). It sits between `executor/` and `sim/` and
+is deliberately free of pybullet and zenoh, so any process (and any real robot that serves the
+same keys) can import it. Everything lives under `teachbot/robot/<name>/<leaf>` (the `Leaf`
+table); payloads are UTF-8 JSON objects except `camera` (JPEG bytes).
 
 Units: meters, radians, m/s, rad/s, seconds of SIM time (`t`). Angles follow REP-103: x forward,
 y left, z up, counter-clockwise positive. Landmark `distance` is measured from the robot BODY
 (the edge of its round footprint, `ROBOT_RADIUS_M`) to the marker centre, in the plane (§7 of the
 team contracts: "0.1 meters from landmark 1" means the robot's front is 10 cm from the sign).
+
+Numbers: every number in a payload is a JSON number (never a bool or a string), finite, and
+inside its field's range (each message's `RANGES`, built from the `Range` constants below);
+anything else refuses the whole message with a MessageError that names the field and the range.
+Negative zero reads as 0. The wire ranges are sanity bounds, wider than the robot's limits:
+- speeds (cmd_vel, state vel): |vx|, |vy| <= 10 m/s, |wz| <= 10 rad/s; the robot then clamps
+  them to MAX_LINEAR_SPEED_MPS and MAX_ANGULAR_SPEED_RADPS;
+- a move: |dx|, |dy| and |(dx, dy)| <= MAX_MOVE_DISTANCE_M (100 m), |dtheta| <=
+  MAX_MOVE_ROTATION_RAD (four turns), 0 <= vt <= 10 m/s, 0 <= vr <= 10 rad/s (clamped likewise);
+- poses: |x|, |y|, |z| <= 100 km, theta and bearing in [-pi, pi], quaternion parts in [-1, 1];
+- sim time t in [0, 1e9] s; landmark ids are integers 0-999.
+
+Leases: a motion lasts only while its commander lives. A commander (executor.robot.ZenohRobot)
+declares the liveliness token `commander/<id>` (`commander_key`) and names `<id>` in every `move`
+and `cmd_vel`. When the token goes away (the process died, or its link dropped) the robot brakes
+to rest and answers the move "commander_lost"; a move naming a token the robot has not seen within
+COMMANDER_WAIT_S is refused. A cmd_vel without a commander is kept alive by the watchdog only.
 
 The paper's CoBot (§4) serves the same primitives over ROS: Move(dx, dy, dtheta, vt, vr) run by
 the robot's own controller, and AR tags recognised at 30 Hz, converted to the base frame because
@@ -19,9 +36,10 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field, fields
+import re
+from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import Any
+from typing import Any, ClassVar
 
 from graph.errors import TeachbotError
 
@@ -32,7 +50,7 @@ DEFAULT_ROBOT = "cobot"
 class Leaf(StrEnum):
     """The last part of every robot key expression."""
 
-    CMD_VEL = "cmd_vel"  # subscriber: Twist, base frame, watchdog WATCHDOG_S
+    CMD_VEL = "cmd_vel"  # subscriber: CmdVel, base frame, watchdog WATCHDOG_S
     MOVE = "move"  # queryable: MoveRequest -> MoveReply (after the motion ends)
     STOP = "stop"  # subscriber: EStop, latching
     STATE = "state"  # publisher: RobotState (odometry), STATE_RATE_HZ
@@ -40,6 +58,7 @@ class Leaf(StrEnum):
     CAMERA = "camera"  # queryable: latest frame, JPEG bytes
     TRUTH = "truth"  # publisher: Truth (ground truth, for tests only; executors must never read it)
     ALIVE = "alive"  # liveliness token, present while the robot process runs
+    COMMANDER = "commander"  # liveliness tokens `commander/<id>`, one per live commander (its lease)
 
 
 CMD_VEL = Leaf.CMD_VEL
@@ -50,6 +69,7 @@ LANDMARKS = Leaf.LANDMARKS
 CAMERA = Leaf.CAMERA
 TRUTH = Leaf.TRUTH
 ALIVE = Leaf.ALIVE
+COMMANDER = Leaf.COMMANDER
 
 # The robot's published limits (the sim enforces them; a real robot would publish its own).
 ROBOT_RADIUS_M = 0.25  # round footprint; landmark distance is measured from this edge
@@ -57,13 +77,47 @@ MAX_LINEAR_SPEED_MPS = 0.75  # |(vx, vy)|
 MAX_ANGULAR_SPEED_RADPS = 1.0  # |wz|
 MAX_LINEAR_ACCEL_MPS2 = 1.0
 MAX_ANGULAR_ACCEL_RADPS2 = 2.0
-BRAKE_LINEAR_DECEL_MPS2 = 10.0  # watchdog and e-stop stops
+BRAKE_LINEAR_DECEL_MPS2 = 10.0  # watchdog, e-stop and lost-commander stops
 BRAKE_ANGULAR_DECEL_RADPS2 = 20.0
 WATCHDOG_S = 0.5  # cmd_vel silence (sim time) after which the base stops
 STATE_RATE_HZ = 60.0
 PERCEPTION_RATE_HZ = 30.0
 MAX_MOVE_DISTANCE_M = 100.0  # larger |dx|, |dy| in a move request are refused
 MAX_MOVE_ROTATION_RAD = 8 * math.pi  # larger |dtheta| is refused (four full turns)
+COMMANDER_WAIT_S = 1.0  # wall seconds a move waits for its commander's token to reach the robot
+
+
+@dataclass(frozen=True)
+class Range:
+    """The closed interval a number on the wire must lie in, with its unit."""
+
+    low: float
+    high: float
+    unit: str = ""
+
+    def __contains__(self, value: float) -> bool:
+        return self.low <= value <= self.high
+
+    def __str__(self) -> str:
+        return f"[{self.low:g}, {self.high:g}]{' ' + self.unit if self.unit else ''}"
+
+
+WIRE_SPEED_MPS = Range(-10.0, 10.0, "m/s")  # cmd_vel vx, vy; state vel
+WIRE_RATE_RADPS = Range(-10.0, 10.0, "rad/s")  # cmd_vel wz; state vel
+MOVE_DISPLACEMENT_M = Range(-MAX_MOVE_DISTANCE_M, MAX_MOVE_DISTANCE_M, "m")  # dx, dy
+MOVE_ROTATION_RAD = Range(-MAX_MOVE_ROTATION_RAD, MAX_MOVE_ROTATION_RAD, "rad")  # dtheta, unwrapped
+MOVE_SPEED_CAP_MPS = Range(0.0, 10.0, "m/s")  # vt
+MOVE_RATE_CAP_RADPS = Range(0.0, 10.0, "rad/s")  # vr
+COORDINATE_M = Range(-1e5, 1e5, "m")  # x, y, z of any pose (odometry, world or base frame)
+HEADING_RAD = Range(-math.pi, math.pi, "rad")  # wrapped angles: Pose2D theta, bearing
+QUATERNION = Range(-1.0 - 1e-6, 1.0 + 1e-6)  # unit quaternion components, with rounding slack
+LANDMARK_DISTANCE_M = Range(-ROBOT_RADIUS_M, 1e5, "m")  # from the body's edge, so >= -radius
+SIM_TIME_S = Range(0.0, 1e9, "s")
+LANDMARK_ID = Range(0, 999)  # integers only (the sim's ArUco dictionary uses 0-49)
+MAX_LANDMARKS = 1000  # observations per message
+MAX_TEXT_CHARS = 2000  # error, world and label strings
+MAX_PAYLOAD_BYTES = 1 << 20  # larger payloads are refused before parsing
+COMMANDER_ID = re.compile(r"[0-9A-Za-z][0-9A-Za-z_.-]{0,63}")  # one key chunk, no wildcards
 
 
 class RobotError(TeachbotError):
@@ -81,27 +135,90 @@ def robot_key(name: str, leaf: Leaf | str) -> str:
     return f"{PREFIX}/{name}/{Leaf(leaf)}"
 
 
+def commander_key(name: str, commander: str) -> str:
+    """`teachbot/robot/<name>/commander/<commander>`: the liveliness token that is a lease."""
+    if not isinstance(commander, str) or not COMMANDER_ID.fullmatch(commander):
+        raise RobotError(f"commander id {describe(commander)} must match {COMMANDER_ID.pattern}")
+    return f"{robot_key(name, COMMANDER)}/{commander}"
+
+
+def commander_from_key(name: str, key: str) -> str | None:
+    """The commander id in a `commander/<id>` token key of robot `name`, or None if it is not one."""
+    prefix = f"{robot_key(name, COMMANDER)}/"
+    commander = key[len(prefix):] if key.startswith(prefix) else ""
+    return commander if COMMANDER_ID.fullmatch(commander) else None
+
+
 def wrap_angle(angle_rad: float) -> float:
     """An angle in (-pi, pi]."""
     wrapped = math.atan2(math.sin(angle_rad), math.cos(angle_rad))
     return math.pi if wrapped == -math.pi else wrapped
 
 
-def _finite(message: str, key: str, value: Any) -> float:
+def describe(value: Any) -> str:
+    """A short, printable description of a received value, for error messages and logs."""
+    if isinstance(value, bool) or value is None:
+        return repr(value)
+    if isinstance(value, int) and abs(value) >= 10 ** 15:
+        return f"an integer of about {int(value.bit_length() * 0.30103) + 1} digits"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, str):
+        return repr(value if len(value) <= 40 else value[:37] + "...")
+    if isinstance(value, (list, dict)):
+        return f"a JSON {'list' if isinstance(value, list) else 'object'} of {len(value)} item(s)"
+    return f"a {type(value).__name__}"
+
+
+def _describe_key(key: Any) -> str:
+    return key if isinstance(key, str) and key.isprintable() and len(key) <= 40 else describe(key)
+
+
+def _number(message: str, key: str, value: Any, allowed: Range) -> float:
+    """A finite float within `allowed`; -0.0 becomes 0.0."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise MessageError(f"{message}: {key!r} must be a number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise MessageError(f"{message}: {key!r} must be finite, got {value!r}")
+        raise MessageError(f"{message}: {key!r} must be a number in {allowed}, got {describe(value)}")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise MessageError(f"{message}: {key!r} must be finite, in {allowed}, got {describe(value)}")
+    if value not in allowed:  # int/float comparison is exact in Python: no overflow
+        raise MessageError(f"{message}: {key!r} must be in {allowed}, got {describe(value)}")
+    return float(value) + 0.0
+
+
+def _integer(message: str, key: str, value: Any, allowed: Range) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value not in allowed:
+        raise MessageError(f"{message}: {key!r} must be an integer in {allowed}, got {describe(value)}")
+    return value
+
+
+def _flag(message: str, key: str, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise MessageError(f"{message}: {key!r} must be true or false, got {describe(value)}")
+    return value
+
+
+def _text(message: str, key: str, value: Any) -> str:
+    if not isinstance(value, str) or len(value) > MAX_TEXT_CHARS:
+        raise MessageError(f"{message}: {key!r} must be a string of at most {MAX_TEXT_CHARS} "
+                           f"characters, got {describe(value)}")
+    return value
+
+
+def _commander(message: str, value: Any) -> str:
+    if not isinstance(value, str) or not COMMANDER_ID.fullmatch(value):
+        raise MessageError(f"{message}: 'commander' must be a commander id matching "
+                           f"{COMMANDER_ID.pattern}, got {describe(value)}")
     return value
 
 
 def _object(message: str, data: Any, allowed: tuple[str, ...], required: tuple[str, ...] = ()) -> dict:
     if not isinstance(data, dict):
-        raise MessageError(f"{message}: expected a JSON object, got {type(data).__name__}")
-    unknown = sorted(set(data) - set(allowed))
+        raise MessageError(f"{message}: expected a JSON object, got {describe(data)}")
+    unknown = [key for key in data if key not in allowed]
     if unknown:
-        raise MessageError(f"{message}: unknown key(s) {', '.join(unknown)}; "
+        shown = ", ".join(_describe_key(key) for key in unknown[:5])
+        more = f" and {len(unknown) - 5} more" if len(unknown) > 5 else ""
+        raise MessageError(f"{message}: unknown key(s) {shown}{more}; "
                            f"allowed keys are {', '.join(allowed)}")
     missing = [key for key in required if key not in data]
     if missing:
@@ -109,11 +226,33 @@ def _object(message: str, data: Any, allowed: tuple[str, ...], required: tuple[s
     return data
 
 
+def _numbers(message: str, data: dict, ranges: dict[str, Range]) -> dict[str, float]:
+    """The keys of `ranges` that are present in `data`, each read with `_number`."""
+    return {key: _number(message, key, data[key], allowed) for key, allowed in ranges.items()
+            if key in data}
+
+
 def decode_json(payload: bytes | bytearray | memoryview | str, message: str) -> Any:
-    """Parse a JSON payload, raising MessageError (never another exception) when it is not JSON."""
+    """Parse a JSON payload, raising MessageError (never another exception) when it is not JSON,
+    is larger than MAX_PAYLOAD_BYTES or repeats a key in an object."""
+
+    def unique(pairs: list) -> dict:
+        data = dict(pairs)
+        if len(data) != len(pairs):
+            seen: set = set()
+            repeated = [k for k, _ in pairs if k in seen or seen.add(k)]
+            raise MessageError(f"{message}: key(s) {', '.join(map(_describe_key, repeated[:5]))} "
+                               "appear more than once")
+        return data
+
+    if not isinstance(payload, (bytes, bytearray, memoryview, str)):
+        raise MessageError(f"{message}: payload must be bytes, got {type(payload).__name__}")
+    if len(payload) > MAX_PAYLOAD_BYTES:
+        raise MessageError(f"{message}: payload of {len(payload)} bytes is larger than "
+                           f"{MAX_PAYLOAD_BYTES}")
     try:
         text = payload if isinstance(payload, str) else bytes(payload).decode("utf-8")
-        return json.loads(text, parse_constant=lambda c: float(c))  # NaN/Infinity rejected later
+        return json.loads(text, parse_constant=float, object_pairs_hook=unique)
     except (UnicodeDecodeError, ValueError, RecursionError) as error:
         raise MessageError(f"{message}: payload is not JSON ({error})") from None
 
@@ -131,20 +270,22 @@ class Pose2D:
     y: float = 0.0
     theta: float = 0.0
 
+    RANGES: ClassVar[dict[str, Range]] = {"x": COORDINATE_M, "y": COORDINATE_M, "theta": HEADING_RAD}
+
     def to_dict(self) -> dict:
         return {"x": self.x, "y": self.y, "theta": self.theta}
 
     @classmethod
     def from_dict(cls, data: Any, message: str = "pose") -> Pose2D:
         data = _object(message, data, ("x", "y", "theta"), ("x", "y", "theta"))
-        return cls(*(_finite(message, k, data[k]) for k in ("x", "y", "theta")))
+        return cls(**_numbers(message, data, cls.RANGES))
 
 
 @dataclass(frozen=True)
 class Twist:
     """A base-frame velocity command or measurement: vx forward, vy left (m/s), wz left (rad/s).
 
-    The payload of `cmd_vel`: `{"vx": m/s, "vy": m/s, "wz": rad/s}`; absent keys are 0.
+    On the wire `{"vx": m/s, "vy": m/s, "wz": rad/s}`; absent keys are 0.
     """
 
     vx: float = 0.0
@@ -152,6 +293,8 @@ class Twist:
     wz: float = 0.0
 
     KEYS = ("vx", "vy", "wz")
+    RANGES: ClassVar[dict[str, Range]] = {"vx": WIRE_SPEED_MPS, "vy": WIRE_SPEED_MPS,
+                                          "wz": WIRE_RATE_RADPS}
 
     def to_dict(self) -> dict:
         return {"vx": self.vx, "vy": self.vy, "wz": self.wz}
@@ -159,19 +302,47 @@ class Twist:
     @classmethod
     def from_dict(cls, data: Any, message: str = "cmd_vel") -> Twist:
         data = _object(message, data, cls.KEYS)
-        return cls(*(_finite(message, k, data.get(k, 0.0)) for k in cls.KEYS))
+        return cls(**_numbers(message, data, cls.RANGES))
 
 
-CmdVel = Twist
+@dataclass(frozen=True)
+class CmdVel:
+    """The `cmd_vel` payload: a Twist's keys, and `commander`, the id of the commander whose
+    liveliness token is this velocity's lease (absent: the watchdog alone stops it)."""
+
+    vx: float = 0.0
+    vy: float = 0.0
+    wz: float = 0.0
+    commander: str | None = None
+
+    KEYS = ("vx", "vy", "wz", "commander")
+    RANGES: ClassVar[dict[str, Range]] = Twist.RANGES
+
+    @property
+    def twist(self) -> Twist:
+        return Twist(self.vx, self.vy, self.wz)
+
+    def to_dict(self) -> dict:
+        data = self.twist.to_dict()
+        if self.commander is not None:
+            data["commander"] = self.commander
+        return data
+
+    @classmethod
+    def from_dict(cls, data: Any, message: str = "cmd_vel") -> CmdVel:
+        data = _object(message, data, cls.KEYS)
+        commander = _commander(message, data["commander"]) if "commander" in data else None
+        return cls(**_numbers(message, data, cls.RANGES), commander=commander)
 
 
 @dataclass(frozen=True)
 class MoveRequest:
-    """The `move` query payload: Move(dx, dy, dtheta, vt, vr) of §3.4.
+    """The `move` query payload: Move(dx, dy, dtheta, vt, vr) of §3.4, and its commander.
 
     dx, dy: meters in the base frame at the start of the motion; dtheta: radians, left positive
     (not wrapped: 2*pi is a full turn); vt (m/s) and vr (rad/s): the speed caps for this motion,
     further capped by the robot's limits. Absent keys default as in `graph.vertices.Move`.
+    `commander`: the id whose liveliness token is the move's lease (see the module docstring).
     """
 
     dx: float = 0.0
@@ -179,32 +350,40 @@ class MoveRequest:
     dtheta: float = 0.0
     vt: float = 0.5
     vr: float = 0.5
+    commander: str | None = None
 
-    KEYS = ("dx", "dy", "dtheta", "vt", "vr")
+    KEYS = ("dx", "dy", "dtheta", "vt", "vr", "commander")
+    RANGES: ClassVar[dict[str, Range]] = {"dx": MOVE_DISPLACEMENT_M, "dy": MOVE_DISPLACEMENT_M,
+                                          "dtheta": MOVE_ROTATION_RAD, "vt": MOVE_SPEED_CAP_MPS,
+                                          "vr": MOVE_RATE_CAP_RADPS}
 
     def to_dict(self) -> dict:
-        return {k: getattr(self, k) for k in self.KEYS}
+        data = {k: getattr(self, k) for k in self.RANGES}
+        if self.commander is not None:
+            data["commander"] = self.commander
+        return data
 
     @classmethod
     def from_dict(cls, data: Any, message: str = "move") -> MoveRequest:
         data = _object(message, data, cls.KEYS)
-        values = {k: _finite(message, k, data[k]) for k in cls.KEYS if k in data}
-        request = cls(**values)
+        commander = _commander(message, data["commander"]) if "commander" in data else None
+        request = cls(**_numbers(message, data, cls.RANGES), commander=commander)
         request.check(message)
         return request
 
     def check(self, message: str = "move") -> None:
         """Refuse requests the robot cannot do: huge displacements, a speed cap that is not > 0."""
+        for key, allowed in self.RANGES.items():
+            _number(message, key, getattr(self, key), allowed)
         if math.hypot(self.dx, self.dy) > MAX_MOVE_DISTANCE_M:
             raise MessageError(f"{message}: displacement {math.hypot(self.dx, self.dy):g} m is "
                                f"more than {MAX_MOVE_DISTANCE_M:g} m")
-        if abs(self.dtheta) > MAX_MOVE_ROTATION_RAD:
-            raise MessageError(f"{message}: rotation {self.dtheta:g} rad is more than "
-                               f"{MAX_MOVE_ROTATION_RAD:g} rad")
         if (self.dx or self.dy) and self.vt <= 0:
             raise MessageError(f"{message}: vt must be > 0 m/s to translate, got {self.vt:g}")
         if self.dtheta and self.vr <= 0:
             raise MessageError(f"{message}: vr must be > 0 rad/s to rotate, got {self.vr:g}")
+        if self.commander is not None:
+            _commander(message, self.commander)
 
 
 class MoveStatus(StrEnum):
@@ -214,7 +393,8 @@ class MoveStatus(StrEnum):
     BLOCKED = "blocked"  # a wall (or another body) is in the way; the robot stopped in front of it
     ESTOPPED = "estopped"  # the e-stop latched during the move, or was latched when it came
     CANCELLED = "cancelled"  # a newer move or a cmd_vel took over
-    REJECTED = "rejected"  # the request was malformed or out of range (see `error`)
+    REJECTED = "rejected"  # the request was malformed, out of range, or its commander unknown
+    COMMANDER_LOST = "commander_lost"  # the commander's token went away; the robot braked to rest
     SHUTDOWN = "shutdown"  # the robot process is shutting down
 
 
@@ -231,6 +411,8 @@ class MoveReply:
     t: float
     error: str | None = None
 
+    RANGES: ClassVar[dict[str, Range]] = {"t": SIM_TIME_S}
+
     @property
     def ok(self) -> bool:
         return self.status is MoveStatus.DONE
@@ -242,13 +424,17 @@ class MoveReply:
     @classmethod
     def from_dict(cls, data: Any, message: str = "move reply") -> MoveReply:
         data = _object(message, data, ("ok", "status", "pose", "t", "error"), ("status", "pose", "t"))
-        try:
-            status = MoveStatus(data["status"])
-        except ValueError:
-            raise MessageError(f"{message}: status {data['status']!r} is not one of "
-                               f"{', '.join(MoveStatus)}") from None
+        status = data["status"]
+        if not isinstance(status, str) or status not in set(MoveStatus):
+            raise MessageError(f"{message}: status {describe(status)} is not one of "
+                               f"{', '.join(MoveStatus)}")
+        status = MoveStatus(status)
+        if "ok" in data and _flag(message, "ok", data["ok"]) != (status is MoveStatus.DONE):
+            raise MessageError(f"{message}: 'ok' is {data['ok']} but the status is {status}")
+        error = data.get("error")
         return cls(status, Pose2D.from_dict(data["pose"], f"{message} pose"),
-                   _finite(message, "t", data["t"]), data.get("error"))
+                   _number(message, "t", data["t"], SIM_TIME_S),
+                   None if error is None else _text(message, "error", error))
 
 
 @dataclass(frozen=True)
@@ -263,9 +449,7 @@ class EStop:
     @classmethod
     def from_dict(cls, data: Any, message: str = "stop") -> EStop:
         data = _object(message, data, ("estop",), ("estop",))
-        if not isinstance(data["estop"], bool):
-            raise MessageError(f"{message}: 'estop' must be true or false, got {data['estop']!r}")
-        return cls(data["estop"])
+        return cls(_flag(message, "estop", data["estop"]))
 
 
 @dataclass(frozen=True)
@@ -278,6 +462,8 @@ class RobotState:
     estop: bool = False
     moving: bool = False  # a `move` is in progress
 
+    RANGES: ClassVar[dict[str, Range]] = {"t": SIM_TIME_S}
+
     def to_dict(self) -> dict:
         return {"t": self.t, "pose": self.pose.to_dict(), "vel": self.vel.to_dict(),
                 "estop": self.estop, "moving": self.moving}
@@ -285,9 +471,11 @@ class RobotState:
     @classmethod
     def from_dict(cls, data: Any, message: str = "state") -> RobotState:
         data = _object(message, data, ("t", "pose", "vel", "estop", "moving"), ("t", "pose", "vel"))
-        return cls(_finite(message, "t", data["t"]), Pose2D.from_dict(data["pose"], f"{message} pose"),
+        return cls(_number(message, "t", data["t"], SIM_TIME_S),
+                   Pose2D.from_dict(data["pose"], f"{message} pose"),
                    Twist.from_dict(data["vel"], f"{message} vel"),
-                   bool(data.get("estop", False)), bool(data.get("moving", False)))
+                   _flag(message, "estop", data.get("estop", False)),
+                   _flag(message, "moving", data.get("moving", False)))
 
 
 @dataclass(frozen=True)
@@ -303,6 +491,9 @@ class Pose3D:
     qw: float = 1.0
 
     KEYS = ("x", "y", "z", "qx", "qy", "qz", "qw")
+    RANGES: ClassVar[dict[str, Range]] = {"x": COORDINATE_M, "y": COORDINATE_M, "z": COORDINATE_M,
+                                          "qx": QUATERNION, "qy": QUATERNION, "qz": QUATERNION,
+                                          "qw": QUATERNION}
 
     def to_dict(self) -> dict:
         return {k: getattr(self, k) for k in self.KEYS}
@@ -310,7 +501,7 @@ class Pose3D:
     @classmethod
     def from_dict(cls, data: Any, message: str = "pose") -> Pose3D:
         data = _object(message, data, cls.KEYS, ("x", "y", "z"))
-        return cls(**{k: _finite(message, k, data[k]) for k in cls.KEYS if k in data})
+        return cls(**_numbers(message, data, cls.RANGES))
 
 
 @dataclass(frozen=True)
@@ -328,6 +519,9 @@ class LandmarkObservation:
     bearing: float
     pose: Pose3D
 
+    RANGES: ClassVar[dict[str, Range]] = {"id": LANDMARK_ID, "distance": LANDMARK_DISTANCE_M,
+                                          "bearing": HEADING_RAD}
+
     def to_dict(self) -> dict:
         return {"id": self.id, "distance": self.distance, "bearing": self.bearing,
                 "pose": self.pose.to_dict()}
@@ -336,11 +530,17 @@ class LandmarkObservation:
     def from_dict(cls, data: Any, message: str = "landmark") -> LandmarkObservation:
         data = _object(message, data, ("id", "distance", "bearing", "pose"),
                        ("id", "distance", "bearing", "pose"))
-        if isinstance(data["id"], bool) or not isinstance(data["id"], int):
-            raise MessageError(f"{message}: 'id' must be an integer, got {data['id']!r}")
-        return cls(data["id"], _finite(message, "distance", data["distance"]),
-                   _finite(message, "bearing", data["bearing"]),
+        return cls(_integer(message, "id", data["id"], LANDMARK_ID),
+                   _number(message, "distance", data["distance"], LANDMARK_DISTANCE_M),
+                   _number(message, "bearing", data["bearing"], HEADING_RAD),
                    Pose3D.from_dict(data["pose"], f"{message} pose"))
+
+
+def _items(message: str, key: str, value: Any) -> list:
+    if not isinstance(value, list) or len(value) > MAX_LANDMARKS:
+        raise MessageError(f"{message}: {key!r} must be a list of at most {MAX_LANDMARKS} "
+                           f"items, got {describe(value)}")
+    return value
 
 
 @dataclass(frozen=True)
@@ -353,17 +553,18 @@ class Landmarks:
     t: float
     landmarks: tuple[LandmarkObservation, ...] = ()
 
+    RANGES: ClassVar[dict[str, Range]] = {"t": SIM_TIME_S}
+
     def to_dict(self) -> dict:
         return {"t": self.t, "landmarks": [m.to_dict() for m in self.landmarks]}
 
     @classmethod
     def from_dict(cls, data: Any, message: str = "landmarks") -> Landmarks:
         data = _object(message, data, ("t", "landmarks"), ("t", "landmarks"))
-        if not isinstance(data["landmarks"], list):
-            raise MessageError(f"{message}: 'landmarks' must be a list")
-        return cls(_finite(message, "t", data["t"]),
+        items = _items(message, "landmarks", data["landmarks"])
+        return cls(_number(message, "t", data["t"], SIM_TIME_S),
                    tuple(LandmarkObservation.from_dict(m, f"{message}[{i}]")
-                         for i, m in enumerate(data["landmarks"])))
+                         for i, m in enumerate(items)))
 
     def get(self, landmark_id: int) -> LandmarkObservation | None:
         """The observation of one landmark, or None when it is not in this frame."""
@@ -381,16 +582,21 @@ class LandmarkTruth:
     bearing: float
     in_view: bool
 
+    KEYS = ("id", "pose", "distance", "bearing", "in_view")
+    RANGES: ClassVar[dict[str, Range]] = LandmarkObservation.RANGES
+
     def to_dict(self) -> dict:
         return {"id": self.id, "pose": self.pose.to_dict(), "distance": self.distance,
                 "bearing": self.bearing, "in_view": self.in_view}
 
     @classmethod
     def from_dict(cls, data: Any, message: str = "truth landmark") -> LandmarkTruth:
-        data = _object(message, data, ("id", "pose", "distance", "bearing", "in_view"))
-        return cls(int(data["id"]), Pose3D.from_dict(data["pose"], f"{message} pose"),
-                   _finite(message, "distance", data["distance"]),
-                   _finite(message, "bearing", data["bearing"]), bool(data["in_view"]))
+        data = _object(message, data, cls.KEYS, cls.KEYS)
+        return cls(_integer(message, "id", data["id"], LANDMARK_ID),
+                   Pose3D.from_dict(data["pose"], f"{message} pose"),
+                   _number(message, "distance", data["distance"], LANDMARK_DISTANCE_M),
+                   _number(message, "bearing", data["bearing"], HEADING_RAD),
+                   _flag(message, "in_view", data["in_view"]))
 
 
 @dataclass(frozen=True)
@@ -407,16 +613,23 @@ class Truth:
     world: str = ""
     label: str = field(default="ground truth (simulator only; executors must not use)")
 
+    KEYS = ("label", "t", "world", "robot", "landmarks")
+    RANGES: ClassVar[dict[str, Range]] = {"t": SIM_TIME_S}
+
     def to_dict(self) -> dict:
         return {"label": self.label, "t": self.t, "world": self.world, "robot": self.robot.to_dict(),
                 "landmarks": [m.to_dict() for m in self.landmarks]}
 
     @classmethod
     def from_dict(cls, data: Any, message: str = "truth") -> Truth:
-        data = _object(message, data, tuple(f.name for f in fields(cls)) + ("label",))
-        return cls(_finite(message, "t", data["t"]), Pose2D.from_dict(data["robot"], f"{message} robot"),
-                   tuple(LandmarkTruth.from_dict(m) for m in data["landmarks"]),
-                   str(data.get("world", "")), str(data.get("label", "")))
+        data = _object(message, data, cls.KEYS, ("t", "robot", "landmarks"))
+        items = _items(message, "landmarks", data["landmarks"])
+        return cls(_number(message, "t", data["t"], SIM_TIME_S),
+                   Pose2D.from_dict(data["robot"], f"{message} robot"),
+                   tuple(LandmarkTruth.from_dict(m, f"{message} landmarks[{i}]")
+                         for i, m in enumerate(items)),
+                   _text(message, "world", data.get("world", "")),
+                   _text(message, "label", data.get("label", "")))
 
     def landmark(self, landmark_id: int) -> LandmarkTruth | None:
         return next((m for m in self.landmarks if m.id == landmark_id), None)

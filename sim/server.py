@@ -112,12 +112,12 @@ class RobotServer:
             self._perceive(landmarks_pub, truth_pub)
             while not self._stop.is_set():
                 t = self.t
-                self._drain(stop_sub, self._on_stop, t)
-                self._drain(cmd_sub, self._on_cmd_vel, t)
+                self._drain(stop_sub, api.STOP, self._on_stop, t)
+                self._drain(cmd_sub, api.CMD_VEL, self._on_cmd_vel, t)
                 while (query := move_queryable.try_recv()) is not None:
-                    self._on_move(query)
+                    self._answer(query, api.MOVE, self._on_move)
                 while (query := camera_queryable.try_recv()) is not None:
-                    self._on_camera(query)
+                    self._answer(query, api.CAMERA, self._on_camera)
                 self.scene.step_movers(self.dt)
                 ended, tripped = self.base.step(t, self.dt, self.scene.clearance)
                 if tripped:
@@ -144,11 +144,31 @@ class RobotServer:
                 except Exception:  # noqa: BLE001 - best effort during shutdown
                     pass
             self.scene.close()
-            log.info("robot %r stopped at sim time %.2f s", self.name, self.t)
+            log.info("robot %r stopped at sim time %.2f s (%d message(s) rejected)", self.name,
+                     self.t, self.counters.rejected)
 
-    def _drain(self, subscriber, handle, t: float) -> None:
+    def _drain(self, subscriber, leaf: str, handle, t: float) -> None:
+        """Handle every waiting sample; a sample that raises anything is rejected, not fatal."""
         while (sample := subscriber.try_recv()) is not None:
-            handle(sample.payload.to_bytes(), t)
+            try:
+                handle(sample.payload.to_bytes(), t)
+            except Exception as error:  # noqa: BLE001 - no payload may end the loop
+                self._reject(leaf, error, unexpected=True)
+
+    def _answer(self, query, leaf: str, handle) -> None:
+        """Handle one query; if that raises anything, answer it as rejected and go on."""
+        try:
+            handle(query)
+        except Exception as error:  # noqa: BLE001 - no payload may end the loop
+            self._reject(leaf, error, unexpected=True)
+            if leaf == api.MOVE:
+                self._finish(MoveEnded(query, MoveStatus.REJECTED, f"move: the robot could not "
+                                       f"handle this request ({type(error).__name__})"))
+            else:
+                try:
+                    query.drop()
+                except Exception:  # noqa: BLE001
+                    pass
 
     def _perceive(self, landmarks_pub, truth_pub) -> None:
         pose = self.base.pose
@@ -160,9 +180,12 @@ class RobotServer:
         truth_pub.put(encode(Truth(self.t, pose, tuple(self.scene.landmark_truth(pose)), self.world.name)))
 
     # -- inputs -----------------------------------------------------------------------------
-    def _reject(self, leaf: str, error: Exception) -> None:
+    def _reject(self, leaf: str, error: Exception, unexpected: bool = False) -> None:
         self.counters.rejected += 1
-        self._bad.warning(leaf, f"rejected {leaf} message: {error}")
+        if unexpected:
+            log.debug("%s handler failed", leaf, exc_info=error)
+        self._bad.warning(leaf, f"rejected {leaf} message: "
+                          f"{f'{type(error).__name__} ' if unexpected else ''}{str(error)[:300]}")
 
     def _on_cmd_vel(self, payload: bytes, t: float) -> None:
         try:

@@ -29,12 +29,13 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from sim.api import Pose2D, RobotError
+from sim.api import Pose2D, RobotError, describe
 
 FORMAT = "teachbot-world"
 VERSION = 1
 WORLDS_FOLDER = "worlds"  # inside the sim package (package data)
 DEFAULT_LANDMARK_Z_M = 0.8
+MAX_WORLD_NUMBER = 1e5  # any number in a world file (m, deg, m/s, s); more is a mistake
 
 
 class WorldError(RobotError):
@@ -167,22 +168,36 @@ class _Reader:
 
     def number(self, key: str, default: float | None = None) -> float:
         value = self.data.get(key, default)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            self.fail(f"{key!r} must be a finite number, got {value!r}")
-        return float(value)
+        if not _in_range(value):
+            self.fail(f"{key!r} must be a finite number within ±{MAX_WORLD_NUMBER:g}, "
+                      f"got {describe(value)}")
+        return float(value) + 0.0
 
     def point(self, key: str) -> tuple[float, float]:
         value = self.data.get(key)
-        if (not isinstance(value, list) or len(value) != 2
-                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
-            self.fail(f"{key!r} must be [x, y] in meters, got {value!r}")
-        return (float(value[0]), float(value[1]))
+        if not isinstance(value, list) or len(value) != 2 or not all(map(_in_range, value)):
+            self.fail(f"{key!r} must be [x, y] in meters within ±{MAX_WORLD_NUMBER:g}, "
+                      f"got {describe(value)}")
+        return (float(value[0]) + 0.0, float(value[1]) + 0.0)
+
+    def flag(self, key: str, default: bool) -> bool:
+        value = self.data.get(key, default)
+        if not isinstance(value, bool):
+            self.fail(f"{key!r} must be true or false, got {describe(value)}")
+        return value
 
     def items(self, key: str) -> list:
         value = self.data.get(key, [])
         if not isinstance(value, list):
             self.fail(f"{key!r} must be a list")
         return value
+
+
+def _in_range(value: Any) -> bool:
+    """A JSON number (not a bool), finite and within ±MAX_WORLD_NUMBER (exact for huge ints)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    return -MAX_WORLD_NUMBER <= value <= MAX_WORLD_NUMBER  # False for NaN and infinities
 
 
 def _pose(source: str, where: str, data: Any) -> Pose2D:
@@ -230,7 +245,7 @@ def world_from_dict(data: Any, source: str = "<memory>") -> World:
         movers.append(Mover(str(item["name"]), tuple(path), r.number("speed", 0.3),
                             math.radians(r.number("turn_rate_deg", 90.0)), r.number("radius", 0.2),
                             r.number("height", 1.7), r.number("start_delay", 0.0),
-                            bool(item.get("loop", False)), sign_id, sign_z))
+                            r.flag("loop", False), sign_id, sign_z))
     places_data = data.get("places", {})
     if not isinstance(places_data, dict):
         top.fail("'places' must be an object of name -> {x, y, theta_deg}")
@@ -247,5 +262,5 @@ def _marker_id(reader: _Reader, value: Any) -> int:
     from sim.perception import MAX_MARKER_ID  # the dictionary's size bounds the ids
 
     if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_MARKER_ID:
-        reader.fail(f"landmark id must be an integer 0..{MAX_MARKER_ID}, got {value!r}")
+        reader.fail(f"landmark id must be an integer 0..{MAX_MARKER_ID}, got {describe(value)}")
     return value

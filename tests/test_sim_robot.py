@@ -83,9 +83,10 @@ def test_walls_stop_the_robot(sim):
 
 BAD_CMD_VEL = [b"{", b"null", b'{"vx": NaN}', b'{"vx": Infinity, "wz": 1}', b'{"vx": -1e999}',
                b'{"vx": 1e300, "vy": 1e300}', b'{"wz": -1e12}', b'{"vx": 0.1, "turbo": true}',
-               b'{"vx": "1"}', b"\xff\xfe", b'{"vx": [1]}']
+               b'{"vx": "1"}', b"\xff\xfe", b'{"vx": [1]}', b'{"vx": 10.5}']
 BAD_MOVE = [b"{", b'{"dx": NaN}', b'{"dx": Infinity}', b'{"dx": 1e12}', b'{"dtheta": -1e9}',
-            b'{"dx": 1, "warp": 9}', b'[]', b'"go"', None]
+            b'{"dx": 1, "warp": 9}', b'[]', b'"go"', None, b'{"dx": 0.5, "vt": 1e6}',
+            b'{"dx": 0.5, "commander": "no/such"}']
 
 
 @pytest.mark.sim(speed=2)
@@ -95,10 +96,10 @@ def test_bad_input_is_rejected_or_clamped_and_the_robot_survives(sim):
     for payload in BAD_MOVE:
         reply = sim.move_raw(payload, timeout_s=5.0)
         assert reply.status is MoveStatus.REJECTED and reply.error, (payload, reply)
-    clamped = sim.move_raw(b'{"dx": 0.5, "vt": 1e6, "vr": 1e6}', timeout_s=20.0)
+    clamped = sim.move_raw(b'{"dx": 0.5, "vt": 9.5, "vr": 9.5}', timeout_s=20.0)
     assert clamped.ok
-    for _ in range(30):  # huge but finite: clamped to the limits
-        sim.put("cmd_vel", b'{"vx": 1e300, "vy": -1e300, "wz": 1e300}')
+    for _ in range(30):  # inside the wire's range, above the robot's limits: clamped to them
+        sim.put("cmd_vel", b'{"vx": 9.9, "vy": -9.9, "wz": 9.9}')
         time.sleep(0.02)
     sim.wait_sim_time(1.0)
     assert sim.process.poll() is None

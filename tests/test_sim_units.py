@@ -13,7 +13,10 @@ from sim.world import WorldError, load_world, world_from_dict, world_names
 def test_keys_live_under_the_robot_name():
     assert api.robot_key("cobot", api.MOVE) == "teachbot/robot/cobot/move"
     assert [str(leaf) for leaf in api.Leaf] == ["cmd_vel", "move", "stop", "state", "landmarks",
-                                                "camera", "truth", "alive"]
+                                                "camera", "truth", "alive", "commander"]
+    assert api.commander_key("cobot", "a1-2") == "teachbot/robot/cobot/commander/a1-2"
+    assert api.commander_from_key("cobot", "teachbot/robot/cobot/commander/a1-2") == "a1-2"
+    assert api.commander_from_key("cobot", "teachbot/robot/cobot2/commander/a1-2") is None
     with pytest.raises(api.RobotError):
         api.robot_key("a/b", api.STATE)
 
@@ -28,8 +31,12 @@ def test_bad_cmd_vel_payloads_are_refused_with_a_reason(payload, needle):
 
 
 @pytest.mark.parametrize("data, needle", [
-    ({"dx": 1e9}, "more than"), ({"dtheta": 100.0}, "more than"), ({"dx": 1, "vt": 0}, "vt must be > 0"),
-    ({"dtheta": 1, "vr": -1}, "vr must be > 0"), ({"dx": 1, "speed": 2}, "unknown key")])
+    ({"dx": 1e9}, r"'dx' must be in \[-100, 100\] m"), ({"dx": 80, "dy": 80}, "113.137 m is more than"),
+    ({"dtheta": 100.0}, r"'dtheta' must be in \[-25.1327, 25.1327\] rad"),
+    ({"dx": 1, "vt": 0}, "vt must be > 0"), ({"dtheta": 1, "vr": 0}, "vr must be > 0"),
+    ({"dtheta": 1, "vr": -1}, r"'vr' must be in \[0, 10\] rad/s"), ({"vt": 11}, "'vt' must be in"),
+    ({"dx": 1, "speed": 2}, "unknown key"), ({"dx": 1, "commander": "a/b"}, "'commander' must be"),
+    ({"dx": 1, "commander": None}, "'commander' must be")])
 def test_bad_move_requests_are_refused(data, needle):
     with pytest.raises(MessageError, match=needle):
         MoveRequest.from_dict(data)
@@ -103,3 +110,11 @@ def test_controller_move_reaches_goal_and_blocked_move_stops():
     ended, _, _ = _run(wall, 6.0, clearance=lambda pose: 0.5 - pose.x)  # a wall at x = 0.5 + r
     assert [e.status for e in ended] == [MoveStatus.BLOCKED]
     assert 0.45 < wall.x <= 0.5 and wall.vel.vx == 0.0
+
+
+@pytest.mark.parametrize("robot, needle", [
+    ({"x": 10 ** 400, "y": 0}, "'x' must be a finite number"), ({"x": 0, "y": 1e999}, "'y' must be"),
+    ({"x": True, "y": 0}, "'x' must be"), ({"x": 0, "y": 0, "theta_deg": "90"}, "'theta_deg' must be")])
+def test_world_numbers_are_finite_and_in_range(robot, needle):
+    with pytest.raises(WorldError, match=needle):
+        world_from_dict({"format": "teachbot-world", "version": 1, "name": "w", "robot": robot})

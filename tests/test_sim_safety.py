@@ -1,0 +1,183 @@
+"""Stop always wins, on the robot's side: every number on the robot API is a finite float in its
+documented range, no payload ends the robot process, and a motion lasts only while its commander
+lives (the commander's liveliness token is its lease)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sim import api
+from sim.api import MessageError
+
+HUGE = 10 ** 400
+
+# Leaves a hostile client would send: huge ints, NaN, Inf, negative zero, bools, strings, None.
+hostile_leaf = st.one_of(
+    st.sampled_from([HUGE, -HUGE, 2 ** 63, -2 ** 1024, math.nan, math.inf, -math.inf, -0.0, 0, True,
+                     False, None, "", "1", "NaN", "\ud800", 1e308, -1e308, 5e-324]),
+    st.integers(), st.floats(), st.text(max_size=8), st.booleans())
+hostile_json = st.recursive(hostile_leaf, lambda inner: st.one_of(
+    st.lists(inner, max_size=4), st.dictionaries(st.text(max_size=6), inner, max_size=4)),
+    max_leaves=20)
+
+DECODERS = [api.Twist, api.CmdVel, api.MoveRequest, api.EStop, api.RobotState, api.Pose2D, api.Pose3D,
+            api.LandmarkObservation, api.Landmarks, api.LandmarkTruth, api.Truth, api.MoveReply]
+
+
+def _sample(cls) -> dict:
+    """A valid message of each kind, as the wire carries it."""
+    pose3 = api.Pose3D(1.0, 0.1, 0.8, 0.5, -0.5, -0.5, 0.5)
+    seen = api.LandmarkObservation(1, 0.5, -0.1, pose3)
+    examples = {
+        api.Twist: api.Twist(0.1, 0.0, -0.2), api.CmdVel: api.CmdVel(0.1, 0.0, -0.2, "c1"),
+        api.MoveRequest: api.MoveRequest(1.0, 0.0, 0.5, commander="c1"),
+        api.EStop: api.EStop(True), api.Pose2D: api.Pose2D(1.0, 2.0, 0.5), api.Pose3D: pose3,
+        api.RobotState: api.RobotState(2.0, api.Pose2D(1, 0, 0), api.Twist(0.1, 0, 0)),
+        api.LandmarkObservation: seen, api.Landmarks: api.Landmarks(1.5, (seen,)),
+        api.LandmarkTruth: api.LandmarkTruth(1, pose3, 0.5, 0.1, True),
+        api.Truth: api.Truth(1.0, api.Pose2D(), (api.LandmarkTruth(1, pose3, 0.5, 0.1, True),), "empty"),
+        api.MoveReply: api.MoveReply(api.MoveStatus.DONE, api.Pose2D(), 1.0)}
+    return examples[cls].to_dict()
+
+
+def _check_message(message) -> None:
+    """Every field of a decoded message is of its declared kind, and every number is finite and
+    inside the range its message documents (`RANGES`)."""
+    ranges = getattr(type(message), "RANGES", {})
+    for f in dataclasses.fields(message):
+        value = getattr(message, f.name)
+        if dataclasses.is_dataclass(value):
+            _check_message(value)
+        elif isinstance(value, tuple):
+            for item in value:
+                _check_message(item)
+        elif f.type == "bool":
+            assert isinstance(value, bool), (f.name, value)
+        elif f.type in ("float", "int"):
+            assert type(value).__name__ == f.type, (f.name, value)
+            assert math.isfinite(value) and value in ranges[f.name], (f.name, value)
+            assert math.copysign(1.0, value) > 0 or value != 0, (f.name, value)  # -0.0 reads as 0
+        elif f.type in ("str", "str | None"):
+            assert value is None or isinstance(value, str), (f.name, value)
+            assert value is None or len(value) <= api.MAX_TEXT_CHARS
+
+
+def _decode_or_refuse(cls, data) -> None:
+    try:
+        message = cls.from_dict(data)
+    except MessageError:
+        return
+    _check_message(message)
+
+
+@pytest.mark.parametrize("cls", DECODERS, ids=lambda cls: cls.__name__)
+@settings(max_examples=150, deadline=None)
+@given(data=hostile_json)
+def test_any_json_is_decoded_to_a_valid_message_or_refused(cls, data):
+    _decode_or_refuse(cls, data)
+
+
+@pytest.mark.parametrize("cls", DECODERS, ids=lambda cls: cls.__name__)
+@settings(max_examples=200, deadline=None)
+@given(key_index=st.integers(0, 20), value=hostile_json)
+def test_a_valid_message_with_one_hostile_field_is_decoded_validly_or_refused(cls, key_index, value):
+    data = _sample(cls)
+    keys = sorted(data)
+    data[keys[key_index % len(keys)]] = value
+    _decode_or_refuse(cls, data)
+
+
+@pytest.mark.parametrize("cls", DECODERS, ids=lambda cls: cls.__name__)
+@settings(max_examples=100, deadline=None)
+@given(data=st.data())
+def test_a_valid_message_with_nested_hostile_fields_is_decoded_validly_or_refused(cls, data):
+    def poison(value):
+        if isinstance(value, dict):
+            return {k: data.draw(st.one_of(st.just(poison(v)), hostile_json)) for k, v in value.items()}
+        if isinstance(value, list):
+            return [poison(v) for v in value]
+        return value
+    _decode_or_refuse(cls, poison(_sample(cls)))
+
+
+@pytest.mark.parametrize("payload", [
+    b'{"vx": 1' + b"1" * 400 + b"}", b'{"wz": -' + b"9" * 400 + b"}"])
+def test_a_400_digit_integer_on_cmd_vel_is_refused(payload):
+    with pytest.raises(MessageError, match="vx|wz"):
+        api.Twist.from_dict(api.decode_json(payload, "cmd_vel"))
+
+
+@pytest.mark.parametrize("key", ["dx", "dy", "dtheta", "vt", "vr"])
+def test_a_400_digit_integer_in_a_move_is_refused(key):
+    with pytest.raises(MessageError, match=key):
+        api.MoveRequest.from_dict(api.decode_json(f'{{"{key}": {HUGE}}}'.encode(), "move"))
+
+
+def test_truth_and_state_refuse_what_they_used_to_coerce():
+    truth = _sample(api.Truth)
+    with pytest.raises(MessageError, match="in_view"):
+        api.Truth.from_dict({**truth, "landmarks": [{**truth["landmarks"][0], "in_view": "no"}]})
+    with pytest.raises(MessageError, match="id"):
+        api.LandmarkTruth.from_dict({**truth["landmarks"][0], "id": 1.7})
+    with pytest.raises(MessageError, match="estop"):
+        api.RobotState.from_dict({**_sample(api.RobotState), "estop": "false"})
+    with pytest.raises(MessageError, match="missing"):
+        api.Truth.from_dict({"world": "empty"})
+
+
+def test_negative_zero_reads_as_zero():
+    twist = api.Twist.from_dict(api.decode_json(b'{"vx": -0.0, "wz": -0}', "cmd_vel"))
+    assert twist == api.Twist() and math.copysign(1.0, twist.vx) == 1.0
+
+
+def test_duplicate_keys_and_oversized_payloads_are_refused():
+    with pytest.raises(MessageError, match="vx appear more than once"):
+        api.decode_json(b'{"vx": 0.1, "vx": 0.7}', "cmd_vel")
+    with pytest.raises(MessageError, match="larger than"):
+        api.decode_json(b" " * (api.MAX_PAYLOAD_BYTES + 1), "cmd_vel")
+    with pytest.raises(MessageError, match="not JSON"):
+        api.decode_json(b"[" * 100_000 + b"]" * 100_000, "cmd_vel")
+
+
+# -- over zenoh: a real robot process ----------------------------------------------------------
+DEEP = b"[" * 100_000 + b"]" * 100_000
+HOSTILE_NUMBERS = [b"1" * 400, b"-" + b"9" * 400, b"NaN", b"Infinity", b"-Infinity", b"1e999",
+                   b"true", b"false", b"null", b'"1"', b'"\\ud800"', b"[1]", b'{"x": 1}', DEEP]
+HOSTILE_PAYLOADS = [b"", b"{", b"\xff\xfe", b"[]", b'"go"', DEEP, b" " * (api.MAX_PAYLOAD_BYTES + 10),
+                    b'{"vx": 0.1, "vx": 0.2}', b'{"dx": 0.1, "dx": 0.2}', b'{"commander": 7}',
+                    b'{"commander": "*"}', b'{"commander": "' + b"c" * 5000 + b'"}']
+
+
+def _hostile(keys) -> list[bytes]:
+    return HOSTILE_PAYLOADS + [b'{"%s": %s}' % (key.encode(), number) for key in keys
+                               for number in HOSTILE_NUMBERS
+                               if not (key == "estop" and number in (b"true", b"false"))]
+
+
+@pytest.mark.integration
+@pytest.mark.sim(speed=2)
+def test_hostile_payloads_on_every_leaf_leave_the_robot_alive_and_obedient(sim):
+    for payload in _hostile(api.Twist.KEYS):
+        sim.put("cmd_vel", payload)
+    for payload in _hostile(["estop"]):
+        sim.put("stop", payload)
+    refused = [sim.move_raw(payload, timeout_s=10.0) for payload in _hostile(api.MoveRequest.RANGES)]
+    for payload in _hostile(["width"]):
+        for reply in sim.session.get(sim.key("camera"), payload=payload, timeout=5.0):
+            assert reply.ok is None or reply.ok.payload.to_bytes()[:2] == b"\xff\xd8"
+    for reply in sim.session.get(sim.key("camera") + "?" + "x=" * 1000, timeout=5.0):
+        assert reply.ok is None or reply.ok.payload.to_bytes()[:2] == b"\xff\xd8"
+    assert sim.process.poll() is None, sim.log()
+    assert all(r.status is api.MoveStatus.REJECTED and r.error for r in refused), refused
+    assert sim.alive_tokens() and not sim.state.estop
+    start = sim.truth.robot
+    assert sim.move(dx=0.4).ok
+    sim.wait_sim_time(0.1)
+    assert math.hypot(sim.truth.robot.x - start.x, sim.truth.robot.y - start.y) == \
+        pytest.approx(0.4, abs=0.02)
+    assert sim.process.poll() is None and "Traceback" not in sim.log()
