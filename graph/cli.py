@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from graph.store import TaskLibrary, read_task
+from graph.store import TaskLibrary, read_regular, read_task
 from graph.vertices import Conditional, Graph
 
 TASKS_ARGUMENT_HELP = ("task library directory (default: $TEACHBOT_TASKS, else "
@@ -37,7 +37,8 @@ said ("get coffee", case and spacing do not matter) as a file named by its slug
 (get-coffee.json). Saving a task again keeps the previous file as a numbered version
 (.versions/get-coffee/1.json, 2.json, ...).
 
-  teachbot tasks                        list the saved tasks (same as `tasks list`)
+  teachbot tasks                        list the saved tasks (same as `tasks list`); files
+                                        that are not loadable tasks are reported on stderr
   teachbot tasks show NAME [--json]     the task's vertices, or its file with --json
   teachbot tasks versions NAME          the kept older versions of a task
   teachbot tasks delete NAME            remove a task and its kept versions
@@ -144,9 +145,11 @@ def show_command(args: argparse.Namespace) -> int:
 
 def list_command(args: argparse.Namespace) -> int:
     library = library_from_args(args)
-    names = library.names()
+    names, broken = library.scan()
     for name in names:
         print(name)
+    for _, reason in broken:
+        print(f"teachbot: not a task, skipped: {reason}", file=sys.stderr)
     if not names:
         print(f"no saved tasks in {library.root}", file=sys.stderr)
     return 0
@@ -161,7 +164,7 @@ def show_task_command(args: argparse.Namespace) -> int:
         path = library.resolve(args.name)
         graph = read_task(path)
     if args.json:
-        sys.stdout.write(path.read_text(encoding="utf-8"))
+        sys.stdout.write(read_regular(path).decode("utf-8"))
         return 0
     print(f"{graph.name or path.stem}: {len(graph)} vertices, start {graph.start} ({path})")
     for line in outline(graph):

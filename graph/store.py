@@ -14,9 +14,14 @@ primitive's name, so a hostile file can be rejected but never run. The format (v
        {"id": 2, "type": "Do", "children": [null], "action": {"primitive": "say", "text": "hi"}},
        {"id": 3, "type": "GoTo", "children": [1]}]}
 
-Every key is required and no other key is allowed; `null` children end the task. A file written
-by a newer teachbot (version > 1) is refused rather than half-read. Saves are atomic (temp file in
-the same directory, fsync, rename, fsync the directory), so a crash leaves the old file intact.
+Every key is required and no other key is allowed; `null` children end the task. Every number is
+finite and within its range (graph/limits.py: a move goes at most 100 m and turns at most four
+full turns, landmarks are 0..1023, ...), and every text is one line of printable Unicode. The
+text is strict JSON (graph/jsonio.py: no duplicate keys, NaN or lone surrogates). A file written
+by a newer teachbot (version > 1) is refused rather than half-read. Only regular files are read
+(never a FIFO or a device). Saves are atomic (temp file in the same directory, fsync, rename,
+fsync the directory), so a crash leaves the old file intact; a temp file left by a writer that
+died is removed when the library is next listed or saved to.
 
 `TaskLibrary` keeps tasks under names users say ("get coffee" -> `get-coffee.json`) and keeps the
 previous version of a task each time it is saved again (`.versions/get-coffee/1.json`, ...).
@@ -28,16 +33,19 @@ import contextlib
 import dataclasses
 import fcntl
 import json
-import math
 import os
 import re
 import shutil
+import stat
 import tempfile
+import time
 import unicodedata
 from pathlib import Path
 from typing import Any, Iterator
 
+from graph import jsonio, limits
 from graph.errors import GraphFormatError, TaskNotFoundError, TeachbotError
+from graph.limits import Range
 from graph.validate import ARITY, validate
 from graph.vertices import (Action, Condition, Conditional, Do, DoUntil, GoTo, Graph, Move,
                             Predicate, Primitive, Say, Shutdown, Vertex, VertexType)
@@ -47,8 +55,14 @@ VERSION = 1
 SUFFIX = ".json"
 VERSIONS_DIR = ".versions"
 MAX_FILE_BYTES = 10 * 1024 * 1024  # a task of 10 MB is ~50,000 vertices: no human teaches that
-MAX_TEXT_CHARS = 10_000  # longest `say` text or task name accepted
-MAX_NAME_CHARS = 200
+MAX_TEXT_CHARS = limits.MAX_TEXT_CHARS
+MAX_NAME_CHARS = limits.MAX_NAME_CHARS
+MAX_DEPTH = 8  # a task file is 5 levels deep
+TEMP_SUFFIX = ".tmp"
+# A temp file whose writer's pid is gone is removed after TEMP_GRACE_S (the grace covers a
+# writer in another pid namespace sharing the directory); any temp file after STALE_TEMP_S.
+TEMP_GRACE_S = 60.0
+STALE_TEMP_S = 3600.0
 
 TOP_KEYS = ("format", "version", "name", "start", "vertices")
 VERTEX_KEYS: dict[VertexType, tuple[str, ...]] = {
@@ -64,7 +78,17 @@ ACTION_KEYS: dict[Primitive, tuple[str, ...]] = {
 }
 CONDITION_KEYS = ("landmark", "predicate", "value", "negate")
 # Predicates whose condition carries a value (meters for distance, radians for angle).
-VALUED = (Predicate.DISTANCE, Predicate.ANGLE)
+VALUED = {Predicate.DISTANCE: limits.LANDMARK_DISTANCE_M, Predicate.ANGLE: limits.LANDMARK_ANGLE_RAD}
+# The range of each numeric key, for messages about numbers the JSON decoder refuses.
+KEY_RANGES: dict[str, str] = {
+    "dx": str(limits.MOVE_DISTANCE_M), "dy": str(limits.MOVE_DISTANCE_M),
+    "dtheta": str(limits.MOVE_ROTATION_RAD), "vt": str(limits.SPEED_CAP_MPS),
+    "vr": str(limits.TURN_RATE_CAP_RADPS), "landmark": str(limits.LANDMARK_ID),
+    "value": f"{limits.LANDMARK_DISTANCE_M} for a distance, {limits.LANDMARK_ANGLE_RAD} for an "
+             "angle",
+    "id": str(limits.VERTEX_ID), "children": f"{limits.VERTEX_ID} or null",
+    "start": f"{limits.VERTEX_ID} or null", "version": str(VERSION),
+}
 
 
 class TaskNameError(TeachbotError):
@@ -111,12 +135,10 @@ def graph_from_dict(data: Any, source: str = "<task>") -> Graph:
     if top.get("format") != FORMAT:
         reader.fail("format", f"must be {FORMAT!r}, not {_short(top.get('format'))} "
                               "(is this a teachbot task file?)")
-    version = reader.integer(top.get("version"), "version")
+    version = reader.integer(top.get("version"), "version", limits.FORMAT_VERSION)
     if version > VERSION:
         reader.fail("version", f"is {version}: written by a newer teachbot; this one reads "
                                f"version {VERSION}")
-    if version < 1:
-        reader.fail("version", f"must be 1 or more, not {version}")
     reader.keys(top, TOP_KEYS, "")
     name = top["name"]
     if name is not None:
@@ -127,7 +149,7 @@ def graph_from_dict(data: Any, source: str = "<task>") -> Graph:
     vertices = tuple(reader.vertex(raw, index) for index, raw in enumerate(raw_vertices))
     start = top["start"]
     if start is not None:
-        start = reader.integer(start, "start")
+        start = reader.integer(start, "start", limits.VERTEX_ID)
     return validate(Graph(vertices=vertices, start=start, name=name), source)
 
 
@@ -156,24 +178,24 @@ class _Reader:
             self.fail(place, f"missing key(s) {', '.join(repr(k) for k in missing)}; "
                              f"required keys are {', '.join(sorted(allowed))}")
 
-    def integer(self, value: Any, place: str) -> int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            self.fail(place, f"must be an integer, not {_kind(value)}")
+    def integer(self, value: Any, place: str, allowed: Range) -> int:
+        problem = limits.range_problem(value, allowed)
+        if problem:
+            self.fail(place, problem)
         return value
 
-    def number(self, value: Any, place: str) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            self.fail(place, f"must be a number, not {_kind(value)}")
-        number = float(value)
-        if not math.isfinite(number):
-            self.fail(place, f"must be a finite number, not {value}")
-        return number
+    def number(self, value: Any, place: str, allowed: Range) -> float:
+        problem = limits.range_problem(value, allowed)
+        if problem:
+            self.fail(place, problem)
+        return float(value)
 
     def text(self, value: Any, place: str, limit: int = MAX_TEXT_CHARS) -> str:
         if not isinstance(value, str):
             self.fail(place, f"must be a string, not {_kind(value)}")
-        if len(value) > limit:
-            self.fail(place, f"is {len(value)} characters long; the limit is {limit}")
+        problem = limits.text_problem(value, limit)
+        if problem:
+            self.fail(place, problem)
         return value
 
     def enum(self, value: Any, enum: type, place: str, what: str):
@@ -187,7 +209,7 @@ class _Reader:
         raw = self.object(raw, place, "a vertex")
         vertex_type = self.enum(raw.get("type"), VertexType, f"{place}.type", "vertex type")
         self.keys(raw, VERTEX_KEYS[vertex_type], place)
-        vertex_id = self.integer(raw["id"], f"{place}.id")
+        vertex_id = self.integer(raw["id"], f"{place}.id", limits.VERTEX_ID)
         if vertex_id != index:
             self.fail(f"{place}.id", f"is {vertex_id}; ids must be 0..n-1 in order, so this "
                                      f"one must be {index}")
@@ -215,7 +237,7 @@ class _Reader:
                              f"child(ren), this one has {len(value)}")
         for slot, child in enumerate(value):
             if child is not None:
-                self.integer(child, f"{place}[{slot}]")
+                self.integer(child, f"{place}[{slot}]", limits.VERTEX_ID)
         return tuple(value)
 
     def action(self, raw: Any, place: str) -> Action:
@@ -223,13 +245,15 @@ class _Reader:
         primitive = self.enum(raw.get("primitive"), Primitive, f"{place}.primitive", "primitive")
         self.keys(raw, ACTION_KEYS[primitive], place)
         if primitive is Primitive.MOVE:
-            values = {key: self.number(raw[key], f"{place}.{key}")
-                      for key in ("dx", "dy", "dtheta", "vt", "vr")}
-            for key in ("vt", "vr"):
-                if values[key] < 0:
-                    self.fail(f"{place}.{key}", f"is a speed limit and must be >= 0, not "
-                                                f"{values[key]}")
-            return Move(**values)
+            ranges = {"dx": limits.MOVE_DISTANCE_M, "dy": limits.MOVE_DISTANCE_M,
+                      "dtheta": limits.MOVE_ROTATION_RAD, "vt": limits.SPEED_CAP_MPS,
+                      "vr": limits.TURN_RATE_CAP_RADPS}
+            move = Move(**{key: self.number(raw[key], f"{place}.{key}", allowed)
+                           for key, allowed in ranges.items()})
+            problem = limits.move_problem(move)
+            if problem:
+                self.fail(f"{place}.{problem[0]}", problem[1])
+            return move
         if primitive is Primitive.SAY:
             return Say(self.text(raw["text"], f"{place}.text"))
         return Shutdown()
@@ -237,16 +261,11 @@ class _Reader:
     def condition(self, raw: Any, place: str) -> Condition:
         raw = self.object(raw, place, "a condition")
         self.keys(raw, CONDITION_KEYS, place)
-        landmark = self.integer(raw["landmark"], f"{place}.landmark")
-        if landmark < 0:
-            self.fail(f"{place}.landmark", f"must be a landmark number >= 0, not {landmark}")
+        landmark = self.integer(raw["landmark"], f"{place}.landmark", limits.LANDMARK_ID)
         predicate = self.enum(raw["predicate"], Predicate, f"{place}.predicate", "predicate")
         value = raw["value"]
         if predicate in VALUED:
-            value = self.number(value, f"{place}.value")
-            if value < 0:
-                self.fail(f"{place}.value", f"a {predicate} is a magnitude and must be >= 0, "
-                                            f"not {value}")
+            value = self.number(value, f"{place}.value", VALUED[predicate])
         elif value is not None:
             self.fail(f"{place}.value", f"a {predicate} condition has no value; use null")
         negate = raw["negate"]
@@ -262,7 +281,7 @@ def _kind(value: Any) -> str:
     if isinstance(value, bool):
         return f"the boolean {str(value).lower()}"
     if isinstance(value, (int, float)):
-        return f"the number {value}"
+        return f"the number {limits.shown(value)}"
     if isinstance(value, str):
         return f"the string {_short(value)}"
     if isinstance(value, list):
@@ -294,66 +313,68 @@ def dumps(graph: Graph) -> str:
 
 def loads(text: str | bytes, source: str = "<task>") -> Graph:
     """The Graph in a task file's text; GraphFormatError (naming `source`) if it is not one."""
-    if isinstance(text, bytes):
-        if len(text) > MAX_FILE_BYTES:
-            raise GraphFormatError(f"{source}: the file is {len(text)} bytes; task files are "
-                                   f"limited to {MAX_FILE_BYTES} bytes")
-        try:
-            text = text.decode("utf-8")
-        except UnicodeDecodeError as error:
-            raise GraphFormatError(f"{source}: not UTF-8 text (byte {error.start})") from None
     if len(text) > MAX_FILE_BYTES:
-        raise GraphFormatError(f"{source}: the text is {len(text)} characters; task files are "
+        raise GraphFormatError(f"{source}: the file is {len(text)} bytes; task files are "
                                f"limited to {MAX_FILE_BYTES} bytes")
-    if not text.strip():
+    if not (text.strip() if isinstance(text, str) else bytes(text).strip()):
         raise GraphFormatError(f"{source}: the file is empty, not a task")
     try:
-        data = json.loads(text, parse_constant=_reject_constant,
-                          object_pairs_hook=_reject_duplicates)
-    except json.JSONDecodeError as error:
-        truncated = error.pos >= len(text.rstrip()) or error.msg.startswith("Unterminated")
-        what = "truncated JSON (it ends too early)" if truncated else "not valid JSON"
-        raise GraphFormatError(f"{source}: {what}: {error.msg} at line {error.lineno} "
-                               f"column {error.colno}") from None
-    except RecursionError:
-        raise GraphFormatError(f"{source}: JSON nested too deeply; a task file is at most "
-                               "a few levels deep") from None
-    except ValueError as error:  # NaN/Infinity, duplicate keys, absurdly long integers
-        raise GraphFormatError(f"{source}: {error}") from None
+        data = jsonio.loads(text, max_bytes=MAX_FILE_BYTES, max_depth=MAX_DEPTH)
+    except jsonio.JSONFormatError as error:
+        message = f"{source}: {error}"
+        allowed = KEY_RANGES.get(re.sub(r"\[\d+\]$", "", error.place).rpartition(".")[2])
+        if allowed and "too large" in error.reason:
+            message += f"; allowed: {allowed}"
+        raise GraphFormatError(message) from None
     return graph_from_dict(data, source)
-
-
-def _reject_constant(name: str) -> None:
-    raise ValueError(f"{name} is not a number a task file may hold (numbers must be finite)")
-
-
-def _reject_duplicates(pairs: list[tuple[str, Any]]) -> dict:
-    out: dict[str, Any] = {}
-    for key, value in pairs:
-        if key in out:
-            raise ValueError(f"duplicate key {_short(key)} in an object")
-        out[key] = value
-    return out
 
 
 def read_task(path: str | os.PathLike) -> Graph:
     """The Graph in the task file at `path` (at most MAX_FILE_BYTES), fully validated."""
     path = Path(path)
+    return loads(read_regular(path, MAX_FILE_BYTES), str(path))
+
+
+_FILE_KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
+               (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+               (stat.S_ISSOCK, "a socket"))
+
+
+def read_regular(path: Path, limit: int = MAX_FILE_BYTES) -> bytes:
+    """The bytes of the regular file at `path`, at most `limit` of them.
+
+    Anything else (a FIFO, a device, a directory) is refused without reading it: the file is
+    opened non-blocking, so opening a FIFO never waits for a writer.
+    """
     source = str(path)
     try:
-        with open(path, "rb") as file:
-            size = os.fstat(file.fileno()).st_size
-            if size > MAX_FILE_BYTES:
-                raise GraphFormatError(f"{source}: the file is {size} bytes; task files are "
-                                       f"limited to {MAX_FILE_BYTES} bytes")
-            data = file.read(MAX_FILE_BYTES + 1)
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
     except FileNotFoundError:
         raise TaskNotFoundError(f"{source}: no such task file") from None
-    except IsADirectoryError:
-        raise GraphFormatError(f"{source}: is a directory, not a task file") from None
     except OSError as error:
         raise GraphFormatError(f"{source}: cannot read: {error.strerror}") from None
-    return loads(data, source)
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            kind = next((name for test, name in _FILE_KINDS if test(info.st_mode)),
+                        "not a file")
+            raise GraphFormatError(f"{source}: is {kind}, not a regular file; a task file is "
+                                   "a regular file")
+        if info.st_size > limit:
+            raise GraphFormatError(f"{source}: the file is {info.st_size} bytes; task files "
+                                   f"are limited to {limit} bytes")
+        chunks, size = [], 0
+        while size <= limit:
+            chunk = os.read(fd, min(1 << 20, limit + 1 - size))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            size += len(chunk)
+        return b"".join(chunks)
+    except OSError as error:
+        raise GraphFormatError(f"{source}: cannot read: {error.strerror}") from None
+    finally:
+        os.close(fd)
 
 
 def write_task(path: str | os.PathLike, graph: Graph) -> Path:
@@ -363,14 +384,69 @@ def write_task(path: str | os.PathLike, graph: Graph) -> Path:
     return path
 
 
+def temp_name(target: str, pid: int, token: str = "xxxxxxxx") -> str:
+    """The name of a temp file writing `target` for process `pid`: `.<target>.<pid>.<token>.tmp`.
+
+    It starts with a dot and ends in .tmp, so a library never takes it for a task; the pid tells
+    `clean_stale_temps` whether its writer is still alive.
+    """
+    return f".{target}.{pid}.{token}{TEMP_SUFFIX}"
+
+
+_TEMP = re.compile(r"\.(?P<target>.+)\.(?P<pid>[0-9]{1,10})\.[A-Za-z0-9_]{6,}\.tmp")
+_ANY_TEMP = re.compile(r"\..+\.[A-Za-z0-9_]{6,}\.tmp")  # also temp names without a pid
+
+
+def clean_stale_temps(directory: Path, now_s: float | None = None) -> list[Path]:
+    """Remove the temp files in `directory` that no live writer is using; the removed paths.
+
+    A temp file is stale when its writer's pid is gone and it is older than TEMP_GRACE_S, or
+    when it is older than STALE_TEMP_S (no save takes an hour). Unremovable ones are left.
+    """
+    now_s = time.time() if now_s is None else now_s
+    removed = []
+    try:
+        entries = list(os.scandir(directory))
+    except OSError:
+        return removed
+    for entry in entries:
+        if not _ANY_TEMP.fullmatch(entry.name):
+            continue
+        try:
+            if not entry.is_file(follow_symlinks=False):
+                continue
+            age_s = now_s - entry.stat(follow_symlinks=False).st_mtime
+            match = _TEMP.fullmatch(entry.name)
+            dead = match is not None and not _alive(int(match["pid"]))
+            if age_s > STALE_TEMP_S or (dead and age_s > TEMP_GRACE_S):
+                os.unlink(entry.path)
+                removed.append(Path(entry.path))
+        except OSError:
+            continue
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError):
+        return True  # another user's process (or not a pid we can ask about): keep its file
+    return True
+
+
 def atomic_write(path: Path, data: bytes) -> None:
     """Write a temp file in `path`'s directory, fsync it, rename it over `path`, fsync the dir.
 
-    Temp files are named `.<name>.<random>.tmp`, so a crash mid-write never leaves anything a
-    library would take for a task (those are `*.json` files not starting with a dot).
+    Temp files are named by `temp_name` (`.<name>.<pid>.<random>.tmp`), so a crash mid-write
+    never leaves anything a library would take for a task, and the leftover can be cleaned.
     """
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, temp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, temp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.{os.getpid()}.",
+                                suffix=TEMP_SUFFIX)
     try:
         try:
             mode = os.stat(path).st_mode & 0o777
@@ -417,9 +493,16 @@ def default_root() -> Path:
 
 
 def normalise_name(name: str) -> str:
-    """A task name as users say it: lower case, single spaces ("Get  Coffee " -> "get coffee")."""
+    """A task name as users say it: lower case, single spaces ("Get  Coffee " -> "get coffee").
+
+    Control characters, lone surrogates and line separators are refused (TaskNameError): a
+    name is printable text, and only its letters and digits make its file name (`slug`).
+    """
     if not isinstance(name, str):
         raise TaskNameError(f"a task name must be text, not {_kind(name)}")
+    problem = limits.text_problem(name, MAX_NAME_CHARS * 4)
+    if problem:
+        raise TaskNameError(f"the task name {limits.printable(name)!r} {problem}")
     normal = " ".join(name.lower().split())
     if not normal:
         raise TaskNameError("a task needs a name (got an empty one)")
@@ -446,6 +529,9 @@ class TaskLibrary:
     `root` defaults to `default_root()`. Each task is `<root>/<slug>.json`; each save that
     replaces a task first copies the old file to `<root>/.versions/<slug>/<k>.json` (k = 1, 2,
     ...), so a correction saved as "a new version" keeps the old one.
+
+    Names are names, never paths: `load("../x.json")` looks for the task "x json" in the
+    library. Only `resolve` (for the command line) also takes a path to a task file.
     """
 
     def __init__(self, root: str | os.PathLike | None = None) -> None:
@@ -459,10 +545,16 @@ class TaskLibrary:
         return self.root / f"{slug(name)}{SUFFIX}"
 
     def names(self) -> list[str]:
-        """The names of the saved tasks, sorted."""
-        if not self.root.is_dir():
-            return []
-        return sorted(self._name_in(path) for path in self._files())
+        """The names of the saved tasks, sorted: each one `load()` finds, once.
+
+        A task is listed by the name stored in it, else by its file stem with spaces ("copy"
+        for copy.json). Files that do not load are not tasks: `broken()` reports them.
+        """
+        return self.scan()[0]
+
+    def broken(self) -> list[tuple[Path, str]]:
+        """The `*.json` files in the library that are not loadable tasks, and why, by path."""
+        return self.scan()[1]
 
     def exists(self, name: str) -> bool:
         return self.path(name).is_file()
@@ -474,6 +566,7 @@ class TaskLibrary:
         data = dumps(graph).encode("utf-8")  # validates before anything is touched
         path = self.path(name)
         with self._locked():
+            self._clean()
             self._archive(path, data)
             atomic_write(path, data)
         return path
@@ -481,7 +574,7 @@ class TaskLibrary:
     def load(self, name: str, version: int | None = None) -> Graph:
         """The task `name` (or one of its kept older versions, numbered as in `versions`)."""
         if version is None:
-            return read_task(self.resolve(name))
+            return read_task(self._existing(name))
         return read_task(self.version_path(name, version))
 
     def version_path(self, name: str, version: int) -> Path:
@@ -522,8 +615,8 @@ class TaskLibrary:
             old_path = self._existing(old)
             new_path = self.path(new_name)
             if new_path.exists() and new_path != old_path:
-                raise TaskExistsError(f"a task named {self._name_in(new_path)!r} already "
-                                      f"exists; delete it first or choose another name")
+                raise TaskExistsError(f"a task named {new_name!r} already exists; delete it "
+                                      "first or choose another name")
             graph = dataclasses.replace(read_task(old_path), name=new_name)
             atomic_write(new_path, dumps(graph).encode("utf-8"))
             if new_path != old_path:
@@ -538,10 +631,54 @@ class TaskLibrary:
 
     # -- helpers ---------------------------------------------------------------------------
 
-    def _files(self) -> Iterator[Path]:
-        for path in self.root.glob(f"*{SUFFIX}"):
-            if not path.name.startswith(".") and path.is_file():
-                yield path
+    def _files(self) -> list[Path]:
+        """The library's `*.json` entries that are not hidden (a FIFO or folder among them)."""
+        try:
+            entries = [Path(entry.path) for entry in os.scandir(self.root)]
+        except (FileNotFoundError, NotADirectoryError):
+            return []
+        return sorted(path for path in entries
+                      if path.name.endswith(SUFFIX) and not path.name.startswith("."))
+
+    def scan(self) -> tuple[list[str], list[tuple[Path, str]]]:
+        """`names()` and `broken()` from one pass over the library (which also cleans it)."""
+        if not self.root.is_dir():
+            return [], []
+        self._clean()
+        names, broken = [], []
+        for path in self._files():
+            try:
+                graph = read_task(path)
+            except TeachbotError as error:
+                broken.append((path, str(error)))
+                continue
+            name = self._name_for(path, graph)
+            if name is None:
+                broken.append((path, f"{path}: not a library file name: a task's file is "
+                                     "its name in lower case with '-' between the words "
+                                     "(get-coffee.json), so no name loads this one"))
+            else:
+                names.append(name)
+        return sorted(names), broken
+
+    def _name_for(self, path: Path, graph: Graph) -> str | None:
+        """The name that `load()` finds `path` by: its stored name, else its stem with spaces."""
+        for candidate in (graph.name, path.stem.replace("-", " ")):
+            try:
+                if candidate and self.path(candidate) == path:
+                    return normalise_name(candidate)
+            except TaskNameError:
+                continue
+        return None
+
+    def _clean(self) -> None:
+        """Remove the temp files of dead writers, in the library and its versions folders."""
+        clean_stale_temps(self.root)
+        versions = self.root / VERSIONS_DIR
+        if versions.is_dir():
+            for folder in versions.iterdir():
+                if folder.is_dir() and not folder.is_symlink():
+                    clean_stale_temps(folder)
 
     def _existing(self, name: str) -> Path:
         path = self.path(name)
@@ -552,17 +689,6 @@ class TaskLibrary:
         raise TaskNotFoundError(f"no task named {normalise_name(name)!r} in {self.root}; "
                                 f"saved tasks: {known}")
 
-    def _name_in(self, path: Path) -> str:
-        """The name stored in a task file, else its file stem with spaces (for broken files)."""
-        try:
-            with open(path, "rb") as file:
-                data = json.loads(file.read(MAX_FILE_BYTES + 1))
-            if isinstance(data, dict) and isinstance(data.get("name"), str) and data["name"]:
-                return normalise_name(data["name"])
-        except (OSError, ValueError, RecursionError, TeachbotError):
-            pass
-        return path.stem.replace("-", " ")
-
     def _versions_dir(self, path: Path) -> Path:
         return self.root / VERSIONS_DIR / path.stem
 
@@ -570,7 +696,8 @@ class TaskLibrary:
         directory = self._versions_dir(path)
         if not directory.is_dir():
             return []
-        found = [(int(p.stem), p) for p in directory.glob(f"*{SUFFIX}") if p.stem.isdigit()]
+        found = [(int(p.stem), p) for p in directory.glob(f"*{SUFFIX}")
+                 if re.fullmatch(r"[0-9]{1,9}", p.stem)]
         return sorted(found)
 
     def _version_list(self, name: str) -> str:

@@ -17,6 +17,7 @@ Pure functions over `graph.vertices`; nothing here reads files.
 from __future__ import annotations
 
 from graph.errors import GraphFormatError
+from graph.limits import shown
 from graph.vertices import (Conditional, Do, DoUntil, GoTo, Graph, Move, Say, Shutdown, Vertex,
                             VertexType)
 
@@ -47,7 +48,7 @@ def problems(graph: Graph) -> list[str]:
     if isinstance(graph.start, bool) or not isinstance(graph.start, int):
         return [f"start: must be a vertex id 0..{n - 1}, not {graph.start!r}"]
     if not 0 <= graph.start < n:
-        return [f"start: vertex {graph.start} does not exist (ids are 0..{n - 1})"]
+        return [f"start: vertex {shown(graph.start)} does not exist (ids are 0..{n - 1})"]
     reachable = reachable_from(graph, graph.start)
     unreachable = [i for i in range(n) if i not in reachable]
     if unreachable:
@@ -174,9 +175,9 @@ def _vertex_problems(index: int, vertex: object, n: int) -> list[str]:
             if isinstance(vertex, GoTo):
                 found.append(f"{where}: a GoTo vertex must point at a vertex, not null")
         elif isinstance(child, bool) or not isinstance(child, int):
-            found.append(f"{where}: must be a vertex id or null, not {child!r}")
+            found.append(f"{where}: must be a vertex id or null, not {shown(child)}")
         elif not 0 <= child < n:
-            found.append(f"{where}: dangling edge to vertex {child}, which does not exist "
+            found.append(f"{where}: dangling edge to vertex {shown(child)}, which does not exist "
                          f"(ids are 0..{n - 1})")
     return found
 

@@ -9,6 +9,7 @@ every loop a way out.
 
 from __future__ import annotations
 
+import math
 import tempfile
 from collections import Counter, deque
 from dataclasses import dataclass
@@ -16,6 +17,7 @@ from dataclasses import dataclass
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from graph import limits
 from graph.builder import GraphBuilder
 from graph.store import TaskLibrary, dumps, loads
 from graph.validate import problems
@@ -27,18 +29,25 @@ SETTINGS = settings(max_examples=200, deadline=None,
 UNDO_SETTINGS = settings(SETTINGS, max_examples=100)  # undo replays the steps: keep it quick
 MAX_DEPTH = 4
 
-finite = st.floats(min_value=-100, max_value=100, allow_nan=False, allow_infinity=False)
-speed = st.floats(min_value=0, max_value=5, allow_nan=False, allow_infinity=False)
-magnitude = st.floats(min_value=0, max_value=20, allow_nan=False, allow_infinity=False)
-moves = st.builds(Move, finite, finite, finite, speed, speed)
-actions = st.one_of(moves, st.builds(Say, st.text(max_size=40)), st.just(Shutdown()))
+# Values anywhere in the task language's ranges (graph/limits.py; graph/store.py refuses others).
+half_diagonal_m = limits.MAX_MOVE_DISTANCE_M / math.sqrt(2)  # any (dx, dy) within it is in range
+distance = st.floats(min_value=-half_diagonal_m, max_value=half_diagonal_m)
+rotation = st.floats(min_value=-limits.MAX_MOVE_ROTATION_RAD, max_value=limits.MAX_MOVE_ROTATION_RAD)
+speed = st.floats(min_value=0.01, max_value=limits.SPEED_CAP_MPS.high)
+turn_rate = st.floats(min_value=0.01, max_value=limits.TURN_RATE_CAP_RADPS.high)
+moves = st.builds(Move, distance, distance, rotation, speed, turn_rate)
+printable = st.characters(blacklist_categories=tuple(limits.UNPRINTABLE_CATEGORIES))
+actions = st.one_of(moves, st.builds(Say, st.text(printable, max_size=40)), st.just(Shutdown()))
+VALUE_RANGES = {Predicate.DISTANCE: limits.LANDMARK_DISTANCE_M, Predicate.ANGLE: limits.LANDMARK_ANGLE_RAD}
 
 
 @st.composite
 def conditions(draw) -> Condition:
     predicate = draw(st.sampled_from(list(Predicate)))
-    value = draw(magnitude) if predicate in (Predicate.DISTANCE, Predicate.ANGLE) else None
-    return Condition(draw(st.integers(0, 49)), predicate, value, draw(st.booleans()))
+    allowed = VALUE_RANGES.get(predicate)
+    value = draw(st.floats(allowed.low, allowed.high)) if allowed else None
+    return Condition(draw(st.integers(0, int(limits.LANDMARK_ID.high))), predicate, value,
+                     draw(st.booleans()))
 
 
 # --- programs -------------------------------------------------------------------------------

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from graph import store
 from graph.errors import GraphFormatError, TaskNotFoundError
 from graph.store import (TaskExistsError, TaskLibrary, TaskNameError, default_root, dumps,
                          graph_from_dict, graph_to_dict, loads, normalise_name, read_task, slug,
@@ -74,7 +75,7 @@ def test_invalid_graph_is_not_written(tmp_path):
     write_task(path, GET_COFFEE)
     bad = Graph((Do(0, Move(dx=float("nan")), (None,)),), start=0)
     with pytest.raises(GraphFormatError, match=r"graph to save: vertices\[0\]\.action\.dx: "
-                                               "must be a finite number"):
+                                               "nan is out of range; allowed: -100 to 100 m"):
         write_task(path, bad)
     assert read_task(path) == GET_COFFEE
     assert sorted(p.name for p in tmp_path.iterdir()) == ["t.json"]
@@ -110,6 +111,11 @@ def test_crash_during_save_leaves_the_old_file_intact(tmp_path, moment):
     assert library.names() == ["get coffee"]
     junk = [p for p in tmp_path.rglob("*.tmp")]
     assert len(junk) == 1 and junk[0].name.startswith(".")  # the half-written temp file
+    assert f".{os.getpid()}." not in junk[0].name  # named by its (dead) writer's pid
+    past_s = junk[0].stat().st_mtime - store.TEMP_GRACE_S - 1
+    os.utime(junk[0], (past_s, past_s))  # the grace for writers in other pid spaces is over
+    assert library.names() == ["get coffee"]
+    assert list(tmp_path.rglob("*.tmp")) == []
     if moment == "replace":  # the old file was archived before the crash
         assert [read_task(p) for p in library.versions("get coffee")] == [GET_COFFEE]
     else:
@@ -232,10 +238,12 @@ def test_names_ignore_temp_files_versions_and_lock(tmp_path):
     assert library.names() == ["a"]
 
 
-def test_broken_file_still_listed_by_its_stem(tmp_path):
+def test_broken_file_is_reported_not_listed(tmp_path):
     library = TaskLibrary(tmp_path)
     (tmp_path / "old-task.json").write_text('{"format": "teachbot-task", "vers')
-    assert library.names() == ["old task"]
+    assert library.names() == []
+    [(path, reason)] = library.broken()
+    assert path == tmp_path / "old-task.json" and "old-task.json: truncated JSON" in reason
     with pytest.raises(GraphFormatError, match="old-task.json: truncated JSON"):
         library.load("old task")
 

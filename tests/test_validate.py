@@ -40,20 +40,50 @@ EXPECTED = {
     "goto-null.json": "vertices[7].children[0]: a GoTo vertex must point at a vertex, not null",
     "dountil-say.json": "vertices[0].action.primitive: a DoUntil vertex needs a move action",
     "value-on-visible.json": "vertices[4].condition.value: a visible condition has no value",
-    "negative-speed.json": "vertices[2].action.vt: is a speed limit and must be >= 0",
+    "negative-speed.json": "vertices[2].action.vt: -0.5 is out of range; allowed: 0 to 2 m/s",
     "too-new-version.json": "version: is 2: written by a newer teachbot; this one reads version 1",
     "wrong-format.json": "format: must be 'teachbot-task'",
     "start-missing-vertex.json": "start: vertex 7 does not exist",
     "vertices-not-list.json": "vertices: must be a list, not an object",
-    "nan.json": "NaN is not a number a task file may hold",
-    "infinity.json": "vertices[0].action.dx: must be a finite number, not inf",
-    "duplicate-key.json": "duplicate key 'id'",
+    "nan.json": "vertices[0].action.dx: NaN is not allowed; numbers must be finite",
+    "infinity.json": "vertices[0].action.dx: the number 1e999 is too large; numbers must be "
+                     "finite (at most about 1.8e308); allowed: -100 to 100 m",
+    "duplicate-key.json": "duplicate key 'id'; each key may appear once in an object",
     "truncated.json": "truncated JSON (it ends too early)",
     "not-json.json": "not valid JSON",
     "not-object.json": "the task must be a JSON object, not a list",
     "empty.json": "the file is empty",
     "deep-nesting.json": "JSON nested too deeply",
     "not-utf8.json": "not UTF-8 text",
+    # numbers out of their ranges (graph/limits.py)
+    "huge-integer.json": "vertices[2].action.dx: the number 1111111...111 (400 digits) is too "
+                         "large; numbers must be finite (at most about 1.8e308); allowed: -100 "
+                         "to 100 m",
+    "huge-landmark.json": "vertices[4].condition.landmark: the number 3333333...333 (400 digits) "
+                          "is too large; numbers must be finite (at most about 1.8e308); "
+                          "allowed: 0 to 1023",
+    "move-too-far.json": "vertices[2].action.dx: 150.0 is out of range; allowed: -100 to 100 m",
+    "diagonal-too-far.json": "vertices[2].action.dx: the displacement (dx, dy) is 113.137 m; "
+                             "allowed: at most 100 m",
+    "turn-too-far.json": "vertices[3].action.dtheta: 100.0 is out of range; allowed: -25.1327 "
+                         "to 25.1327 rad",
+    "speed-too-high.json": "vertices[2].action.vt: 50.0 is out of range; allowed: 0 to 2 m/s",
+    "zero-speed-move.json": "vertices[2].action.vt: is 0 m/s but the move goes somewhere; "
+                            "allowed: above 0 m/s",
+    "landmark-out-of-range.json": "vertices[4].condition.landmark: 5000 is out of range; "
+                                  "allowed: 0 to 1023",
+    "float-landmark.json": "vertices[4].condition.landmark: must be an integer, not 3.0; "
+                           "allowed: 0 to 1023",
+    "distance-out-of-range.json": "vertices[0].until.value: 1000.0 is out of range; allowed: 0 "
+                                  "to 100 m",
+    "angle-out-of-range.json": "vertices[1].until.value: 4.0 is out of range; allowed: 0 to "
+                               "3.14159 rad",
+    # text that is not one line of printable Unicode
+    "lone-surrogate.json": "vertices[5].action.text: a string holds a lone surrogate U+D800 at "
+                           "character 13; it is not Unicode text",
+    "control-character.json": "vertices[5].action.text: holds the control character U+001B at "
+                              "character 0; allowed: one line of printable Unicode text",
+    "newline-in-name.json": "name: holds the control character U+000A at character 3",
 }
 
 
