@@ -1,13 +1,17 @@
-"""Numbers in utterances, as digits ("0.1", "120") or words ("zero point one", "forty five",
-"one hundred and twenty", "a hundred", "half a meter", "one and a half").
+"""Numbers in utterances, as digits ("0.1", "120", "-5", "1,000", "2.5e1") or words ("zero point
+one", "forty five", "one hundred and twenty", "a hundred", "half a meter", "one and a half",
+"minus five").
 
 Speech recognisers write numbers as words, typists as digits; both must mean the same (§4: the
 parser takes "the nearest numerical value" next to a keyword). This module finds the numbers in
 a list of lower-case tokens and says which tokens each one spans, so the parser can skip them.
+A number is read as written: its sign and exponent are kept, and a token that looks like a
+number but is not one ("5.5.5", "1,5") is a `NumberSpan` with a `problem`, never a guess.
 """
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass
 
@@ -26,17 +30,45 @@ TENS = {
 SCALES = {"hundred": 100, "thousand": 1000}
 HALF = "half"
 POINT = "point"
+# Sign words before a number. They are read from typed text; the speech grammar does not offer
+# them (number_words()), as no taught motion is negative.
+SIGN_WORDS = {"minus": -1.0, "negative": -1.0}
+MINUS_SIGNS = "-\u2212"  # hyphen-minus and U+2212 MINUS SIGN
 
-_DIGITS = re.compile(r"^(?:[0-9]+(?:\.[0-9]+)?|\.[0-9]+)$")
+# A token the tokenizer reads as written digits (nlu/parser.py), well formed or not.
+SIGN = r"[+\-\u2212]"
+DIGITS_BODY = r"(?:[0-9][0-9.,]*[0-9]|[0-9]|\.[0-9]+)(?:[eE][+\-]?[0-9]+)?"
+DIGITS_TOKEN = f"{SIGN}?{DIGITS_BODY}"
+_DIGITS = re.compile(DIGITS_TOKEN)
+# A well-formed written number: digits with an optional fraction, or digits grouped in threes
+# by commas ("1,000"); an optional exponent.
+_WRITTEN = re.compile(r"(?P<sign>[+\-\u2212]?)"
+                      r"(?P<body>[0-9]+(?:\.[0-9]+)?|\.[0-9]+|[0-9]{1,3}(?:,[0-9]{3})+(?:\.[0-9]+)?)"
+                      r"(?P<exponent>[eE][+\-]?[0-9]+)?")
 
 
 @dataclass(frozen=True)
 class NumberSpan:
-    """A number found in the tokens: its value and the token range [start, end) it covers."""
+    """A number found in the tokens: its value and the token range [start, end) it covers.
+
+    `problem` says why a token that looks like a number cannot be read (its value is then NaN).
+    `value` may be negative, or infinite for digits beyond a float ("1e400").
+    """
 
     value: float
     start: int
     end: int
+    problem: str | None = None
+
+
+def read_written(word: str) -> tuple[float, str | None]:
+    """A number written in digits -> (value, None), or (NaN, why it cannot be read)."""
+    match = _WRITTEN.fullmatch(word)
+    if match is None:
+        return math.nan, (f"the number {word!r} is not one I can read (write it like 1.5, "
+                          "1,000 or 1e3)")
+    value = float(match["body"].replace(",", "") + (match["exponent"] or ""))
+    return (-value if match["sign"] and match["sign"] in MINUS_SIGNS else value), None
 
 
 def number_words() -> list[str]:
@@ -104,7 +136,7 @@ def _read_fraction(tokens: list[str], i: int) -> tuple[str, int]:
                 digits += "0"
         elif word in TEENS:
             digits += str(TEENS[word])
-        elif _DIGITS.match(word) and "." not in word:
+        elif word.isascii() and word.isdigit():
             digits += word
         else:
             break
@@ -118,8 +150,17 @@ def read_number(tokens: list[str], i: int) -> NumberSpan | None:
     if i >= n:
         return None
     word = tokens[i]
-    if _DIGITS.match(word):
-        return NumberSpan(float(word), i, i + 1)
+    if _DIGITS.fullmatch(word):
+        value, problem = read_written(word)
+        return NumberSpan(value, i, i + 1, problem)
+    if word in SIGN_WORDS:  # "minus five"
+        number = read_number(tokens, i + 1)
+        if number is None:
+            return None
+        if number.problem or tokens[i + 1] in SIGN_WORDS or tokens[i + 1][:1] in "+" + MINUS_SIGNS:
+            return NumberSpan(math.nan, i, number.end,
+                              f"{word} {tokens[i + 1]} is not a number I can read")
+        return NumberSpan(SIGN_WORDS[word] * number.value, i, number.end)
     if word == HALF:  # "half a meter", "half"
         end = i + 1
         if end < n and tokens[end] in ("a", "an"):
@@ -162,4 +203,4 @@ def find_numbers(tokens: list[str]) -> list[NumberSpan]:
 
 def is_number_token(word: str) -> bool:
     """Whether a single token can be part of a number (digits or a number word)."""
-    return bool(_DIGITS.match(word)) or _is_number_word(word) or word in (HALF, POINT)
+    return bool(_DIGITS.fullmatch(word)) or _is_number_word(word) or word in (HALF, POINT)

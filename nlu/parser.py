@@ -7,7 +7,14 @@ to its keyword (the nearest number after "forward"; the direction, then the firs
 
 `parse()` never raises: input it cannot read is a `Command` with `understood=False`, a reply
 that asks the user to repeat, and a `reason` naming the missing keyword or parameter. Its
-`to_dict()` is the project's command wire format (issue 2; `teachbot parse` prints it).
+`to_dict()` is the project's command wire format (`teachbot parse` prints it).
+
+Numbers are taken as said, within the task language's limits (graph/limits.py): a number out of
+range is refused with the limit in the reply ("I can only go forward up to 100 meters at a
+time."), a negative one with what to say instead, one that cannot be read ("5.5.5") is asked
+again. A say text must be printable: a lone surrogate or a control character is refused. In
+every command's `text`, such characters are replaced by U+FFFD (and elsewhere they separate
+words), so a stray one never keeps "stop" from being understood.
 """
 
 from __future__ import annotations
@@ -17,12 +24,13 @@ import re
 from dataclasses import dataclass
 from enum import StrEnum
 
+from graph import limits
 from graph.errors import TeachbotError
 from graph.vertices import Action, Condition, Move, Predicate, Primitive, Say, Shutdown, VertexType
 
 from nlu import keywords, replies
 from nlu.keywords import Keyword
-from nlu.numbers import NumberSpan, find_numbers
+from nlu.numbers import DIGITS_BODY, SIGN, NumberSpan, find_numbers
 
 
 class ParseError(TeachbotError):
@@ -148,52 +156,70 @@ class Command:
 
 def _str_field(data: dict, key: str, default: str | None) -> str | None:
     value = data.get(key, default)
-    if value is not None and not isinstance(value, str):
-        raise ParseError(f"command: {key!r} must be a string")
+    if value is not None:
+        if not isinstance(value, str):
+            raise ParseError(f"command: {key!r} must be a string")
+        problem = limits.text_problem(value)
+        if problem:
+            raise ParseError(f"command: {key!r} {problem}")
     return value
 
 
-def _number_field(data: dict, key: str, where: str) -> float:
-    value = data.get(key)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ParseError(f"{where}.{key} must be a finite number, not {value!r}")
-    return float(value)
+def _number_field(data: dict, key: str, where: str, allowed: limits.Range) -> float:
+    problem = limits.range_problem(data.get(key), allowed)
+    if problem:
+        raise ParseError(f"{where}.{key}: {problem}")
+    return float(data[key])
 
 
 def action_from_dict(data: object, where: str) -> Action:
-    """An ACTION dict of the wire format -> a typed action (no code strings, no eval)."""
+    """An ACTION dict of the wire format -> a typed action (no code strings, no eval), within
+    the task language's limits (graph/limits.py)."""
     if not isinstance(data, dict):
         raise ParseError(f"{where} must be an object")
     try:
         primitive = Primitive(data.get("primitive"))
     except ValueError:
-        raise ParseError(f"{where}.primitive: unknown {data.get('primitive')!r}; allowed are "
-                         + ", ".join(p.value for p in Primitive)) from None
+        raise ParseError(f"{where}.primitive: unknown {limits.shown(data.get('primitive'))}; "
+                         "allowed are " + ", ".join(p.value for p in Primitive)) from None
     if primitive == Primitive.MOVE:
-        return Move(*(_number_field(data, key, where) for key in ("dx", "dy", "dtheta", "vt", "vr")))
+        ranges = (("dx", limits.MOVE_DISTANCE_M), ("dy", limits.MOVE_DISTANCE_M),
+                  ("dtheta", limits.MOVE_ROTATION_RAD), ("vt", limits.SPEED_CAP_MPS),
+                  ("vr", limits.TURN_RATE_CAP_RADPS))
+        move = Move(*(_number_field(data, key, where, allowed) for key, allowed in ranges))
+        problem = limits.move_problem(move)
+        if problem:
+            raise ParseError(f"{where}.{problem[0]}: {problem[1]}")
+        return move
     if primitive == Primitive.SAY:
         text = data.get("text")
         if not isinstance(text, str):
             raise ParseError(f"{where}.text must be a string")
+        problem = limits.text_problem(text)
+        if problem:
+            raise ParseError(f"{where}.text: {problem}")
         return Say(text)
     return Shutdown()
 
 
 def condition_from_dict(data: object, where: str) -> Condition:
-    """A CONDITION dict of the wire format -> a `Condition`."""
+    """A CONDITION dict of the wire format -> a `Condition`, within the task language's limits."""
     if not isinstance(data, dict):
         raise ParseError(f"{where} must be an object")
     number = data.get("landmark")
-    if isinstance(number, bool) or not isinstance(number, int):
-        raise ParseError(f"{where}.landmark must be an integer")
+    problem = limits.range_problem(number, limits.LANDMARK_ID)
+    if problem:
+        raise ParseError(f"{where}.landmark: {problem}")
     try:
         predicate = Predicate(data.get("predicate"))
     except ValueError:
-        raise ParseError(f"{where}.predicate: unknown {data.get('predicate')!r}; allowed are "
-                         + ", ".join(p.value for p in Predicate)) from None
+        raise ParseError(f"{where}.predicate: unknown {limits.shown(data.get('predicate'))}; "
+                         "allowed are " + ", ".join(p.value for p in Predicate)) from None
     value = None
-    if predicate in (Predicate.DISTANCE, Predicate.ANGLE):
-        value = _number_field(data, "value", where)
+    if predicate == Predicate.DISTANCE:
+        value = _number_field(data, "value", where, limits.LANDMARK_DISTANCE_M)
+    elif predicate == Predicate.ANGLE:
+        value = _number_field(data, "value", where, limits.LANDMARK_ANGLE_RAD)
     negate = data.get("negate", False)
     if not isinstance(negate, bool):
         raise ParseError(f"{where}.negate must be true or false")
@@ -202,7 +228,8 @@ def condition_from_dict(data: object, where: str) -> Condition:
 
 # --- tokens and keyword spotting -------------------------------------------------------------
 
-_TOKEN = re.compile(r"[0-9]+(?:\.[0-9]+)?|\.[0-9]+|[^\W\d_]+|°")
+# A sign belongs to the number only where it starts a word ("-5", not the "-" of "5-10").
+_TOKEN = re.compile(rf"(?<![\w.,]){SIGN}{DIGITS_BODY}|{DIGITS_BODY}|[^\W\d_]+|°")
 
 
 @dataclass(frozen=True)
@@ -274,7 +301,8 @@ HEADS = frozenset({
 class _Utterance:
     """The pieces of one utterance the rules look at."""
 
-    text: str
+    text: str  # printable: every unprintable character replaced (see the module docstring)
+    raw: str  # as given, for the say rule's check
     tokens: list[Token]
     words: list[str]
     spots: list[Spot]
@@ -309,10 +337,11 @@ def parse(text: str) -> Command:
     """Parse one utterance. Never raises; see the module docstring."""
     if not isinstance(text, str):
         text = str(text)
+    raw, text = text, limits.printable(text)  # same length: token offsets hold in both
     tokens = tokenize(text)
     words = [t.word for t in tokens]
     spots = spot_keywords(words)
-    utterance = _Utterance(text, tokens, words, spots, find_numbers(words))
+    utterance = _Utterance(text, raw, tokens, words, spots, find_numbers(words))
     head = next((s for s in spots if s.keyword in HEADS), None)
     if head is None:
         return _not_understood(text, "no action keyword (forward, turn, say, if, while, do, "
@@ -321,14 +350,28 @@ def parse(text: str) -> Command:
     return rule(utterance, head)
 
 
-def _not_understood(text: str, reason: str) -> Command:
-    return Command(False, text, replies.NOT_UNDERSTOOD, reason=reason)
+def _not_understood(text: str, reason: str, reply: str = replies.NOT_UNDERSTOOD) -> Command:
+    return Command(False, text, reply, reason=reason)
+
+
+@dataclass(frozen=True)
+class _Refusal:
+    """Why a parameter cannot be taken, and what the robot says (the limit, or "repeat that")."""
+
+    reason: str
+    reply: str = replies.NOT_UNDERSTOOD
+
+    def command(self, u: _Utterance, prefix: str = "") -> Command:
+        return _not_understood(u.text, prefix + self.reason, self.reply)
 
 
 # --- the rules, one per head keyword ---------------------------------------------------------
 
 def _say(u: _Utterance, head: Spot) -> Command:
-    rest = u.text[u.tokens[head.index].end:]
+    rest = u.raw[u.tokens[head.index].end:]
+    problem = limits.text_problem(rest.strip().replace("\t", " "))
+    if problem:
+        return _not_understood(u.text, f"the text to say {problem}", replies.UNSAYABLE)
     quotes = "\"'“”‘’`"
     message = rest.strip().lstrip(":,-–— ").strip().strip(quotes).strip()
     message = message.rstrip(".").strip().strip(quotes).strip()  # 'say "hello".'
@@ -378,8 +421,8 @@ def _nothing(u: _Utterance, head: Spot) -> Command:
 def _condition_command(kind: CommandKind, what: str):
     def rule(u: _Utterance, head: Spot) -> Command:
         condition = _condition(u, head.index + head.length, len(u.words))
-        if isinstance(condition, str):
-            return _not_understood(u.text, f"{what} needs a condition: {condition}")
+        if isinstance(condition, _Refusal):
+            return condition.command(u, f"{what} needs a condition: ")
         if kind == CommandKind.IF:
             reply = replies.if_prompt(condition)
         else:
@@ -392,8 +435,8 @@ def _do(u: _Utterance, head: Spot) -> Command:
     loop_while = u.first(Keyword.WHILE, head.index + 1)
     if loop_while is not None:
         condition = _condition(u, loop_while.index + 1, len(u.words))
-        if isinstance(condition, str):
-            return _not_understood(u.text, f"do while needs a condition: {condition}")
+        if isinstance(condition, _Refusal):
+            return condition.command(u, "do while needs a condition: ")
         return Command(True, u.text, replies.LOOP_ENDED, kind=CommandKind.DO_WHILE,
                        condition=condition)
     return Command(True, u.text, replies.IN_LOOP, kind=CommandKind.DO)
@@ -429,18 +472,72 @@ def _max_bound(u: _Utterance, start: int) -> NumberSpan | None:
     return u.number_after(bound.index + bound.length) if bound is not None else None
 
 
-def _distance_m(u: _Utterance, number: NumberSpan) -> float | str:
+def _distance_m(u: _Utterance, number: NumberSpan) -> float | _Refusal:
+    """The number in meters as said (sign kept), or why it is not a distance."""
+    if number.problem:
+        return _Refusal(number.problem, replies.unreadable(_written(u, number)))
     unit = u.unit_after(number)
     if unit in keywords.ANGLE_UNITS_RAD:
-        return f"a distance is in meters, not {unit}"
+        return _Refusal(f"a distance is in meters, not {unit}")
     return number.value * keywords.DISTANCE_UNITS_M.get(unit or "meters", 1.0)
 
 
-def _angle_rad(u: _Utterance, number: NumberSpan) -> float | str:
+def _angle_rad(u: _Utterance, number: NumberSpan, default_unit: str = "degrees") -> float | _Refusal:
+    """The number in radians as said (sign kept), or why it is not an angle."""
+    if number.problem:
+        return _Refusal(number.problem, replies.unreadable(_written(u, number)))
     unit = u.unit_after(number)
     if unit in keywords.DISTANCE_UNITS_M:
-        return f"an angle is in degrees or radians, not {unit}"
-    return number.value * keywords.ANGLE_UNITS_RAD.get(unit or "degrees")
+        return _Refusal(f"an angle is in degrees or radians, not {unit}")
+    return number.value * keywords.ANGLE_UNITS_RAD[unit or default_unit]
+
+
+def _written(u: _Utterance, number: NumberSpan) -> str:
+    return " ".join(u.words[number.start:number.end])
+
+
+def _travel_m(u: _Utterance, number: NumberSpan, direction: str, what: str) -> float | _Refusal:
+    """How far a move goes: above zero and within the limits (graph/limits.py)."""
+    distance = _distance_m(u, number)
+    if isinstance(distance, _Refusal):
+        return distance
+    if distance < 0:
+        return _Refusal(f"{direction} takes a distance, and {_written(u, number)} is negative",
+                        replies.negative_distance(direction, -distance)
+                        if -distance <= limits.MAX_MOVE_DISTANCE_M else replies.NEGATIVE_DISTANCE)
+    if not distance > 0:
+        return _Refusal(f"{direction} needs {what} above zero")
+    if distance > limits.MAX_MOVE_DISTANCE_M:
+        return _Refusal(f"{direction} {distance:g} meters is more than the "
+                        f"{limits.MAX_MOVE_DISTANCE_M:g} meters a move may go",
+                        replies.too_far(direction))
+    if distance < limits.MIN_SAID_DISTANCE_M:
+        return _Refusal(f"{direction} {distance:g} meters is less than the "
+                        f"{limits.MIN_SAID_DISTANCE_M:g} meters a move must go",
+                        replies.too_short(direction))
+    return distance
+
+
+def _rotation_rad(u: _Utterance, number: NumberSpan, side: str, what: str) -> float | _Refusal:
+    """How far a turn turns: above zero and within the limits (graph/limits.py)."""
+    angle = _angle_rad(u, number)
+    if isinstance(angle, _Refusal):
+        return angle
+    if angle < 0:
+        return _Refusal(f"turn takes an angle, and {_written(u, number)} is negative",
+                        replies.negative_angle(side, -angle)
+                        if -angle <= limits.MAX_MOVE_ROTATION_RAD else replies.NEGATIVE_ANGLE)
+    if not angle > 0:
+        return _Refusal(f"turn needs {what} above zero")
+    if angle > limits.MAX_MOVE_ROTATION_RAD:
+        return _Refusal(f"turning {math.degrees(angle):g} degrees is more than the "
+                        f"{math.degrees(limits.MAX_MOVE_ROTATION_RAD):g} degrees a turn may go",
+                        replies.too_much_turn())
+    if angle < limits.MIN_SAID_ANGLE_RAD:
+        return _Refusal(f"turning {math.degrees(angle):g} degrees is less than the "
+                        f"{math.degrees(limits.MIN_SAID_ANGLE_RAD):g} degree a turn must go",
+                        replies.too_little_turn())
+    return angle
 
 
 def _move(u: _Utterance, head: Spot, until: Spot | None, end: int) -> Command:
@@ -449,17 +546,14 @@ def _move(u: _Utterance, head: Spot, until: Spot | None, end: int) -> Command:
     direction = "backward" if backward else "forward"
     if until is not None:
         condition = _condition(u, until.index + 1, len(u.words), stop_at_max=True)
-        if isinstance(condition, str):
-            return _not_understood(u.text, f"{direction} until needs a condition: {condition}")
+        if isinstance(condition, _Refusal):
+            return condition.command(u, f"{direction} until needs a condition: ")
         bound = _max_bound(u, until.index + 1)
         bound_m = keywords.CLOSED_LOOP_MOVE_BOUND_M
         if bound is not None:
-            value = _distance_m(u, bound)
-            if isinstance(value, str):
-                return _not_understood(u.text, value)
-            bound_m = value
-        if bound_m <= 0:
-            return _not_understood(u.text, f"{direction} needs a maximum distance above zero")
+            bound_m = _travel_m(u, bound, direction, "a maximum distance")
+            if isinstance(bound_m, _Refusal):
+                return bound_m.command(u)
         action = Move(sign * bound_m, 0.0, 0.0, keywords.FORWARD_VT_MPS,
                       keywords.FORWARD_VR_RADPS)
         return Command(True, u.text, replies.confirmation(action, condition),
@@ -471,11 +565,9 @@ def _move(u: _Utterance, head: Spot, until: Spot | None, end: int) -> Command:
                                                                          head.index)
     if number is None:
         return _not_understood(u.text, f"{direction} needs a distance ({direction} 2 meters)")
-    distance = _distance_m(u, number)
-    if isinstance(distance, str):
-        return _not_understood(u.text, distance)
-    if distance <= 0:
-        return _not_understood(u.text, f"{direction} needs a distance above zero")
+    distance = _travel_m(u, number, direction, "a distance")
+    if isinstance(distance, _Refusal):
+        return distance.command(u)
     action = Move(sign * distance, 0.0, 0.0, keywords.FORWARD_VT_MPS, keywords.FORWARD_VR_RADPS)
     return Command(True, u.text, replies.confirmation(action), kind=CommandKind.ACTION,
                    action=action)
@@ -487,31 +579,27 @@ def _turn(u: _Utterance, head: Spot, until: Spot | None, end: int) -> Command:
              if s.keyword in (Keyword.LEFT, Keyword.RIGHT)]
     side = sides[0] if sides else None
     sign = -1.0 if side is not None and side.keyword == Keyword.RIGHT else 1.0
+    side_name = "right" if sign < 0 else "left"
     if until is not None:
         condition = _condition(u, until.index + 1, len(u.words), stop_at_max=True,
                                angle_default=True)
-        if isinstance(condition, str):
-            return _not_understood(u.text, f"turn until needs a condition: {condition}")
+        if isinstance(condition, _Refusal):
+            return condition.command(u, "turn until needs a condition: ")
         bound = _max_bound(u, until.index + 1)
         bound_rad = keywords.CLOSED_LOOP_TURN_BOUND_RAD
         if bound is not None:
-            value = _angle_rad(u, bound)
-            if isinstance(value, str):
-                return _not_understood(u.text, value)
-            bound_rad = value
-        if bound_rad <= 0:
-            return _not_understood(u.text, "turn needs a maximum angle above zero")
+            bound_rad = _rotation_rad(u, bound, side_name, "a maximum angle")
+            if isinstance(bound_rad, _Refusal):
+                return bound_rad.command(u)
         action = Move(0.0, 0.0, sign * bound_rad, keywords.TURN_VT_MPS, keywords.TURN_VR_RADPS)
         return Command(True, u.text, replies.confirmation(action, condition),
                        kind=CommandKind.ACTION, action=action, until=condition)
     start = side.index + 1 if side is not None else head.index + 1
     number = u.number_after(start, end) or u.number_after(head.index + 1, end)
     if number is not None:
-        angle = _angle_rad(u, number)
-        if isinstance(angle, str):
-            return _not_understood(u.text, angle)
-        if angle <= 0:
-            return _not_understood(u.text, "turn needs an angle above zero")
+        angle = _rotation_rad(u, number, side_name, "an angle")
+        if isinstance(angle, _Refusal):
+            return angle.command(u)
     elif u.first(Keyword.AROUND, head.index, end) is not None:
         angle = keywords.TURN_AROUND_RAD
     else:
@@ -521,12 +609,26 @@ def _turn(u: _Utterance, head: Spot, until: Spot | None, end: int) -> Command:
                    action=action)
 
 
+def _landmark(u: _Utterance, number: NumberSpan) -> int | _Refusal:
+    if number.problem:
+        return _Refusal(number.problem, replies.unreadable(_written(u, number)))
+    value = number.value
+    if value < 0:
+        return _Refusal(f"landmark {_written(u, number)} is negative", replies.NEGATIVE_LANDMARK)
+    if not (math.isfinite(value) and value == int(value)):
+        return _Refusal("a landmark number is a whole number (landmark 1)")
+    if int(value) not in limits.LANDMARK_ID:
+        return _Refusal(f"landmark {int(value)} is not one of {limits.LANDMARK_ID}",
+                        replies.UNKNOWN_LANDMARK)
+    return int(value)
+
+
 def _condition(u: _Utterance, start: int, end: int, stop_at_max: bool = False,
-               angle_default: bool = False) -> Condition | str:
-    """A landmark condition from words[start:end], or a string saying what is missing.
+               angle_default: bool = False) -> Condition | _Refusal:
+    """A landmark condition from words[start:end], or why there is none.
 
     Facing ("landmark 1 is ahead", "facing landmark 1") wins over a number, which is a distance
-    (meters, the default) or an angle (degrees / radians; unsigned magnitude); else visibility
+    (meters, the default) or an angle (degrees / radians; a bearing magnitude); else visibility
     ("is visible", "is seen", "you see"), which is also the default. "not" negates.
     """
     if stop_at_max:
@@ -535,29 +637,39 @@ def _condition(u: _Utterance, start: int, end: int, stop_at_max: bool = False,
             end = bound.index
     mark = u.first(Keyword.LANDMARK, start, end)
     if mark is None:
-        return "which landmark? (landmark 1)"
+        return _Refusal("which landmark? (landmark 1)")
     number = u.number_after(mark.index + 1, end)
     if number is None or number.start > mark.index + 2:  # "landmark 1", "landmark number 1"
-        return "a landmark needs its number (landmark 1)"
-    if number.value != int(number.value) or number.value < 0 or number.value > 1_000_000:
-        return "a landmark number is a whole number (landmark 1)"
-    landmark = int(number.value)
+        return _Refusal("a landmark needs its number (landmark 1)")
+    landmark = _landmark(u, number)
+    if isinstance(landmark, _Refusal):
+        return landmark
     region = u.spots_between(start, end)
     negate = any(s.keyword == Keyword.NOT for s in region)
     if any(s.keyword == Keyword.FACING for s in region):
         return Condition(landmark, Predicate.FACING, None, negate)
     amounts = [n for n in u.numbers if start <= n.start < end and n is not number]
-    if amounts:
-        amount = amounts[0]
-        unit = u.unit_after(amount)
-        if unit in keywords.ANGLE_UNITS_RAD:
-            return Condition(landmark, Predicate.ANGLE,
-                             abs(amount.value) * keywords.ANGLE_UNITS_RAD[unit], negate)
-        if unit is None and angle_default:  # "turn until you are 30 from landmark 2"
-            return Condition(landmark, Predicate.ANGLE, math.radians(abs(amount.value)), negate)
-        value = abs(amount.value) * keywords.DISTANCE_UNITS_M.get(unit or "meters", 1.0)
-        return Condition(landmark, Predicate.DISTANCE, value, negate)
-    return Condition(landmark, Predicate.VISIBLE, None, negate)
+    if not amounts:
+        return Condition(landmark, Predicate.VISIBLE, None, negate)
+    amount = amounts[0]
+    unit = u.unit_after(amount)
+    if unit in keywords.ANGLE_UNITS_RAD or (unit is None and angle_default):
+        # "turn until you are 30 from landmark 2": degrees
+        predicate, allowed = Predicate.ANGLE, limits.LANDMARK_ANGLE_RAD
+        value = _angle_rad(u, amount)
+        negative, too_large = replies.NEGATIVE_ANGLE, replies.BEARING_LIMIT
+    else:
+        predicate, allowed = Predicate.DISTANCE, limits.LANDMARK_DISTANCE_M
+        value = _distance_m(u, amount)
+        negative, too_large = replies.NEGATIVE_DISTANCE, replies.TOO_FAR_TO_SEE
+    if isinstance(value, _Refusal):
+        return value
+    if value < 0:
+        return _Refusal(f"a {predicate} of {_written(u, amount)} is negative", negative)
+    if value not in allowed:
+        return _Refusal(f"a {predicate} of {value:g} is out of range; allowed: {allowed}",
+                        too_large)
+    return Condition(landmark, predicate, value, negate)
 
 
 _RULES = {

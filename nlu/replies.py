@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 
+from graph import limits
 from graph.vertices import Action, Condition, Move, Predicate, Say, Shutdown
 
 from nlu import keywords
@@ -25,6 +26,8 @@ GIVE_REPLACEMENT = "Please give me a new command to replace this with."
 
 def number(value: float) -> str:
     """A number as the robot says it: 5, 0.1, 1.25 (at most two decimals, no trailing zeros)."""
+    if not math.isfinite(value) or abs(value) >= 1e15:
+        return f"{value:g}"
     rounded = round(value, 2)
     if rounded == int(rounded):
         return str(int(rounded))
@@ -47,6 +50,54 @@ def degrees(angle_rad: float) -> str:
 
 def landmark(number_: int) -> str:
     return f"Landmark {number_}"
+
+
+# Refusals of numbers out of the task language's ranges (graph/limits.py), said when taught.
+def too_far(direction: str) -> str:
+    """ "I can only go forward up to 100 meters at a time." """
+    return f"I can only go {direction} up to {meters(limits.MAX_MOVE_DISTANCE_M)} at a time."
+
+
+def too_short(direction: str) -> str:
+    return f"I can only go {direction} by at least {meters(limits.MIN_SAID_DISTANCE_M)}."
+
+
+def too_much_turn() -> str:
+    """ "I can only turn up to 1440 degrees at a time." """
+    return f"I can only turn up to {degrees(limits.MAX_MOVE_ROTATION_RAD)} at a time."
+
+
+def too_little_turn() -> str:
+    return f"I can only turn by at least {degrees(limits.MIN_SAID_ANGLE_RAD)}."
+
+
+def negative_distance(direction: str, distance_m: float) -> str:
+    """ "A distance cannot be negative; to go backward, say backward 5 meters." """
+    other = "backward" if direction == "forward" else "forward"
+    return (f"A distance cannot be negative; to go {other}, say {other} "
+            f"{meters(distance_m)}.")
+
+
+def negative_angle(side: str, angle_rad: float) -> str:
+    """ "An angle cannot be negative; to turn the other way, say turn right 90 degrees." """
+    other = "right" if side == "left" else "left"
+    return (f"An angle cannot be negative; to turn the other way, say turn {other} "
+            f"{degrees(angle_rad)}.")
+
+
+NEGATIVE_DISTANCE = "A distance cannot be negative."
+NEGATIVE_ANGLE = "An angle cannot be negative."
+NEGATIVE_LANDMARK = "A landmark number cannot be negative."
+UNKNOWN_LANDMARK = (f"I only know landmarks {int(limits.LANDMARK_ID.low)} to "
+                    f"{int(limits.LANDMARK_ID.high)}.")
+TOO_FAR_TO_SEE = f"I can only see landmarks up to {meters(limits.LANDMARK_DISTANCE_M.high)} away."
+BEARING_LIMIT = (f"A landmark is at most {degrees(limits.LANDMARK_ANGLE_RAD.high)} from where I "
+                 "am heading.")
+UNSAYABLE = "I can only say printable text. Could you repeat that?"
+
+
+def unreadable(written: str) -> str:
+    return f"I cannot read the number {written}. Could you say it again?"
 
 
 def condition_state(condition: Condition) -> str:

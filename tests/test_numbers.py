@@ -1,5 +1,7 @@
 """Numbers as digits or words (issue 2: "zero point one", "one point five", "forty five", ...)."""
 
+import math
+
 import pytest
 
 from nlu.numbers import NumberSpan, find_numbers, number_words, read_number
@@ -43,3 +45,21 @@ def test_word_sequences_that_are_not_one_number(text, values):
 def test_number_words_cover_every_reading_word():
     words = set(number_words())
     assert {"zero", "nineteen", "ninety", "hundred", "thousand", "point", "half", "and"} <= words
+
+
+@pytest.mark.parametrize("text,value", [
+    ("-5", -5.0), ("+5", 5.0), ("\u22125", -5.0), ("1,000", 1000.0), ("1,000.25", 1000.25),
+    ("1e3", 1000.0), ("2.5e-1", 0.25), ("1e400", math.inf), ("-0", -0.0),
+    ("minus five", -5.0), ("negative one point five", -1.5),
+])
+def test_written_numbers_keep_their_sign_and_exponent(text, value):
+    words = text.split()
+    span = read_number(words, 0)
+    assert span == NumberSpan(value, 0, len(words))
+    assert math.copysign(1.0, span.value) == math.copysign(1.0, value)
+
+
+@pytest.mark.parametrize("text", ["5.5.5", "1,5", "1,0000", "1,,000", "minus -5", "minus 5.5.5"])
+def test_a_token_that_is_no_number_has_a_problem_not_a_guess(text):
+    span = read_number(text.split(), 0)
+    assert span is not None and span.problem and math.isnan(span.value)

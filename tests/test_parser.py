@@ -322,6 +322,24 @@ def test_wire_format_round_trips(text):
     ({"understood": True, "kind": "if",
       "condition": {"landmark": 1, "predicate": "visible", "negate": "no"}}, "negate"),
     ({"understood": True, "kind": "save"}, "name"),
+    # out of the task language's ranges (graph/limits.py), and text that is not printable
+    ({"understood": True, "kind": "action",
+      "vertex": {"type": "Do", "action": {"primitive": "move", "dx": 1e20, "dy": 0, "dtheta": 0,
+                                          "vt": 0.5, "vr": 0.5}}},
+     r"action\.dx: 1e\+20 is out of range; allowed: -100 to 100 m"),
+    ({"understood": True, "kind": "action",
+      "vertex": {"type": "Do", "action": {"primitive": "move", "dx": 1, "dy": 0, "dtheta": 0,
+                                          "vt": 0, "vr": 0.5}}}, r"action\.vt: is 0 m/s"),
+    ({"understood": True, "kind": "if",
+      "condition": {"landmark": 10 ** 400, "predicate": "visible"}},
+     r"landmark: 100000\.\.\.000 \(401 digits\) is out of range; allowed: 0 to 1023"),
+    ({"understood": True, "kind": "if",
+      "condition": {"landmark": 1, "predicate": "distance", "value": float("nan")}},
+     "value: nan is out of range"),
+    ({"understood": True, "kind": "action",
+      "vertex": {"type": "Do", "action": {"primitive": "say", "text": "hi \ud800"}}},
+     "text: holds a lone surrogate U\\+D800"),
+    ({"understood": True, "kind": "save", "name": "get\x1b[2Jcoffee"}, "control character"),
 ])
 def test_bad_wire_commands_are_rejected_with_a_reason(data, message):
     with pytest.raises(ParseError, match=message):
