@@ -1,7 +1,10 @@
 """The robot as the executor sees it: a client of the zenoh robot API (issue 3; contracts §4).
 
 The executor reads only `state` (odometry) and `landmarks` (perception), writes `cmd_vel`, asks
-`move`, and watches the `alive` liveliness token. It never subscribes to `truth`: a real robot
+`move`, and watches the `alive` liveliness token. It is the robot's commander: `open()` declares
+the liveliness token `commander/<id>` (`sim.api.commander_key`; the id is the zenoh session's id
+and a serial number) and every `move` and `cmd_vel` names that id, so the robot brakes to rest as
+soon as this process dies or its link drops; `close()` withdraws the token. It never subscribes to `truth`: a real robot
 serving the same keys has none. `Robot` is the seam (a Protocol); `ZenohRobot` is the real one,
 and unit tests use a scripted double.
 
@@ -16,6 +19,8 @@ Each one raises `RobotLostError`, which the runner turns into the outcome `error
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 import json
 import math
 import queue
@@ -26,12 +31,14 @@ from typing import Callable, Protocol
 
 from executor.perception import Frame, Perception, snapshot
 from sim import api
-from sim.api import MoveReply, MoveRequest, MoveStatus, Pose2D, RobotError, RobotState, Twist
+from sim.api import CmdVel, MoveReply, MoveRequest, MoveStatus, Pose2D, RobotError, RobotState
 
 STATE_TIMEOUT_S = 1.5  # wall seconds without `state` after which the robot counts as gone
 READY_TIMEOUT_S = 10.0  # wall seconds `open()` waits for the robot's token and first messages
 MOVE_TIMEOUT_MARGIN_S = 10.0  # wall seconds added to a move's nominal duration
 POLL_S = 0.02  # wall seconds between checks while waiting (stop requests, liveliness)
+
+_serials = itertools.count(1)  # one commander id per ZenohRobot, even on a shared session
 
 
 class RobotLostError(RobotError):
@@ -102,6 +109,8 @@ class ZenohRobot:
         self._handles: list = []
         self._cmd_pub = None
         self._stop_pub = None
+        self._token = None
+        self.commander: str | None = None  # the id in this robot's lease token, once open
         self.frames_received = 0
         self.states_received = 0
 
@@ -109,6 +118,8 @@ class ZenohRobot:
     def open(self) -> "ZenohRobot":
         key = lambda leaf: api.robot_key(self.name, leaf)  # noqa: E731
         s = self._session
+        self.commander = f"{s.zid()}-{next(_serials)}"
+        self._token = s.liveliness().declare_token(api.commander_key(self.name, self.commander))
         self._cmd_pub = s.declare_publisher(key(api.CMD_VEL))
         self._stop_pub = s.declare_publisher(key(api.STOP))
         self._handles.append(s.declare_subscriber(key(api.STATE), self._on_state))
@@ -138,13 +149,13 @@ class ZenohRobot:
             except Exception:  # noqa: BLE001 - the session may already be closed
                 pass
         self._handles.clear()
-        for pub in (self._cmd_pub, self._stop_pub):
-            if pub is not None:
+        for entity in (self._cmd_pub, self._stop_pub, self._token):
+            if entity is not None:
                 try:
-                    pub.undeclare()
+                    entity.undeclare()
                 except Exception:  # noqa: BLE001
                     pass
-        self._cmd_pub = self._stop_pub = None
+        self._cmd_pub = self._stop_pub = self._token = None
 
     def __enter__(self) -> "ZenohRobot":
         return self.open()
@@ -232,11 +243,11 @@ class ZenohRobot:
                 self._cv.wait(POLL_S)
 
     def cmd_vel(self, vx: float, vy: float, wz: float) -> None:
-        self._cmd_pub.put(api.encode(Twist(float(vx), float(vy), float(wz))))
+        self._cmd_pub.put(api.encode(CmdVel(float(vx), float(vy), float(wz), self.commander)))
 
     def halt(self) -> None:
         if self._cmd_pub is not None:
-            self._cmd_pub.put(api.encode(Twist()))
+            self._cmd_pub.put(api.encode(CmdVel(commander=self.commander)))
 
     def estop(self, latched: bool = True) -> None:
         """Latch (or release) the robot's e-stop: for remote tools and tests, not used by runs."""
@@ -248,7 +259,8 @@ class ZenohRobot:
 
     def move(self, request: MoveRequest, interrupted: Callable[[], bool]) -> MoveReply:
         replies: queue.Queue = queue.Queue()
-        timeout_s = move_timeout_s(request)
+        request = dataclasses.replace(request, commander=self.commander)
+        timeout_s = move_timeout_s(request) + api.COMMANDER_WAIT_S
         self._session.get(api.robot_key(self.name, api.MOVE), replies.put,
                           payload=api.encode(request), timeout=timeout_s)
         deadline = time.monotonic() + timeout_s

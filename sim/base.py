@@ -7,7 +7,8 @@ ended in that step, if any. All times are sim seconds.
 
 Every commanded velocity passes the same limiter: speed caps (|v| <= MAX_LINEAR_SPEED_MPS,
 |wz| <= MAX_ANGULAR_SPEED_RADPS), then acceleration caps; watchdog and e-stop stops use the
-stronger brake deceleration. A step that would push the body into an obstacle is not taken:
+stronger brake deceleration, and so does the stop when the commander of the current motion goes
+away (`lose_commander`). A step that would push the body into an obstacle is not taken:
 the base stops there (translation is zeroed, rotation of the round body is still allowed).
 """
 
@@ -44,6 +45,7 @@ class _Goal:
     theta_total: float  # unwrapped goal heading
     vt: float
     vr: float
+    commander: str | None  # whose lease the move runs on (None: no lease)
 
 
 @dataclass(frozen=True)
@@ -73,6 +75,7 @@ class BaseController:
         self.blocked = False
         self._cmd: Twist | None = None
         self._cmd_t = -math.inf
+        self._cmd_commander: str | None = None
         self._goal: _Goal | None = None
         self._watchdog_tripped = False
 
@@ -85,14 +88,23 @@ class BaseController:
     def moving(self) -> bool:
         return self._goal is not None
 
+    @property
+    def commander(self) -> str | None:
+        """The commander whose lease the current move or velocity runs on, if any."""
+        if self._goal is not None:
+            return self._goal.commander
+        return self._cmd_commander if self._cmd is not None else None
+
     # -- commands (each returns the move it cancelled, if any) --------------------------------
-    def command_velocity(self, twist: Twist, t: float) -> MoveEnded | None:
-        """A cmd_vel message (already validated as finite): clamped, feeds the watchdog."""
+    def command_velocity(self, twist: Twist, t: float, commander: str | None = None) -> MoveEnded | None:
+        """A cmd_vel message (already validated as finite): clamped, feeds the watchdog, and runs
+        on `commander`'s lease."""
         if self.estop:
             return None
         cancelled = self._cancel(MoveStatus.CANCELLED, "cancelled by a cmd_vel command")
         self._cmd = clamp_twist(twist, self.limits.max_speed, self.limits.max_rate)
         self._cmd_t = t
+        self._cmd_commander = commander
         self._watchdog_tripped = False
         return cancelled
 
@@ -104,9 +116,21 @@ class BaseController:
         c, s = math.cos(self.theta_total), math.sin(self.theta_total)
         self._goal = _Goal(query, self.x + c * request.dx - s * request.dy,
                            self.y + s * request.dx + c * request.dy, self.theta_total + request.dtheta,
-                           min(request.vt, self.limits.max_speed), min(request.vr, self.limits.max_rate))
+                           min(request.vt, self.limits.max_speed), min(request.vr, self.limits.max_rate),
+                           request.commander)
         self._cmd = None
         return cancelled
+
+    def lose_commander(self, commander: str) -> tuple[bool, MoveEnded | None]:
+        """The commander went away: if it holds the current motion, brake to rest. Returns
+        (whether a motion was stopped, the move that ended)."""
+        if self._goal is not None and self._goal.commander == commander:
+            return True, self._cancel(MoveStatus.COMMANDER_LOST, f"the commander {commander!r} went "
+                                      "away (its liveliness token disappeared); braked to rest")
+        if self._cmd is not None and self._cmd_commander == commander:
+            self._cmd = None
+            return True, None
+        return False, None
 
     def set_estop(self, engaged: bool) -> MoveEnded | None:
         self.estop = engaged

@@ -1,11 +1,16 @@
-"""The robot process: one simulated CoBot served over zenoh (issue 3's robot API, `sim.api`).
+"""The robot process: one simulated CoBot served over zenoh (the robot API, `sim.api`).
 
 A single loop in sim time does everything, so there are no locks and no zenoh callbacks doing
-work: each fixed physics step (PHYSICS_RATE_HZ) drains the incoming `stop`, `cmd_vel`, `move`
-and `camera` channels, advances the walkers and the base, publishes `state` every other step
+work: each fixed physics step (PHYSICS_RATE_HZ) drains the incoming commander liveliness, `stop`,
+`cmd_vel`, `move` and `camera` channels, advances the walkers and the base, publishes `state` every other step
 and renders + detects + publishes `landmarks` and `truth` every fourth (30 Hz). A `move` query
 is kept until its motion ends and answered from this loop, so a long move never blocks zenoh;
 clients must give `get()` a timeout longer than the motion (distance / vt plus a margin).
+
+Leases (`sim.lease`): a move or cmd_vel that names a commander runs only while that commander's
+liveliness token is present; when it goes, the base brakes to rest within the step and the move
+is answered "commander_lost". A bad message of any kind is rejected, counted and logged; it never
+ends the loop.
 
 The loop is paced to `speed` x real time; if rendering cannot keep up, sim time simply runs
 slower than asked (every timestamp is sim time, so clients do not notice).
@@ -20,12 +25,14 @@ import time
 from dataclasses import dataclass
 
 import cv2
+import zenoh
 
 from sim import api
-from sim.api import (EStop, Landmarks, MessageError, MoveReply, MoveRequest, MoveStatus, RobotState,
-                     Truth, Twist, decode_json, encode, robot_key)
+from sim.api import (CmdVel, EStop, Landmarks, MessageError, MoveReply, MoveRequest, MoveStatus,
+                     RobotState, Truth, Twist, decode_json, encode, robot_key)
 from sim.base import BaseController, MoveEnded
 from sim.camera import CameraModel
+from sim.lease import Commanders
 from sim.perception import LandmarkDetector
 from sim.scene import Scene
 from sim.world import World
@@ -79,6 +86,7 @@ class RobotServer:
         self.scene = Scene(world, self.camera, gui=gui)
         self.base = BaseController(world.robot)
         self.detector = LandmarkDetector(self.camera)
+        self.commanders = Commanders(name)
         self.counters = _Counters()
         self._stop = threading.Event()
         self._bad = _RateLimitedLog()
@@ -104,6 +112,7 @@ class RobotServer:
         state_pub = session.declare_publisher(key[api.STATE])
         landmarks_pub = session.declare_publisher(key[api.LANDMARKS])
         truth_pub = session.declare_publisher(key[api.TRUTH])
+        commander_sub = session.liveliness().declare_subscriber(self.commanders.key, history=True)
         token = session.liveliness().declare_token(key[api.ALIVE])
         log.info("robot %r ready in world %r (speed %gx, camera %dx%d)", self.name, self.world.name,
                  self.speed, self.camera.width, self.camera.height)
@@ -112,12 +121,14 @@ class RobotServer:
             self._perceive(landmarks_pub, truth_pub)
             while not self._stop.is_set():
                 t = self.t
+                self._drain_commanders(commander_sub)
                 self._drain(stop_sub, api.STOP, self._on_stop, t)
                 self._drain(cmd_sub, api.CMD_VEL, self._on_cmd_vel, t)
                 while (query := move_queryable.try_recv()) is not None:
                     self._answer(query, api.MOVE, self._on_move)
                 while (query := camera_queryable.try_recv()) is not None:
                     self._answer(query, api.CAMERA, self._on_camera)
+                self._admit()
                 self.scene.step_movers(self.dt)
                 ended, tripped = self.base.step(t, self.dt, self.scene.clearance)
                 if tripped:
@@ -137,7 +148,8 @@ class RobotServer:
                     wall_ref, t_ref = now, self.t
         finally:
             self._finish(self.base.shutdown())
-            for entity in (token, cmd_sub, stop_sub, move_queryable, camera_queryable, state_pub,
+            self._end_waiting(MoveStatus.SHUTDOWN, "the robot process is shutting down")
+            for entity in (token, commander_sub, cmd_sub, stop_sub, move_queryable, camera_queryable, state_pub,
                            landmarks_pub, truth_pub):
                 try:
                     entity.undeclare()
@@ -187,21 +199,63 @@ class RobotServer:
         self._bad.warning(leaf, f"rejected {leaf} message: "
                           f"{f'{type(error).__name__} ' if unexpected else ''}{str(error)[:300]}")
 
+    def _drain_commanders(self, subscriber) -> None:
+        while (sample := subscriber.try_recv()) is not None:
+            try:
+                lost = self.commanders.update(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+            except Exception as error:  # noqa: BLE001 - no token may end the loop
+                self._reject("commander", error, unexpected=True)
+                continue
+            if lost is None:
+                continue
+            stopped, ended = self.base.lose_commander(lost)
+            if stopped:
+                log.warning("commander %r went away at sim time %.2f s: braking to rest", lost, self.t)
+            self._finish(ended)
+
+    def _admit(self) -> None:
+        """Start the waiting move once its commander is known; refuse it when its wait is over."""
+        ready, expired = self.commanders.admit()
+        if ready is not None:
+            self._start_move(ready.query, ready.request)
+        if expired is not None:
+            commander = expired.request.commander
+            error = MessageError(
+                f"move: the commander {commander!r} holds no liveliness token "
+                f"{api.commander_key(self.name, commander)} (waited {api.COMMANDER_WAIT_S:g} s); "
+                "declare the token before moving")
+            self._reject("move", error)
+            self._finish(MoveEnded(expired.query, MoveStatus.REJECTED, str(error)))
+
+    def _end_waiting(self, status: MoveStatus, error: str) -> None:
+        waiting = self.commanders.drop_waiting()
+        if waiting is not None:
+            self._finish(MoveEnded(waiting.query, status, error))
+
     def _on_cmd_vel(self, payload: bytes, t: float) -> None:
         try:
-            twist = Twist.from_dict(decode_json(payload, "cmd_vel"))
+            command = CmdVel.from_dict(decode_json(payload, "cmd_vel"))
         except MessageError as error:
             self._reject("cmd_vel", error)
             return
         if self.base.estop:
             self._bad.warning("estop", "cmd_vel ignored: the e-stop is latched")
             return
+        twist, commander = command.twist, command.commander
+        if commander is not None and commander not in self.commanders:
+            if twist != Twist():
+                self._reject("cmd_vel", MessageError(
+                    f"cmd_vel: the commander {commander!r} holds no liveliness token "
+                    f"{api.commander_key(self.name, commander)}; declare it before commanding"))
+                return
+            commander = None  # zero velocity is always obeyed: a stop needs no lease
+        self._end_waiting(MoveStatus.CANCELLED, "cancelled by a cmd_vel command")
         limited = math.hypot(twist.vx, twist.vy) > api.MAX_LINEAR_SPEED_MPS or \
             abs(twist.wz) > api.MAX_ANGULAR_SPEED_RADPS
         if limited:
             self._bad.warning("cmd_vel-clamp", f"cmd_vel {twist.to_dict()} clamped to the robot's "
                               f"limits ({api.MAX_LINEAR_SPEED_MPS} m/s, {api.MAX_ANGULAR_SPEED_RADPS} rad/s)")
-        self._finish(self.base.command_velocity(twist, t))
+        self._finish(self.base.command_velocity(twist, t, commander))
 
     def _on_stop(self, payload: bytes, t: float) -> None:
         try:
@@ -212,6 +266,8 @@ class RobotServer:
         if request.estop != self.base.estop:
             log.warning("e-stop %s at sim time %.2f s", "LATCHED" if request.estop else "released", t)
         self._finish(self.base.set_estop(request.estop))
+        if request.estop:
+            self._end_waiting(MoveStatus.ESTOPPED, "stopped by the e-stop")
 
     def _on_move(self, query) -> None:
         try:
@@ -226,6 +282,18 @@ class RobotServer:
         if request.vt > api.MAX_LINEAR_SPEED_MPS or request.vr > api.MAX_ANGULAR_SPEED_RADPS:
             self._bad.warning("move-clamp", f"move speeds vt={request.vt} vr={request.vr} clamped to "
                               "the robot's limits")
+        if request.commander is None:
+            self._bad.warning("move-unleased", "move without a commander: it runs to its end even "
+                              "if its sender goes away")
+        elif request.commander not in self.commanders:
+            replaced = self.commanders.wait_for(query, request)
+            if replaced is not None:
+                self._finish(MoveEnded(replaced.query, MoveStatus.CANCELLED, "cancelled by a newer move"))
+            return
+        self._end_waiting(MoveStatus.CANCELLED, "cancelled by a newer move")
+        self._start_move(query, request)
+
+    def _start_move(self, query, request: MoveRequest) -> None:
         log.info("move %s", request.to_dict())
         self._finish(self.base.start_move(request, query))
 

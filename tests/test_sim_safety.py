@@ -5,12 +5,23 @@ lives (the commander's liveliness token is its lease)."""
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
+import signal
+import subprocess
+import sys
+import threading
+import time
 
 import pytest
+from conftest import REPO
+from executor_fixtures import settled_truth
+from paper import taught
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from executor.robot import ZenohRobot
+from graph.store import TaskLibrary
 from sim import api
 from sim.api import MessageError
 
@@ -181,3 +192,110 @@ def test_hostile_payloads_on_every_leaf_leave_the_robot_alive_and_obedient(sim):
     assert math.hypot(sim.truth.robot.x - start.x, sim.truth.robot.y - start.y) == \
         pytest.approx(0.4, abs=0.02)
     assert sim.process.poll() is None and "Traceback" not in sim.log()
+
+
+# -- leases: a motion needs a live commander ---------------------------------------------------
+def _speed(state) -> float:
+    return math.hypot(state.vel.vx, state.vel.vy)
+
+
+def _travelled(sim, start) -> float:
+    return math.hypot(sim.truth.robot.x - start.x, sim.truth.robot.y - start.y)
+
+
+def _at_rest(state) -> bool:
+    return _speed(state) < 0.01 and abs(state.vel.wz) < 0.01
+
+
+@pytest.mark.integration
+@pytest.mark.sim(speed=2)
+def test_killing_the_commander_mid_move_brakes_the_robot_to_rest(sim, tmp_path):
+    library = TaskLibrary(tmp_path / "tasks")
+    library.save("long walk", taught(["Forward 3 meters", "Stop"]))
+    start = sim.truth.robot
+    commander = subprocess.Popen(
+        [sys.executable, "-m", "executor", "run", "long walk", "--tasks", str(library.root),
+         "--connect", sim.endpoint, "--no-speaker", "--quiet"], cwd=REPO,
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        sim.wait_for(lambda: _travelled(sim, start) >= 0.3, timeout_s=60.0)
+        commander.send_signal(signal.SIGKILL)
+        commander.wait(10)
+        sim.wait_for(lambda: _at_rest(sim.state) and not sim.state.moving)
+        rest = settled_truth(sim)
+    finally:
+        commander.kill()
+        commander.wait()
+    travelled = math.hypot(rest.robot.x - start.x, rest.robot.y - start.y)
+    assert travelled < 1.5, f"the robot went on for {travelled:.2f} m of the 3 m move after its commander died"
+    log = sim.log()
+    assert "went away" in log and "move ended: commander_lost" in log, log
+
+
+@pytest.mark.integration
+@pytest.mark.sim(speed=2)
+def test_a_commander_that_withdraws_its_token_gets_commander_lost_and_the_robot_rests(sim):
+    token = sim.session.liveliness().declare_token(api.commander_key(sim.name, "tester-1"))
+    start = sim.truth.robot
+    replies = []
+    request = api.encode(api.MoveRequest(dx=3.0, commander="tester-1"))
+    mover = threading.Thread(target=lambda: replies.append(sim.move_raw(request, timeout_s=60.0)))
+    mover.start()
+    sim.wait_for(lambda: _travelled(sim, start) >= 0.3, timeout_s=30.0)
+    token.undeclare()
+    mover.join(30)
+    assert replies and replies[0].status is api.MoveStatus.COMMANDER_LOST, replies
+    assert "tester-1" in replies[0].error
+    rest = settled_truth(sim)
+    assert math.hypot(rest.robot.x - start.x, rest.robot.y - start.y) < 1.5
+
+
+@pytest.mark.integration
+@pytest.mark.sim(speed=2)
+def test_a_velocity_stream_stops_when_its_commander_goes_and_stays_stopped(sim):
+    token = sim.session.liveliness().declare_token(api.commander_key(sim.name, "streamer-1"))
+    command = api.encode(api.CmdVel(vx=0.5, commander="streamer-1"))
+    publisher = sim.session.declare_publisher(sim.key("cmd_vel"))
+    sim.wait_for(lambda: (publisher.put(command), _speed(sim.state) > 0.4)[1], timeout_s=30.0)
+    token.undeclare()
+    for _ in range(100):  # the dead commander's stream goes on (e.g. still in flight): refused
+        publisher.put(command)
+        time.sleep(0.01)
+    assert _at_rest(sim.state) and "streamer-1" in sim.log()
+    publisher.undeclare()
+
+
+@pytest.mark.integration
+@pytest.mark.sim(speed=2)
+def test_a_move_naming_a_missing_commander_is_refused(sim):
+    start = sim.truth.robot
+    reply = sim.move_raw(api.encode(api.MoveRequest(dx=1.0, commander="ghost-1")), timeout_s=30.0)
+    assert reply.status is api.MoveStatus.REJECTED
+    assert "ghost-1" in reply.error and "liveliness token" in reply.error, reply.error
+    assert api.commander_key(sim.name, "ghost-1") in reply.error
+    assert _travelled(sim, start) < 1e-6
+
+
+@pytest.mark.integration
+@pytest.mark.sim(speed=2)
+def test_a_live_commanders_move_completes_while_other_commanders_come_and_go(sim):
+    done = threading.Event()
+
+    def churn():
+        for i in itertools.count():
+            if done.is_set():
+                return
+            sim.session.liveliness().declare_token(api.commander_key(sim.name, f"other-{i}")).undeclare()
+            time.sleep(0.02)
+
+    churner = threading.Thread(target=churn)
+    churner.start()
+    try:
+        with ZenohRobot(sim.session) as robot:
+            start = sim.truth.robot
+            reply = robot.move(api.MoveRequest(dx=1.0), lambda: False)
+    finally:
+        done.set()
+        churner.join()
+    assert reply.status is api.MoveStatus.DONE, reply
+    assert settled_truth(sim).robot.x - start.x == pytest.approx(1.0, abs=0.02)

@@ -118,3 +118,30 @@ def test_controller_move_reaches_goal_and_blocked_move_stops():
 def test_world_numbers_are_finite_and_in_range(robot, needle):
     with pytest.raises(WorldError, match=needle):
         world_from_dict({"format": "teachbot-world", "version": 1, "name": "w", "robot": robot})
+
+
+def test_losing_the_commander_brakes_its_motion_to_rest_and_no_other():
+    for start in (lambda b: b.start_move(MoveRequest(dx=3.0, commander="c1"), "q"),
+                  lambda b: b.command_velocity(Twist(0.5, 0.0, 0.8), 0.0, "c1")):
+        base = BaseController(Pose2D())
+        start(base)
+        _run(base, 0.4)
+        assert base.lose_commander("c2") == (False, None) and base.commander == "c1"
+        moving = math.hypot(base.vel.vx, base.vel.vy)
+        stopped, ended = base.lose_commander("c1")
+        assert stopped and base.commander is None
+        assert ended is None or (ended.status is MoveStatus.COMMANDER_LOST and "c1" in ended.error)
+        # at the brake deceleration: rest within v / a of sim time (plus one step)
+        _run(base, moving / api.BRAKE_LINEAR_DECEL_MPS2 + 1 / 120, t0=0.4)
+        assert base.vel == Twist()
+
+
+def test_commanders_follow_their_tokens():
+    from sim.lease import Commanders
+
+    commanders = Commanders("cobot")
+    assert commanders.update("teachbot/robot/cobot/commander/a-1", True) is None and "a-1" in commanders
+    assert commanders.update("teachbot/robot/cobot2/commander/b-1", True) is None
+    assert commanders.update("teachbot/robot/cobot/commander/*", True) is None and len(commanders) == 1
+    assert commanders.update("teachbot/robot/cobot/commander/a-1", False) == "a-1"
+    assert "a-1" not in commanders and commanders.update("teachbot/robot/cobot/commander/a-1", False) is None
