@@ -13,13 +13,17 @@ Shutdown ends the run (outcome `shutdown`); DoUntil runs a closed-loop controlle
 
 Safety: a budget bounds every run (`Budget`: DEFAULT_MAX_STEPS vertices, DEFAULT_MAX_SIM_TIME_S
 seconds of sim time spent executing, so time spent waiting for correction answers does not
-count); the e-stop, `stop()` and Ctrl-C end the run `stopped`; a vanished robot ends it `error`.
-Every way out of `run()` commands zero velocity.
+count; both within graph/limits.py's RUN_STEPS and RUN_TIME_S); the e-stop, `stop()` and
+Ctrl-C end the run `stopped`; a vanished robot ends it `error`. A vertex whose numbers or text
+are outside the task language's limits (graph/limits.py: a move of more than 100 m, a speed cap
+of 0, NaN, ...) ends the run `error` before anything is sent to the robot, whoever built the
+graph. Every way out of `run()` commands zero velocity.
 """
 
 from __future__ import annotations
 
 import math
+import re
 import threading
 from dataclasses import dataclass
 from typing import Callable, Iterable
@@ -29,6 +33,7 @@ from executor.perception import VISIBLE_WINDOW_FRAMES, holds
 from executor.robot import Robot, RobotLostError, pose_dict
 from executor.speech import Speaker
 from executor.trace import Outcome, StepRecord, StepStatus, Trace
+from graph import limits
 from graph.errors import TeachbotError
 from graph.vertices import Conditional, Do, DoUntil, GoTo, Graph, Move, Say, Shutdown, Vertex
 from sim.api import MoveRequest, MoveStatus, RobotError
@@ -41,28 +46,45 @@ CONDITION_FRESH_FRAMES = 1  # frames taken after the Conditional starts that it 
 
 @dataclass(frozen=True)
 class Budget:
-    """How much one run may do: executed vertices and sim seconds spent executing them."""
+    """How much one run may do: executed vertices and sim seconds spent executing them.
+
+    max_steps within limits.RUN_STEPS (an int), max_sim_time_s within limits.RUN_TIME_S;
+    anything else is refused with a TeachbotError naming the range.
+    """
 
     max_steps: int = DEFAULT_MAX_STEPS
     max_sim_time_s: float = DEFAULT_MAX_SIM_TIME_S
+
+    def __post_init__(self) -> None:
+        for what, value, allowed in (("steps", self.max_steps, limits.RUN_STEPS),
+                                     ("time", self.max_sim_time_s, limits.RUN_TIME_S)):
+            problem = limits.range_problem(value, allowed)
+            if problem:
+                raise TeachbotError(f"budget: {what} {problem}")
+        object.__setattr__(self, "max_sim_time_s", float(self.max_sim_time_s))
 
     @classmethod
     def parse(cls, text: str) -> "Budget":
         """`steps=N,time=S` (either part may be left out): e.g. "steps=200,time=60"."""
         values = {"steps": DEFAULT_MAX_STEPS, "time": DEFAULT_MAX_SIM_TIME_S}
+        ranges = {"steps": limits.RUN_STEPS, "time": limits.RUN_TIME_S}
         for part in filter(None, (p.strip() for p in text.split(","))):
             key, _, value = part.partition("=")
-            key = key.strip()
+            key, value = key.strip(), value.strip()
             if key not in values or not value:
                 raise TeachbotError(f"budget {text!r}: expected steps=N,time=SECONDS, got {part!r}")
-            try:
-                number = int(value) if key == "steps" else float(value)
-            except ValueError:
-                raise TeachbotError(f"budget {text!r}: {key} must be a number, got {value!r}") from None
-            if not (number > 0 and math.isfinite(number)):
-                raise TeachbotError(f"budget {text!r}: {key} must be > 0")
+            if key == "steps":
+                number = int(value) if re.fullmatch(r"[0-9]{1,12}", value) else value
+            else:
+                try:
+                    number = float(value)
+                except ValueError:
+                    number = value
+            problem = limits.range_problem(number, ranges[key])
+            if problem:
+                raise TeachbotError(f"budget {text!r}: {key} {problem}")
             values[key] = number
-        return cls(int(values["steps"]), float(values["time"]))
+        return cls(values["steps"], values["time"])
 
 
 @dataclass(frozen=True)
@@ -244,6 +266,10 @@ class Executor:
         return review.vertex
 
     def _execute(self, vertex: Vertex) -> tuple[StepStatus, int | None, str]:
+        problem = _limits_problem(vertex)
+        if problem:
+            raise _Abort(Outcome.ERROR, f"vertex {vertex.id}: {problem}; nothing was sent to "
+                                        "the robot")
         if isinstance(vertex, GoTo):
             return StepStatus.JUMPED, vertex.target, ""
         if isinstance(vertex, Conditional):
@@ -308,6 +334,27 @@ class Executor:
         if reply.status is MoveStatus.ESTOPPED:
             raise _Abort(Outcome.STOPPED, f"the robot's e-stop stopped the move ({reply.error})")
         raise _Abort(Outcome.ERROR, f"vertex {vertex.id}: the move {reply.status}: {reply.error}")
+
+
+def _limits_problem(vertex: Vertex) -> str | None:
+    """What in `vertex` is outside the task language's limits (graph/limits.py), or None."""
+    action = vertex.action if isinstance(vertex, (Do, DoUntil)) else None
+    if isinstance(action, Move):
+        problem = limits.move_problem(action)
+        if problem:
+            return f"the move's {problem[0]} {problem[1]}"
+    if isinstance(action, Say):
+        problem = limits.text_problem(action.text) if isinstance(action.text, str) else \
+            "is not text"
+        if problem:
+            return f"the say text {problem}"
+    condition = vertex.until if isinstance(vertex, DoUntil) else \
+        vertex.condition if isinstance(vertex, Conditional) else None
+    if condition is not None:
+        problem = limits.condition_problem(condition)
+        if problem:
+            return f"the condition's {problem[0]} {problem[1]}"
+    return None
 
 
 def _vertex_dict(vertex: Vertex) -> dict:

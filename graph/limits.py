@@ -85,7 +85,8 @@ def range_problem(value: Any, allowed: Range) -> str | None:
     if value in allowed:
         return None
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        return f"must be {'an integer' if allowed.integer else 'a number'}, not {shown(value)}"
+        return (f"must be {'an integer' if allowed.integer else 'a number'}, not "
+                f"{shown(value)}; allowed: {allowed}")
     if allowed.integer and not isinstance(value, int):
         return f"must be an integer, not {shown(value)}; allowed: {allowed}"
     return f"{shown(value)} is out of range; allowed: {allowed}"
