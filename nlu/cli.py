@@ -7,7 +7,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
+
+from graph import limits
 
 PARSE_HELP = """\
 Parse typed instructions with the keyword parser (paper §3.2, §4) and print one JSON object
@@ -27,7 +30,7 @@ examples:
   printf 'if landmark 3 is visible\\nsay hello\\n' | teachbot parse
 """
 
-TEACH_HELP = """\
+TEACH_HELP = f"""\
 Teach the robot a task by typing instructions, one per line, as in the paper's Figures 4
 and 5; the robot answers each one ("I will go forward for 5 meters. What should I do next?")
 and builds the instruction graph. "Stop" ends the instruction.
@@ -39,6 +42,13 @@ empty); while CONDITION ... end loop; do ... do while CONDITION; load NAME (appe
 task); save NAME; cancel/undo (removes the last step); shutdown; stop.
 Conditions: landmark N is visible / is not visible / you see landmark N;
 you are X meters from landmark N; you are X degrees from landmark N; landmark N is ahead.
+Numbers are said in words or written (five, 0.5, 1,000, 2.5e1) and taken as said: a move goes
+{limits.MIN_SAID_DISTANCE_M:g} to {limits.MAX_MOVE_DISTANCE_M:g} meters and a turn \
+{math.degrees(limits.MIN_SAID_ANGLE_RAD):g} to {math.degrees(limits.MAX_MOVE_ROTATION_RAD):g} \
+degrees at a time, landmarks are {limits.LANDMARK_ID},
+a distance to a landmark is at most {limits.LANDMARK_DISTANCE_M.high:g} meters, an angle at most \
+{math.degrees(limits.LANDMARK_ANGLE_RAD.high):g} degrees.
+Anything else (a negative number too) is refused when taught, and the robot says the limit.
 
 The task is saved only when asked: "save NAME" in the dialogue, or --save NAME (saves the
 finished task at "stop"). A task saved under a name during the dialogue is saved again, under

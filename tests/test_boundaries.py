@@ -538,3 +538,30 @@ def test_a_huge_move_on_the_sim_ends_the_run_with_an_error_and_the_robot_stays(s
     assert trace.outcome is Outcome.ERROR
     assert "allowed: -100 to 100 m" in trace.reason and trace.reason.startswith("vertex 0: ")
     assert math.hypot(after.x - before.x, after.y - before.y) < 0.01
+
+
+class _InstantRobot(KinematicRobot):
+    """A double whose move is done at once (the property below runs hundreds of moves)."""
+
+    def move(self, request, interrupted):
+        from sim.api import MoveReply, MoveStatus, Pose2D
+
+        self.moves.append(request)
+        return MoveReply(MoveStatus.DONE, Pose2D(self.x, self.y, self.theta), self.t)
+
+
+@SETTINGS
+@given(key=st.sampled_from(["dx", "dy", "dtheta", "vt", "vr"]), value=hostile_numbers)
+def test_the_runner_sends_only_moves_within_the_limits(key, value):
+    from graph import limits
+
+    move = Move(**{"dx": 1.0, "dtheta": 0.5, key: value})
+    robot = _InstantRobot()
+    trace = Executor(Graph((Do(0, move),), start=0), robot).run()
+    if limits.move_problem(move) is None:
+        assert trace.outcome is Outcome.COMPLETED and len(robot.moves) == 1
+        assert getattr(robot.moves[0], key) == value
+    else:
+        assert trace.outcome is Outcome.ERROR and robot.moves == []
+        assert "allowed" in trace.reason
+    assert robot.at_rest
