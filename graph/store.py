@@ -586,11 +586,15 @@ class TaskLibrary:
                                 f"kept versions: {self._version_list(name)}")
 
     def resolve(self, name_or_path: str | os.PathLike) -> Path:
-        """A library name ("get coffee") or a path to a task file, as an existing file's path."""
+        """A library name ("get coffee") or a path to a task file, as an existing file's path.
+
+        A path that exists but is no regular file (a FIFO, a folder) is returned too, so that
+        `read_task` says what it is.
+        """
         text = os.fspath(name_or_path)
         if text.endswith(SUFFIX) or os.sep in text or "/" in text:
             path = Path(text).expanduser()
-            if path.is_file():
+            if path.exists():
                 return path
             if text.endswith(SUFFIX) or not self.root.is_dir():
                 raise TaskNotFoundError(f"{text}: no such task file")

@@ -385,6 +385,9 @@ def test_a_fifo_is_refused_not_read(tmp_path, capsys):
             read_task(fifo)
         assert main(["tasks", "check", str(fifo)], modules=("graph.cli",)) == 1
         assert "not a regular file" in capsys.readouterr().out
+        for argv in (["tasks", "show", str(fifo)], ["show", str(fifo)]):
+            assert main(argv, modules=("graph.cli",)) == 2
+            assert "is a FIFO (named pipe), not a regular file" in capsys.readouterr().err
     finally:
         _released(fifo, writer)
 
