@@ -8,6 +8,8 @@ remote control; this module is the remote-control part. Everything lives under
 |-------------|-------------------|----------------------------------------------------------------|
 | instruct    | queryable         | `{"text": "..."}` -> Reply JSON                                |
 | audio       | queryable         | audio file bytes (encoding `audio/wav`) -> Reply JSON          |
+| stop        | queryable         | `{"estop": true}` latches the robot's e-stop, `{"estop": false}`|
+|             |                   | releases it -> `{"estop": bool, "reply": "..."}`               |
 | events      | publisher         | one Event JSON per utterance heard, reply, graph change, step, |
 |             |                   | outcome, state change                                          |
 | graph       | queryable         | the task being taught or run: task JSON + current vertex id    |
@@ -15,7 +17,13 @@ remote control; this module is the remote-control part. Everything lives under
 | alive       | liveliness token  | present while the daemon runs                                  |
 
 Bad input is answered with a zenoh error reply whose payload is `{"error": "..."}`, and changes
-nothing. The robot's own API (`teachbot/robot/<name>/...`) is `sim/api.py`'s; this module only
+nothing. JSON payloads are read strictly: a duplicate key, NaN or Infinity is bad input.
+
+Queries are answered in three lanes, each with threads of its own, so that no flood of one kind
+delays another: the stop lane (an `instruct` whose text is "stop" or "cancel", and the `stop`
+leaf) is never refused; the audio lane holds at most MAX_AUDIO_QUERIES recordings (being
+recognised or waiting), the text lane (other `instruct`s, `graph`, `tasks`) at most
+MAX_TEXT_QUERIES; beyond that a query is refused as busy. The robot's own API (`teachbot/robot/<name>/...`) is `sim/api.py`'s; this module only
 adds the assistant's. Like sim/api.py it imports no zenoh, so clients and tests can use it.
 """
 
@@ -43,6 +51,7 @@ class Leaf(StrEnum):
 
     INSTRUCT = "instruct"
     AUDIO = "audio"
+    STOP = "stop"
     EVENTS = "events"
     GRAPH = "graph"
     TASKS = "tasks"
@@ -78,9 +87,10 @@ class AssistantError(TeachbotError):
 
 def assistant_key(name: str, leaf: Leaf | str) -> str:
     """`teachbot/assistant/<name>/<leaf>`; `name` is one key chunk."""
-    if not name or any(c in name for c in "/*$?#") or name != name.strip():
+    if not name or any(c in name for c in "/*$?#") or name != name.strip() or \
+            not name.isprintable():
         raise AssistantError(f"assistant name {name!r} must be one non-empty key chunk "
-                             "without / * $ ? #")
+                             "of printable characters without / * $ ? #")
     return f"{PREFIX}/{name}/{Leaf(leaf)}"
 
 
@@ -100,6 +110,24 @@ def error_payload(message: str) -> bytes:
     return json.dumps({"error": message}).encode()
 
 
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict:
+    data: dict = {}
+    for key, value in pairs:
+        if key in data:
+            raise ValueError(f"duplicate key {key[:40]!r} in an object")
+        data[key] = value
+    return data
+
+
+def _no_constant(name: str) -> None:
+    raise ValueError(f"{name} is not allowed (numbers must be finite)")
+
+
+def strict_json(text: str | bytes) -> Any:
+    """json.loads that refuses duplicate keys, NaN and Infinity (ValueError)."""
+    return json.loads(text, object_pairs_hook=_unique_keys, parse_constant=_no_constant)
+
+
 def decode_object(payload: bytes, what: str, limit: int = MAX_QUERY_BYTES) -> dict:
     """A JSON object from a payload, or AssistantError saying what is wrong with it."""
     if payload is None or not len(payload):
@@ -108,12 +136,31 @@ def decode_object(payload: bytes, what: str, limit: int = MAX_QUERY_BYTES) -> di
         raise AssistantError(f"{what}: payload of {len(payload)} bytes is too large "
                              f"(at most {limit})")
     try:
-        data = json.loads(bytes(payload).decode("utf-8"))
+        data = strict_json(bytes(payload).decode("utf-8"))
     except (UnicodeDecodeError, ValueError, RecursionError) as error:
         raise AssistantError(f"{what}: payload is not JSON ({error})") from None
     if not isinstance(data, dict):
         raise AssistantError(f"{what}: expected a JSON object, got {type(data).__name__}")
     return data
+
+
+def lone_surrogate(text: str) -> int | None:
+    """The index of the first lone surrogate in `text` (not valid Unicode: no UTF-8 encodes
+    it), or None."""
+    for index, char in enumerate(text):
+        if "\ud800" <= char <= "\udfff":
+            return index
+    return None
+
+
+def printable(text: Any) -> str:
+    """`text` for one line of a log or a terminal: control characters (line breaks, ESC, ...)
+    and lone surrogates as Python escapes (\\n, \\x1b, \\ud800); the rest as it is."""
+    text = text if isinstance(text, str) else str(text)
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii")
+                   for c in text)
 
 
 @dataclass(frozen=True)
@@ -145,10 +192,48 @@ class Instruct:
         if len(text) > MAX_TEXT_CHARS:
             raise AssistantError(f"instruct: the text is {len(text)} characters long; at most "
                                  f"{MAX_TEXT_CHARS} are allowed")
+        bad = lone_surrogate(text)
+        if bad is not None:
+            raise AssistantError(f"instruct: 'text' is not valid Unicode: character {bad} is a "
+                                 f"lone surrogate ({text[bad]!r}); send UTF-8 text")
         source = data.get("source")
-        if source is not None and (not isinstance(source, str) or len(source) > 100):
+        if source is not None and (not isinstance(source, str) or len(source) > 100
+                                   or lone_surrogate(source) is not None):
             raise AssistantError("instruct: 'source' must be a short string")
         return cls(text, source)
+
+
+@dataclass(frozen=True)
+class EStopRequest:
+    """The `stop` query: latch (`true`) or release (`false`) the robot's e-stop."""
+
+    estop: bool = True
+
+    def to_dict(self) -> dict:
+        return {"estop": self.estop}
+
+    @classmethod
+    def from_dict(cls, data: Any) -> "EStopRequest":
+        if not isinstance(data, dict) or set(data) != {"estop"}:
+            raise AssistantError(f"stop: expected {{\"estop\": true}} or {{\"estop\": false}}, "
+                                 f"got {printable(data)!s:.80}")
+        if not isinstance(data["estop"], bool):
+            raise AssistantError(f"stop: 'estop' must be true or false, got {data['estop']!r:.40}")
+        return cls(data["estop"])
+
+
+_STOP_WORDS = ("stop", "cancel", "undo")
+
+
+def is_stop(text: str) -> bool:
+    """True when `text` is a "stop" or "cancel" command (the parser decides; cheap words first)."""
+    lowered = text.lower()
+    if not any(word in lowered for word in _STOP_WORDS):
+        return False
+    from nlu.parser import parse
+
+    command = parse(text)
+    return command.understood and str(command.kind) in ("stop", "cancel")
 
 
 @dataclass(frozen=True)
@@ -222,15 +307,71 @@ def encode(message) -> bytes:
 
 # -- serving and calling the API over zenoh (zenoh imported lazily) ------------------------------
 
-MAX_CONCURRENT_QUERIES = 16  # more queries in flight than this are refused ("busy")
+MAX_TEXT_QUERIES = 16  # text queries in progress or waiting beyond this are refused ("busy")
+TEXT_WORKERS = 8
+MAX_AUDIO_QUERIES = 8  # recordings being recognised or waiting beyond this are refused
+AUDIO_WORKERS = 2  # the recogniser hears one utterance at a time; a second one waits ready
+STOP_WORKERS = 4  # never refused; a latch waiting for the robot does not hold up a "stop"
+
+
+class LaneName(StrEnum):
+    """The server's lanes: queries of one lane never wait for another lane's."""
+
+    STOP = "stop"  # "stop" / "cancel" instructions and the `stop` leaf: never refused
+    TEXT = "text"  # other instructions, graph, tasks
+    AUDIO = "audio"  # recordings
+
+
+class Lane:
+    """Threads of their own for one kind of query; at most `capacity` of them in progress or
+    waiting (None: the lane never refuses)."""
+
+    def __init__(self, name: LaneName, workers: int, capacity: int | None):
+        import threading
+
+        from concurrent.futures import ThreadPoolExecutor
+
+        self.name = name
+        self.capacity = capacity
+        self.refused = 0
+        self._slots = threading.BoundedSemaphore(capacity) if capacity is not None else None
+        # A pool, not a thread per query: reused threads keep the daemon's memory flat.
+        self._pool = ThreadPoolExecutor(workers, thread_name_prefix=f"teachbot-{name}")
+
+    def submit(self, work) -> bool:
+        """Run `work()` on the lane; False (and nothing runs) when the lane is full. Raises
+        RuntimeError when the lane is closed."""
+        if self._slots is not None and not self._slots.acquire(blocking=False):
+            self.refused += 1
+            return False
+        try:
+            self._pool.submit(self._run, work)
+        except RuntimeError:
+            self._release()
+            raise
+        return True
+
+    def _run(self, work) -> None:
+        try:
+            work()
+        finally:
+            self._release()
+
+    def _release(self) -> None:
+        if self._slots is not None:
+            self._slots.release()
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=False, cancel_futures=True)
 
 
 class AssistantServer:
     """Serves an `executor.daemon.Assistant` under `teachbot/assistant/<name>/`.
 
-    Each query is answered on a thread of its own (zenoh's callback only queues it), so a slow
-    one (audio being recognised, a correction answer waiting for the robot) never blocks zenoh
-    nor a "stop" sent meanwhile; the assistant serialises the conversation itself.
+    zenoh's callback only reads and sorts a query into its lane (see the module docstring);
+    the lane's threads answer it, so a slow query (audio being recognised, a correction answer
+    waiting for the robot) never blocks zenoh nor another lane. The assistant serialises the
+    conversation itself, and a stop reaches the robot without waiting for the conversation.
     """
 
     def __init__(self, session, assistant, name: str = DEFAULT_ASSISTANT):
@@ -240,26 +381,24 @@ class AssistantServer:
         self.key = {leaf: assistant_key(name, leaf) for leaf in Leaf}
         self._entities: list = []
         self._publisher = None
-        self._slots = None
-        self._pool = None
+        self.lanes: dict[LaneName, Lane] = {}
         self.errors = 0  # bad queries refused (for tests and logs)
 
     def open(self) -> "AssistantServer":
-        import threading
+        import nlu.parser  # noqa: F401  (is_stop parses in zenoh's callback: imported before)
 
-        from concurrent.futures import ThreadPoolExecutor
-
-        self._slots = threading.BoundedSemaphore(MAX_CONCURRENT_QUERIES)
-        # A pool, not a thread per query: reused threads keep the daemon's memory flat.
-        self._pool = ThreadPoolExecutor(MAX_CONCURRENT_QUERIES, thread_name_prefix="teachbot-query")
+        self.lanes = {LaneName.STOP: Lane(LaneName.STOP, STOP_WORKERS, None),
+                      LaneName.TEXT: Lane(LaneName.TEXT, TEXT_WORKERS, MAX_TEXT_QUERIES),
+                      LaneName.AUDIO: Lane(LaneName.AUDIO, AUDIO_WORKERS, MAX_AUDIO_QUERIES)}
         self._publisher = self.session.declare_publisher(self.key[Leaf.EVENTS])
         self.assistant.listeners.append(self.publish)
-        for key, handler in ((self.key[Leaf.INSTRUCT], self._instruct),
-                             (self.key[Leaf.AUDIO], self._audio),
-                             (self.key[Leaf.GRAPH], self._graph),
-                             (tasks_selector(self.name), self._tasks)):
+        for key, sort in ((self.key[Leaf.INSTRUCT], self._sort_instruct),
+                          (self.key[Leaf.AUDIO], lambda q: (LaneName.AUDIO, self._audio)),
+                          (self.key[Leaf.STOP], self._sort_stop),
+                          (self.key[Leaf.GRAPH], lambda q: (LaneName.TEXT, self._graph)),
+                          (tasks_selector(self.name), lambda q: (LaneName.TEXT, self._tasks))):
             self._entities.append(self.session.declare_queryable(
-                key, lambda query, handler=handler: self._dispatch(query, handler)))
+                key, lambda query, sort=sort: self._dispatch(query, sort)))
         self._entities.append(self.session.liveliness().declare_token(self.key[Leaf.ALIVE]))
         return self
 
@@ -272,8 +411,8 @@ class AssistantServer:
             except Exception:  # noqa: BLE001 - the session may be closing
                 pass
         self._entities.clear()
-        if self._pool is not None:
-            self._pool.shutdown(wait=False, cancel_futures=True)
+        for lane in self.lanes.values():
+            lane.close()
         if self._publisher is not None:
             try:
                 self._publisher.undeclare()
@@ -292,28 +431,35 @@ class AssistantServer:
             self._publisher.put(encode(event), encoding=JSON_ENCODING)
 
     # -- queries ------------------------------------------------------------------------------
-    def _dispatch(self, query, handler) -> None:
-        if not self._slots.acquire(blocking=False):
-            self._refuse(query, f"busy: {MAX_CONCURRENT_QUERIES} queries are in progress; try again")
+    def _dispatch(self, query, sort) -> None:
+        """zenoh's callback: read the query just enough to pick its lane, and queue it there."""
+        try:
+            lane, handler = sort(query)
+        except TeachbotError as error:
+            self._refuse(query, str(error))
+            return
+        except Exception as error:  # noqa: BLE001 - answer, log, keep serving
+            self._refuse(query, f"internal error: {error!r}")
             return
         try:
-            self._pool.submit(self._answer, query, handler)
-        except RuntimeError:  # the pool is shut down: the daemon is closing
-            self._slots.release()
+            accepted = self.lanes[lane].submit(lambda: self._answer(query, handler))
+        except RuntimeError:  # the lane is shut down: the daemon is closing
             self._refuse(query, "the daemon is shutting down")
+            return
+        if not accepted:
+            what = "recordings are" if lane is LaneName.AUDIO else "text queries are"
+            self._refuse(query, f"busy: {self.lanes[lane].capacity} {what} waiting or in "
+                                "progress; try again (stop and cancel are never refused)")
 
     def _answer(self, query, handler) -> None:
-        try:
-            with query:
-                try:
-                    key, data = handler(query)
-                    query.reply(key, json.dumps(data).encode(), encoding=JSON_ENCODING)
-                except TeachbotError as error:
-                    self._refuse(query, str(error))
-                except Exception as error:  # noqa: BLE001 - answer, log, keep serving
-                    self._refuse(query, f"internal error: {error!r}")
-        finally:
-            self._slots.release()
+        with query:
+            try:
+                key, data = handler(query)
+                query.reply(key, json.dumps(data).encode(), encoding=JSON_ENCODING)
+            except TeachbotError as error:
+                self._refuse(query, str(error))
+            except Exception as error:  # noqa: BLE001 - answer, log, keep serving
+                self._refuse(query, f"internal error: {error!r}")
 
     def _refuse(self, query, message: str) -> None:
         self.errors += 1
@@ -329,11 +475,21 @@ class AssistantServer:
         payload = query.payload
         return b"" if payload is None else payload.to_bytes()
 
-    def _instruct(self, query):
-        payload = self._payload(query)
-        message = Instruct.from_dict(decode_object(payload, "instruct"))
+    def _sort_instruct(self, query):
+        message = Instruct.from_dict(decode_object(self._payload(query), "instruct"))
+        lane = LaneName.STOP if is_stop(message.text) else LaneName.TEXT
+        return lane, lambda q: self._instruct(message)
+
+    def _sort_stop(self, query):
+        request = EStopRequest.from_dict(decode_object(self._payload(query), "stop"))
+        return LaneName.STOP, lambda q: self._estop(request)
+
+    def _instruct(self, message: Instruct):
         reply = self.assistant.hear(message.text, source=message.source or "zenoh")
         return self.key[Leaf.INSTRUCT], reply.to_dict()
+
+    def _estop(self, request: EStopRequest):
+        return self.key[Leaf.STOP], self.assistant.estop(request.estop)
 
     def _audio(self, query):
         payload = self._payload(query)
@@ -405,6 +561,11 @@ class AssistantClient:
         payload = encode(Instruct(text, source))
         return Reply.from_dict(self.query(assistant_key(self.name, Leaf.INSTRUCT), payload,
                                           JSON_ENCODING, timeout_s))
+
+    def estop(self, latched: bool = True, timeout_s: float | None = None) -> dict:
+        """Latch (or release) the robot's e-stop through the daemon's stop lane."""
+        return self.query(assistant_key(self.name, Leaf.STOP), encode(EStopRequest(latched)),
+                          JSON_ENCODING, timeout_s)
 
     def audio(self, data: bytes, timeout_s: float | None = None) -> Reply:
         return Reply.from_dict(self.query(assistant_key(self.name, Leaf.AUDIO), data,

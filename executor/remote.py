@@ -14,7 +14,7 @@ import threading
 import time
 from pathlib import Path
 
-from executor.assistant import DEFAULT_ASSISTANT
+from executor.assistant import DEFAULT_ASSISTANT, printable
 
 DESCRIPTION = """\
 Talk to a running `teachbot daemon` over zenoh: send an instruction (TEXT) or a recording
@@ -98,7 +98,7 @@ def remote_command(args: argparse.Namespace) -> int:
             return _follow(client, args)
         if args.tasks:
             names = client.tasks()
-            print("\n".join(names) if names else "(no tasks saved yet)")
+            print("\n".join(map(printable, names)) if names else "(no tasks saved yet)")
             return 0
         if args.task is not None:
             print(json.dumps(client.task(args.task), indent=1))
@@ -111,8 +111,8 @@ def remote_command(args: argparse.Namespace) -> int:
             print(json.dumps(reply.to_dict()))
         else:
             if reply.transcript is not None:
-                print(f"heard: {reply.transcript}")
-            print(reply.reply)
+                print(f"heard: {printable(reply.transcript)}")
+            print(printable(reply.reply))
         return 0
 
 
@@ -141,37 +141,48 @@ def _follow(client, args) -> int:
 
 
 def _estop(session, robot: str, latch: bool) -> int:
-    """Publish on the robot's `stop` key and wait until its state shows the latch changed."""
+    """Latch or release the robot's e-stop on its own `stop` key; 0 once the robot shows it."""
     from executor.assistant import AssistantError
     from sim import api
 
-    seen = threading.Event()
     deadline = time.monotonic() + 10.0
     key = api.robot_key(robot, api.ALIVE)
     while not any(r.ok is not None for r in session.liveliness().get(key, timeout=1.0)):
         if time.monotonic() > deadline:
-            raise AssistantError(f"no robot named {robot!r} answers on {key}")
+            raise AssistantError(f"no robot named {printable(robot)!r} answers on "
+                                 f"{printable(key)}")
+    if not set_estop(session, robot, latch):
+        print(f"teachbot: error: robot {printable(robot)!r} did not confirm the e-stop change",
+              file=sys.stderr)
+        return 2
+    print(f"robot {printable(robot)}: e-stop {'latched' if latch else 'released'}")
+    return 0
+
+
+def set_estop(session, robot: str, latch: bool, timeout_s: float = 5.0) -> bool:
+    """Publish on the robot's `stop` key until its state shows the latch as asked (a put may
+    race the link, so it is sent again every 0.25 s); True once it does, False at `timeout_s`."""
+    from sim import api
+
+    seen = threading.Event()
 
     def on_state(sample):
         try:
-            state = api.RobotState.from_dict(json.loads(sample.payload.to_bytes()))
-        except (ValueError, api.RobotError):
+            state = api.RobotState.from_dict(api.decode_json(sample.payload.to_bytes(), "state"))
+        except api.RobotError:
             return
         if state.estop == latch:
             seen.set()
 
     subscriber = session.declare_subscriber(api.robot_key(robot, api.STATE), on_state)
     publisher = session.declare_publisher(api.robot_key(robot, api.STOP))
+    deadline = time.monotonic() + timeout_s
     try:
-        for _ in range(20):  # re-sent until the robot's state confirms it (a put may race the link)
+        while time.monotonic() < deadline:
             publisher.put(api.encode(api.EStop(latch)))
             if seen.wait(0.25):
-                break
+                return True
+        return False
     finally:
         subscriber.undeclare()
         publisher.undeclare()
-    if not seen.is_set():
-        print(f"teachbot: error: robot {robot!r} did not confirm the e-stop change", file=sys.stderr)
-        return 2
-    print(f"robot {robot}: e-stop {'latched' if latch else 'released'}")
-    return 0
