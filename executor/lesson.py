@@ -13,11 +13,14 @@ File: `<state dir>/lessons/<assistant>.json`,
                 "loaded": TASK_JSON|null}, ...]}
 The state dir is `--state DIR`, else $TEACHBOT_STATE, else ${XDG_STATE_HOME:-~/.local/state}/teachbot.
 A lesson that ended and was saved to the library is removed; one that ended unsaved is kept, so
-"save NAME" still works after a restart.
+"save NAME" still works after a restart. A file that cannot be resumed is set aside (renamed
+`<assistant>.unreadable-<epoch s>.json`), never deleted. When the disk refuses a write (read-only,
+full), the steps stay in memory and the next write that succeeds holds them all.
 """
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import time
@@ -33,6 +36,30 @@ LESSON_VERSION = 1
 
 class LessonError(TeachbotError):
     """An autosaved lesson file that cannot be read or replayed."""
+
+
+class StorageError(TeachbotError):
+    """The disk refused a write the daemon needs (a task, the lesson autosave): says which
+    folder and why (read-only, full, no permission)."""
+
+
+def why_not_written(error: OSError, folder: Path, what: str) -> str:
+    """A user's sentence for an OSError met writing in `folder` ("the task folder ... is
+    read-only")."""
+    if error.errno == errno.EROFS:
+        return f"the {what} folder {folder} is read-only"
+    if error.errno in (errno.ENOSPC, errno.EDQUOT):
+        return f"the disk holding the {what} folder {folder} is full"
+    if error.errno in (errno.EACCES, errno.EPERM):
+        return f"I have no permission to write in the {what} folder {folder}"
+    if error.errno in (errno.ENOTDIR, errno.EEXIST):
+        return f"the {what} folder {folder} is not a folder"
+    return f"the {what} folder {folder} cannot be written ({error.strerror or error})"
+
+
+def valid_unicode(text: str) -> str:
+    """`text` with each lone surrogate (which no UTF-8 file can hold) replaced by U+FFFD."""
+    return text.encode("utf-16", "surrogatepass").decode("utf-16", "replace")
 
 
 def default_state_dir() -> Path:
@@ -64,7 +91,8 @@ class LessonStep:
         loaded = data.get("loaded")
         if loaded is not None:
             graph_from_dict(loaded, f"{place}.loaded")  # validated now, used on replay
-        return cls(data["text"], data["kind"], str(data.get("reply", "")), loaded)
+        return cls(valid_unicode(data["text"]), data["kind"],
+                   valid_unicode(str(data.get("reply", ""))), loaded)
 
 
 class _PinnedLibrary:
@@ -100,26 +128,48 @@ class Lesson:
 
     # -- writing ------------------------------------------------------------------------------
     def record(self, text: str, turn, loaded=None) -> None:
-        """Append one step (a Turn that changed the lesson or named it) and save at once."""
+        """Append one step (a Turn that changed the lesson or named it) and save at once.
+        StorageError when the disk refuses: the step is kept in memory all the same."""
         kind = str(turn.command.kind) if turn.command.kind is not None else "unknown"
-        self.steps.append(LessonStep(text, kind, turn.reply,
+        self.steps.append(LessonStep(valid_unicode(text), kind, valid_unicode(turn.reply),
                                      graph_to_dict(loaded) if loaded is not None else None))
         self._write()
 
     def clear(self) -> None:
-        """The lesson is over (saved) or a new one starts: forget the old steps."""
+        """The lesson is over (saved) or a new one starts: forget the old steps. StorageError
+        when the old file cannot be removed (it is then emptied on the next write)."""
         self.steps = []
         self.started = time.time()
         try:
             self.path.unlink()
         except FileNotFoundError:
             pass
+        except OSError as error:
+            raise StorageError(f"cannot remove the old lesson: "
+                               f"{why_not_written(error, self.path.parent, 'lesson')}") from None
+
+    def set_aside(self) -> Path | None:
+        """Rename an unreadable lesson file out of the way (kept for the user); its new path."""
+        self.steps = []
+        aside = self.path.with_name(f"{self.path.stem}.unreadable-{int(time.time())}.json")
+        try:
+            os.replace(self.path, aside)
+        except FileNotFoundError:
+            return None
+        except OSError as error:
+            raise StorageError(f"cannot set the unreadable lesson aside: "
+                               f"{why_not_written(error, self.path.parent, 'lesson')}") from None
+        return aside
 
     def _write(self) -> None:
         data = {"format": LESSON_FORMAT, "version": LESSON_VERSION,
                 "assistant": self.path.stem, "started": self.started,
                 "steps": [s.to_dict() for s in self.steps]}
-        atomic_write(self.path, (json.dumps(data, indent=1) + "\n").encode())
+        try:
+            atomic_write(self.path, (json.dumps(data, indent=1) + "\n").encode())
+        except OSError as error:
+            raise StorageError(f"I could not autosave the lesson: "
+                               f"{why_not_written(error, self.path.parent, 'lesson')}") from None
 
     # -- reading ------------------------------------------------------------------------------
     def read(self) -> list[LessonStep]:
