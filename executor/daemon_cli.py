@@ -12,7 +12,8 @@ import sys
 import threading
 from pathlib import Path
 
-from executor.assistant import DEFAULT_ASSISTANT
+from executor.assistant import DEFAULT_ASSISTANT, printable
+from graph.errors import TeachbotError
 from voice.push_to_talk import wait_for_key
 
 DAEMON_HELP = """\
@@ -118,14 +119,24 @@ def push_to_talk(assistant, device, stop: threading.Event, vad=None) -> None:
     from voice.recorder import Microphone
 
     with Microphone(device) as mic:
-        print(f"push-to-talk on {mic.device_name!r} ({mic.rate_hz} Hz)", file=sys.stderr, flush=True)
+        print(f"push-to-talk on {printable(mic.device_name)!r} ({mic.rate_hz} Hz)", file=sys.stderr,
+              flush=True)
         while not stop.is_set() and wait_for_key("press Enter or Space and speak (q to quit) > "):
             assistant.mouth.wait_quiet()
             mic.drain()  # nothing recorded before the key press (or while the robot spoke) counts
-            heard = assistant.ears.hear_chunks(
+            _heard(lambda: assistant.hear_heard(assistant.ears.hear_chunks(
                 muted(mic.chunks(stop), assistant.mouth), source=f"mic:{mic.device_name}",
-                on_start=lambda: print("... recording", file=sys.stderr, flush=True))
-            assistant.hear_heard(heard, source="push-to-talk")
+                on_start=lambda: print("... recording", file=sys.stderr, flush=True)),
+                source="push-to-talk"))
+
+
+def _heard(hear) -> None:
+    """One utterance from a terminal input: input the assistant refuses is printed, and the
+    loop goes on."""
+    try:
+        hear()
+    except TeachbotError as error:
+        print(f"teachbot: error: {printable(error)}", file=sys.stderr, flush=True)
 
 
 def daemon_command(args: argparse.Namespace) -> int:
@@ -140,7 +151,10 @@ def daemon_command(args: argparse.Namespace) -> int:
 
     zenoh.init_log_from_env_or("error")
     library = library_from_args(args)
-    speaker = TextToSpeech(args.say_to, device=not args.no_speaker, backend=args.tts)
+    def new_speaker():
+        return TextToSpeech(args.say_to, device=not args.no_speaker, backend=args.tts)
+
+    speaker = new_speaker()
     ears = None
     if not args.no_voice:
         from voice.cli import vad_from_args
@@ -157,22 +171,24 @@ def daemon_command(args: argparse.Namespace) -> int:
     assistant = Assistant(library, name=args.name, robot_name=args.robot, session=session,
                           speaker=speaker, ears=ears,
                           lesson=Lesson.for_assistant(args.name, args.state), budget=args.budget,
-                          listeners=[print_events()])
+                          listeners=[print_events()], renew_speaker=new_speaker)
     server = AssistantServer(session, assistant, args.name)
     try:
         server.open()
         assistant.open()
-        print(f"teachbot daemon {args.name!r} ready: teachbot/assistant/{args.name}/ "
-              f"(robot {args.robot!r}, tasks in {library.root})", file=sys.stderr, flush=True)
+        print(f"teachbot daemon {printable(args.name)!r} ready: "
+              f"teachbot/assistant/{printable(args.name)}/ (robot {printable(args.robot)!r}, "
+              f"tasks in {printable(library.root)})", file=sys.stderr, flush=True)
         for path in args.replay:
-            assistant.hear_heard(ears.hear_file(path), source=str(path))
+            _heard(lambda: assistant.hear_heard(ears.hear_file(path), source=str(path)))
             assistant.wait_idle(3600)
         if args.push_to_talk:
             push_to_talk(assistant, args.device, stop)
         elif args.typed:
+            sys.stdin.reconfigure(errors="replace")  # bytes that are not UTF-8 read as U+FFFD
             for line in sys.stdin:
                 if line.strip():
-                    assistant.hear(line.strip(), source="typed")
+                    _heard(lambda: assistant.hear(line.strip(), source="typed"))
         else:
             stop.wait()
     except KeyboardInterrupt:
