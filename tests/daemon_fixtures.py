@@ -4,6 +4,9 @@
 endpoint (tests/conftest.py's `sim_factory`), with its own task library, autosave dir and WAV
 dir; `client()` is a zenoh session of the test's connected to it. `remote(...)` runs one
 `teachbot remote` process. Every process is stopped at `close()` by its pid.
+
+For the in-process unit tests: `ScriptedRobot` (the Robot protocol with an e-stop and a brake,
+at a real-time pace) and `GatedSpeaker` (a speaker whose sentences can be held or made to fail).
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections import deque
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -148,3 +152,223 @@ class Events:
 
 def json_lines(text: str) -> list[dict]:
     return [json.loads(line) for line in text.splitlines() if line.startswith("{")]
+
+
+# -- in-process doubles for the daemon's unit tests ------------------------------------------------
+
+class ScriptedRobot:
+    """A robot double for the daemon's unit tests: the executor's Robot protocol plus the e-stop
+    and a brake, at a real-time pace (each 1/60 s control tick waits up to `pace_s` wall seconds,
+    and wakes at once on `wake()`), so a run lasts long enough to be stopped from another thread.
+
+    `hold()` makes `latest()` block until `release()` (a robot slow to answer); `lose()` makes
+    every call raise RobotLostError; `calls` records halt / brake / estop / move, in order.
+    """
+
+    name = "scripted"
+
+    def __init__(self, pace_s: float = 0.002, rate_hz: float = 60.0):
+        from executor.perception import Perception
+        from sim.api import Twist
+
+        self.pace_s = pace_s
+        self.dt = 1.0 / rate_hz
+        self.t = 0.0
+        self.x = self.y = self.theta = 0.0
+        self.vel = Twist()
+        self.latched = False
+        self.lost = False
+        self.calls: list[str] = []
+        self.perception = Perception()
+        self._cv = threading.Condition()
+        self._open = threading.Event()
+        self._open.set()
+        self.held = threading.Event()  # set while a latest() call waits in hold()
+        self._frame()
+
+    # -- scripting ------------------------------------------------------------------------------
+    def hold(self) -> None:
+        self._open.clear()
+
+    def release(self) -> None:
+        self._open.set()
+
+    def lose(self) -> None:
+        with self._cv:
+            self.lost = True
+            self._cv.notify_all()
+
+    def _frame(self) -> None:
+        from sim.api import Landmarks
+
+        self.perception.add(Landmarks(self.t, ()))
+
+    def _check(self) -> None:
+        from executor.robot import RobotLostError
+
+        if self.lost:
+            raise RobotLostError("robot 'scripted' went away (its liveliness token disappeared)")
+
+    def _advance(self) -> None:
+        import math
+
+        from sim.api import Twist
+
+        if self.latched:
+            self.vel = Twist()
+        c, s = math.cos(self.theta), math.sin(self.theta)
+        self.x += (c * self.vel.vx - s * self.vel.vy) * self.dt
+        self.y += (s * self.vel.vx + c * self.vel.vy) * self.dt
+        self.theta += self.vel.wz * self.dt
+        self.t += self.dt
+        self._frame()
+
+    def _pace(self, interrupted) -> bool:
+        """One paced tick; False when `interrupted()` turned true first."""
+        with self._cv:
+            self._check()
+            if interrupted():
+                return False
+            self._cv.wait(self.pace_s)
+            self._check()
+            if interrupted():
+                return False
+            self._advance()
+            return True
+
+    # -- Robot protocol -------------------------------------------------------------------------
+    def latest(self):
+        from executor.perception import Perception
+        from executor.robot import Tick
+        from sim.api import Pose2D, RobotState
+
+        if not self._open.is_set():
+            self.held.set()
+            self._open.wait()
+            self.held.clear()
+        with self._cv:
+            self._check()
+            state = RobotState(self.t, Pose2D(self.x, self.y, self.theta), self.vel, self.latched,
+                               False)
+            return Tick(state, Perception(self.perception.window, deque(self.perception.frames)))
+
+    def tick(self, after_t, interrupted):
+        while self.t <= after_t:
+            if not self._pace(interrupted):
+                return None
+        return self.latest()
+
+    def wait_frames(self, after_t, count, interrupted, max_wait_s=0.5, window=None):
+        from executor.perception import Perception
+
+        while True:
+            fresh = [f for f in self.perception.frames if f.t > after_t]
+            if len(fresh) >= count or self.t - after_t > max_wait_s:
+                frames = fresh[-count:] if window is None else list(self.perception.frames)[-window:]
+                return Perception(count if window is None else window, deque(frames))
+            if not self._pace(interrupted):
+                return None
+
+    def cmd_vel(self, vx, vy, wz):
+        from sim.api import Twist
+
+        with self._cv:
+            self._check()
+            if not self.latched:
+                self.vel = Twist(vx, vy, wz)
+
+    def halt(self):
+        from sim.api import Twist
+
+        with self._cv:
+            self.calls.append("halt")
+            self._check()
+            self.vel = Twist()
+
+    def brake(self):
+        from sim.api import Twist
+
+        with self._cv:
+            self.calls.append("brake")
+            self._check()
+            self.vel = Twist()
+
+    def estop(self, latched: bool = True):
+        from sim.api import Twist
+
+        with self._cv:
+            self.calls.append(f"estop {latched}")
+            self._check()
+            self.latched = latched
+            if latched:
+                self.vel = Twist()
+            self._cv.notify_all()
+
+    def wake(self):
+        with self._cv:
+            self._cv.notify_all()
+
+    def move(self, request, interrupted):
+        import math
+
+        from sim.api import MoveReply, MoveStatus, Pose2D, Twist
+
+        self.calls.append("move")
+        length = math.hypot(request.dx, request.dy)
+        duration = max(length / request.vt if length else 0.0,
+                       abs(request.dtheta) / request.vr if request.dtheta else 0.0)
+        steps = max(1, math.ceil(duration / self.dt))
+        for _ in range(steps):
+            if self.latched:
+                return MoveReply(MoveStatus.ESTOPPED, Pose2D(self.x, self.y, self.theta), self.t,
+                                 "the e-stop is latched")
+            with self._cv:
+                self.vel = Twist(request.dx / (steps * self.dt), request.dy / (steps * self.dt),
+                                 request.dtheta / (steps * self.dt))
+            if not self._pace(interrupted):
+                self.halt()
+                return MoveReply(MoveStatus.CANCELLED, Pose2D(self.x, self.y, self.theta), self.t,
+                                 "cancelled by a cmd_vel command")
+        with self._cv:
+            self.vel = Twist()
+        return MoveReply(MoveStatus.DONE, Pose2D(self.x, self.y, self.theta), self.t)
+
+
+class GatedSpeaker:
+    """A speaker double: records each sentence; while `gate` is clear, `say()` blocks (a long
+    sentence being spoken). `fail_on(text)` makes sentences containing `text` raise `error`."""
+
+    def __init__(self):
+        self.sentences: list[str] = []
+        self.gate = threading.Event()
+        self.gate.set()
+        self.speaking = threading.Event()
+        self.failures: dict[str, BaseException] = {}
+        self._lock = threading.Lock()
+
+    def fail_on(self, text: str, error: BaseException) -> None:
+        self.failures[text] = error
+
+    def say(self, text):
+        from executor.speech import Utterance
+
+        for needle, error in self.failures.items():
+            if needle in text:
+                raise error
+        self.speaking.set()
+        try:
+            self.gate.wait()
+        finally:
+            self.speaking.clear()
+        with self._lock:
+            self.sentences.append(text)
+        return Utterance(text)
+
+    def wait_for(self, text: str, timeout_s: float = 30.0) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            with self._lock:
+                if any(text in s for s in self.sentences):
+                    return True
+            time.sleep(0.01)
+        return False

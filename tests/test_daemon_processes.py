@@ -136,7 +136,14 @@ def test_a_remote_client_teaches_and_runs_while_another_follows_every_step(sim_f
     assert [e["seq"] for e in events] == sorted(e["seq"] for e in events)
 
 
-def test_stop_while_running_halts_the_robot_within_half_a_second_of_sim_time(sim_factory, daemons):
+# Sim s from the stop's arrival to rest: braking at no less than the base's acceleration limit
+# (zero velocity; the robot's own brake is harder), plus the trip of the stop through zenoh.
+STOP_LATENCY_S = 0.2
+
+
+def test_stop_while_running_brakes_to_rest_and_never_touches_the_estop(sim_factory, daemons):
+    from sim.api import MAX_LINEAR_ACCEL_MPS2
+
     sim = sim_factory(world="empty", speed=2)
     daemon = daemons(sim.endpoint)
     session = daemon.session()
@@ -148,33 +155,44 @@ def test_stop_while_running_halts_the_robot_within_half_a_second_of_sim_time(sim
             client.instruct(line)
         assert client.instruct("run far").reply == "Running far."
         sim.wait_for(lambda: sim.state.vel.vx > 0.45, timeout_s=30)  # cruising at 0.5 m/s
-        t_stop = sim.state.t
+        t_stop, v_stop = sim.state.t, math.hypot(sim.state.vel.vx, sim.state.vel.vy)
         assert client.instruct("stop").reply == "Stopping far."
         def at_rest(state):
             return math.hypot(state.vel.vx, state.vel.vy) < 0.01 and abs(state.vel.wz) < 0.01
 
         sim.wait_for(lambda: at_rest(sim.state), timeout_s=10)
         t_rest = next(s.t for s in list(sim.history["state"]) if s.t >= t_stop and at_rest(s))
-        assert t_rest - t_stop <= 0.5, (t_stop, t_rest)
+        assert t_rest - t_stop <= v_stop / MAX_LINEAR_ACCEL_MPS2 + STOP_LATENCY_S, (t_stop, t_rest)
         outcome = events.wait("outcome", timeout_s=20).data
         assert outcome["outcome"] == "stopped"
         x_rest = sim.truth.robot.x
         sim.wait_sim_time(1.0)
         assert abs(sim.truth.robot.x - x_rest) < 0.01  # and it stays stopped
-        assert not sim.state.estop  # the stop pulse released the latch: the robot can go on
-        assert client.instruct("run far").reply == "Running far."  # and it does
+        assert not any(s.estop for s in list(sim.history["state"]))  # a stop never latches it
+        assert client.instruct("run far").reply == "Running far."  # the robot can go on
         sim.wait_for(lambda: sim.state.vel.vx > 0.1, timeout_s=30)
         client.instruct("cancel")
         assert events.wait("outcome", timeout_s=20, count=2).data["outcome"] == "stopped"
         latch = daemon.remote("--estop")  # the remote drives the robot's own stop key
         assert latch.returncode == 0 and "e-stop latched" in latch.stdout, latch.stderr
         assert sim.state.estop
-        assert client.instruct("run far").reply == "Running far."  # refused by the robot
-        refused = events.wait("outcome", timeout_s=20, count=3).data
-        assert refused["outcome"] == "stopped" and "e-stop" in refused["reason"]
-        assert sim.state.estop  # the daemon's stop pulse never releases the user's latch
+        refused = client.instruct("run far")  # refused while the e-stop is latched
+        assert refused.reply == ("The e-stop is latched; release it first "
+                                 "(teachbot remote --release).")
+        assert str(refused.state) == "idle"
+        client.instruct("stop")
+        sim.wait_sim_time(0.5)
+        assert sim.state.estop  # the daemon never releases the user's latch
         release = daemon.remote("--release")
         assert release.returncode == 0 and "e-stop released" in release.stdout
+        sim.wait_for(lambda: not sim.state.estop, timeout_s=5)
+        assert client.instruct("run far").reply == "Running far."
+        sim.wait_for(lambda: sim.state.vel.vx > 0.1, timeout_s=30)
+        assert client.estop(True)["estop"] is True  # the daemon's own stop leaf
+        ended = events.wait("outcome", timeout_s=20, count=3).data
+        assert ended["outcome"] == "stopped" and "e-stop" in ended["reason"]
+        assert sim.state.estop
+        assert client.estop(False)["estop"] is False
         sim.wait_for(lambda: not sim.state.estop, timeout_s=5)
         events.close()
     finally:
