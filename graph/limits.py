@@ -12,6 +12,7 @@ full turns); graph/ is below sim/ and does not import it, so they are stated aga
 from __future__ import annotations
 
 import math
+import re
 import unicodedata
 from dataclasses import dataclass
 from typing import Any
@@ -132,25 +133,26 @@ def condition_problem(condition: Condition) -> tuple[str, str] | None:
 # Unicode categories refused in say texts and names: control characters (ESC, NUL, newline,
 # DEL, C1), lone surrogates (not text: they cannot be encoded), line and paragraph separators.
 UNPRINTABLE_CATEGORIES = frozenset({"Cc", "Cs", "Zl", "Zp"})
+# The same characters as one regex (Cc, Cs, Zl, Zp in that order), for speed on long texts.
+_UNPRINTABLE = re.compile("[\x00-\x1f\x7f-\x9f\ud800-\udfff\u2028\u2029]")
 
 
 def text_problem(text: str, limit: int = MAX_TEXT_CHARS) -> str | None:
     """Why `text` is not one line of printable Unicode text of at most `limit` characters."""
     if len(text) > limit:
         return f"is {len(text)} characters long; the limit is {limit}"
-    for index, char in enumerate(text):
-        category = unicodedata.category(char)
-        if category in UNPRINTABLE_CATEGORIES:
-            what = "a lone surrogate" if category == "Cs" else "the control character"
-            return (f"holds {what} U+{ord(char):04X} at character {index}; allowed: one line "
-                    "of printable Unicode text")
-    return None
+    found = _UNPRINTABLE.search(text)
+    if found is None:
+        return None
+    char = found.group()
+    what = "a lone surrogate" if unicodedata.category(char) == "Cs" else "the control character"
+    return (f"holds {what} U+{ord(char):04X} at character {found.start()}; allowed: one line "
+            "of printable Unicode text")
 
 
 def printable(text: str) -> str:
     """`text` with every unprintable character (see UNPRINTABLE_CATEGORIES) replaced by U+FFFD."""
-    return "".join("\ufffd" if unicodedata.category(char) in UNPRINTABLE_CATEGORIES else char
-                   for char in text)
+    return _UNPRINTABLE.sub("\ufffd", text)
 
 
 def shown(value: Any, limit: int = 40) -> str:

@@ -568,3 +568,15 @@ def test_the_runner_sends_only_moves_within_the_limits(key, value):
         assert trace.outcome is Outcome.ERROR and robot.moves == []
         assert "allowed" in trace.reason
     assert robot.at_rest
+
+
+@SETTINGS
+@given(char=st.characters(blacklist_categories=()))
+def test_the_unprintable_characters_are_exactly_the_refused_categories(char):
+    import unicodedata
+
+    from graph import limits
+
+    refused = unicodedata.category(char) in limits.UNPRINTABLE_CATEGORIES
+    assert (limits.text_problem(f"a{char}b") is not None) == refused
+    assert limits.printable(f"a{char}b") == ("a\ufffdb" if refused else f"a{char}b")
