@@ -26,7 +26,7 @@ TRACE_VERSION = 1
 
 
 class Outcome(StrEnum):
-    """How a run ended (issue 5). Only ERROR makes `teachbot run` exit non-zero."""
+    """How a run ended. Only ERROR makes `teachbot run` exit non-zero."""
 
     COMPLETED = "completed"  # walked off the end of the graph
     SHUTDOWN = "shutdown"  # executed a Shutdown action

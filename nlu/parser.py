@@ -83,7 +83,7 @@ class Command:
     reason: str | None = None  # why it was not understood
 
     def to_dict(self) -> dict:
-        """The wire format of issue 2 (`teachbot parse`)."""
+        """The command wire format (`teachbot parse`)."""
         if not self.understood:
             return {"understood": False, "reply": self.reply, "reason": self.reason,
                     "text": self.text}

@@ -1,4 +1,4 @@
-"""Bad task files (issue 2): malformed, truncated and hostile files are rejected with a message
+"""Bad task files: malformed, truncated and hostile files are rejected with a message
 naming the file and the place, and nothing in them is ever executed (§3.3, no `eval`)."""
 
 from __future__ import annotations
