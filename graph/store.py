@@ -78,7 +78,8 @@ ACTION_KEYS: dict[Primitive, tuple[str, ...]] = {
 }
 CONDITION_KEYS = ("landmark", "predicate", "value", "negate")
 # Predicates whose condition carries a value (meters for distance, radians for angle).
-VALUED = {Predicate.DISTANCE: limits.LANDMARK_DISTANCE_M, Predicate.ANGLE: limits.LANDMARK_ANGLE_RAD}
+VALUED = {Predicate.DISTANCE: limits.LANDMARK_DISTANCE_M,
+          Predicate.ANGLE: limits.LANDMARK_ANGLE_RAD}
 # The range of each numeric key, for messages about numbers the JSON decoder refuses.
 KEY_RANGES: dict[str, str] = {
     "dx": str(limits.MOVE_DISTANCE_M), "dy": str(limits.MOVE_DISTANCE_M),

@@ -43,7 +43,8 @@ _DIGITS = re.compile(DIGITS_TOKEN)
 # A well-formed written number: digits with an optional fraction, or digits grouped in threes
 # by commas ("1,000"); an optional exponent.
 _WRITTEN = re.compile(r"(?P<sign>[+\-\u2212]?)"
-                      r"(?P<body>[0-9]+(?:\.[0-9]+)?|\.[0-9]+|[0-9]{1,3}(?:,[0-9]{3})+(?:\.[0-9]+)?)"
+                      r"(?P<body>[0-9]+(?:\.[0-9]+)?|\.[0-9]+"
+                      r"|[0-9]{1,3}(?:,[0-9]{3})+(?:\.[0-9]+)?)"
                       r"(?P<exponent>[eE][+\-]?[0-9]+)?")
 
 

@@ -482,7 +482,8 @@ def _distance_m(u: _Utterance, number: NumberSpan) -> float | _Refusal:
     return number.value * keywords.DISTANCE_UNITS_M.get(unit or "meters", 1.0)
 
 
-def _angle_rad(u: _Utterance, number: NumberSpan, default_unit: str = "degrees") -> float | _Refusal:
+def _angle_rad(u: _Utterance, number: NumberSpan,
+               default_unit: str = "degrees") -> float | _Refusal:
     """The number in radians as said (sign kept), or why it is not an angle."""
     if number.problem:
         return _Refusal(number.problem, replies.unreadable(_written(u, number)))

@@ -32,13 +32,15 @@ MAX_DEPTH = 4
 # Values anywhere in the task language's ranges (graph/limits.py; graph/store.py refuses others).
 half_diagonal_m = limits.MAX_MOVE_DISTANCE_M / math.sqrt(2)  # any (dx, dy) within it is in range
 distance = st.floats(min_value=-half_diagonal_m, max_value=half_diagonal_m)
-rotation = st.floats(min_value=-limits.MAX_MOVE_ROTATION_RAD, max_value=limits.MAX_MOVE_ROTATION_RAD)
+rotation = st.floats(min_value=-limits.MAX_MOVE_ROTATION_RAD,
+                     max_value=limits.MAX_MOVE_ROTATION_RAD)
 speed = st.floats(min_value=0.01, max_value=limits.SPEED_CAP_MPS.high)
 turn_rate = st.floats(min_value=0.01, max_value=limits.TURN_RATE_CAP_RADPS.high)
 moves = st.builds(Move, distance, distance, rotation, speed, turn_rate)
 printable = st.characters(blacklist_categories=tuple(limits.UNPRINTABLE_CATEGORIES))
 actions = st.one_of(moves, st.builds(Say, st.text(printable, max_size=40)), st.just(Shutdown()))
-VALUE_RANGES = {Predicate.DISTANCE: limits.LANDMARK_DISTANCE_M, Predicate.ANGLE: limits.LANDMARK_ANGLE_RAD}
+VALUE_RANGES = {Predicate.DISTANCE: limits.LANDMARK_DISTANCE_M,
+                Predicate.ANGLE: limits.LANDMARK_ANGLE_RAD}
 
 
 @st.composite

@@ -1,4 +1,4 @@
-"""Numbers as digits or words ("zero point one", "one point five", "forty five", "-5", "1e3", ...)."""
+"""Numbers as digits or words ("zero point one", "one point five", "forty five", "-5", ...)."""
 
 import math
 
