@@ -124,3 +124,16 @@ def test_nonspeech_fixtures_are_never_commands():
     for e in nonspeech:
         heard = hear_one(FIXTURES / e["file"])
         assert not heard.command.understood, (e["file"], heard.transcript)
+
+
+def test_a_one_hertz_header_is_refused_before_anything_is_allocated(tmp_path):
+    # A 1 Hz header once made replay resample 8192 frames into 131 million samples (31 GiB of
+    # indices); it is refused by the header check, through the file and the bytes paths alike.
+    path = tmp_path / "one-hertz.wav"
+    soundfile.write(path, np.zeros(40_000, np.int16), 1, subtype="PCM_16")
+    with pytest.raises(AudioError, match="1 Hz.*8000.*192000"):
+        hear_one(path)
+    from voice_fixtures import transcriber
+
+    with pytest.raises(AudioError, match="zenoh audio: .*1 Hz"):
+        transcriber().hear_bytes(path.read_bytes(), name="zenoh audio")

@@ -5,6 +5,10 @@ source (the microphone in `voice/recorder.py`, a file in `voice/replay.py`) turn
 (any rate, any channel count, any sample format) into these chunks with the same `Resampler` and
 `Chunker`, so the VAD and the recognisers never know where the audio came from (STYLE.md: "Audio is
 data", after wyoming's `wav_to_chunks()`).
+
+Input rates and channel counts are a boundary: `check_input_format()` refuses anything outside
+MIN_INPUT_RATE_HZ..MAX_INPUT_RATE_HZ and 1..MAX_INPUT_CHANNELS before a resampler is built (at
+1 Hz, one block of 8192 frames would become 131 million samples at 16 kHz).
 """
 
 from __future__ import annotations
@@ -14,10 +18,27 @@ from collections.abc import Iterable, Iterator
 
 import numpy as np
 
+from voice.errors import AudioError
+
 SAMPLE_RATE_HZ = 16_000
 CHUNK_MS = 30
 CHUNK_SAMPLES = SAMPLE_RATE_HZ * CHUNK_MS // 1000  # 480 samples per chunk
 CHUNK_S = CHUNK_SAMPLES / SAMPLE_RATE_HZ
+MIN_INPUT_RATE_HZ = 8_000  # telephone speech; nothing slower holds the words Vosk needs
+MAX_INPUT_RATE_HZ = 192_000  # the highest rate sound cards and studio files use
+MAX_INPUT_CHANNELS = 8  # 7.1 audio; a microphone array is mixed down by its own driver
+
+
+def check_input_format(rate_hz: object, channels: object = 1, name: str = "audio") -> None:
+    """AudioError unless `rate_hz` and `channels` are whole numbers within the input ranges."""
+    if (isinstance(rate_hz, bool) or not isinstance(rate_hz, (int, np.integer))
+            or not MIN_INPUT_RATE_HZ <= rate_hz <= MAX_INPUT_RATE_HZ):
+        raise AudioError(f"{name}: sample rate {rate_hz!r} Hz is out of range; allowed "
+                         f"{MIN_INPUT_RATE_HZ}..{MAX_INPUT_RATE_HZ} Hz")
+    if (isinstance(channels, bool) or not isinstance(channels, (int, np.integer))
+            or not 1 <= channels <= MAX_INPUT_CHANNELS):
+        raise AudioError(f"{name}: {channels!r} channels is out of range; allowed 1 to at most "
+                         f"{MAX_INPUT_CHANNELS}")
 
 
 def to_mono(block: np.ndarray) -> np.ndarray:
@@ -114,10 +135,11 @@ class Chunker:
 
 
 class ChunkStream:
-    """Any-rate, any-channel float blocks in; 16 kHz mono int16 chunks out. The single conversion
-    both the microphone and file replay use."""
+    """Float blocks at any input rate and channel count within the ranges in; 16 kHz mono int16
+    chunks out. The single conversion both the microphone and file replay use."""
 
-    def __init__(self, in_rate_hz: int) -> None:
+    def __init__(self, in_rate_hz: int, name: str = "audio") -> None:
+        check_input_format(in_rate_hz, 1, name)
         self.in_rate_hz = int(in_rate_hz)
         self.resampler = Resampler(self.in_rate_hz)
         self.chunker = Chunker()

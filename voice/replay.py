@@ -3,7 +3,9 @@ as the same 16 kHz mono chunks the microphone produces (`voice/chunks.py`).
 
 The file is read block by block, so a ten-minute recording is never held in memory whole.
 A file that is missing, empty, truncated beyond its header, or not audio at all raises
-`AudioError` naming the file and what soundfile said.
+`AudioError` naming the file and what soundfile said. The header is a boundary: a rate or
+channel count outside voice/chunks.py's ranges, or a length past MAX_AUDIO_S, is refused before
+anything is allocated, and so are byte strings longer than MAX_AUDIO_BYTES.
 """
 
 from __future__ import annotations
@@ -15,19 +17,25 @@ from pathlib import Path
 
 import numpy as np
 
-from voice.chunks import ChunkStream
+from voice.chunks import ChunkStream, check_input_format
 from voice.errors import AudioError
 
 BLOCK_FRAMES = 8192
+MAX_AUDIO_S = 15 * 60.0  # longest recording replayed; an utterance is at most a minute
+MAX_AUDIO_BYTES = 16 * 1024 * 1024  # longest audio byte string (~8.7 min of 16 kHz int16 WAV)
+AUDIO_BYTES = (bytes, bytearray, memoryview)
 
 
 def _open(source: str | os.PathLike | bytes, name: str):
     import soundfile
 
-    if isinstance(source, (bytes, bytearray)):
-        if not source:
+    if isinstance(source, AUDIO_BYTES):
+        size = memoryview(source).nbytes
+        if not size:
             raise AudioError(f"{name}: no data (0 bytes)")
-        handle = io.BytesIO(source)
+        if size > MAX_AUDIO_BYTES:
+            raise AudioError(f"{name}: {size} bytes is too large; at most {MAX_AUDIO_BYTES} bytes")
+        handle = io.BytesIO(bytes(source))
     else:
         path = Path(source)
         if not path.exists():
@@ -44,23 +52,35 @@ def _open(source: str | os.PathLike | bytes, name: str):
                          f"formats: {', '.join(sorted(soundfile.available_formats()))}") from error
 
 
+def _check_header(sound, name: str) -> None:
+    """AudioError for a header outside the ranges (rate, channels, length), before any read."""
+    check_input_format(sound.samplerate, sound.channels, name)
+    seconds = sound.frames / sound.samplerate
+    if seconds > MAX_AUDIO_S:
+        raise AudioError(f"{name}: the header says {seconds:.0f} s of audio; at most {MAX_AUDIO_S:.0f} s")
+
+
 def file_chunks(source: str | os.PathLike | bytes, name: str | None = None) -> Iterator[np.ndarray]:
     """Yield the 16 kHz mono int16 chunks of an audio file (path) or of in-memory file bytes."""
     import soundfile
 
-    name = name or (str(source) if not isinstance(source, (bytes, bytearray)) else "<audio bytes>")
+    name = name or (str(source) if not isinstance(source, AUDIO_BYTES) else "<audio bytes>")
     sound = _open(source, name)
     with sound:
-        if sound.samplerate <= 0 or sound.channels <= 0:
-            raise AudioError(f"{name}: invalid header ({sound.samplerate} Hz, {sound.channels} channels)")
-        stream = ChunkStream(sound.samplerate)
+        _check_header(sound, name)
+        stream = ChunkStream(sound.samplerate, name)
+        most_frames, frames = int(MAX_AUDIO_S * sound.samplerate), 0
         while True:
             try:
                 block = sound.read(BLOCK_FRAMES, dtype="float32", always_2d=True)
-            except (soundfile.LibsndfileError, RuntimeError) as error:
+            except (soundfile.LibsndfileError, RuntimeError, ValueError) as error:
                 raise AudioError(f"{name}: unreadable audio data ({error})") from error
             if not len(block):
                 break
+            frames += len(block)
+            if frames > most_frames:  # a stream longer than its header said
+                raise AudioError(f"{name}: more than {MAX_AUDIO_S:.0f} s of audio; at most "
+                                 f"{MAX_AUDIO_S:.0f} s")
             if not np.all(np.isfinite(block)):  # a float file may hold NaN/inf: treat as silence
                 block = np.nan_to_num(block, nan=0.0, posinf=0.0, neginf=0.0)
             yield from stream.push(np.clip(block, -1.0, 1.0))
@@ -71,6 +91,7 @@ def describe(source: str | os.PathLike) -> str:
     """A one-line description of a file's format, e.g. 'WAV PCM_16, 22050 Hz, 1 channel(s), 3.5 s'."""
     sound = _open(source, str(source))
     with sound:
-        seconds = sound.frames / sound.samplerate if sound.samplerate else 0.0
+        _check_header(sound, str(source))
+        seconds = sound.frames / sound.samplerate
         return (f"{sound.format} {sound.subtype}, {sound.samplerate} Hz, {sound.channels} "
                 f"channel(s), {seconds:.1f} s")
