@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import soundfile
+from hypothesis import given, settings, strategies as st
 
 from voice.errors import AudioError
 from voice_fixtures import FIXTURES, command_key, entries, hear_one, manifest
@@ -137,3 +138,35 @@ def test_a_one_hertz_header_is_refused_before_anything_is_allocated(tmp_path):
 
     with pytest.raises(AudioError, match="zenoh audio: .*1 Hz"):
         transcriber().hear_bytes(path.read_bytes(), name="zenoh audio")
+
+
+def test_hear_bytes_never_takes_a_string_for_a_path():
+    # Bytes from zenoh go to hear_bytes; a str there must not open a file on the daemon's disk.
+    from voice_fixtures import transcriber
+
+    speech = str(FIXTURES / SPEECH["file"])
+    for data in (speech, None, 42, [1, 2]):
+        with pytest.raises(AudioError, match="expected the bytes of an audio file"):
+            transcriber().hear_bytes(data, name="zenoh audio")
+
+
+@settings(max_examples=25, deadline=None)
+@given(data=st.one_of(st.binary(max_size=3000),
+                      st.builds(lambda head, tail: _riff(head) + tail, st.binary(min_size=0, max_size=40),
+                                st.binary(max_size=3000))))
+def test_any_bytes_through_the_real_recogniser_are_heard_or_an_audio_error(data):
+    from voice_fixtures import transcriber
+
+    try:
+        heard = transcriber().hear_bytes(data, name="zenoh audio")
+    except AudioError:
+        return
+    assert heard.command.to_dict()["understood"] in (True, False)
+
+
+def _riff(fmt: bytes) -> bytes:
+    """A RIFF/WAVE start with a fmt chunk made of `fmt` (padded to 16 bytes)."""
+    import struct
+
+    fmt = fmt.ljust(16, b"\x00")
+    return b"RIFF" + struct.pack("<I", 0xFFFFFFFF) + b"WAVEfmt " + struct.pack("<I", len(fmt)) + fmt + b"data"

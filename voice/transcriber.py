@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from voice.endpointer import Endpointer, Utterance, VadConfig
+from voice.errors import AudioError
 from voice.recogniser import GRAMMAR_LEADS_MS, Choice, CommandRecogniser, Decoder, Hypothesis, vote
 
 
@@ -131,8 +132,11 @@ class Transcriber:
         return self.hear_chunks(file_chunks(path), source=str(path), vad=vad)
 
     def hear_bytes(self, data: bytes, name: str = "<audio bytes>", vad: VadConfig | None = None) -> Heard:
-        """The same for in-memory file bytes (e.g. WAV bytes received over zenoh)."""
-        from voice.replay import file_chunks
+        """The same for in-memory file bytes (e.g. WAV bytes received over zenoh); anything but
+        bytes is refused (a string is never taken for a path)."""
+        from voice.replay import AUDIO_BYTES, file_chunks
 
+        if not isinstance(data, AUDIO_BYTES):
+            raise AudioError(f"{name}: expected the bytes of an audio file, got {type(data).__name__}")
         return self.hear_chunks(file_chunks(data, name=name), source=name, vad=vad)
 
