@@ -1,12 +1,14 @@
-"""voice/tts.py for real: pyttsx3 (espeak-ng) renders whole sentences (the length matches
-espeak-ng's own rendering, Vosk with the real model hears every word back), several in a row
-through the one process-wide engine, the repaired driver callback keeps the last buffer, a
-missing audio device warns once and goes on WAV-only, and playback goes through PortAudio into a
-PulseAudio null sink of the test's own (started and stopped by pid), where Vosk hears it again."""
+"""voice/tts.py for real: pyttsx3's espeak-ng binding renders whole sentences (the length matches
+espeak-ng's own rendering, Vosk with the real model hears every word back), several in a row and
+on several threads, the same samples for the same text every time even on a busy machine; any
+text at all is said or refused with a SpeechError, and an engine that crashes, hangs or writes a
+bad WAV costs one attempt; --say-to numbering goes on after the files already there and never
+overwrites one; a missing audio device warns once and goes on WAV-only, and playback goes
+through PortAudio into a PulseAudio null sink of the test's own (started and stopped by pid),
+where Vosk hears it again."""
 
 from __future__ import annotations
 
-import ctypes
 import json
 import re
 import subprocess
@@ -18,8 +20,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
 
-from voice.tts import LEAD_IN_S, TTS_RATE_HZ, VOICE, WORDS_PER_MINUTE, Backend, TextToSpeech, play_wav
+from voice.tts import (LEAD_IN_S, MAX_SPOKEN_CHARS, TTS_RATE_HZ, VOICE, WORDS_PER_MINUTE, Backend,
+                       SpeechError, TextToSpeech, Utterance, play_wav)
 from voice_fixtures import REPO, virtual_microphone
 
 SENTENCES = [  # what the robot says (§3.4, §3.5), chosen among those the small model hears well
@@ -86,7 +90,7 @@ def test_a_long_text_is_waited_for(tmp_path):
     assert seconds(utterance.wav) == pytest.approx(espeak_ng_seconds(text, tmp_path), rel=LENGTH_TOLERANCE)
 
 
-def test_speakers_on_several_threads_share_the_engine(tmp_path):
+def test_speakers_on_several_threads_each_get_their_own_sentences(tmp_path):
     speakers = [TextToSpeech(tmp_path / f"s{i}", device=False) for i in range(2)]
     results: dict[int, list] = {0: [], 1: []}
 
@@ -108,50 +112,6 @@ def test_the_espeak_ng_fallback_renders_the_same_length(tmp_path):
     text = SENTENCES[0]
     utterance = TextToSpeech(tmp_path, device=False, backend="espeak-ng").say(text)
     assert seconds(utterance.wav) == pytest.approx(espeak_ng_seconds(text, tmp_path), rel=LENGTH_TOLERANCE)
-
-
-class _DriverState:
-    """What pyttsx3's EspeakDriver._onSynth reads and writes, for calling it on a made-up buffer."""
-
-    def __init__(self, save_file: Path):
-        self._speaking, self._text_to_say, self._data_buffer = True, "x", b""
-        self._save_file = str(save_file)
-        self._proxy = self
-
-    def notify(self, *args, **kwargs):
-        pass
-
-    def setBusy(self, busy):
-        pass
-
-    def endLoop(self):
-        pass
-
-
-def test_the_patched_callback_keeps_samples_that_come_with_the_end_event(tmp_path):
-    # espeak-ng 1.51 sends EVENT_MSG_TERMINATED with no samples, so the real engine never shows
-    # the bug; this drives the driver's callback directly with samples plus that event.
-    from pyttsx3.drivers import _espeak
-    from pyttsx3.drivers import espeak as driver
-
-    from voice.tts import _patch_espeak_driver
-
-    _patch_espeak_driver()
-    samples = (ctypes.c_short * 300)(*range(300))
-    events = (_espeak.EVENT * 2)()
-    events[0].type, events[1].type = _espeak.EVENT_MSG_TERMINATED, _espeak.EVENT_LIST_TERMINATED
-
-    patched = driver.EspeakDriver._onSynth
-    kept = tmp_path / "patched.wav"
-    patched(_DriverState(kept), samples, 300, events)
-    lost = tmp_path / "original.wav"
-    patched.original(_DriverState(lost), samples, 300, events)
-    with wave.open(str(kept)) as wav:
-        assert np.array_equal(np.frombuffer(wav.readframes(1000), np.int16), np.arange(300))
-    with wave.open(str(lost)) as wav:
-        assert wav.getnframes() == 0  # pyttsx3's own callback drops them
-    _patch_espeak_driver()  # applying it again does not wrap the wrapper
-    assert driver.EspeakDriver._onSynth is patched
 
 
 def test_no_such_device_warns_once_and_goes_on_with_wav_files(tmp_path):
@@ -221,3 +181,196 @@ def test_playback_through_portaudio_into_a_null_sink_is_heard_by_vosk(tmp_path):
     assert player.returncode == 0, player.stderr
     assert player.stdout.strip() == "True []", player.stdout + player.stderr
     assert heard_whole(recording, " ".join(texts)), transcribe(recording)
+
+
+# --- determinism under load ------------------------------------------------------------------
+
+def samples(path: Path) -> np.ndarray:
+    with wave.open(str(path)) as wav:
+        assert (wav.getframerate(), wav.getnchannels(), wav.getsampwidth()) == (TTS_RATE_HZ, 1, 2)
+        return np.frombuffer(wav.readframes(wav.getnframes()), np.int16)
+
+
+BUSY = "while True: pass"
+
+
+@pytest.mark.integration
+def test_renders_on_a_busy_machine_are_whole_at_the_right_rate_and_the_same_every_time(tmp_path):
+    # pyttsx3's engine rendered the same text to different lengths depending on what it had
+    # said before ("hello" 11 % longer after "I stopped."), on espeak's own thread; each
+    # sentence now starts from a fresh engine, so the same text is the same samples.
+    texts = ["hello", "I stopped.", "What should I do next?", SENTENCES[0]]
+    reference = {t: espeak_ng_seconds(t, tmp_path) for t in texts}
+    tts = TextToSpeech(None, device=False)
+    busy = [subprocess.Popen([sys.executable, "-c", BUSY]) for _ in range(2)]  # both cores
+    try:
+        rendered: dict[str, list[np.ndarray]] = {t: [] for t in texts}
+        for i in range(3):
+            for text in texts[i % 2:] + texts[:i % 2]:  # a different sentence before each
+                path = tmp_path / f"{len(rendered[text])}-{_name(text)}.wav"
+                tts.render(text, path)
+                rendered[text].append(samples(path))
+    finally:
+        for process in busy:
+            process.kill()
+            process.wait()
+    for text, takes in rendered.items():
+        assert len(takes[0]) / TTS_RATE_HZ == pytest.approx(reference[text], rel=LENGTH_TOLERANCE)
+        assert all(np.array_equal(take, takes[0]) for take in takes), (text, [len(t) for t in takes])
+
+
+def _name(text: str) -> str:
+    return re.sub(r"[^a-z]+", "-", text.lower()).strip("-")
+
+
+# --- any text --------------------------------------------------------------------------------
+
+HOSTILE = {
+    "lone surrogate": "say hello \ud800 world",
+    "low surrogate": "\udfff go \udc80 forward",
+    "escape sequences": "\x1b[31mred\x1b[0m and \x1b]0;title\x07 done",
+    "control characters": "go\x00 forward\x07\x08\x0b 1\r\nmeter\x7f\x85",
+    "ten thousand characters": "go forward one meter " * 500,
+    "only punctuation": "?!...;:,-",
+    "emoji and marks": "\U0001f600 \u200b\u202e\ufeff \ufffd",
+    "markup": "<speak><audio src='file:///etc/passwd'/></speak> & &amp;",
+    "leading dash": "-v xx --help",
+}
+
+
+@pytest.mark.parametrize("text", HOSTILE.values(), ids=HOSTILE.keys())
+def test_say_survives_any_text_and_the_next_sentence_is_still_said(tmp_path, text):
+    tts = TextToSpeech(tmp_path, device=False)
+    hostile = tts.say(text)
+    assert hostile.text == text
+    assert len(samples(hostile.wav)) > 0
+    after = tts.say("What should I do next?")
+    assert heard_whole(after.wav, "What should I do next?"), transcribe(after.wav)
+
+
+def test_a_surrogate_is_said_as_the_words_around_it(tmp_path):
+    wav = TextToSpeech(tmp_path, device=False).say("say hello \ud800 world").wav
+    assert transcribe(wav).split()[-2:] == ["hello", "world"], transcribe(wav)
+
+
+def test_a_text_longer_than_the_limit_is_cut_at_a_word(tmp_path):
+    from voice.tts import speakable
+
+    text = "forward " * MAX_SPOKEN_CHARS
+    spoken = speakable(text)
+    assert len(spoken) <= MAX_SPOKEN_CHARS and spoken.endswith("forward") and text.startswith(spoken)
+
+
+def test_nothing_to_say_is_said_silently(tmp_path):
+    tts = TextToSpeech(tmp_path, device=False)
+    assert [tts.say(t) for t in ("", "  \n\x1b[0m")] == [Utterance(""), Utterance("  \n\x1b[0m")]
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_what_is_not_text_is_a_speech_error(tmp_path):
+    for thing in (None, b"hello", 42):
+        with pytest.raises(SpeechError, match="can only say text"):
+            TextToSpeech(tmp_path, device=False).say(thing)
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(text=st.text(st.characters(codec=None, exclude_categories=()), max_size=200))
+def test_any_unicode_string_renders_a_valid_wav_or_a_speech_error(tmp_path, text):
+    path = tmp_path / "any.wav"
+    try:
+        TextToSpeech(None, device=False).render(text, path)
+    except SpeechError:
+        return
+    assert len(samples(path)) > 0
+
+
+# --- engine faults ---------------------------------------------------------------------------
+
+FAKE = {
+    "crash": "import os; os.abort()",
+    "hang": "import time; time.sleep(60)",
+    "wrong rate": ("import sys, wave\nw = wave.open(sys.argv[1], 'wb'); w.setnchannels(1); "
+                   "w.setsampwidth(2); w.setframerate(16000); w.writeframes(bytes(3200)); w.close()"),
+    "empty": ("import sys, wave\nw = wave.open(sys.argv[1], 'wb'); w.setnchannels(1); "
+              "w.setsampwidth(2); w.setframerate(22050); w.close()"),
+    "no file": "pass",
+    "error": "import sys; print('engine exploded', file=sys.stderr); sys.exit(3)",
+}
+
+
+def fake_renderer(monkeypatch, faults: list[str]):
+    """Each attempt runs the next fake engine in `faults` ('real' for the real renderer)."""
+    import voice.tts
+
+    real = voice.tts._command
+    attempts = iter(faults)
+
+    def command(backend, text, path):
+        fault = next(attempts)
+        return real(backend, text, path) if fault == "real" else ([sys.executable, "-c", FAKE[fault], str(path)], None)
+
+    monkeypatch.setattr(voice.tts, "_command", command)
+    monkeypatch.setattr(voice.tts, "SYNTH_TIMEOUT_S", 2.0)
+    monkeypatch.setattr(voice.tts, "SYNTH_TIMEOUT_S_PER_CHAR", 0.0)
+
+
+@pytest.mark.parametrize("fault", FAKE)
+def test_a_bad_engine_once_is_tried_again(tmp_path, monkeypatch, fault):
+    fake_renderer(monkeypatch, [fault, "real"])
+    utterance = TextToSpeech(tmp_path, device=False).say(SENTENCES[1])
+    assert heard_whole(utterance.wav, SENTENCES[1]), transcribe(utterance.wav)
+
+
+@pytest.mark.parametrize("fault,message", [
+    ("crash", "failed: exit status -6"), ("hang", "did not finish within 2 s"),
+    ("wrong rate", "16000 Hz, 1 channel"), ("empty", "WAV is empty"), ("no file", "unreadable"),
+    ("error", "engine exploded"),
+])
+def test_a_bad_engine_twice_is_a_speech_error_and_the_speaker_goes_on(tmp_path, monkeypatch, fault, message):
+    fake_renderer(monkeypatch, [fault, fault, "real"])
+    tts = TextToSpeech(tmp_path, device=False)
+    with pytest.raises(SpeechError, match=f"cannot render 'hello': .*{message}.*; then .*{message}"):
+        tts.say("hello")
+    assert heard_whole(tts.say(SENTENCES[1]).wav, SENTENCES[1])
+    assert [p.name[:4] for p in tmp_path.iterdir()] == ["001-"]
+
+
+def test_a_fault_outside_the_engine_is_a_speech_error_too(tmp_path, monkeypatch):
+    tts = TextToSpeech(tmp_path, device=False)
+
+    def broken(wav, text):
+        raise KeyError("a bug of ours")
+
+    monkeypatch.setattr(tts, "_keep", broken)
+    with pytest.raises(SpeechError, match="KeyError"):
+        tts.say("hello")
+
+
+# --- --say-to numbering ----------------------------------------------------------------------
+
+def test_numbering_goes_on_after_the_files_already_in_the_folder(tmp_path):
+    (tmp_path / "001-hello.wav").write_bytes(b"earlier")
+    (tmp_path / "041-go-forward.wav").write_bytes(b"earlier too")
+    (tmp_path / "notes.txt").write_text("not a WAV")
+    wav = TextToSpeech(tmp_path, device=False).say("hello").wav
+    assert wav.name == "042-hello.wav"
+    assert (tmp_path / "001-hello.wav").read_bytes() == b"earlier"
+    assert (tmp_path / "041-go-forward.wav").read_bytes() == b"earlier too"
+
+
+def test_two_speakers_on_one_folder_never_overwrite_each_other(tmp_path):
+    # Two daemons (or a daemon restarted while the old one still speaks) share --say-to DIR.
+    first, second = TextToSpeech(tmp_path, device=False), TextToSpeech(tmp_path, device=False)
+    spoken = [first.say("hello"), second.say("hello"), first.say("hi"), second.say("hello")]
+    names = [u.wav.name for u in spoken]
+    assert names == ["001-hello.wav", "002-hello.wav", "003-hi.wav", "004-hello.wav"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == names  # no partial files are left
+
+
+def test_a_folder_that_cannot_be_written_is_a_speech_error(tmp_path):
+    # (root writes through any mode bits, so the folder is replaced by a file instead)
+    tts = TextToSpeech(tmp_path / "said", device=False)
+    (tmp_path / "said").rmdir()
+    (tmp_path / "said").write_text("a file where the folder was")
+    with pytest.raises(SpeechError, match="cannot keep the spoken WAV in"):
+        tts.say("hello")

@@ -1,37 +1,36 @@
 """Text to speech: the robot's voice for the Say primitive (§3.4) and the dialogue's replies
 (§3.3, §3.5), the output end of the voice package (the paper's robot spoke through its own TTS).
 
-The design card's TTS is pyttsx3 with its espeak driver (the espeak-ng engine). Each utterance
-is rendered to a WAV file (22 050 Hz mono int16, espeak-ng's own format) with pyttsx3's
-`save_to_file` + `runAndWait`, then played to the audio device through sounddevice (PortAudio),
-resampled to the device's rate if it refuses 22 050 Hz. pyttsx3's own playback shells out to
-`aplay`, which a PortAudio set-up need not have, so we never use `engine.say`.
+The design card's TTS is pyttsx3 with its espeak driver (the espeak-ng engine). Each sentence is
+rendered to a WAV file (22 050 Hz mono int16, espeak-ng's own format), checked, and played to
+the audio device through sounddevice (PortAudio), resampled to the device's rate if it refuses
+22 050 Hz. pyttsx3's own playback shells out to `aplay`, which a PortAudio set-up need not have.
 
-pyttsx3 2.99's espeak driver needs two repairs, both made here, once, at the lowest level that
-fixes them (`_patch_espeak_driver`, `_Pyttsx3Engine`):
-- its synth callback writes the WAV on espeak's EVENT_MSG_TERMINATED and `break`s before it
-  appends that callback's samples, so a build of espeak that delivers the last buffer together
-  with that event loses it; the patch appends those samples first (espeak-ng 1.51 happens to send
-  that event with no samples, so there the patch changes nothing, and the test checks the length
-  against espeak-ng's own rendering either way);
-- `runAndWait` returns after 10 ms, while espeak-ng (initialised in AUDIO_OUTPUT_RETRIEVAL mode)
-  is still synthesising on its own thread: a long sentence's WAV does not exist yet. We wait for
-  the driver's `finished-utterance` notification, which it sends after writing the file.
-espeak-ng is initialised once per process and its synth callback is one C global, so there is
-one pyttsx3 engine per process, kept alive (a collected engine's driver resets that callback),
-used under one lock; `TextToSpeech` objects share it.
+Rendering is synchronous and starts from a fresh engine for every sentence. pyttsx3's Engine
+drives espeak-ng asynchronously (AUDIO_OUTPUT_RETRIEVAL): the voice, the rate and the text are
+queued to espeak-ng's own thread, `runAndWait` may return before the WAV exists, the driver's
+`stop()` calls `espeak_Cancel` whenever that thread is busy, which drops queued rate changes and
+texts and restores the parameters of the last sentence, and the WAV is written from espeak's
+thread into whatever file was asked for last. So we do not use the Engine: `Backend.PYTTSX3`
+(the default) runs voice/synthesiser.py, a process that drives pyttsx3's espeak-ng binding in
+espeak-ng's synchronous mode, one per sentence (its WAV is bit for bit the espeak-ng command
+line's); `Backend.ESPEAK_NG` runs the espeak-ng command line (`espeak-ng -w FILE`) itself, for a
+machine without pyttsx3. Either way the renderer is a child process with a timeout: a crash or a
+hang of the engine costs one attempt, never the speaker.
 
-`Backend.ESPEAK_NG` renders with the espeak-ng command line instead (`espeak-ng -w FILE`): an
-explicit fallback for a machine whose pyttsx3 does not work. Both play the same way.
+Any text can be said: `speakable()` makes what goes to the engine valid UTF-8 without control
+characters, and at most MAX_SPOKEN_CHARS long. Every rendered WAV is checked (rate, format,
+not empty) before it is used; a failed or bad rendering is tried once more, then it is a
+SpeechError, the only exception `say()` and `render()` raise.
 
 Without an audio device, speaking does not fail: the first failure gives one warning and the
-speaker goes on with WAV files only (`--say-to DIR`), or silently when there is no DIR.
+speaker goes on with WAV files only (`--say-to DIR`), or silently when there is no DIR. Files in
+DIR are numbered NNN-slug.wav after the highest number already there, and never overwritten.
 """
 
 from __future__ import annotations
 
-import ctypes
-import logging
+import os
 import re
 import shutil
 import subprocess
@@ -48,22 +47,23 @@ import numpy as np
 from voice.devices import devices as list_devices, portaudio
 from voice.errors import AudioError, VoiceError
 
-log = logging.getLogger(__name__)
-
 ESPEAK = "espeak-ng"
 VOICE = "en-us"
 WORDS_PER_MINUTE = 160  # a little slower than espeak's default 175: clearer for Vosk and people
-TTS_RATE_HZ = 22_050  # espeak-ng's output rate (pyttsx3's driver writes its WAVs at this rate)
+TTS_RATE_HZ = 22_050  # espeak-ng's output rate; a WAV at any other rate is a bad rendering
 LEAD_IN_S = 0.2  # silence played before each sentence: a new PulseAudio stream loses its first ~0.1 s
 SYNTH_TIMEOUT_S = 30.0  # plus SYNTH_TIMEOUT_S_PER_CHAR per character: espeak-ng runs ~100x real time
 SYNTH_TIMEOUT_S_PER_CHAR = 0.05
+RENDER_ATTEMPTS = 2  # a failed or bad rendering is tried once more
+MAX_SPOKEN_CHARS = 2000  # about two minutes of speech; a longer text is cut at a word boundary
+REPO = Path(__file__).resolve().parent.parent
 
 
 class Backend(StrEnum):
     """Which renderer makes the WAV (both use the espeak-ng engine and play through PortAudio)."""
 
     PYTTSX3 = "pyttsx3"  # the design card's choice, and the default
-    ESPEAK_NG = "espeak-ng"  # the espeak-ng command line, an explicit fallback
+    ESPEAK_NG = "espeak-ng"  # the espeak-ng command line, for a machine without pyttsx3
 
 
 class SpeechError(VoiceError):
@@ -83,98 +83,92 @@ def _slug(text: str, limit: int = 40) -> str:
     return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")[:limit] or "say"
 
 
-# --- pyttsx3 ---------------------------------------------------------------------------------
-
-_patch_lock = threading.Lock()
-
-
-def _patch_espeak_driver() -> None:
-    """Repair pyttsx3's espeak driver in place (idempotent; must run before the engine exists,
-    because the driver registers its bound `_onSynth` with espeak in `__init__`)."""
-    from pyttsx3.drivers import _espeak
-    from pyttsx3.drivers import espeak as driver
-
-    with _patch_lock:
-        if getattr(driver.EspeakDriver._onSynth, "teachbot_patched", False):
-            return
-        original = driver.EspeakDriver._onSynth
-
-        def _onSynth(self, wav, numsamples, events):
-            # pyttsx3 2.99 bug: on EVENT_MSG_TERMINATED the original writes the WAV and breaks
-            # out of its event loop before `self._data_buffer += <this callback's samples>`, so
-            # samples delivered with that event are lost. Append them first, then let the
-            # original run with no samples of its own.
-            if self._speaking and numsamples > 0 and _has_event(events, _espeak.EVENT_MSG_TERMINATED,
-                                                                 _espeak.EVENT_LIST_TERMINATED):
-                self._data_buffer += ctypes.string_at(wav, numsamples * ctypes.sizeof(ctypes.c_short))
-                numsamples = 0
-            return original(self, wav, numsamples, events)
-
-        _onSynth.teachbot_patched = True
-        _onSynth.original = original
-        driver.EspeakDriver._onSynth = _onSynth
-        # The driver prints "Audio saved to FILE" on stdout from espeak's thread, in the middle of
-        # `teachbot run`'s step lines; send its prints to the debug log instead.
-        driver.print = lambda *args, **kwargs: log.debug(" ".join(map(str, args)))
+# Terminal escape sequences (CSI "ESC [ ... letter", OSC "ESC ] ... BEL", and two-character ones).
+_ESCAPES = re.compile(r"\x1b(?:\[[0-?]*[ -/]*[@-~]|\][^\x07\x1b]*(?:\x07|\x1b\\)?|[@-_])?")
+_UNSPEAKABLE = re.compile(r"[\x00-\x1f\x7f-\x9f\ud800-\udfff]+")
 
 
-def _has_event(events, wanted: int, end: int) -> bool:
-    i = 0
-    while events[i].type != end:
-        if events[i].type == wanted:
-            return True
-        i += 1
-    return False
+def speakable(text: object) -> str:
+    """What goes to the engine for `text`: escape sequences dropped; control characters and lone
+    surrogates (which are not UTF-8) replaced by a space; runs of spaces made one; cut at the
+    last word boundary before MAX_SPOKEN_CHARS."""
+    if not isinstance(text, str):
+        raise SpeechError(f"can only say text, not {type(text).__name__}")
+    text = " ".join(_UNSPEAKABLE.sub(" ", _ESCAPES.sub("", text)).split())
+    if len(text) > MAX_SPOKEN_CHARS:
+        cut = text.rfind(" ", 0, MAX_SPOKEN_CHARS + 1)
+        text = text[:cut if cut > 0 else MAX_SPOKEN_CHARS]
+    return text
 
 
-class _Pyttsx3Engine:
-    """The process's one pyttsx3 espeak engine (see the module docstring), created on first use."""
-
-    _lock = threading.Lock()
-    _engine = None
-    _finished = threading.Event()
-
-    @classmethod
-    def render(cls, text: str, path: Path) -> None:
-        with cls._lock:
-            engine = cls._open()
-            cls._finished.clear()
-            engine.save_to_file(text, str(path))
-            engine.runAndWait()  # returns before espeak-ng has finished: wait for the driver
-            timeout_s = SYNTH_TIMEOUT_S + SYNTH_TIMEOUT_S_PER_CHAR * len(text)
-            if not cls._finished.wait(timeout_s) or not path.exists():
-                raise SpeechError(f"pyttsx3 did not render {text!r} within {timeout_s:.0f} s")
-
-    @classmethod
-    def _open(cls):
-        if cls._engine is None:
-            import pyttsx3
-
-            _patch_espeak_driver()
-            try:
-                engine = pyttsx3.init("espeak")
-            except (OSError, RuntimeError) as error:  # libespeak-ng missing or broken
-                raise SpeechError(f"pyttsx3 cannot start espeak-ng ({error}); "
-                                  f"install espeak-ng, or use the espeak-ng backend") from error
-            # Voice first, then rate: setting the voice afterwards would reset espeak's rate.
-            engine.setProperty("voice", VOICE)
-            engine.setProperty("rate", WORDS_PER_MINUTE)
-            engine.connect("finished-utterance", lambda **_: cls._finished.set())
-            cls._engine = engine  # a strong reference: pyttsx3 only keeps a weak one
-        return cls._engine
+# --- rendering -------------------------------------------------------------------------------
 
 
-def _render_espeak_ng(text: str, path: Path) -> None:
-    result = subprocess.run([ESPEAK, "-v", VOICE, "-s", str(WORDS_PER_MINUTE), "-w", str(path),
-                             "--", text], capture_output=True, text=True, timeout=120)
+def _command(backend: Backend, text: str, path: Path) -> tuple[list[str], bytes | None]:
+    """The renderer process for one sentence: its argv, and what it reads on stdin."""
+    if backend is Backend.PYTTSX3:
+        return ([sys.executable, "-m", "voice.synthesiser", VOICE, str(WORDS_PER_MINUTE), str(path)],
+                text.encode("utf-8"))
+    return [ESPEAK, "-v", VOICE, "-s", str(WORDS_PER_MINUTE), "-w", str(path), "--", text], None
+
+
+def _render_once(backend: Backend, text: str, path: Path) -> None:
+    """One attempt: run the renderer and check its WAV; raises SpeechError saying what was wrong."""
+    argv, stdin = _command(backend, text, path)
+    timeout_s = SYNTH_TIMEOUT_S + SYNTH_TIMEOUT_S_PER_CHAR * len(text)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")])))
+    path.unlink(missing_ok=True)
+    try:
+        result = subprocess.run(argv, input=stdin, capture_output=True, timeout=timeout_s, env=env)
+    except subprocess.TimeoutExpired:
+        raise SpeechError(f"{backend} did not finish within {timeout_s:.0f} s") from None
+    except OSError as error:
+        raise SpeechError(f"cannot start {backend} ({error})") from None
     if result.returncode != 0:
-        raise SpeechError(f"espeak-ng could not render {text!r}: {result.stderr.strip()}")
+        reason = result.stderr.decode("utf-8", "replace").strip()[-300:] or f"exit status {result.returncode}"
+        raise SpeechError(f"{backend} failed: {reason}")
+    check_rendered(path)
+
+
+def check_rendered(path: Path) -> int:
+    """The frames of a rendered WAV, or SpeechError unless it is mono int16 at TTS_RATE_HZ and
+    holds at least one sample."""
+    try:
+        with wave.open(str(path)) as wav:
+            shape = (wav.getframerate(), wav.getnchannels(), wav.getsampwidth())
+            frames = wav.getnframes()
+    except (OSError, EOFError, wave.Error) as error:
+        raise SpeechError(f"the rendered WAV is unreadable ({error})") from None
+    if shape != (TTS_RATE_HZ, 1, 2):
+        raise SpeechError(f"the rendered WAV is {shape[0]} Hz, {shape[1]} channel(s), "
+                          f"{shape[2] * 8}-bit; expected {TTS_RATE_HZ} Hz mono 16-bit")
+    if frames == 0:
+        raise SpeechError("the rendered WAV is empty")
+    return frames
+
+
+_render_lock = threading.Lock()  # one renderer at a time: two would only share the CPU
+
+
+def render_wav(text: str, path: Path, backend: Backend = Backend.PYTTSX3) -> None:
+    """Render speakable(`text`) to the WAV file `path`, trying once more after a failed or bad
+    attempt; SpeechError (naming the text and each attempt's fault) when both fail."""
+    spoken = speakable(text)
+    faults = []
+    with _render_lock:
+        for _ in range(RENDER_ATTEMPTS):
+            try:
+                _render_once(backend, spoken, Path(path))
+                return
+            except SpeechError as error:
+                faults.append(str(error))
+    shown = spoken if len(spoken) <= 60 else spoken[:57] + "..."
+    raise SpeechError(f"cannot render {shown!r}: " + "; then ".join(faults))
 
 
 # --- playback --------------------------------------------------------------------------------
 
 _playback_lock = threading.Lock()  # one loudspeaker; sounddevice.play's stream is a global too
-
 
 
 def output_devices() -> list[dict]:
@@ -234,7 +228,7 @@ def play_wav(path: Path, device: str | int | None = None) -> None:
         with _playback_lock:
             sd.play(data, rate_hz, device=index)
             sd.wait()
-    except (sd.PortAudioError, ValueError) as error:  # ValueError: no such device index
+    except (sd.PortAudioError, ValueError, RuntimeError, OSError) as error:  # ValueError: no such index
         raise AudioError(f"cannot play to output device {device!r}: {error}") from error
 
 
@@ -242,8 +236,9 @@ def play_wav(path: Path, device: str | int | None = None) -> None:
 
 
 class TextToSpeech:
-    """The real speaker: pyttsx3 (default) or the espeak-ng command line renders each sentence to
-    a WAV, which is kept in `say_to` (if given, as NNN-slug.wav) and played to the audio device.
+    """The real speaker: pyttsx3's espeak-ng binding (default) or the espeak-ng command line
+    renders each sentence to a WAV, which is kept in `say_to` (if given, as NNN-slug.wav) and
+    played to the audio device.
 
     device: True (or None) plays to the default output device; a name (or part of one) or an
     index plays to that PortAudio output device; False never plays (`--no-speaker`). The first
@@ -261,17 +256,19 @@ class TextToSpeech:
             raise SpeechError("espeak-ng is not installed (apt-get install espeak-ng)")
         if self.backend is Backend.PYTTSX3:
             try:
-                import pyttsx3  # noqa: F401  (the engine itself starts on the first sentence)
+                import pyttsx3  # noqa: F401  (its espeak-ng binding is loaded by the renderer process)
             except ImportError as error:
                 raise SpeechError(f"pyttsx3 is not installed ({error}); pip install pyttsx3, "
                                   f"or use the espeak-ng backend") from error
         self.say_to = Path(say_to) if say_to else None
         self.device = device
-        self._count = 0
         self._lock = threading.Lock()  # the daemon speaks from several threads
         self._warn = warn or (lambda message: print(f"teachbot: warning: {message}", file=sys.stderr))
         if self.say_to:
-            self.say_to.mkdir(parents=True, exist_ok=True)
+            try:
+                self.say_to.mkdir(parents=True, exist_ok=True)
+            except OSError as error:
+                raise SpeechError(f"cannot make the folder for spoken WAVs {self.say_to} ({error})") from None
 
     @property
     def speaks_aloud(self) -> bool:
@@ -279,28 +276,58 @@ class TextToSpeech:
 
     def say(self, text: str) -> Utterance:
         """Render `text`, keep its WAV in `say_to`, play it; blocks until played. Raises
-        SpeechError only if the text cannot be rendered at all, never for a missing device."""
+        SpeechError (and nothing else) only if the text cannot be rendered or kept, never for a
+        missing device. A text with nothing to say (empty, only spaces) is said silently."""
         with self._lock:
-            self._count += 1
-            wav = None
-            if self.say_to is not None:
-                wav = self.say_to / f"{self._count:03d}-{_slug(text)}.wav"
-            if wav is None and not self.speaks_aloud:
+            if not speakable(text) or (self.say_to is None and not self.speaks_aloud):
                 return Utterance(text)
-            with tempfile.TemporaryDirectory(prefix="teachbot-tts-") as scratch:
-                rendered = Path(scratch) / "say.wav"
-                self.render(text, rendered)
-                played = self.speaks_aloud and self._play(rendered)
-                if wav is not None:
-                    shutil.move(rendered, wav)  # whole files only: never a half-written WAV
+            try:
+                with tempfile.TemporaryDirectory(prefix="teachbot-tts-") as scratch:
+                    rendered = Path(scratch) / "say.wav"
+                    self.render(text, rendered)
+                    played = self.speaks_aloud and self._play(rendered)
+                    wav = self._keep(rendered, text) if self.say_to is not None else None
+            except SpeechError:
+                raise
+            except Exception as error:  # a fault of ours must not kill the caller's thread either
+                raise SpeechError(f"cannot say {text[:60]!r}: {type(error).__name__}: {error}") from error
             return Utterance(text, wav, played)
 
     def render(self, text: str, path: Path) -> None:
         """Render `text` to the WAV file `path` (22 050 Hz mono int16) with this backend."""
-        if self.backend is Backend.PYTTSX3:
-            _Pyttsx3Engine.render(text, Path(path))
-        else:
-            _render_espeak_ng(text, Path(path))
+        render_wav(text, Path(path), self.backend)
+
+    def _keep(self, rendered: Path, text: str) -> Path:
+        """Move a rendered WAV into say_to under the next free NNN-slug.wav: after the highest
+        number there, never over an existing file (a name is taken with an exclusive link or
+        create), and whole (a reader never sees half a WAV under that name)."""
+        slug = _slug(speakable(text))
+        try:
+            handle, name = tempfile.mkstemp(prefix=".tts-", suffix=".part", dir=self.say_to)
+            os.close(handle)
+            part = Path(name)
+            try:
+                shutil.copyfile(rendered, part)
+                number = _highest_number(self.say_to)
+                while True:
+                    number += 1
+                    wav = self.say_to / f"{number:03d}-{slug}.wav"
+                    try:
+                        os.link(part, wav)  # fails if the name exists: nothing is overwritten
+                        return wav
+                    except FileExistsError:
+                        continue
+                    except OSError:  # no hard links on this file system: reserve, then replace
+                        try:
+                            os.close(os.open(wav, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644))
+                        except FileExistsError:
+                            continue
+                        os.replace(part, wav)
+                        return wav
+            finally:
+                part.unlink(missing_ok=True)
+        except OSError as error:
+            raise SpeechError(f"cannot keep the spoken WAV in {self.say_to} ({error})") from None
 
     def _play(self, wav: Path) -> bool:
         try:
@@ -312,3 +339,11 @@ class TextToSpeech:
                        ("going on with WAV files only" if self.say_to else
                         "going on silently (use --say-to DIR for WAV files)"))
             return False
+
+
+_NUMBERED = re.compile(r"^(\d{3,})-.*\.wav$")
+
+
+def _highest_number(folder: Path) -> int:
+    """The highest NNN of the NNN-*.wav files in `folder` (0 when there are none)."""
+    return max((int(m.group(1)) for m in map(_NUMBERED.match, os.listdir(folder)) if m), default=0)
