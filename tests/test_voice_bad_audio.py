@@ -128,8 +128,8 @@ def test_nonspeech_fixtures_are_never_commands():
 
 
 def test_a_one_hertz_header_is_refused_before_anything_is_allocated(tmp_path):
-    # A 1 Hz header once made replay resample 8192 frames into 131 million samples (31 GiB of
-    # indices); it is refused by the header check, through the file and the bytes paths alike.
+    # At 1 Hz, one block of 8192 frames would be resampled into 131 million samples (31 GiB of
+    # indices); the header check refuses it, through the file and the bytes paths alike.
     path = tmp_path / "one-hertz.wav"
     soundfile.write(path, np.zeros(40_000, np.int16), 1, subtype="PCM_16")
     with pytest.raises(AudioError, match="1 Hz.*8000.*192000"):
@@ -170,3 +170,14 @@ def _riff(fmt: bytes) -> bytes:
 
     fmt = fmt.ljust(16, b"\x00")
     return b"RIFF" + struct.pack("<I", 0xFFFFFFFF) + b"WAVEfmt " + struct.pack("<I", len(fmt)) + fmt + b"data"
+
+
+def test_a_fifo_a_device_or_a_bad_name_is_a_clear_error(tmp_path):
+    import os
+
+    fifo = tmp_path / "pipe.wav"
+    os.mkfifo(fifo)
+    for path, message in ((fifo, "not a regular file"), ("/dev/zero", "not a regular file"),
+                          ("bad\x00name.wav", "not a file name")):
+        with pytest.raises(AudioError, match=message):
+            hear_one(path)

@@ -196,9 +196,9 @@ BUSY = "while True: pass"
 
 @pytest.mark.integration
 def test_renders_on_a_busy_machine_are_whole_at_the_right_rate_and_the_same_every_time(tmp_path):
-    # pyttsx3's engine rendered the same text to different lengths depending on what it had
-    # said before ("hello" 11 % longer after "I stopped."), on espeak's own thread; each
-    # sentence now starts from a fresh engine, so the same text is the same samples.
+    # One espeak-ng engine that says sentence after sentence carries state from one to the next
+    # ("hello" is 11 % longer after "I stopped."); a fresh engine per sentence says the same text
+    # as the same samples, whatever came before and however busy the machine is.
     texts = ["hello", "I stopped.", "What should I do next?", SENTENCES[0]]
     reference = {t: espeak_ng_seconds(t, tmp_path) for t in texts}
     tts = TextToSpeech(None, device=False)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import io
 import os
+import stat
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -37,11 +38,19 @@ def _open(source: str | os.PathLike | bytes, name: str):
             raise AudioError(f"{name}: {size} bytes is too large; at most {MAX_AUDIO_BYTES} bytes")
         handle = io.BytesIO(bytes(source))
     else:
-        path = Path(source)
-        if not path.exists():
-            raise AudioError(f"{name}: no such file")
-        if path.is_dir():
+        try:
+            path = Path(source)
+            mode = path.stat().st_mode
+        except (TypeError, ValueError) as error:  # not a path at all, or a NUL in it
+            raise AudioError(f"{name}: not a file name ({error})") from None
+        except FileNotFoundError:
+            raise AudioError(f"{name}: no such file") from None
+        except OSError as error:
+            raise AudioError(f"{name}: cannot be read ({error.strerror})") from None
+        if stat.S_ISDIR(mode):
             raise AudioError(f"{name}: is a folder, not an audio file")
+        if not stat.S_ISREG(mode):  # a FIFO or a device would block or never end
+            raise AudioError(f"{name}: not a regular file (a FIFO, socket or device)")
         if path.stat().st_size == 0:
             raise AudioError(f"{name}: empty file (0 bytes)")
         handle = str(path)
