@@ -84,7 +84,7 @@ def test_pyttsx3_renders_whole_sentences_in_a_row_that_vosk_hears_back(tmp_path)
 
 
 def test_a_long_text_is_waited_for(tmp_path):
-    # runAndWait returns before espeak-ng's own thread has finished a long text; say() must not.
+    # A long text takes the renderer a while: its WAV is whole when say() returns.
     text = "I would like to order a cup of coffee. " * 8
     utterance = TextToSpeech(tmp_path, device=False).say(text)
     assert seconds(utterance.wav) == pytest.approx(espeak_ng_seconds(text, tmp_path), rel=LENGTH_TOLERANCE)
