@@ -1,6 +1,6 @@
 """Where the user's answers come from in correction mode (§3.5, §5.3): one utterance at a time.
 
-`UtteranceSource` is the seam the daemon (issue 6) implements with push-to-talk, WAV replay or
+`UtteranceSource` is the seam the daemon implements with push-to-talk, WAV replay or
 zenoh text; here the sources are the terminal (stdin) and a scripted list (`--answers`).
 `next_utterance()` returns None when the source has nothing more to say (end of file, end of
 the script): correction mode then ends the run as `stopped`, because a robot should not go on

@@ -1,4 +1,4 @@
-"""The zenoh assistant API (issue 6): how remote tools talk to the teachbot daemon.
+"""The zenoh assistant API: how remote tools talk to the teachbot daemon.
 
 The design card calls teachbot a voice assistant daemon used by push-to-talk, WAV replay and zenoh
 remote control; this module is the remote-control part. Everything lives under
@@ -8,8 +8,8 @@ remote control; this module is the remote-control part. Everything lives under
 |-------------|-------------------|----------------------------------------------------------------|
 | instruct    | queryable         | `{"text": "..."}` -> Reply JSON                                |
 | audio       | queryable         | audio file bytes (encoding `audio/wav`) -> Reply JSON          |
-| stop        | queryable         | `{"estop": true}` latches the robot's e-stop, `{"estop": false}`|
-|             |                   | releases it -> `{"estop": bool, "reply": "..."}`               |
+| stop        | queryable         | `{"estop": true}` latches the robot's e-stop, `{"estop":`      |
+|             |                   | `false}` releases it -> `{"estop": bool, "reply": "..."}`      |
 | events      | publisher         | one Event JSON per utterance heard, reply, graph change, step, |
 |             |                   | outcome, state change                                          |
 | graph       | queryable         | the task being taught or run: task JSON + current vertex id    |
@@ -23,8 +23,10 @@ Queries are answered in three lanes, each with threads of its own, so that no fl
 delays another: the stop lane (an `instruct` whose text is "stop" or "cancel", and the `stop`
 leaf) is never refused; the audio lane holds at most MAX_AUDIO_QUERIES recordings (being
 recognised or waiting), the text lane (other `instruct`s, `graph`, `tasks`) at most
-MAX_TEXT_QUERIES; beyond that a query is refused as busy. The robot's own API (`teachbot/robot/<name>/...`) is `sim/api.py`'s; this module only
-adds the assistant's. Like sim/api.py it imports no zenoh, so clients and tests can use it.
+MAX_TEXT_QUERIES; beyond that a query is refused as busy.
+
+The robot's own API (`teachbot/robot/<name>/...`) is `sim/api.py`'s; this module only adds the
+assistant's. Like sim/api.py it imports no zenoh, so clients and tests can use it.
 """
 
 from __future__ import annotations

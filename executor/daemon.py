@@ -1,4 +1,4 @@
-"""The teachbot daemon's assistant (issue 6): one conversation, fed by every input, that teaches
+"""The teachbot daemon's assistant: one conversation, fed by every input, that teaches
 tasks, runs them on the robot, corrects them, and answers aloud.
 
 The paper's robot (§3-§5) is taught by speech, confirms each step, runs what it learnt and can be

@@ -1,4 +1,4 @@
-"""`teachbot daemon` and `teachbot remote` (issue 6): the assistant daemon and its remote control.
+"""`teachbot daemon` and `teachbot remote`: the assistant daemon and its remote control.
 
 Registered by executor/cli.py (`register(subparsers)`); zenoh, vosk and sounddevice are imported
 inside the handlers, so `teachbot --help` stays fast.

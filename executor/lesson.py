@@ -1,4 +1,4 @@
-"""Autosave of the lesson being taught (issue 6: "state is never lost").
+"""Autosave of the lesson being taught ("state is never lost").
 
 The dialogue's builder is event-sourced (graph/builder.py), so the lesson is persisted the same
 way: as the list of utterances that changed it (each confirmed step, an undo, a save that named

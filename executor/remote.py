@@ -1,4 +1,4 @@
-"""`teachbot remote`: the zenoh remote control of a teachbot daemon (issue 6).
+"""`teachbot remote`: the zenoh remote control of a teachbot daemon.
 
 It sends what a user would say (typed text, or a recording) to the daemon's assistant API
 (executor/assistant.py) and prints the robot's reply; it follows the event stream, lists the

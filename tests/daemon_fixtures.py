@@ -264,7 +264,8 @@ class ScriptedRobot:
         while True:
             fresh = [f for f in self.perception.frames if f.t > after_t]
             if len(fresh) >= count or self.t - after_t > max_wait_s:
-                frames = fresh[-count:] if window is None else list(self.perception.frames)[-window:]
+                frames = fresh[-count:] if window is None else \
+                    list(self.perception.frames)[-window:]
                 return Perception(count if window is None else window, deque(frames))
             if not self._pace(interrupted):
                 return None

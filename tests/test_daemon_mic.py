@@ -1,4 +1,4 @@
-"""Push-to-talk end to end through a virtual microphone (issue 4's PulseAudio null sink): a key
+"""Push-to-talk end to end through a virtual microphone (a PulseAudio null sink): a key
 press in the daemon's terminal, a recording played into the microphone, the command recognised,
 the robot's reply rendered by TTS to a WAV. Also: audio recorded while the robot speaks is
 dropped."""

@@ -1,4 +1,4 @@
-"""The daemon end to end (issue 6): real processes over zenoh, each on its own loopback port.
+"""The daemon end to end: real processes over zenoh, each on its own loopback port.
 
 sim (`python -m sim`, tests/conftest.py's sim_factory) <-> daemon (`teachbot daemon`) <->
 clients (the test's zenoh session and `teachbot remote` processes). Ground truth is read by the
@@ -22,7 +22,7 @@ from sim.world import load_world
 
 REPO_FIXTURES = __import__("pathlib").Path(__file__).resolve().parents[1] / "audio_fixtures"
 COFFEE = "I would like to order a cup of coffee"
-COUNTER_TOLERANCE_M = 0.35  # as tests/test_executor_sim.py (issue 5)
+COUNTER_TOLERANCE_M = 0.35  # as tests/test_executor_sim.py
 
 
 def fixture_files(*ids: str) -> list:

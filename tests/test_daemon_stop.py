@@ -375,3 +375,47 @@ def test_an_audio_flood_never_refuses_a_stop_nor_starves_text(served):
         done.set()
         ears.gate.set()
         flood.join(60)
+
+
+# -- any sequence of inputs --------------------------------------------------------------------
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+INPUTS = ["run far", "run seek", "run talk", "correct far", "stop", "cancel", "confirm", "revert",
+          "forward 1 meter", "estop", "release", "tick"]
+
+
+@settings(max_examples=60, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.lists(st.sampled_from(INPUTS), min_size=1, max_size=12))
+def test_any_sequence_of_inputs_ends_usable_after_a_stop(library, tmp_path_factory, inputs):
+    """Runs, corrections, stops, cancels, e-stops and answers in any order: one "stop" (and the
+    user's release) always brings the assistant back to a state that takes a new run."""
+    robot = ScriptedRobot()
+    a, events = assistant(library, tmp_path_factory.mktemp("seq"), robot,
+                          speaker=GatedSpeaker())
+    try:
+        for text in inputs:
+            if text == "estop":
+                robot.estop(True)
+            elif text == "release":
+                robot.estop(False)
+            elif text == "tick":
+                t0 = robot.t
+                _wait(lambda: robot.t > t0 + 0.05 or a.run_state is None, 10)
+            else:
+                a.hear(text)
+        a.hear("stop")
+        robot.estop(False)
+        assert a.wait_idle(30), f"stuck in {a.run_state} after {inputs}"
+        assert a.run_state is None and a.state in (State.IDLE, State.TEACHING)
+        a.hear("stop")  # a lesson left open ends too
+        reply = a.hear("run far")
+        assert reply.reply == "Running far.", (inputs, reply.reply)
+        a.hear("stop")
+        assert a.wait_idle(30)
+        assert not [e for e in events if e.kind is EventKind.ERROR], inputs
+    finally:
+        robot.estop(False)
+        a.close()
