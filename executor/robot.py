@@ -1,12 +1,13 @@
-"""The robot as the executor sees it: a client of the zenoh robot API (issue 3; contracts §4).
+"""The robot as the executor sees it: a client of the zenoh robot API (contracts §4).
 
 The executor reads only `state` (odometry) and `landmarks` (perception), writes `cmd_vel`, asks
-`move`, and watches the `alive` liveliness token. It is the robot's commander: `open()` declares
-the liveliness token `commander/<id>` (`sim.api.commander_key`; the id is the zenoh session's id
-and a serial number) and every `move` and `cmd_vel` names that id, so the robot brakes to rest as
-soon as this process dies or its link drops; `close()` withdraws the token. It never subscribes to `truth`: a real robot
-serving the same keys has none. `Robot` is the seam (a Protocol); `ZenohRobot` is the real one,
-and unit tests use a scripted double.
+`move`, and watches the `alive` liveliness token. It never subscribes to `truth`: a real robot
+serving the same keys has none. It is the robot's commander: `open()` declares the liveliness
+token `commander/<id>` (`sim.api.commander_key`; the id is the zenoh session's id and a serial
+number), every `move` and `cmd_vel` names that id, and `close()` withdraws the token, so the
+robot brakes to rest as soon as this process dies, its link drops or it closes the robot.
+`Robot` is the seam (a Protocol); `ZenohRobot` is the real one, and unit tests use a scripted
+double.
 
 Timing: the control loop is paced by incoming `state` messages, so its rate is the robot's
 state rate in SIM time whatever `--speed` the sim runs at. Wall-clock timeouts guard only

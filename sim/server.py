@@ -1,9 +1,10 @@
 """The robot process: one simulated CoBot served over zenoh (the robot API, `sim.api`).
 
 A single loop in sim time does everything, so there are no locks and no zenoh callbacks doing
-work: each fixed physics step (PHYSICS_RATE_HZ) drains the incoming commander liveliness, `stop`,
-`cmd_vel`, `move` and `camera` channels, advances the walkers and the base, publishes `state` every other step
-and renders + detects + publishes `landmarks` and `truth` every fourth (30 Hz). A `move` query
+work: each fixed physics step (PHYSICS_RATE_HZ) drains the incoming commander liveliness,
+`stop`, `cmd_vel`, `move` and `camera` channels, advances the walkers and the base, publishes
+`state` every other step and renders + detects + publishes `landmarks` and `truth` every fourth
+(30 Hz). A `move` query
 is kept until its motion ends and answered from this loop, so a long move never blocks zenoh;
 clients must give `get()` a timeout longer than the motion (distance / vt plus a margin).
 
@@ -149,8 +150,8 @@ class RobotServer:
         finally:
             self._finish(self.base.shutdown())
             self._end_waiting(MoveStatus.SHUTDOWN, "the robot process is shutting down")
-            for entity in (token, commander_sub, cmd_sub, stop_sub, move_queryable, camera_queryable, state_pub,
-                           landmarks_pub, truth_pub):
+            for entity in (token, commander_sub, cmd_sub, stop_sub, move_queryable, camera_queryable,
+                           state_pub, landmarks_pub, truth_pub):
                 try:
                     entity.undeclare()
                 except Exception:  # noqa: BLE001 - best effort during shutdown

@@ -227,7 +227,7 @@ def test_killing_the_commander_mid_move_brakes_the_robot_to_rest(sim, tmp_path):
         commander.kill()
         commander.wait()
     travelled = math.hypot(rest.robot.x - start.x, rest.robot.y - start.y)
-    assert travelled < 1.5, f"the robot went on for {travelled:.2f} m of the 3 m move after its commander died"
+    assert travelled < 1.5, f"the robot went {travelled:.2f} m of the 3 m move: it outlived its commander"
     log = sim.log()
     assert "went away" in log and "move ended: commander_lost" in log, log
 
