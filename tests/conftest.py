@@ -16,10 +16,16 @@ meet a user's `teachbot sim` or another engineer's run); `robot.endpoint` is tha
 endpoint (pass it to your own code as `--connect ENDPOINT`), `robot.session` is a zenoh session
 connected to it. At teardown the process gets SIGTERM (then SIGKILL after 5 s) and the session
 is closed. `robot.log()` returns the process's stderr so far (useful in assertion messages).
+
+The test is the robot's commander: the session holds the liveliness token
+`commander/<robot.commander>` (`sim.api.commander_key`) from start to close, and `robot.move()`
+names it, because the robot refuses a move without a live commander. `robot.move_raw(payload)`
+sends the payload as it is (no commander added), for tests of what the robot refuses.
 """
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
@@ -38,6 +44,9 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 START_TIMEOUT_S = 60.0
+
+_commanders = itertools.count(1)  # one commander id per SimProcess in this test process
+UNLEASED = "names no commander"  # in the robot's refusal of a move without a commander
 
 
 def pytest_configure(config):
@@ -70,6 +79,8 @@ class SimProcess:
         self.process = subprocess.Popen(command, cwd=REPO, stdout=subprocess.DEVNULL,
                                         stderr=self._stderr, env=env)
         self.session = open_session(connect=[self.endpoint], listen=[])
+        self.commander = f"tests-{os.getpid()}-{next(_commanders)}"
+        self._token = self.session.liveliness().declare_token(api.commander_key(name, self.commander))
         self._lock = threading.Lock()
         self._latest: dict[str, object] = {}
         self.history: dict[str, list] = {"state": [], "landmarks": [], "truth": []}
@@ -168,8 +179,9 @@ class SimProcess:
 
     def move(self, dx: float = 0.0, dy: float = 0.0, dtheta: float = 0.0, vt: float = 0.5,
              vr: float = 0.5, timeout_s: float | None = None):
-        """The paper's Move over zenoh; blocks until the robot replies (the motion's end)."""
-        request = self.api.MoveRequest(dx, dy, dtheta, vt, vr)
+        """The paper's Move over zenoh, leased to this test's commander token; blocks until the
+        robot replies (the motion's end)."""
+        request = self.api.MoveRequest(dx, dy, dtheta, vt, vr, commander=self.commander)
         if timeout_s is None:  # sim-time duration at the capped speeds, in wall time, plus margin
             duration = math.hypot(dx, dy) / min(vt, 0.75) + abs(dtheta) / min(vr, 1.0) + 3.0
             timeout_s = 10.0 + 3 * duration / self.speed
@@ -204,9 +216,9 @@ class SimProcess:
 
     def close(self) -> None:
         self.terminate(signal.SIGTERM, 5.0)
-        for subscriber in self._subscribers:
+        for entity in (*self._subscribers, self._token):
             try:
-                subscriber.undeclare()
+                entity.undeclare()
             except Exception:  # noqa: BLE001
                 pass
         try:

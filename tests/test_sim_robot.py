@@ -1,5 +1,6 @@
 """The robot process over zenoh: Move precision, watchdog, e-stop, walls, bad input, liveliness."""
 
+import json
 import math
 import signal
 import threading
@@ -8,6 +9,7 @@ import time
 import cv2
 import numpy as np
 import pytest
+from conftest import UNLEASED
 
 from sim import api
 from sim.api import MoveStatus
@@ -93,11 +95,13 @@ BAD_MOVE = [b"{", b'{"dx": NaN}', b'{"dx": Infinity}', b'{"dx": 1e12}', b'{"dthe
 def test_bad_input_is_rejected_or_clamped_and_the_robot_survives(sim):
     for payload in BAD_CMD_VEL:
         sim.put("cmd_vel", payload)
-    for payload in BAD_MOVE:
+    for payload in BAD_MOVE:  # each refused for what is wrong with it, not for want of a lease
         reply = sim.move_raw(payload, timeout_s=5.0)
         assert reply.status is MoveStatus.REJECTED and reply.error, (payload, reply)
-    clamped = sim.move_raw(b'{"dx": 0.5, "vt": 9.5, "vr": 9.5}', timeout_s=20.0)
-    assert clamped.ok
+        assert UNLEASED not in reply.error, (payload, reply)
+    request = {"dx": 0.5, "vt": 9.5, "vr": 9.5, "commander": sim.commander}
+    clamped = sim.move_raw(json.dumps(request).encode(), timeout_s=20.0)
+    assert clamped.ok, clamped
     for _ in range(30):  # inside the wire's range, above the robot's limits: clamped to them
         sim.put("cmd_vel", b'{"vx": 9.9, "vy": -9.9, "wz": 9.9}')
         time.sleep(0.02)
