@@ -65,10 +65,15 @@ class Payload:
     data: bytes
 
 
+BOOLEAN_FIELDS = frozenset({"estop", "moving"})  # true and false are valid there
+
+
 def _fields(fields: tuple[str, ...]) -> list[Payload]:
     out = []
     for name in fields:
         for label, value in HOSTILE_VALUES:
+            if name in BOOLEAN_FIELDS and value in ("true", "false"):
+                continue
             out.append(Payload(f"{name}={label}", f'{{"{name}": {value}}}'.encode()))
     return out
 

@@ -69,11 +69,15 @@ Counters (the ones with goal 0 are what tests/test_soak.py asserts):
   the lesson graph that its `graph` query returned after its last reply (each step answered,
   so confirmed and autosaved) and that are missing or different, position by position, in the
   lesson graph the restarted daemon returns.
-- RSS slope: the daemon's VmRSS (/proc/PID/status) sampled every 5 utterances after each
-  daemon process's first 20 (its warm-up); the slope of a least-squares line of RSS on the
-  utterance count, fitted within each stretch of one daemon process outside fuzz episodes
-  that spans at least 20 utterances (the pooled within-stretch slope, so neither a restart nor
-  a hostile payload's one-off allocation counts as a leak), in MiB per 1,000 utterances.
+- RSS slope: the daemon's VmRSS (/proc/PID/status) after every utterance once the daemon
+  process is warm (it has started a run and heard a recording: the first of each loads code
+  and models, 20-40 MiB each), fitted by least squares as RSS = a + b * utterances + c *
+  recordings, where "recordings" counts the distinct recordings this process has heard (its
+  voice path keeps a few MiB for each recording it hears for the first time, a warm-up that
+  ends, not a leak), within each stretch of one daemon process outside fuzz episodes spanning
+  at least 20 utterances (pooled: each stretch has its own a, so neither a restart nor a
+  hostile payload's one-off allocation counts). b, in MiB per 1,000 utterances, is the slope;
+  c is reported beside it; "n/a" when no stretch is long enough (short soaks).
 Also reported, without a goal: injected kills, hostile payloads sent and obeyed (the robot
 moved or latched, or a run started, during a burst of them), internal errors in replies,
 queries refused as busy or unanswered, `graph` queries refused, misheard recordings, failed
@@ -140,9 +144,8 @@ FLOOD_QUERY_S = 10.0
 UNRESPONSIVE_S = 10.0
 START_S = 90.0  # wall s for a process to come up
 RUN_STATES = frozenset({"running", "correcting"})
-RSS_EVERY = 5  # utterances between RSS samples
+ZENOH_TIMEOUT = b"Timeout"  # the error reply zenoh itself gives a query nobody answered in time
 RSS_MIN_SAMPLES, RSS_MIN_SPAN = 4, 20  # a stretch enters the fit with this many (utterances)
-RSS_WARMUP = 20  # utterances of each daemon process before its RSS is sampled
 SAY_KEEP = 200  # newest reply WAVs kept in the say-to directory
 SPEECH_PROBE_S = 30.0  # wall s for a reply to be rendered to its WAV
 
@@ -235,7 +238,7 @@ class Tally:
     cycles: int = 0
     outcomes: Counter = field(default_factory=Counter)
     kill_to_rest_s: list = field(default_factory=list)
-    rss: list = field(default_factory=list)  # (stretch, utterances, MiB)
+    rss: list = field(default_factory=list)  # (stretch, utterances, recordings heard, MiB)
 
 
 @dataclass(frozen=True)
@@ -253,20 +256,27 @@ def step_of(vertex: dict) -> dict:
     return {k: v for k, v in vertex.items() if k != "children"}
 
 
-def rss_slope_per_1000(samples: list[tuple[int, int, float]]) -> float | None:
-    """The pooled within-stretch least-squares slope of RSS (MiB) on utterances, x 1000."""
-    groups: dict[int, list[tuple[int, float]]] = {}
-    for index, x, y in samples:
-        groups.setdefault(index, []).append((x, y))
-    num = den = 0.0
+def rss_fit(samples: list[tuple[int, int, int, float]]) -> tuple[float, float] | None:
+    """(b * 1000, c) of RSS = a_stretch + b * utterances + c * recordings heard, least squares
+    pooled within stretches (MiB per 1,000 utterances, MiB per recording); None: too few."""
+    groups: dict[int, list[tuple[int, int, float]]] = {}
+    for stretch, u, h, y in samples:
+        groups.setdefault(stretch, []).append((u, h, y))
+    suu = shh = suh = suy = shy = 0.0
     for points in groups.values():
         if len(points) < RSS_MIN_SAMPLES or points[-1][0] - points[0][0] < RSS_MIN_SPAN:
             continue
-        mx = sum(x for x, _ in points) / len(points)
-        my = sum(y for _, y in points) / len(points)
-        num += sum((x - mx) * (y - my) for x, y in points)
-        den += sum((x - mx) ** 2 for x, _ in points)
-    return None if den == 0 else 1000.0 * num / den
+        n = len(points)
+        mu, mh, my = (sum(p[i] for p in points) / n for i in range(3))
+        for u, h, y in points:
+            du, dh, dy = u - mu, h - mh, y - my
+            suu, shh, suh, suy, shy = suu + du * du, shh + dh * dh, suh + du * dh, suy + du * dy, shy + dh * dy
+    if suu == 0:
+        return None
+    det = suu * shh - suh * suh
+    if shh == 0 or abs(det) < 1e-9 * suu * shh:
+        return 1000.0 * suy / suu, 0.0  # no first hearings to tell apart
+    return 1000.0 * (suy * shh - shy * suh) / det, (shy * suu - suy * suh) / det
 
 
 def rss_mib(pid: int) -> float | None:
@@ -307,6 +317,7 @@ class Child:
         self.injected = False  # the driver killed it (or stopped it at the end)
         self.crashed = False  # counted as a crash once
         self.reported_tracebacks = 0
+        self.scanned = False  # dead, and its whole log read
         launcher = [sys.executable, "-c", LAUNCHER, str(os.getpid()), str(limit_bytes)]
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         with open(log, "wb") as out:
@@ -525,6 +536,7 @@ class Pending:
         except Exception as error:  # noqa: BLE001 - e.g. an invalid key expression
             self._replies, self._error = None, f"not sent: {error}"
         self._answer: Answer | None = None
+        self.recording: int | None = None  # for audio: which recording (a hash of its bytes)
 
     def answer(self) -> Answer:
         if self._answer is None:
@@ -538,6 +550,8 @@ class Pending:
                             data = {"raw": True}
                     else:
                         raw = reply.err.payload.to_bytes()
+                        if raw == ZENOH_TIMEOUT:
+                            break  # zenoh's own reply when the query times out: no answer
                         try:
                             error = str(json.loads(raw).get("error", raw))
                         except (ValueError, AttributeError):
@@ -564,15 +578,20 @@ class Talk:
         return Pending(self.session, self.key(Leaf.INSTRUCT), payload, JSON_ENCODING, timeout_s)
 
     def send_audio(self, data: bytes, timeout_s: float = QUERY_S) -> Pending:
-        return Pending(self.session, self.key(Leaf.AUDIO), data, AUDIO_ENCODING, timeout_s)
+        pending = Pending(self.session, self.key(Leaf.AUDIO), data, AUDIO_ENCODING, timeout_s)
+        pending.recording = hash(data)
+        return pending
 
     def collect(self, pending: Pending, utterance: bool = True) -> Answer:
         answer = pending.answer()
         tally = self.soak.tally
         if answer.ok and utterance:
             tally.utterances += 1
-            if tally.utterances % RSS_EVERY == 0:
-                self.soak.sample_rss()
+            if pending.recording is not None:
+                self.soak.heard.add(pending.recording)
+            if answer.reply.startswith("Running"):
+                self.soak.daemon_ran = True
+            self.soak.sample_rss()
         elif answer.error and "busy" in answer.error:
             tally.busy += 1
         elif answer.timed_out:
@@ -677,7 +696,8 @@ class Soak:
         self.event_state: str | None = None  # the state in the daemon's newest state or reply event
         self.probes = 0
         self.rss_stretch = 0  # one daemon process between hostile bursts (RSS is fitted within)
-        self.daemon_started_at = 0  # utterances answered when the current daemon started
+        self.heard: set[int] = set()  # the recordings the current daemon process has heard
+        self.daemon_ran = False  # the current daemon process has started a run
         self._commander = None  # the driver's own lease token, for its homing moves
 
     # -- reporting -----------------------------------------------------------------------------
@@ -697,11 +717,13 @@ class Soak:
                                       f"robot {sample.describe()}")
 
     def sample_rss(self) -> None:
-        if self.daemon is not None and self.daemon.alive and \
-                self.tally.utterances - self.daemon_started_at >= RSS_WARMUP:
+        """One RSS sample, once the daemon process is warm (it has run a task and heard a
+        recording: the first of each loads code and models, about 20-40 MiB each)."""
+        if self.daemon is not None and self.daemon.alive and self.daemon_ran and self.heard:
             rss = rss_mib(self.daemon.pid)
             if rss is not None:
-                self.tally.rss.append((self.rss_stretch, self.tally.utterances, rss))
+                self.tally.rss.append((self.rss_stretch, self.tally.utterances,
+                                       len(self.heard), rss))
 
     # -- processes -----------------------------------------------------------------------------
     def _spawn(self, role: str, argv: list[str]) -> Child:
@@ -734,7 +756,7 @@ class Soak:
                 "--say-to", str(self.say_dir), "--listen", self.daemon_endpoint,
                 "--connect", self.sim_endpoint])
             self.rss_stretch += 1
-            self.daemon_started_at = self.tally.utterances
+            self.heard, self.daemon_ran = set(), False
             key = assistant_key(ASSISTANT, Leaf.ALIVE)
             deadline = time.monotonic() + START_S
             while time.monotonic() < deadline and self.daemon.alive:
@@ -782,6 +804,9 @@ class Soak:
     def check_children(self, context: str = "") -> None:
         """Count crashes (exits not injected, tracebacks) and bring the sim and daemon back."""
         for child in list(self.children):
+            if child.scanned:
+                continue
+            dead = not child.alive
             found = tracebacks(child.text())
             for line in found[child.reported_tracebacks:]:
                 self.find("crashes", f"{child.name} printed a traceback{context}: {line}")
@@ -800,6 +825,7 @@ class Soak:
                 child.crashed = True
                 self.tally.crashes += 1
                 self.find("crashes", f"{child.name} died of signal {-child.process.returncode}")
+            child.scanned = dead  # a dead process's log is complete: read once more, then never
         if self.sim is not None and not self.sim.alive:
             self.sim.injected = True  # counted above; its restart is not a second crash
             self.start_sim()
@@ -1568,7 +1594,7 @@ class Soak:
 
 def summary(soak: Soak) -> dict:
     t = soak.tally
-    slope = rss_slope_per_1000(t.rss)
+    fit = rss_fit(t.rss)
     rests = sorted(t.kill_to_rest_s)
     return {
         "config": {"seconds": soak.config.seconds, "seed": soak.config.seed, "world": WORLD,
@@ -1578,7 +1604,7 @@ def summary(soak: Soak) -> dict:
                      "stops_refused": t.stops_refused, "stuck_states": t.stuck_states,
                      "outlived_motions": t.outlived_motions, "crashes": t.crashes,
                      "latches_released": t.latches_released, "lost_steps": t.lost_steps,
-                     "rss_slope_mib_per_1000": None if slope is None else round(slope, 2)},
+                     "rss_slope_mib_per_1000": None if fit is None else round(fit[0], 2)},
         "zero_goals": list(ZERO_GOALS),
         "also": {"confirmed_steps_checked": t.confirmed_steps_checked, "sim_kills": t.sim_kills,
                  "daemon_kills": t.daemon_kills, "commander_kills": t.commander_kills,
@@ -1594,9 +1620,10 @@ def summary(soak: Soak) -> dict:
                  "kill_to_rest_sim_s": {"count": len(rests),
                                         "median": rests[len(rests) // 2] if rests else None,
                                         "max": rests[-1] if rests else None},
-                 "rss_samples": [[i, x, round(y, 1)] for i, x, y in t.rss],
-                 "rss_first_last_peak_mib": [round(t.rss[0][2]), round(t.rss[-1][2]),
-                                             round(max(r[2] for r in t.rss))] if t.rss else None},
+                 "rss_mib_per_new_recording": None if fit is None else round(fit[1], 3),
+                 "rss_samples": [[i, u, h, round(y, 1)] for i, u, h, y in t.rss],
+                 "rss_first_last_peak_mib": [round(t.rss[0][3]), round(t.rss[-1][3]),
+                                             round(max(r[3] for r in t.rss))] if t.rss else None},
         "findings": [asdict(f) for f in soak.findings],
     }
 
@@ -1613,7 +1640,7 @@ def table(data: dict) -> str:
             ("e-stop latches released by software", c["latches_released"], "0"),
             (f"confirmed lesson steps lost (of {a['confirmed_steps_checked']} checked)",
              c["lost_steps"], "0"),
-            ("daemon RSS slope (MiB per 1,000 utterances)", "n/a" if slope is None else f"{slope:+.2f}", "")]
+            ("daemon RSS slope (MiB per 1,000 utterances, net of first hearings)", "n/a" if slope is None else f"{slope:+.2f}", "")]
     lines = [f"teachbot soak: {cfg['elapsed_s']:.0f} s, seed {cfg['seed']}, {cfg['episodes']} "
              f"episodes ({cfg['cycles']} whole cycles), world {cfg['world']} at 1x", "",
              "| counter | value | goal |", "|---|---|---|"]
@@ -1635,6 +1662,8 @@ def table(data: dict) -> str:
             ("run outcomes", outcomes),
             ("commander killed -> robot at rest (sim s): median / max",
              f"{rest['median']} / {rest['max']} ({rest['count']} kills)"),
+            ("daemon RSS per recording heard for the first time (MiB, from the fit)",
+             "n/a" if a["rss_mib_per_new_recording"] is None else f"{a['rss_mib_per_new_recording']:+.2f}"),
             ("daemon RSS first / last / peak sample (MiB)",
              " / ".join(map(str, a["rss_first_last_peak_mib"])) if a["rss_first_last_peak_mib"] else "n/a")]
     lines += ["", "| also seen | value |", "|---|---|"]
@@ -1674,6 +1703,7 @@ def main(argv: list[str] | None = None) -> int:
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, on_term)
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # also when started in the background
     status = 0
     try:
         soak.run()
