@@ -24,8 +24,11 @@ Negative zero reads as 0. The wire ranges are sanity bounds, wider than the robo
 Leases: a motion lasts only while its commander lives. A commander (executor.robot.ZenohRobot)
 declares the liveliness token `commander/<id>` (`commander_key`) and names `<id>` in every `move`
 and `cmd_vel`. When the token goes away (the process died, or its link dropped) the robot brakes
-to rest and answers the move "commander_lost"; a move naming a token the robot has not seen within
-COMMANDER_WAIT_S is refused. A cmd_vel without a commander is kept alive by the watchdog only.
+to rest and answers the move "commander_lost". A move that names no commander is refused
+("rejected": declare a token `commander_key(name, id)` and name `id` in the request), and so is
+one naming a token the robot has not seen within COMMANDER_WAIT_S. A cmd_vel without a commander
+is obeyed, and the watchdog alone stops it: a velocity stream ends WATCHDOG_S after its sender
+dies, where a move would run on to its end.
 
 The paper's CoBot (§4) serves the same primitives over ROS: Move(dx, dy, dtheta, vt, vr) run by
 the robot's own controller, and AR tags recognised at 30 Hz, converted to the base frame because
@@ -342,7 +345,8 @@ class MoveRequest:
     dx, dy: meters in the base frame at the start of the motion; dtheta: radians, left positive
     (not wrapped: 2*pi is a full turn); vt (m/s) and vr (rad/s): the speed caps for this motion,
     further capped by the robot's limits. Absent keys default as in `graph.vertices.Move`.
-    `commander`: the id whose liveliness token is the move's lease (see the module docstring).
+    `commander`: the id whose liveliness token is the move's lease (see the module docstring);
+    the robot refuses a move without one.
     """
 
     dx: float = 0.0
@@ -393,7 +397,7 @@ class MoveStatus(StrEnum):
     BLOCKED = "blocked"  # a wall (or another body) is in the way; the robot stopped in front of it
     ESTOPPED = "estopped"  # the e-stop latched during the move, or was latched when it came
     CANCELLED = "cancelled"  # a newer move or a cmd_vel took over
-    REJECTED = "rejected"  # the request was malformed, out of range, or its commander unknown
+    REJECTED = "rejected"  # malformed, out of range, or its commander absent or unknown
     COMMANDER_LOST = "commander_lost"  # the commander's token went away; the robot braked to rest
     SHUTDOWN = "shutdown"  # the robot process is shutting down
 

@@ -8,9 +8,10 @@ work: each fixed physics step (PHYSICS_RATE_HZ) drains the incoming commander li
 is kept until its motion ends and answered from this loop, so a long move never blocks zenoh;
 clients must give `get()` a timeout longer than the motion (distance / vt plus a margin).
 
-Leases (`sim.lease`): a move or cmd_vel that names a commander runs only while that commander's
-liveliness token is present; when it goes, the base brakes to rest within the step and the move
-is answered "commander_lost". A bad message of any kind is rejected, counted and logged; it never
+Leases (`sim.lease`): a move must name a commander, and a move or cmd_vel that names one runs
+only while that commander's liveliness token is present; when it goes, the base brakes to rest
+within the step and the move is answered "commander_lost". A cmd_vel without a commander runs
+under the watchdog alone. A bad message of any kind is rejected, counted and logged; it never
 ends the loop.
 
 The loop is paced to `speed` x real time; if rendering cannot keep up, sim time simply runs
@@ -280,13 +281,18 @@ class RobotServer:
             self._reject("move", error)
             self._finish(MoveEnded(query, MoveStatus.REJECTED, str(error)))
             return
+        if request.commander is None:
+            error = MessageError(
+                "move: the request names no commander, and a move must not outlive its sender; "
+                f"declare a liveliness token {api.robot_key(self.name, api.COMMANDER)}/<id> "
+                "(sim.api.commander_key) and name <id> in the request's 'commander'")
+            self._reject("move", error)
+            self._finish(MoveEnded(query, MoveStatus.REJECTED, str(error)))
+            return
         if request.vt > api.MAX_LINEAR_SPEED_MPS or request.vr > api.MAX_ANGULAR_SPEED_RADPS:
             self._bad.warning("move-clamp", f"move speeds vt={request.vt} vr={request.vr} clamped to "
                               "the robot's limits")
-        if request.commander is None:
-            self._bad.warning("move-unleased", "move without a commander: it runs to its end even "
-                              "if its sender goes away")
-        elif request.commander not in self.commanders:
+        if request.commander not in self.commanders:
             replaced = self.commanders.wait_for(query, request)
             if replaced is not None:
                 self._finish(MoveEnded(replaced.query, MoveStatus.CANCELLED, "cancelled by a newer move"))

@@ -14,7 +14,7 @@ import threading
 import time
 
 import pytest
-from conftest import REPO
+from conftest import REPO, UNLEASED
 from executor_fixtures import settled_truth
 from paper import taught
 from hypothesis import given, settings
@@ -185,6 +185,7 @@ def test_hostile_payloads_on_every_leaf_leave_the_robot_alive_and_obedient(sim):
         assert reply.ok is None or reply.ok.payload.to_bytes()[:2] == b"\xff\xd8"
     assert sim.process.poll() is None, sim.log()
     assert all(r.status is api.MoveStatus.REJECTED and r.error for r in refused), refused
+    assert not [r for r in refused if UNLEASED in r.error], "refused for want of a lease, not the payload"
     assert sim.alive_tokens() and not sim.state.estop
     start = sim.truth.robot
     assert sim.move(dx=0.4).ok
@@ -274,6 +275,18 @@ def test_a_move_naming_a_missing_commander_is_refused(sim):
     assert "ghost-1" in reply.error and "liveliness token" in reply.error, reply.error
     assert api.commander_key(sim.name, "ghost-1") in reply.error
     assert _travelled(sim, start) < 1e-6
+
+
+@pytest.mark.integration
+@pytest.mark.sim(speed=2)
+def test_a_move_without_a_commander_is_refused_and_the_robot_stays(sim):
+    start = sim.truth.robot
+    reply = sim.move_raw(api.encode(api.MoveRequest(dx=1.0)), timeout_s=30.0)
+    assert reply.status is api.MoveStatus.REJECTED, reply
+    assert UNLEASED in reply.error and api.robot_key(sim.name, api.COMMANDER) in reply.error, reply.error
+    sim.wait_sim_time(0.5)
+    assert _travelled(sim, start) < 1e-6 and _at_rest(sim.state) and not sim.state.moving
+    assert sim.move(dx=0.3).ok  # the same move, leased to the test's commander, runs
 
 
 @pytest.mark.integration
