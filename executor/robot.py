@@ -37,6 +37,7 @@ from sim.api import CmdVel, MoveReply, MoveRequest, MoveStatus, Pose2D, RobotErr
 STATE_TIMEOUT_S = 1.5  # wall seconds without `state` after which the robot counts as gone
 READY_TIMEOUT_S = 10.0  # wall seconds `open()` waits for the robot's token and first messages
 MOVE_TIMEOUT_MARGIN_S = 10.0  # wall seconds added to a move's nominal duration
+MAX_MOVE_TIMEOUT_S = 3600.0  # wall seconds; zenoh's get() refuses huge timeouts ("negative timeout")
 POLL_S = 0.02  # wall seconds between checks while waiting (stop requests, liveliness)
 
 _serials = itertools.count(1)  # one commander id per ZenohRobot, even on a shared session
@@ -79,13 +80,17 @@ class Robot(Protocol):
 
 
 def move_timeout_s(request: MoveRequest) -> float:
-    """A generous wall-time bound for one move: nominal duration (sim s) * 2 + margin."""
+    """A generous wall-time bound for one move: nominal duration (sim s) * 2 + margin, at most
+    MAX_MOVE_TIMEOUT_S. Raises RobotError when the duration is not a finite number."""
     nominal = 0.0
     if request.dx or request.dy:
         nominal += math.hypot(request.dx, request.dy) / max(min(request.vt, api.MAX_LINEAR_SPEED_MPS), 1e-3)
     if request.dtheta:
         nominal += abs(request.dtheta) / max(min(request.vr, api.MAX_ANGULAR_SPEED_RADPS), 1e-3)
-    return 2.0 * nominal + MOVE_TIMEOUT_MARGIN_S
+    if not math.isfinite(nominal):
+        raise RobotError(f"move {request.to_dict()} has no finite duration: dx, dy, dtheta, vt and vr "
+                         "must be finite numbers")
+    return min(2.0 * nominal + MOVE_TIMEOUT_MARGIN_S, MAX_MOVE_TIMEOUT_S)
 
 
 class ZenohRobot:

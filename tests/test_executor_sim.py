@@ -29,12 +29,12 @@ from paper import COFFEE, FOLLOW_THE_SIGN, GET_COFFEE, taught
 
 from executor.answers import ScriptedAnswers
 from executor.correction import Corrector
-from executor.robot import ZenohRobot
+from executor.robot import MAX_MOVE_TIMEOUT_S, MOVE_TIMEOUT_MARGIN_S, ZenohRobot, move_timeout_s
 from executor.runner import Budget, Executor
 from executor.trace import Outcome, StepStatus
 from graph.store import TaskLibrary
 from graph.vertices import DoUntil
-from sim.api import MoveRequest, wrap_angle
+from sim.api import MoveRequest, MoveStatus, RobotError, wrap_angle
 from sim.world import load_world
 
 COUNTER_TOLERANCE_M = 0.35
@@ -197,3 +197,32 @@ def test_killing_the_sim_mid_run_gives_error_within_2_s(sim_factory):
         runner.join(10)
     assert executor.trace.outcome is Outcome.ERROR and "went away" in executor.trace.reason
     assert ended["t"] - killed < 2.0
+
+
+@pytest.mark.parametrize("request_", [MoveRequest(dx=1e20), MoveRequest(dx=100.0, vt=1e-300),
+                                      MoveRequest(dtheta=1e300, vr=1e-9)], ids=repr)
+def test_a_huge_move_waits_at_most_the_timeout_cap(request_):
+    assert move_timeout_s(request_) == MAX_MOVE_TIMEOUT_S
+
+
+def test_an_ordinary_move_waits_twice_its_duration_and_the_margin():
+    # 1 m at 0.5 m/s, then a quarter turn at 0.5 rad/s: 2 s + pi s of sim time
+    request = MoveRequest(dx=1.0, dtheta=math.pi / 2, vt=0.5, vr=0.5)
+    assert move_timeout_s(request) == pytest.approx(2 * (2.0 + math.pi) + MOVE_TIMEOUT_MARGIN_S)
+
+
+@pytest.mark.parametrize("request_", [MoveRequest(dx=math.nan), MoveRequest(dy=math.inf),
+                                      MoveRequest(dtheta=-math.inf), MoveRequest(dx=1.0, vt=math.nan)],
+                         ids=repr)
+def test_a_move_of_no_finite_duration_is_refused(request_):
+    with pytest.raises(RobotError, match="finite"):
+        move_timeout_s(request_)
+
+
+@pytest.mark.integration
+def test_a_move_of_1e20_meters_is_refused_by_the_robot_not_by_a_timeout(sim):
+    with ZenohRobot(sim.session) as robot:
+        start = sim.truth.robot
+        reply = robot.move(MoveRequest(dx=1e20), lambda: False)
+    assert reply.status is MoveStatus.REJECTED and "'dx' must be in" in reply.error, reply
+    assert sim.truth.robot == start
