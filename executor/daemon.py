@@ -29,7 +29,6 @@ corrected step by step; here that is one object, `Assistant`, and every input fe
 
 from __future__ import annotations
 
-import queue
 import re
 import sys
 import threading
@@ -58,6 +57,7 @@ _RUN_IT = re.compile(r"^\s*(?:please\s+)?(?:run|do|start)(?:\s+(?:it|this|that|t
                      r"(?:\s+now)?[\s.!?]*$", re.IGNORECASE)
 SPEECH_GUARD_S = 0.3  # audio recorded up to this long after the robot stops speaking is dropped
 RENEW_AFTER_FAILURES = 3  # sentences failed in a row after which the Mouth makes a new speaker
+MAX_WAITING_REPLIES = 8  # replies waiting to be spoken beyond this: the oldest are dropped
 POLL_S = 0.02  # wall s between checks of a waiting say() for a stop
 ESTOP_CONFIRM_S = 5.0  # wall s the daemon waits for the robot to show an e-stop change
 ROBOT_LOST = "robot lost"  # the outcome event of a run whose robot went away
@@ -72,6 +72,7 @@ def _warn(message: str) -> None:
 @dataclass
 class _Sentence:
     text: str
+    reply: bool  # a reply (speak(): may be dropped when too many wait) or a Say (say(): never)
     done: threading.Event = field(default_factory=threading.Event)
     utterance: Utterance | None = None
 
@@ -83,7 +84,9 @@ class Mouth:
     sentence is spoken); `say()` queues a sentence and waits until it is spoken (a Say action:
     the run waits for it) or until `interrupted()` is true (a stop: the sentence is still
     spoken, the run does not wait for it). `busy` is true while sentences wait or are spoken and
-    for `guard_s` after, for the microphone loop.
+    for `guard_s` after, for the microphone loop. When more than MAX_WAITING_REPLIES replies
+    wait (a flood of queries), the oldest are dropped: a robot answering a minute late helps
+    nobody.
 
     The worker survives any error of the speaker (logged; the next sentence is spoken). After
     RENEW_AFTER_FAILURES failures in a row it makes a new speaker with `renew()`, if given; a
@@ -100,9 +103,10 @@ class Mouth:
         self.failures = 0  # sentences the speaker failed on
         self.renewals = 0  # speakers made anew
         self.restarts = 0  # workers started again
+        self.dropped = 0  # replies dropped unspoken (too many waiting)
         self._warn = warn or _warn
-        self._queue: queue.Queue = queue.Queue()
-        self._lock = threading.Lock()
+        self._cv = threading.Condition()
+        self._waiting: deque[_Sentence | None] = deque()
         self._speaking = 0
         self._quiet_since = 0.0
         self._failing = 0
@@ -115,7 +119,7 @@ class Mouth:
         return thread
 
     def _ensure_worker(self) -> None:
-        with self._lock:
+        with self._cv:
             if self._closed or self._thread.is_alive():
                 return
             self.restarts += 1
@@ -124,8 +128,8 @@ class Mouth:
 
     @property
     def busy(self) -> bool:
-        with self._lock:
-            return (self._speaking > 0 or not self._queue.empty()
+        with self._cv:
+            return (self._speaking > 0 or bool(self._waiting)
                     or time.monotonic() - self._quiet_since < self.guard_s)
 
     def wait_quiet(self, timeout_s: float = 30.0) -> bool:
@@ -136,16 +140,27 @@ class Mouth:
             time.sleep(POLL_S)
         return True
 
+    def _queue(self, sentence: _Sentence | None) -> None:
+        with self._cv:
+            self._waiting.append(sentence)
+            replies = [s for s in self._waiting if s is not None and s.reply]
+            for old in replies[:max(0, len(replies) - MAX_WAITING_REPLIES)]:
+                self._waiting.remove(old)
+                old.done.set()
+                self.dropped += 1
+            self._cv.notify_all()
+        if sentence is not None:
+            self._ensure_worker()
+
     def speak(self, text: str) -> None:
         if self.speaker is not None and text and not self._closed:
-            self._queue.put(_Sentence(text))
-            self._ensure_worker()
+            self._queue(_Sentence(text, reply=True))
 
     def say(self, text: str, interrupted: Callable[[], bool] | None = None) -> Utterance:
         if self.speaker is None or self._closed:
             return Utterance(text)
-        sentence = _Sentence(text)
-        self._queue.put(sentence)
+        sentence = _Sentence(text, reply=False)
+        self._queue(sentence)
         while not sentence.done.wait(POLL_S):
             if interrupted is not None and interrupted():
                 return Utterance(text)
@@ -156,15 +171,17 @@ class Mouth:
 
     def _work(self) -> None:
         while True:
-            sentence = self._queue.get()
-            if sentence is None:
-                return
-            with self._lock:
+            with self._cv:
+                while not self._waiting:
+                    self._cv.wait()
+                sentence = self._waiting.popleft()
+                if sentence is None:
+                    return
                 self._speaking += 1
             try:
                 sentence.utterance = self._say_one(sentence.text)
             finally:
-                with self._lock:
+                with self._cv:
                     self._speaking -= 1
                     self._quiet_since = time.monotonic()
                 sentence.done.set()
@@ -195,7 +212,7 @@ class Mouth:
 
     def close(self, timeout_s: float = 30.0) -> None:
         self._closed = True
-        self._queue.put(None)
+        self._queue(None)
         self._thread.join(timeout_s)
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 import io
 import json
 import subprocess
+import threading
 import time
 
 import pytest
@@ -66,13 +67,38 @@ def test_a_mouth_whose_worker_ended_starts_it_again():
     speaker = GatedSpeaker()
     mouth = Mouth(speaker, guard_s=0.0, warn=lambda message: None)
     try:
-        mouth._queue.put(None)  # the worker ends (as if something killed it)
+        mouth._queue(None)  # the worker ends (as if something killed it)
         mouth._thread.join(30)
         assert not mouth._thread.is_alive()
         mouth.speak("still here")
         assert speaker.wait_for("still here") and mouth.restarts == 1
         assert mouth.say("and here").text == "and here"
     finally:
+        mouth.close()
+
+
+def test_a_flood_of_replies_drops_the_oldest_but_never_a_say():
+    from executor.daemon import MAX_WAITING_REPLIES
+
+    speaker = GatedSpeaker()
+    speaker.gate.clear()  # the first sentence takes as long as the test wants
+    mouth = Mouth(speaker, guard_s=0.0, warn=lambda message: None)
+    try:
+        mouth.speak("the first")
+        assert speaker.speaking.wait(30)
+        said: list = []
+        sayer = threading.Thread(target=lambda: said.append(mouth.say("a say action")))
+        sayer.start()
+        for i in range(100):
+            mouth.speak(f"reply {i}")
+        assert mouth.dropped == 100 - MAX_WAITING_REPLIES
+        speaker.gate.set()
+        sayer.join(30)
+        assert said and speaker.wait_for("reply 99")
+        assert speaker.sentences == ["the first", "a say action"] + \
+            [f"reply {i}" for i in range(100 - MAX_WAITING_REPLIES, 100)]
+    finally:
+        speaker.gate.set()
         mouth.close()
 
 
