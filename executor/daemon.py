@@ -835,7 +835,12 @@ class Assistant:
         if latched:
             self._end_run(run, None)
             return ESTOP_LATCHED_REPLY, True
-        return self._launch(run, robot, correct)
+        try:
+            return self._launch(run, robot, correct)
+        except BaseException:
+            if run.thread is None or run.thread.ident is None:  # no thread will end the run
+                self._end_run(run, None)
+            raise
 
     def _launch(self, run: _Run, robot, correct: bool) -> tuple[str, bool]:
         from executor.correction import Corrector
