@@ -37,7 +37,9 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
 
+from graph import jsonio
 from graph.errors import TeachbotError
+from graph.jsonio import JSONFormatError
 
 PREFIX = "teachbot/assistant"
 DEFAULT_ASSISTANT = "teachbot"
@@ -46,6 +48,7 @@ JSON_ENCODING = "application/json"
 MAX_TEXT_CHARS = 1000  # an instruction longer than this is refused (a paragraph, not a command)
 MAX_AUDIO_BYTES = 16 * 1024 * 1024  # ~8 min of 16 kHz 16-bit mono WAV; larger is refused
 MAX_QUERY_BYTES = 64 * 1024  # JSON payloads on instruct larger than this are refused unread
+PAYLOAD_DEPTH = 8  # a query payload is a flat object; deeper nesting is refused
 
 
 class Leaf(StrEnum):
@@ -112,24 +115,6 @@ def error_payload(message: str) -> bytes:
     return json.dumps({"error": message}).encode()
 
 
-def _unique_keys(pairs: list[tuple[str, Any]]) -> dict:
-    data: dict = {}
-    for key, value in pairs:
-        if key in data:
-            raise ValueError(f"duplicate key {key[:40]!r} in an object")
-        data[key] = value
-    return data
-
-
-def _no_constant(name: str) -> None:
-    raise ValueError(f"{name} is not allowed (numbers must be finite)")
-
-
-def strict_json(text: str | bytes) -> Any:
-    """json.loads that refuses duplicate keys, NaN and Infinity (ValueError)."""
-    return json.loads(text, object_pairs_hook=_unique_keys, parse_constant=_no_constant)
-
-
 def decode_object(payload: bytes, what: str, limit: int = MAX_QUERY_BYTES) -> dict:
     """A JSON object from a payload, or AssistantError saying what is wrong with it."""
     if payload is None or not len(payload):
@@ -138,8 +123,8 @@ def decode_object(payload: bytes, what: str, limit: int = MAX_QUERY_BYTES) -> di
         raise AssistantError(f"{what}: payload of {len(payload)} bytes is too large "
                              f"(at most {limit})")
     try:
-        data = strict_json(bytes(payload).decode("utf-8"))
-    except (UnicodeDecodeError, ValueError, RecursionError) as error:
+        data = jsonio.loads(bytes(payload), max_bytes=limit, max_depth=PAYLOAD_DEPTH)
+    except JSONFormatError as error:
         raise AssistantError(f"{what}: payload is not JSON ({error})") from None
     if not isinstance(data, dict):
         raise AssistantError(f"{what}: expected a JSON object, got {type(data).__name__}")

@@ -41,7 +41,9 @@ def main(argv: list[str] | None = None, modules: tuple[str, ...] = COMMAND_MODUL
     try:
         return int(args.func(args) or 0)
     except TeachbotError as error:
-        print(f"teachbot: error: {error}", file=sys.stderr)
+        from executor.assistant import printable
+
+        print(f"teachbot: error: {printable(error)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

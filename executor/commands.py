@@ -33,7 +33,8 @@ examples:
 """
 
 
-def _budget(text: str) -> Budget:
+def budget_argument(text: str) -> Budget:
+    """`--budget steps=N,time=S` for argparse: a Budget, or argparse's own usage error."""
     from graph.errors import TeachbotError
 
     try:
@@ -87,7 +88,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--tts", choices=("pyttsx3", "espeak-ng"), default="pyttsx3",
                         help="text-to-speech backend: pyttsx3 with its espeak-ng driver "
                              "(default), or the espeak-ng command line as a fallback")
-    parser.add_argument("--budget", type=_budget, default=Budget(), metavar="steps=N,time=S",
+    parser.add_argument("--budget", type=budget_argument, default=Budget(), metavar="steps=N,time=S",
                         help=f"run budget (default: steps={DEFAULT_MAX_STEPS},"
                              f"time={DEFAULT_MAX_SIM_TIME_S:g})")
     parser.add_argument("--quiet", action="store_true", help="do not print each step")

@@ -49,6 +49,7 @@ examples:
 def register(subparsers: argparse._SubParsersAction) -> None:
     from executor.remote import DESCRIPTION, EPILOG, add_arguments, remote_command
     from executor.runner import DEFAULT_MAX_SIM_TIME_S, DEFAULT_MAX_STEPS, Budget
+    from executor.commands import budget_argument
     from graph.cli import add_tasks_argument
     from sim.fabric import add_zenoh_arguments
 
@@ -82,7 +83,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--state", type=Path, metavar="DIR", default=None,
                         help="where the lesson autosave lives (default: $TEACHBOT_STATE, else "
                              "~/.local/state/teachbot)")
-    parser.add_argument("--budget", type=Budget.parse, default=Budget(), metavar="steps=N,time=S",
+    parser.add_argument("--budget", type=budget_argument, default=Budget(), metavar="steps=N,time=S",
                         help=f"budget of every run (default: steps={DEFAULT_MAX_STEPS},"
                              f"time={DEFAULT_MAX_SIM_TIME_S:g})")
     try:

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from graph.errors import TeachbotError
-from graph.store import atomic_write, graph_from_dict, graph_to_dict
+from graph.store import atomic_write, clean_stale_temps, graph_from_dict, graph_to_dict
 
 LESSON_FORMAT = "teachbot-lesson"
 LESSON_VERSION = 1
@@ -121,6 +121,7 @@ class Lesson:
         self.path = Path(path)
         self.steps: list[LessonStep] = []
         self.started = time.time()
+        clean_stale_temps(self.path.parent)  # what a daemon killed mid-write left behind
 
     @classmethod
     def for_assistant(cls, name: str, state_dir: Path | None = None) -> "Lesson":
@@ -181,7 +182,7 @@ class Lesson:
         except OSError as error:
             raise LessonError(f"{self.path}: cannot read: {error.strerror}") from None
         try:
-            data = json.loads(raw)
+            data = json.loads(raw)  # our own file; lone surrogates of older files become U+FFFD below
         except ValueError as error:
             raise LessonError(f"{self.path}: not JSON ({error})") from None
         if not isinstance(data, dict) or data.get("format") != LESSON_FORMAT:

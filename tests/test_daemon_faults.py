@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import subprocess
 import threading
 import time
@@ -331,3 +332,23 @@ def test_a_robot_lost_mid_run_ends_it_as_robot_lost_and_says_so(library, tmp_pat
         assert a.wait_idle(30)
     finally:
         a.close()
+
+
+def test_a_lesson_removes_the_temp_file_a_killed_daemon_left(tmp_path):
+    from graph.store import TEMP_GRACE_S, temp_name
+    from executor.lesson import Lesson
+
+    folder = tmp_path / "lessons"
+    folder.mkdir()
+    dead_pid = 2 ** 22 + 7  # above Linux's pid_max: no live process has it
+    left = folder / temp_name("teachbot.json", dead_pid, "abc123")
+    left.write_bytes(b'{"format": "teachbot-lesson"')
+    old = time.time() - TEMP_GRACE_S - 5
+    os.utime(left, (old, old))
+    live = folder / temp_name("teachbot.json", os.getpid(), "def456")
+    live.write_bytes(b"{}")
+
+    Lesson(folder / "teachbot.json")
+
+    assert not left.exists()
+    assert live.exists()  # a live writer's temp file is never touched
