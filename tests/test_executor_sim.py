@@ -127,6 +127,8 @@ def test_follow_the_sign_keeps_the_sign_between_0_3_and_1_0_m(sim_factory):
     with ZenohRobot(sim.session) as robot:
         t0 = robot.latest().state.t
         trace = Executor(graph, robot, budget=Budget(max_sim_time_s=60.0)).run()
+        # on a loaded machine the truth stream may lag the run's end: wait for its last minute
+        sim.wait_for(lambda: sim.truth is not None and sim.truth.t >= t0 + 60.0, 60.0)
         samples = [s for s in truth_since(sim, t0) if s.t <= t0 + 60.0]
     assert trace.outcome is Outcome.BUDGET, trace.reason  # the loop follows until the budget
     distances = [s.landmark(1).distance for s in samples]
