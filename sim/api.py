@@ -3,7 +3,9 @@
 This is the project's robot interface (contracts §4). It sits between `executor/` and `sim/` and
 is deliberately free of pybullet and zenoh, so any process (and any real robot that serves the
 same keys) can import it. Everything lives under `teachbot/robot/<name>/<leaf>` (the `Leaf`
-table); payloads are UTF-8 JSON objects except `camera` (JPEG bytes).
+table); payloads are UTF-8 JSON objects except `camera` (JPEG bytes), read by the project's
+strict JSON reader (`graph.jsonio`: no duplicate keys, NaN, Infinity or lone surrogates) and at
+most MAX_PAYLOAD_BYTES long.
 
 Units: meters, radians, m/s, rad/s, seconds of SIM time (`t`). Angles follow REP-103: x forward,
 y left, z up, counter-clockwise positive. Landmark `distance` is measured from the robot BODY
@@ -30,6 +32,14 @@ one naming a token the robot has not seen within COMMANDER_WAIT_S. A cmd_vel wit
 is obeyed, and the watchdog alone stops it: a velocity stream ends WATCHDOG_S after its sender
 dies, where a move would run on to its end.
 
+Stopping: `brake` (`{}` or `{"brake": true}`) stops the motion now. It cancels the current
+move (answered "cancelled"), drops any cmd_vel and brakes to rest at BRAKE_LINEAR_DECEL_MPS2 and
+BRAKE_ANGULAR_DECEL_RADPS2 (0.0125 m from 0.5 m/s, where a zero cmd_vel takes 0.125 m at
+MAX_LINEAR_ACCEL_MPS2). A zero cmd_vel after it does not soften it; the next non-zero cmd_vel or
+move ends it, unless it arrives in the brake's own physics step (samples on two keys have no
+order within a step, so the brake wins it). It needs no lease and latches nothing: unlike the
+e-stop (`stop`), which latches until released, it leaves the e-stop exactly as it was.
+
 The paper's CoBot (§4) serves the same primitives over ROS: Move(dx, dy, dtheta, vt, vr) run by
 the robot's own controller, and AR tags recognised at 30 Hz, converted to the base frame because
 people speak relative to the robot body.
@@ -44,6 +54,7 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any, ClassVar
 
+from graph import jsonio
 from graph.errors import TeachbotError
 
 PREFIX = "teachbot/robot"
@@ -56,6 +67,7 @@ class Leaf(StrEnum):
     CMD_VEL = "cmd_vel"  # subscriber: CmdVel, base frame, watchdog WATCHDOG_S
     MOVE = "move"  # queryable: MoveRequest -> MoveReply (after the motion ends)
     STOP = "stop"  # subscriber: EStop, latching
+    BRAKE = "brake"  # subscriber: Brake, stop the motion now; latches nothing, needs no lease
     STATE = "state"  # publisher: RobotState (odometry), STATE_RATE_HZ
     LANDMARKS = "landmarks"  # publisher: Landmarks (perception from the camera), PERCEPTION_RATE_HZ
     CAMERA = "camera"  # queryable: latest frame, JPEG bytes
@@ -67,6 +79,7 @@ class Leaf(StrEnum):
 CMD_VEL = Leaf.CMD_VEL
 MOVE = Leaf.MOVE
 STOP = Leaf.STOP
+BRAKE = Leaf.BRAKE
 STATE = Leaf.STATE
 LANDMARKS = Leaf.LANDMARKS
 CAMERA = Leaf.CAMERA
@@ -80,7 +93,7 @@ MAX_LINEAR_SPEED_MPS = 0.75  # |(vx, vy)|
 MAX_ANGULAR_SPEED_RADPS = 1.0  # |wz|
 MAX_LINEAR_ACCEL_MPS2 = 1.0
 MAX_ANGULAR_ACCEL_RADPS2 = 2.0
-BRAKE_LINEAR_DECEL_MPS2 = 10.0  # watchdog, e-stop and lost-commander stops
+BRAKE_LINEAR_DECEL_MPS2 = 10.0  # brake, watchdog, e-stop and lost-commander stops
 BRAKE_ANGULAR_DECEL_RADPS2 = 20.0
 WATCHDOG_S = 0.5  # cmd_vel silence (sim time) after which the base stops
 STATE_RATE_HZ = 60.0
@@ -236,27 +249,18 @@ def _numbers(message: str, data: dict, ranges: dict[str, Range]) -> dict[str, fl
 
 
 def decode_json(payload: bytes | bytearray | memoryview | str, message: str) -> Any:
-    """Parse a JSON payload, raising MessageError (never another exception) when it is not JSON,
-    is larger than MAX_PAYLOAD_BYTES or repeats a key in an object."""
-
-    def unique(pairs: list) -> dict:
-        data = dict(pairs)
-        if len(data) != len(pairs):
-            seen: set = set()
-            repeated = [k for k, _ in pairs if k in seen or seen.add(k)]
-            raise MessageError(f"{message}: key(s) {', '.join(map(_describe_key, repeated[:5]))} "
-                               "appear more than once")
-        return data
-
+    """Parse a JSON payload with the project's strict reader (`graph.jsonio.loads`), raising
+    MessageError (never another exception) when it is larger than MAX_PAYLOAD_BYTES or is not
+    strict JSON: not UTF-8, duplicate keys, NaN or Infinity, numbers beyond a float, lone
+    surrogates, too deep."""
     if not isinstance(payload, (bytes, bytearray, memoryview, str)):
         raise MessageError(f"{message}: payload must be bytes, got {type(payload).__name__}")
     if len(payload) > MAX_PAYLOAD_BYTES:
         raise MessageError(f"{message}: payload of {len(payload)} bytes is larger than "
                            f"{MAX_PAYLOAD_BYTES}")
     try:
-        text = payload if isinstance(payload, str) else bytes(payload).decode("utf-8")
-        return json.loads(text, parse_constant=float, object_pairs_hook=unique)
-    except (UnicodeDecodeError, ValueError, RecursionError) as error:
+        return jsonio.loads(payload, max_bytes=MAX_PAYLOAD_BYTES)
+    except jsonio.JSONFormatError as error:
         raise MessageError(f"{message}: payload is not JSON ({error})") from None
 
 
@@ -454,6 +458,27 @@ class EStop:
     def from_dict(cls, data: Any, message: str = "stop") -> EStop:
         data = _object(message, data, ("estop",), ("estop",))
         return cls(_flag(message, "estop", data["estop"]))
+
+
+@dataclass(frozen=True)
+class Brake:
+    """The `brake` payload, `{}` or `{"brake": true}`: stop now, at the brake deceleration.
+
+    It cancels the current move, drops the velocity command and brakes to rest until the next
+    non-zero cmd_vel or move; it leaves the e-stop as it is and needs no lease. There is no
+    `{"brake": false}`: a brake is undone by commanding motion again.
+    """
+
+    def to_dict(self) -> dict:
+        return {"brake": True}
+
+    @classmethod
+    def from_dict(cls, data: Any, message: str = "brake") -> Brake:
+        data = _object(message, data, ("brake",))
+        if "brake" in data and data["brake"] is not True:
+            raise MessageError(f"{message}: 'brake' must be true (or absent), got "
+                               f"{describe(data['brake'])}; a cmd_vel or a move ends a brake")
+        return cls()
 
 
 @dataclass(frozen=True)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import json
 import math
 import signal
 import subprocess
@@ -21,6 +22,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from executor.robot import ZenohRobot
+from graph import jsonio
 from graph.store import TaskLibrary
 from sim import api
 from sim.api import MessageError
@@ -36,8 +38,9 @@ hostile_json = st.recursive(hostile_leaf, lambda inner: st.one_of(
     st.lists(inner, max_size=4), st.dictionaries(st.text(max_size=6), inner, max_size=4)),
     max_leaves=20)
 
-DECODERS = [api.Twist, api.CmdVel, api.MoveRequest, api.EStop, api.RobotState, api.Pose2D, api.Pose3D,
-            api.LandmarkObservation, api.Landmarks, api.LandmarkTruth, api.Truth, api.MoveReply]
+DECODERS = [api.Twist, api.CmdVel, api.MoveRequest, api.EStop, api.Brake, api.RobotState, api.Pose2D,
+            api.Pose3D, api.LandmarkObservation, api.Landmarks, api.LandmarkTruth, api.Truth,
+            api.MoveReply]
 
 
 def _sample(cls) -> dict:
@@ -47,7 +50,7 @@ def _sample(cls) -> dict:
     examples = {
         api.Twist: api.Twist(0.1, 0.0, -0.2), api.CmdVel: api.CmdVel(0.1, 0.0, -0.2, "c1"),
         api.MoveRequest: api.MoveRequest(1.0, 0.0, 0.5, commander="c1"),
-        api.EStop: api.EStop(True), api.Pose2D: api.Pose2D(1.0, 2.0, 0.5), api.Pose3D: pose3,
+        api.EStop: api.EStop(True), api.Brake: api.Brake(), api.Pose2D: api.Pose2D(1.0, 2.0, 0.5), api.Pose3D: pose3,
         api.RobotState: api.RobotState(2.0, api.Pose2D(1, 0, 0), api.Twist(0.1, 0, 0)),
         api.LandmarkObservation: seen, api.Landmarks: api.Landmarks(1.5, (seen,)),
         api.LandmarkTruth: api.LandmarkTruth(1, pose3, 0.5, 0.1, True),
@@ -147,12 +150,50 @@ def test_negative_zero_reads_as_zero():
 
 
 def test_duplicate_keys_and_oversized_payloads_are_refused():
-    with pytest.raises(MessageError, match="vx appear more than once"):
+    with pytest.raises(MessageError, match="cmd_vel: payload is not JSON .*duplicate key 'vx'"):
         api.decode_json(b'{"vx": 0.1, "vx": 0.7}', "cmd_vel")
     with pytest.raises(MessageError, match="larger than"):
         api.decode_json(b" " * (api.MAX_PAYLOAD_BYTES + 1), "cmd_vel")
     with pytest.raises(MessageError, match="not JSON"):
         api.decode_json(b"[" * 100_000 + b"]" * 100_000, "cmd_vel")
+
+
+def _outcome(decode, payload):
+    try:
+        return "decoded", decode(payload)
+    except (MessageError, jsonio.JSONFormatError) as error:
+        return "refused", type(error).__name__
+
+
+json_texts = st.one_of(
+    hostile_json.map(lambda value: json.dumps(value, ensure_ascii=False, allow_nan=True)),
+    hostile_json.map(json.dumps), st.text(max_size=40), st.binary(max_size=40),
+    st.sampled_from(['{"a": 1, "a": 2}', '{"x": NaN}', "[-Infinity]", '"\\ud800"', "1" * 400,
+                     "[" * 70 + "]" * 70, '{"pose": {"x": 1e999}}']))
+
+
+@settings(max_examples=400, deadline=None)
+@given(payload=json_texts)
+def test_decode_json_refuses_exactly_what_the_strict_loader_refuses(payload):
+    """One strict JSON reader: decode_json accepts and refuses what graph.jsonio does, and
+    refuses only with a MessageError that names the message."""
+    strict = _outcome(lambda text: jsonio.loads(text, max_bytes=api.MAX_PAYLOAD_BYTES), payload)
+    ours = _outcome(lambda text: api.decode_json(text, "cmd_vel"), payload)
+    assert ours[0] == strict[0], (payload, ours, strict)
+    if ours[0] == "decoded":
+        assert ours[1] == strict[1]
+    else:
+        assert ours[1] == "MessageError"
+
+
+@pytest.mark.parametrize("payload, needle", [
+    (b'{"pose": {"x": NaN, "y": 0, "theta": 0}}', "pose.x: NaN is not allowed"),
+    (b'{"error": "\\ud800"}', "error: a string holds a lone surrogate U.D800"),
+    (b'{"t": 1' + b"0" * 400 + b'}', "t: the number 1000000.*too large"),
+    (b'{"pose": {"x": 1, "x": 2}}', "pose: duplicate key 'x'")])
+def test_decode_json_names_the_place_of_what_it_refuses(payload, needle):
+    with pytest.raises(MessageError, match=f"^state: payload is not JSON .*{needle}"):
+        api.decode_json(payload, "state")
 
 
 # -- over zenoh: a real robot process ----------------------------------------------------------
@@ -167,7 +208,8 @@ HOSTILE_PAYLOADS = [b"", b"{", b"\xff\xfe", b"[]", b'"go"', DEEP, b" " * (api.MA
 def _hostile(keys) -> list[bytes]:
     return HOSTILE_PAYLOADS + [b'{"%s": %s}' % (key.encode(), number) for key in keys
                                for number in HOSTILE_NUMBERS
-                               if not (key == "estop" and number in (b"true", b"false"))]
+                               if not (key == "estop" and number in (b"true", b"false"))
+                               and not (key == "brake" and number == b"true")]
 
 
 @pytest.mark.integration
@@ -177,6 +219,8 @@ def test_hostile_payloads_on_every_leaf_leave_the_robot_alive_and_obedient(sim):
         sim.put("cmd_vel", payload)
     for payload in _hostile(["estop"]):
         sim.put("stop", payload)
+    for payload in _hostile(["brake"]):
+        sim.put("brake", payload)
     refused = [sim.move_raw(payload, timeout_s=10.0) for payload in _hostile(api.MoveRequest.RANGES)]
     for payload in _hostile(["width"]):
         for reply in sim.session.get(sim.key("camera"), payload=payload, timeout=5.0):
@@ -193,6 +237,7 @@ def test_hostile_payloads_on_every_leaf_leave_the_robot_alive_and_obedient(sim):
     assert math.hypot(sim.truth.robot.x - start.x, sim.truth.robot.y - start.y) == \
         pytest.approx(0.4, abs=0.02)
     assert sim.process.poll() is None and "Traceback" not in sim.log()
+    assert "rejected brake message" in sim.log()
 
 
 # -- leases: a motion needs a live commander ---------------------------------------------------
