@@ -7,8 +7,9 @@ ended in that step, if any. All times are sim seconds.
 
 Every commanded velocity passes the same limiter: speed caps (|v| <= MAX_LINEAR_SPEED_MPS,
 |wz| <= MAX_ANGULAR_SPEED_RADPS), then acceleration caps; watchdog and e-stop stops use the
-stronger brake deceleration, and so does the stop when the commander of the current motion goes
-away (`lose_commander`). A step that would push the body into an obstacle is not taken:
+stronger brake deceleration, and so do `brake()` and the stop when the commander of the current
+motion goes away (`lose_commander`). A brake holds through zero velocity commands and ends at the
+next motion commanded in a later step (commands between two `step()` calls are one step's). A step that would push the body into an obstacle is not taken:
 the base stops there (translation is zeroed, rotation of the round body is still allowed).
 """
 
@@ -78,6 +79,8 @@ class BaseController:
         self._cmd_commander: str | None = None
         self._goal: _Goal | None = None
         self._watchdog_tripped = False
+        self._braking = False  # a brake holds until the next non-zero cmd_vel or move
+        self._braked_this_step = False
 
     # -- queries ----------------------------------------------------------------------------
     @property
@@ -89,6 +92,11 @@ class BaseController:
         return self._goal is not None
 
     @property
+    def braking(self) -> bool:
+        """A brake is in force: the base brakes to (or stays at) rest until motion is commanded."""
+        return self._braking
+
+    @property
     def commander(self) -> str | None:
         """The commander whose lease the current move or velocity runs on, if any."""
         if self._goal is not None:
@@ -98,9 +106,14 @@ class BaseController:
     # -- commands (each returns the move it cancelled, if any) --------------------------------
     def command_velocity(self, twist: Twist, t: float, commander: str | None = None) -> MoveEnded | None:
         """A cmd_vel message (already validated as finite): clamped, feeds the watchdog, and runs
-        on `commander`'s lease."""
+        on `commander`'s lease. Under a brake, zero velocity (or any in the brake's step) is
+        ignored, so the brake goes on."""
         if self.estop:
             return None
+        if self._braking:
+            if twist == Twist() or self._braked_this_step:
+                return None
+            self._braking = False
         cancelled = self._cancel(MoveStatus.CANCELLED, "cancelled by a cmd_vel command")
         self._cmd = clamp_twist(twist, self.limits.max_speed, self.limits.max_rate)
         self._cmd_t = t
@@ -112,6 +125,9 @@ class BaseController:
         """Begin a relative motion from the current pose; returns a refused or cancelled move."""
         if self.estop:
             return MoveEnded(query, MoveStatus.ESTOPPED, "the e-stop is latched; release it first")
+        if self._braked_this_step:
+            return MoveEnded(query, MoveStatus.CANCELLED, "cancelled by a brake command")
+        self._braking = False
         cancelled = self._cancel(MoveStatus.CANCELLED, "cancelled by a newer move")
         c, s = math.cos(self.theta_total), math.sin(self.theta_total)
         self._goal = _Goal(query, self.x + c * request.dx - s * request.dy,
@@ -132,6 +148,14 @@ class BaseController:
             return True, None
         return False, None
 
+    def brake(self) -> MoveEnded | None:
+        """Stop now: cancel the move, drop the velocity command and brake to rest at the brake
+        deceleration, until the next non-zero cmd_vel or move. The e-stop is left as it is."""
+        self._cmd = None
+        self._cmd_commander = None
+        self._braking = self._braked_this_step = True
+        return self._cancel(MoveStatus.CANCELLED, "cancelled by a brake command")
+
     def set_estop(self, engaged: bool) -> MoveEnded | None:
         self.estop = engaged
         if engaged:
@@ -150,7 +174,8 @@ class BaseController:
     def step(self, t: float, dt: float, clearance: Callable[[Pose2D], float]) -> tuple[MoveEnded | None, bool]:
         """Advance one fixed step. Returns (the move that ended, whether the watchdog tripped now)."""
         tripped_now = False
-        braking = self.estop
+        braking = self.estop or self._braking
+        self._braked_this_step = False
         if self._goal is not None:
             target = self._move_velocity(self._goal)
             if target is None:

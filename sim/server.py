@@ -2,17 +2,18 @@
 
 A single loop in sim time does everything, so there are no locks and no zenoh callbacks doing
 work: each fixed physics step (PHYSICS_RATE_HZ) drains the incoming commander liveliness,
-`stop`, `cmd_vel`, `move` and `camera` channels, advances the walkers and the base, publishes
+`stop`, `brake`, `cmd_vel`, `move` and `camera` channels (in that order: a brake is in force
+before the step's velocity commands are read), advances the walkers and the base, publishes
 `state` every other step and renders + detects + publishes `landmarks` and `truth` every fourth
-(30 Hz). A `move` query
-is kept until its motion ends and answered from this loop, so a long move never blocks zenoh;
-clients must give `get()` a timeout longer than the motion (distance / vt plus a margin).
+(30 Hz). A `move` query is kept until its motion ends and answered from this loop, so a long
+move never blocks zenoh; clients must give `get()` a timeout longer than the motion (distance /
+vt plus a margin).
 
 Leases (`sim.lease`): a move must name a commander, and a move or cmd_vel that names one runs
 only while that commander's liveliness token is present; when it goes, the base brakes to rest
 within the step and the move is answered "commander_lost". A cmd_vel without a commander runs
-under the watchdog alone. A bad message of any kind is rejected, counted and logged; it never
-ends the loop.
+under the watchdog alone. A `brake` needs no lease: stopping needs no permission. A bad message
+of any kind is rejected, counted and logged; it never ends the loop.
 
 The loop is paced to `speed` x real time; if rendering cannot keep up, sim time simply runs
 slower than asked (every timestamp is sim time, so clients do not notice).
@@ -30,8 +31,8 @@ import cv2
 import zenoh
 
 from sim import api
-from sim.api import (CmdVel, EStop, Landmarks, MessageError, MoveReply, MoveRequest, MoveStatus,
-                     RobotState, Truth, Twist, decode_json, encode, robot_key)
+from sim.api import (Brake, CmdVel, EStop, Landmarks, MessageError, MoveReply, MoveRequest,
+                     MoveStatus, RobotState, Truth, Twist, decode_json, encode, robot_key)
 from sim.base import BaseController, MoveEnded
 from sim.camera import CameraModel
 from sim.lease import Commanders
@@ -109,6 +110,7 @@ class RobotServer:
         session, key = self.session, self.key
         cmd_sub = session.declare_subscriber(key[api.CMD_VEL])
         stop_sub = session.declare_subscriber(key[api.STOP])
+        brake_sub = session.declare_subscriber(key[api.BRAKE])
         move_queryable = session.declare_queryable(key[api.MOVE])
         camera_queryable = session.declare_queryable(key[api.CAMERA])
         state_pub = session.declare_publisher(key[api.STATE])
@@ -125,6 +127,7 @@ class RobotServer:
                 t = self.t
                 self._drain_commanders(commander_sub)
                 self._drain(stop_sub, api.STOP, self._on_stop, t)
+                self._drain(brake_sub, api.BRAKE, self._on_brake, t)
                 self._drain(cmd_sub, api.CMD_VEL, self._on_cmd_vel, t)
                 while (query := move_queryable.try_recv()) is not None:
                     self._answer(query, api.MOVE, self._on_move)
@@ -151,8 +154,8 @@ class RobotServer:
         finally:
             self._finish(self.base.shutdown())
             self._end_waiting(MoveStatus.SHUTDOWN, "the robot process is shutting down")
-            for entity in (token, commander_sub, cmd_sub, stop_sub, move_queryable, camera_queryable,
-                           state_pub, landmarks_pub, truth_pub):
+            for entity in (token, commander_sub, cmd_sub, stop_sub, brake_sub, move_queryable,
+                           camera_queryable, state_pub, landmarks_pub, truth_pub):
                 try:
                     entity.undeclare()
                 except Exception:  # noqa: BLE001 - best effort during shutdown
@@ -270,6 +273,17 @@ class RobotServer:
         self._finish(self.base.set_estop(request.estop))
         if request.estop:
             self._end_waiting(MoveStatus.ESTOPPED, "stopped by the e-stop")
+
+    def _on_brake(self, payload: bytes, t: float) -> None:
+        try:
+            Brake.from_dict(decode_json(payload, "brake"))
+        except MessageError as error:
+            self._reject("brake", error)
+            return
+        if not self.base.braking:
+            log.info("brake at sim time %.2f s", t)
+        self._end_waiting(MoveStatus.CANCELLED, "cancelled by a brake command")
+        self._finish(self.base.brake())
 
     def _on_move(self, query) -> None:
         try:
