@@ -1,13 +1,14 @@
 """The robot as the executor sees it: a client of the zenoh robot API (contracts §4).
 
-The executor reads only `state` (odometry) and `landmarks` (perception), writes `cmd_vel`, asks
-`move`, and watches the `alive` liveliness token. It never subscribes to `truth`: a real robot
-serving the same keys has none. It is the robot's commander: `open()` declares the liveliness
+The executor reads only `state` (odometry) and `landmarks` (perception), writes `cmd_vel` and
+`brake`, asks `move`, and watches the `alive` liveliness token. It never subscribes to `truth`:
+a real robot serving the same keys has none. It is the robot's commander: `open()` declares the liveliness
 token `commander/<id>` (`sim.api.commander_key`; the id is the zenoh session's id and a serial
 number), every `move` and `cmd_vel` names that id, and `close()` withdraws the token, so the
 robot brakes to rest as soon as this process dies, its link drops or it closes the robot.
 `Robot` is the seam (a Protocol); `ZenohRobot` is the real one, and unit tests use a scripted
-double.
+double. `ZenohRobot.brake()` stops harder than `halt()` (the robot's brake deceleration); it is
+an optional extra that the assistant's stop uses when a robot has it.
 
 Timing: the control loop is paced by incoming `state` messages, so its rate is the robot's
 state rate in SIM time whatever `--speed` the sim runs at. Wall-clock timeouts guard only
@@ -115,6 +116,7 @@ class ZenohRobot:
         self._handles: list = []
         self._cmd_pub = None
         self._stop_pub = None
+        self._brake_pub = None
         self._token = None
         self.commander: str | None = None  # the id in this robot's lease token, once open
         self.frames_received = 0
@@ -128,6 +130,7 @@ class ZenohRobot:
         self._token = s.liveliness().declare_token(api.commander_key(self.name, self.commander))
         self._cmd_pub = s.declare_publisher(key(api.CMD_VEL))
         self._stop_pub = s.declare_publisher(key(api.STOP))
+        self._brake_pub = s.declare_publisher(key(api.BRAKE))
         self._handles.append(s.declare_subscriber(key(api.STATE), self._on_state))
         self._handles.append(s.declare_subscriber(key(api.LANDMARKS), self._on_landmarks))
         self._handles.append(s.liveliness().declare_subscriber(key(api.ALIVE), self._on_alive,
@@ -155,13 +158,13 @@ class ZenohRobot:
             except Exception:  # noqa: BLE001 - the session may already be closed
                 pass
         self._handles.clear()
-        for entity in (self._cmd_pub, self._stop_pub, self._token):
+        for entity in (self._cmd_pub, self._stop_pub, self._brake_pub, self._token):
             if entity is not None:
                 try:
                     entity.undeclare()
                 except Exception:  # noqa: BLE001
                     pass
-        self._cmd_pub = self._stop_pub = self._token = None
+        self._cmd_pub = self._stop_pub = self._brake_pub = self._token = None
 
     def __enter__(self) -> "ZenohRobot":
         return self.open()
@@ -254,6 +257,12 @@ class ZenohRobot:
     def halt(self) -> None:
         if self._cmd_pub is not None:
             self._cmd_pub.put(api.encode(CmdVel(commander=self.commander)))
+
+    def brake(self) -> None:
+        """Stop now: the robot cancels its move and brakes to rest at its brake deceleration,
+        through the zero cmd_vel of a halt, until the next motion. Leaves the e-stop alone."""
+        if self._brake_pub is not None:
+            self._brake_pub.put(api.encode(api.Brake()))
 
     def estop(self, latched: bool = True) -> None:
         """Latch (or release) the robot's e-stop: for remote tools and tests, not used by runs."""
