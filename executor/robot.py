@@ -1,14 +1,14 @@
 """The robot as the executor sees it: a client of the zenoh robot API (contracts §4).
 
 The executor reads only `state` (odometry) and `landmarks` (perception), writes `cmd_vel` and
-`brake`, asks `move`, and watches the `alive` liveliness token. It never subscribes to `truth`:
-a real robot serving the same keys has none. It is the robot's commander: `open()` declares the liveliness
-token `commander/<id>` (`sim.api.commander_key`; the id is the zenoh session's id and a serial
-number), every `move` and `cmd_vel` names that id, and `close()` withdraws the token, so the
-robot brakes to rest as soon as this process dies, its link drops or it closes the robot.
-`Robot` is the seam (a Protocol); `ZenohRobot` is the real one, and unit tests use a scripted
-double. `ZenohRobot.brake()` stops harder than `halt()` (the robot's brake deceleration); it is
-an optional extra that the assistant's stop uses when a robot has it.
+`brake`, asks `move`, and watches the `alive` liveliness token. It never subscribes to `truth`: a
+real robot serving the same keys has none. It is the robot's commander: `open()` declares the
+liveliness token `commander/<id>` (`sim.api.commander_key`; the id is the zenoh session's id and a
+serial number), every `move` and `cmd_vel` names that id, and `close()` withdraws the token, so the
+robot brakes to rest as soon as this process dies, its link drops or it closes the robot. `Robot`
+is the seam (a Protocol); `ZenohRobot` is the real one, and unit tests use a scripted double.
+`ZenohRobot.brake()` stops harder than `halt()` (the robot's brake deceleration); it is an optional
+extra that the assistant's stop uses when a robot has it.
 
 Timing: the control loop is paced by incoming `state` messages, so its rate is the robot's
 state rate in SIM time whatever `--speed` the sim runs at. Wall-clock timeouts guard only

@@ -8,9 +8,10 @@ ended in that step, if any. All times are sim seconds.
 Every commanded velocity passes the same limiter: speed caps (|v| <= MAX_LINEAR_SPEED_MPS,
 |wz| <= MAX_ANGULAR_SPEED_RADPS), then acceleration caps; watchdog and e-stop stops use the
 stronger brake deceleration, and so do `brake()` and the stop when the commander of the current
-motion goes away (`lose_commander`). A brake holds through zero velocity commands and ends at the
-next motion commanded in a later step (commands between two `step()` calls are one step's). A step that would push the body into an obstacle is not taken:
-the base stops there (translation is zeroed, rotation of the round body is still allowed).
+motion goes away (`lose_commander`). A brake holds through zero velocity commands and ends at
+the next motion commanded in a later step (commands between two `step()` calls are one step's).
+A step that would push the body into an obstacle is not taken: the base stops there
+(translation is zeroed, rotation of the round body is still allowed).
 """
 
 from __future__ import annotations

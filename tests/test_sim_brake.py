@@ -8,6 +8,8 @@ import math
 import threading
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from executor.robot import ZenohRobot
 from sim import api
@@ -94,6 +96,26 @@ def test_a_brake_stops_in_sim_time_at_the_brake_deceleration():
     assert stepper.base.vel == Twist()
 
 
+@settings(max_examples=200, deadline=None)
+@given(vx=st.floats(-10, 10), vy=st.floats(-10, 10), wz=st.floats(-10, 10),
+       cruise_steps=st.integers(1, 200), halts=st.lists(st.booleans(), min_size=1, max_size=120))
+def test_a_brake_from_any_motion_stops_within_the_brake_distance_and_angle(vx, vy, wz, cruise_steps,
+                                                                          halts):
+    stepper = Stepper(BaseController(Pose2D()))
+    base = stepper.base
+    stepper.run(cruise_steps * DT, lambda t: base.command_velocity(Twist(vx, vy, wz), t, "c1"))
+    speed, rate = _speed(base.vel), abs(base.vel.wz)
+    x, y, theta = base.x, base.y, base.theta_total
+    base.brake()
+    for halt in halts:  # zero cmd_vels in any steps after the brake do not soften it
+        stepper.run(DT, (lambda t: base.command_velocity(Twist(), t, "c1")) if halt else None)
+    stepper.run(1.0)
+    assert base.vel == Twist()
+    assert math.hypot(base.x - x, base.y - y) <= _brake_distance_m(speed) + speed * DT + 1e-9
+    assert abs(base.theta_total - theta) <= \
+        rate ** 2 / (2 * api.BRAKE_ANGULAR_DECEL_RADPS2) + rate * DT + 1e-9
+
+
 def test_a_brake_ends_at_the_next_non_zero_command_and_latches_nothing():
     stepper = Stepper(BaseController(Pose2D()))
     base = stepper.base
@@ -131,7 +153,8 @@ def test_a_command_drained_in_the_brakes_own_step_does_not_end_it():
     base.brake()
     assert base.command_velocity(Twist(FULL_SPEED_MPS, 0.0, 0.0), stepper.t, "c1") is None
     refused = base.start_move(MoveRequest(dx=1.0), "late move")
-    assert refused is not None and refused.status is MoveStatus.CANCELLED and "brake" in refused.error
+    assert refused is not None and refused.status is MoveStatus.CANCELLED
+    assert "brake" in refused.error
     stepper.run(0.5)
     assert base.vel == Twist() and not base.moving
     assert base.x - braked_at <= _brake_distance_m(speed) + speed * DT + 1e-9
@@ -146,7 +169,8 @@ def test_a_brake_payload_is_empty_or_true(payload):
 @pytest.mark.parametrize("payload, needle", [
     (b'{"brake": false}', "'brake' must be true"), (b'{"brake": 1}', "'brake' must be true"),
     (b'{"brake": "yes"}', "'brake' must be true"), (b'{"estop": true}', "unknown key"),
-    (b"[]", "JSON object"), (b"null", "JSON object"), (b'{"brake": true, "brake": true}', "duplicate"),
+    (b"[]", "JSON object"), (b"null", "JSON object"),
+    (b'{"brake": true, "brake": true}', "duplicate key"),
     (b"{", "not JSON"), (b"\xff", "not JSON")])
 def test_a_malformed_brake_payload_is_refused(payload, needle):
     with pytest.raises(MessageError, match=needle):

@@ -38,9 +38,9 @@ hostile_json = st.recursive(hostile_leaf, lambda inner: st.one_of(
     st.lists(inner, max_size=4), st.dictionaries(st.text(max_size=6), inner, max_size=4)),
     max_leaves=20)
 
-DECODERS = [api.Twist, api.CmdVel, api.MoveRequest, api.EStop, api.Brake, api.RobotState, api.Pose2D,
-            api.Pose3D, api.LandmarkObservation, api.Landmarks, api.LandmarkTruth, api.Truth,
-            api.MoveReply]
+DECODERS = [api.Twist, api.CmdVel, api.MoveRequest, api.EStop, api.Brake, api.RobotState,
+            api.Pose2D, api.Pose3D, api.LandmarkObservation, api.Landmarks, api.LandmarkTruth,
+            api.Truth, api.MoveReply]
 
 
 def _sample(cls) -> dict:
@@ -50,7 +50,8 @@ def _sample(cls) -> dict:
     examples = {
         api.Twist: api.Twist(0.1, 0.0, -0.2), api.CmdVel: api.CmdVel(0.1, 0.0, -0.2, "c1"),
         api.MoveRequest: api.MoveRequest(1.0, 0.0, 0.5, commander="c1"),
-        api.EStop: api.EStop(True), api.Brake: api.Brake(), api.Pose2D: api.Pose2D(1.0, 2.0, 0.5), api.Pose3D: pose3,
+        api.EStop: api.EStop(True), api.Brake: api.Brake(),
+        api.Pose2D: api.Pose2D(1.0, 2.0, 0.5), api.Pose3D: pose3,
         api.RobotState: api.RobotState(2.0, api.Pose2D(1, 0, 0), api.Twist(0.1, 0, 0)),
         api.LandmarkObservation: seen, api.Landmarks: api.Landmarks(1.5, (seen,)),
         api.LandmarkTruth: api.LandmarkTruth(1, pose3, 0.5, 0.1, True),
