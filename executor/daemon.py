@@ -441,15 +441,15 @@ class _GuardedLibrary:
 
 
 def brake(robot) -> None:
-    """Bring the robot to rest now without touching its e-stop: zero velocity (which also
-    cancels a move), then the robot's own brake when it has one."""
+    """Bring the robot to rest now without touching its e-stop: the robot's own brake when it
+    has one (which also renews its lease), then zero velocity (which also cancels a move)."""
     if robot is None:
         return
     try:
-        robot.halt()
         stop_hard = getattr(robot, "brake", None)
         if callable(stop_hard):
-            stop_hard()
+            stop_hard()  # first, so the move is answered "cancelled by a brake command"
+        robot.halt()
     except TeachbotError:
         pass  # the robot is gone: nothing to stop
 

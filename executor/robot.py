@@ -260,9 +260,25 @@ class ZenohRobot:
 
     def brake(self) -> None:
         """Stop now: the robot cancels its move and brakes to rest at its brake deceleration,
-        through the zero cmd_vel of a halt, until the next motion. Leaves the e-stop alone."""
+        through the zero cmd_vel of a halt, until the next motion. Leaves the e-stop alone.
+
+        The lease is renewed too (a new token, the old one withdrawn), so the robot also brakes
+        for its lost commander: a stop does not rest on one message getting through."""
         if self._brake_pub is not None:
             self._brake_pub.put(api.encode(api.Brake()))
+        self._renew_lease()
+
+    def _renew_lease(self) -> None:
+        if self._token is None:
+            return
+        old = self._token
+        self.commander = f"{self._session.zid()}-{next(_serials)}"
+        self._token = self._session.liveliness().declare_token(
+            api.commander_key(self.name, self.commander))
+        try:
+            old.undeclare()
+        except Exception:  # noqa: BLE001 - the session may be closing: the token goes with it
+            pass
 
     def estop(self, latched: bool = True) -> None:
         """Latch (or release) the robot's e-stop: for remote tools and tests, not used by runs."""

@@ -1,9 +1,9 @@
 """The robot process: one simulated CoBot served over zenoh (the robot API, `sim.api`).
 
 A single loop in sim time does everything, so there are no locks and no zenoh callbacks doing
-work: each fixed physics step (PHYSICS_RATE_HZ) drains the incoming commander liveliness,
-`stop`, `brake`, `cmd_vel`, `move` and `camera` channels (in that order: a brake is in force
-before the step's velocity commands are read), advances the walkers and the base, publishes
+work: each fixed physics step (PHYSICS_RATE_HZ) drains the incoming `brake`, commander
+liveliness, `stop`, `cmd_vel`, `move` and `camera` channels (in that order: a brake is in force
+before the step's leases and velocity commands are read), advances the walkers and the base, publishes
 `state` every other step and renders + detects + publishes `landmarks` and `truth` every fourth
 (30 Hz). A `move` query is kept until its motion ends and answered from this loop, so a long
 move never blocks zenoh; clients must give `get()` a timeout longer than the motion (distance /
@@ -125,9 +125,9 @@ class RobotServer:
             self._perceive(landmarks_pub, truth_pub)
             while not self._stop.is_set():
                 t = self.t
+                self._drain(brake_sub, api.BRAKE, self._on_brake, t)  # first: a stop renews its lease
                 self._drain_commanders(commander_sub)
                 self._drain(stop_sub, api.STOP, self._on_stop, t)
-                self._drain(brake_sub, api.BRAKE, self._on_brake, t)
                 self._drain(cmd_sub, api.CMD_VEL, self._on_cmd_vel, t)
                 while (query := move_queryable.try_recv()) is not None:
                     self._answer(query, api.MOVE, self._on_move)

@@ -226,3 +226,29 @@ def test_a_brake_mid_move_stops_within_centimetres_cancels_it_and_leaves_the_est
         f"{from_sent:.3f} m after the brake was sent: no better than a soft stop " \
         f"({_soft_distance_m(speed):.3f} m)"
     assert 0.45 < _distance_m(rest.pose, start) < 1.0
+
+
+@pytest.mark.integration
+def test_a_brake_stops_the_robot_even_when_no_velocity_message_gets_through(sim):
+    """A brake renews the commander's lease, so the robot also brakes for its lost commander:
+    here the brake and halt messages are lost on the way, and the robot still stops."""
+    with ZenohRobot(sim.session) as robot:
+        start = sim.state.pose
+        replies = []
+        mover = threading.Thread(target=lambda: replies.append(
+            robot.move(MoveRequest(dx=3.0, vt=0.5), lambda: False)))
+        mover.start()
+        sim.wait_for(lambda: _distance_m(sim.state.pose, start) >= 0.3, timeout_s=30.0)
+
+        class Lost:  # a publisher whose messages never arrive
+            def put(self, payload):
+                pass
+
+        robot._brake_pub = robot._cmd_pub = Lost()
+        robot.brake()
+        robot.halt()
+        mover.join(30)
+        sim.wait_for(lambda: _speed(sim.state.vel) == 0.0 and not sim.state.moving)
+        travelled = _distance_m(sim.state.pose, start)
+    assert replies and replies[0].status is MoveStatus.COMMANDER_LOST, replies
+    assert travelled < 1.0, f"the robot went {travelled:.2f} m of the 3 m move"
