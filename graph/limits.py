@@ -64,7 +64,7 @@ MIN_SAID_ANGLE_RAD = math.radians(1.0)
 # --- conditions (§4): landmarks and what is asked of them -------------------------------------
 # ArUco ids; the largest predefined dictionary (ARUCO_ORIGINAL) has 1024 markers, the sim's
 # DICT_4X4_50 uses 0..49.
-LANDMARK_ID = Range(0, 1023, integer=True)
+LANDMARK_ID = Range(0, 999, integer=True)  # the robot API's landmark ids (sim/api.py)
 LANDMARK_DISTANCE_M = Range(0.0, 100.0, "m")  # a distance condition's value
 LANDMARK_ANGLE_RAD = Range(0.0, math.pi, "rad")  # an angle condition's value: a bearing magnitude
 
@@ -81,7 +81,7 @@ RUN_TIME_S = Range(0.001, 86_400.0, "s")  # sim seconds spent executing: at most
 
 
 def range_problem(value: Any, allowed: Range) -> str | None:
-    """Why `value` is not a number in `allowed` ("... is out of range; allowed: 0 to 1023"),
+    """Why `value` is not a number in `allowed` ("... is out of range; allowed: 0 to 999"),
     or None if it is one."""
     if value in allowed:
         return None

@@ -16,7 +16,7 @@ primitive's name, so a hostile file can be rejected but never run. The format (v
 
 Every key is required and no other key is allowed; `null` children end the task. Every number is
 finite and within its range (graph/limits.py: a move goes at most 100 m and turns at most four
-full turns, landmarks are 0..1023, ...), and every text is one line of printable Unicode. The
+full turns, landmarks are 0..999, ...), and every text is one line of printable Unicode. The
 text is strict JSON (graph/jsonio.py: no duplicate keys, NaN or lone surrogates). A file written
 by a newer teachbot (version > 1) is refused rather than half-read. Only regular files are read
 (never a FIFO or a device). Saves are atomic (temp file in the same directory, fsync, rename,

@@ -41,7 +41,7 @@ SETTINGS = settings(max_examples=150, deadline=None,
 # Anything a hostile file or user could put where a number goes.
 hostile_numbers = st.one_of(
     st.integers(min_value=-(10 ** 400), max_value=10 ** 400),
-    st.sampled_from([HUGE, -HUGE, 10 ** 309, 2 ** 1024, 0, 1, -1, 1023, 1024]),
+    st.sampled_from([HUGE, -HUGE, 10 ** 309, 2 ** 1024, 0, 1, -1, 999, 1000]),
     st.floats(allow_nan=True, allow_infinity=True),
     st.sampled_from([float("nan"), float("inf"), float("-inf"), -0.0, 0.0, 1e308, -1e308,
                      5e-324, 100.0, 100.00000000000001, 8 * math.pi]),
@@ -190,7 +190,7 @@ def test_task_text_with_any_number_literal_loads_or_is_a_format_error(key, liter
      "I can only go forward up to 100 meters at a time."),
     ("turn until you are facing landmark 1 max 2000 degrees",
      "I can only turn up to 1440 degrees at a time."),
-    ("if landmark 5000 is visible", "I only know landmarks 0 to 1023."),
+    ("if landmark 5000 is visible", "I only know landmarks 0 to 999."),
     ("forward until you are 500 meters from landmark 1",
      "I can only see landmarks up to 100 meters away."),
     ("turn until you are 200 degrees from landmark 2",

@@ -332,7 +332,7 @@ def test_wire_format_round_trips(text):
                                           "vt": 0, "vr": 0.5}}}, r"action\.vt: is 0 m/s"),
     ({"understood": True, "kind": "if",
       "condition": {"landmark": 10 ** 400, "predicate": "visible"}},
-     r"landmark: 100000\.\.\.000 \(401 digits\) is out of range; allowed: 0 to 1023"),
+     r"landmark: 100000\.\.\.000 \(401 digits\) is out of range; allowed: 0 to 999"),
     ({"understood": True, "kind": "if",
       "condition": {"landmark": 1, "predicate": "distance", "value": float("nan")}},
      "value: nan is out of range"),

@@ -61,7 +61,7 @@ EXPECTED = {
                          "to 100 m",
     "huge-landmark.json": "vertices[4].condition.landmark: the number 3333333...333 (400 digits) "
                           "is too large; numbers must be finite (at most about 1.8e308); "
-                          "allowed: 0 to 1023",
+                          "allowed: 0 to 999",
     "move-too-far.json": "vertices[2].action.dx: 150.0 is out of range; allowed: -100 to 100 m",
     "diagonal-too-far.json": "vertices[2].action.dx: the displacement (dx, dy) is 113.137 m; "
                              "allowed: at most 100 m",
@@ -71,9 +71,9 @@ EXPECTED = {
     "zero-speed-move.json": "vertices[2].action.vt: is 0 m/s but the move goes somewhere; "
                             "allowed: above 0 m/s",
     "landmark-out-of-range.json": "vertices[4].condition.landmark: 5000 is out of range; "
-                                  "allowed: 0 to 1023",
+                                  "allowed: 0 to 999",
     "float-landmark.json": "vertices[4].condition.landmark: must be an integer, not 3.0; "
-                           "allowed: 0 to 1023",
+                           "allowed: 0 to 999",
     "distance-out-of-range.json": "vertices[0].until.value: 1000.0 is out of range; allowed: 0 "
                                   "to 100 m",
     "angle-out-of-range.json": "vertices[1].until.value: 4.0 is out of range; allowed: 0 to "
