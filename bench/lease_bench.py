@@ -76,7 +76,8 @@ class States:
         self._cv = threading.Condition()
         self._history: collections.deque[tuple[float, api.RobotState]] = \
             collections.deque(maxlen=self.HISTORY)
-        self._subscriber = session.declare_subscriber(api.robot_key(robot, api.STATE), self._on_state)
+        self._subscriber = session.declare_subscriber(api.robot_key(robot, api.STATE),
+                                                      self._on_state)
 
     def _on_state(self, sample) -> None:
         state = api.RobotState.from_dict(api.decode_json(sample.payload.to_bytes(), "state"))
@@ -275,7 +276,8 @@ def healthy_trials(trials: int, library: TaskLibrary, endpoint: str, robot: Zeno
         if process.returncode == 0:
             completed += 1
         else:
-            spurious.append(f"healthy trial {trial}: exit {process.returncode}: {err.decode()[-300:]}")
+            spurious.append(f"healthy trial {trial}: exit {process.returncode}: "
+                            f"{err.decode()[-300:]}")
         if not go_home(robot, states):
             spurious.append(f"healthy trial {trial}: the bench's move home did not complete")
     return completed
@@ -320,7 +322,8 @@ def main() -> int:
     teach(library)
     log = open(root / "sim.log", "w+b")
     sim = subprocess.Popen([sys.executable, "-m", "sim", "--world", "empty", "--listen", endpoint,
-                            "--log-level", "warning"], cwd=REPO, stdout=subprocess.DEVNULL, stderr=log)
+                            "--log-level", "warning"], cwd=REPO, stdout=subprocess.DEVNULL,
+                           stderr=log)
     busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(args.busy)]
     session = states = None
     rows, spurious, slow, completed, daemon_errors = [], [], [], 0, []
@@ -365,7 +368,8 @@ def main() -> int:
     print(f"| {'kind':<19} | trials |  p50 s |  p99 s |  max s | outlived (> {GOAL_S} s) |")
     print(f"|{'-' * 21}|--------|--------|--------|--------|{'-' * 20}|")
     for kind, trials, p50, p99, worst, outlived in rows:
-        print(f"| {kind:<19} | {trials:>6} | {p50:6.3f} | {p99:6.3f} | {worst:6.3f} | {outlived:>18} |")
+        print(f"| {kind:<19} | {trials:>6} | {p50:6.3f} | {p99:6.3f} | {worst:6.3f} "
+              f"| {outlived:>18} |")
     for line in slow:
         print(f"  outlived: {line}")
     print(f"healthy commanders: {completed} of {args.healthy} completed their move; "
