@@ -2,11 +2,15 @@
 
 `DaemonProcess` starts the daemon on its own free loopback port, connected to a sim process's
 endpoint (tests/conftest.py's `sim_factory`), with its own task library, autosave dir and WAV
-dir; `client()` is a zenoh session of the test's connected to it. `remote(...)` runs one
-`teachbot remote` process. Every process is stopped at `close()` by its pid.
+dir; `session()` is a zenoh session of the test's connected to it, and `connected(daemon)` that
+session with a client and the daemon's events. `remote(...)` runs one `teachbot remote`
+process. Every process is stopped at `close()` by its pid; the `daemons` fixture (import it)
+starts them and closes them after the test.
 
-For the in-process unit tests: `ScriptedRobot` (the Robot protocol with an e-stop and a brake,
-at a real-time pace) and `GatedSpeaker` (a speaker whose sentences can be held or made to fail).
+For the in-process unit tests: `open_assistant` (an Assistant whose events are collected),
+`write_autosave` (a lesson as the daemon autosaves it), `ScriptedRobot` (the Robot protocol with
+an e-stop and a brake, at a real-time pace) and `GatedSpeaker` (a speaker whose sentences can be
+held or made to fail).
 """
 
 from __future__ import annotations
@@ -20,7 +24,10 @@ import tempfile
 import threading
 import time
 from collections import deque
+from contextlib import contextmanager
 from pathlib import Path
+
+import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 # `teachbot` with the daemon's commands, whether or not executor/cli.py lists them yet.
@@ -119,6 +126,22 @@ class DaemonProcess:
                                 cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+@pytest.fixture
+def daemons(tmp_path):
+    """Starts daemons: `daemons(robot_endpoint, sub="d", **DaemonProcess keywords)`, each in
+    its own folder below tmp_path; all are closed after the test, the last started first."""
+    started: list[DaemonProcess] = []
+
+    def start(robot_endpoint=None, sub="d", **kw) -> DaemonProcess:
+        daemon = DaemonProcess(tmp_path / sub, robot_endpoint, **kw)
+        started.append(daemon)
+        return daemon
+
+    yield start
+    for daemon in reversed(started):
+        daemon.close()
+
+
 class Events:
     """Collects the daemon's events in the test process (a zenoh subscriber)."""
 
@@ -150,11 +173,53 @@ class Events:
         self._sub.undeclare()
 
 
+@contextmanager
+def connected(daemon: DaemonProcess, timeout_s: float = 60.0):
+    """A zenoh session of the test's to `daemon`: yields an AssistantClient (queries time out
+    after timeout_s) once the daemon is alive, and its Events, followed from then on. The
+    session and the subscriber are closed at the end."""
+    from executor.assistant import AssistantClient
+
+    session = daemon.session()
+    try:
+        client = AssistantClient(session, daemon.name, timeout_s=timeout_s)
+        client.wait_alive()
+        events = Events(session, daemon.name)
+        try:
+            yield client, events
+        finally:
+            events.close()
+    finally:
+        session.close()
+
+
 def json_lines(text: str) -> list[dict]:
     return [json.loads(line) for line in text.splitlines() if line.startswith("{")]
 
 
 # -- in-process doubles for the daemon's unit tests ------------------------------------------------
+
+def open_assistant(library, state_dir: Path, **kw):
+    """An open Assistant (Assistant's keywords) autosaving lesson "unit" in state_dir, and the
+    list its events are appended to."""
+    from executor.daemon import Assistant
+    from executor.lesson import Lesson
+
+    events: list = []
+    a = Assistant(library, lesson=Lesson.for_assistant("unit", state_dir),
+                  listeners=[events.append], **kw).open()
+    return a, events
+
+
+def write_autosave(state_dir: Path, *texts: str) -> Path:
+    """Lesson "unit" autosaved in state_dir as the daemon writes it, one action step per text
+    (none is checked here); its path."""
+    path = Path(state_dir) / "lessons" / "unit.json"
+    path.parent.mkdir(parents=True)
+    path.write_text(json.dumps({"format": "teachbot-lesson", "version": 1, "steps": [
+        {"text": text, "kind": "action", "reply": ""} for text in texts]}))
+    return path
+
 
 class ScriptedRobot:
     """A robot double for the daemon's unit tests: the executor's Robot protocol plus the e-stop

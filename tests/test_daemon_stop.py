@@ -6,16 +6,14 @@ flood: the stop lane is never refused. The real-sim versions are in tests/test_d
 
 from __future__ import annotations
 
-import json
 import threading
 import time
 
 import pytest
-from daemon_fixtures import GatedSpeaker, ScriptedRobot
+from daemon_fixtures import GatedSpeaker, ScriptedRobot, open_assistant
 
 from executor.assistant import EventKind, State
 from executor.daemon import Assistant
-from executor.lesson import Lesson
 from graph.store import TaskLibrary
 from graph.vertices import Do, DoUntil, Graph, Move, Say
 from graph.vertices import Condition, Predicate
@@ -37,11 +35,28 @@ def _move(**fields) -> Move:
     return Move(**{"dx": 0.0, "dy": 0.0, "dtheta": 0.0, "vt": 0.5, "vr": 0.5, **fields})
 
 
-def assistant(library, tmp_path, robot, **kw):
-    events: list = []
-    a = Assistant(library, lesson=Lesson.for_assistant("unit", tmp_path / "state"),
-                  listeners=[events.append], robot=robot, **kw).open()
-    return a, events
+@pytest.fixture
+def robot():
+    return ScriptedRobot()
+
+
+@pytest.fixture
+def assistant(library, tmp_path, robot):
+    """Opens the Assistant over `robot`: `a, events = assistant(**Assistant keywords)`. After the
+    test the robot answers again, each speaker's gate opens, and every assistant is closed."""
+    opened: list = []
+
+    def open_(**kw):
+        a, events = open_assistant(library, tmp_path / "state", robot=robot, **kw)
+        opened.append((a, kw.get("speaker")))
+        return a, events
+
+    yield open_
+    robot.release()
+    for a, speaker in opened:
+        if speaker is not None:
+            speaker.gate.set()
+        a.close()
 
 
 def _wait(predicate, timeout_s: float = 30.0) -> bool:
@@ -71,137 +86,111 @@ def _usable(a, robot) -> None:
 
 @pytest.mark.parametrize("word", ["stop", "cancel"])
 @pytest.mark.parametrize("task", ["far", "seek"])
-def test_a_stop_at_any_moment_of_a_run_always_returns_to_idle(library, tmp_path, task, word):
+def test_a_stop_at_any_moment_of_a_run_always_returns_to_idle(robot, assistant, task, word):
     """Many stops at once after the start, after the first tick, and mid-motion: each one ends
     the run `stopped` and the assistant is usable again."""
-    robot = ScriptedRobot()
-    a, events = assistant(library, tmp_path, robot)
-    try:
-        for trial in range(30):
-            assert a.hear(f"run {task}").reply == f"Running {task}."
-            moment = trial % 3
-            if moment == 1:
-                t0 = robot.t
-                _wait(lambda: robot.t > t0)
-            elif moment == 2:
-                t0 = robot.t
-                _wait(lambda: robot.t > t0 + 0.3)
-            reply = a.hear(word)
-            assert reply.reply in (f"Stopping {task}.", f"I stopped {task}."), (trial, reply.reply)
-            assert a.wait_idle(30), f"trial {trial}: the assistant is stuck in {a.state}"
-            assert a.state is State.IDLE
-        outcomes = _outcomes(events)
-        assert [o["outcome"] for o in outcomes] == ["stopped"] * 30
-        assert not [e for e in events if e.kind is EventKind.ERROR]
-        assert not any(c.startswith("estop") for c in robot.calls)  # a stop never pulses it
-        _usable(a, robot)
-    finally:
-        a.close()
+    a, events = assistant()
+    for trial in range(30):
+        assert a.hear(f"run {task}").reply == f"Running {task}."
+        moment = trial % 3
+        if moment == 1:
+            t0 = robot.t
+            _wait(lambda: robot.t > t0)
+        elif moment == 2:
+            t0 = robot.t
+            _wait(lambda: robot.t > t0 + 0.3)
+        reply = a.hear(word)
+        assert reply.reply in (f"Stopping {task}.", f"I stopped {task}."), (trial, reply.reply)
+        assert a.wait_idle(30), f"trial {trial}: the assistant is stuck in {a.state}"
+        assert a.state is State.IDLE
+    outcomes = _outcomes(events)
+    assert [o["outcome"] for o in outcomes] == ["stopped"] * 30
+    assert not [e for e in events if e.kind is EventKind.ERROR]
+    assert not any(c.startswith("estop") for c in robot.calls)  # a stop never pulses it
+    _usable(a, robot)
 
 
-def test_a_stop_before_the_run_thread_starts_ends_the_run_without_moving(library, tmp_path):
+def test_a_stop_before_the_run_thread_starts_ends_the_run_without_moving(robot, assistant):
     """The robot is slow to answer while the run starts (the state `starting`): a stop then
     ends the run before its thread ever runs, and nothing moves."""
     from executor.daemon import RunState
 
-    robot = ScriptedRobot()
-    a, events = assistant(library, tmp_path, robot)
-    try:
-        robot.hold()
-        replies: list = []
-        starter = threading.Thread(target=lambda: replies.append(a.hear("run far")))
-        starter.start()
-        assert robot.held.wait(30)
-        assert a.run_state is RunState.STARTING
-        assert a.hear("stop").reply == "Stopping far."
-        robot.release()
-        starter.join(30)
-        assert replies and replies[0].reply == "I stopped far before it started."
-        assert a.wait_idle(30) and a.state is State.IDLE
-        assert _outcomes(events)[-1]["outcome"] == "stopped"
-        assert "move" not in robot.calls
-        _usable(a, robot)
-    finally:
-        robot.release()
-        a.close()
+    a, events = assistant()
+    robot.hold()
+    replies: list = []
+    starter = threading.Thread(target=lambda: replies.append(a.hear("run far")))
+    starter.start()
+    assert robot.held.wait(30)
+    assert a.run_state is RunState.STARTING
+    assert a.hear("stop").reply == "Stopping far."
+    robot.release()
+    starter.join(30)
+    assert replies and replies[0].reply == "I stopped far before it started."
+    assert a.wait_idle(30) and a.state is State.IDLE
+    assert _outcomes(events)[-1]["outcome"] == "stopped"
+    assert "move" not in robot.calls
+    _usable(a, robot)
 
 
-def test_stop_while_a_say_is_spoken_ends_the_run_at_once(library, tmp_path):
+def test_stop_while_a_say_is_spoken_ends_the_run_at_once(robot, assistant):
     """A Say blocks the run while it is spoken; "stop" does not wait for the sentence."""
-    robot = ScriptedRobot()
     speaker = GatedSpeaker()
-    a, events = assistant(library, tmp_path, robot, speaker=speaker)
-    try:
-        speaker.gate.clear()
-        assert a.hear("run talk").reply == "Running talk."
-        assert speaker.speaking.wait(30)
-        assert a.hear("stop").reply == "Stopping talk."
-        assert a.wait_idle(30), "the run waited for the sentence to end"
-        assert _outcomes(events)[-1]["outcome"] == "stopped"
-        assert "move" not in robot.calls
-        speaker.gate.set()
-        assert speaker.wait_for("a very long sentence")
-        _usable(a, robot)
-    finally:
-        speaker.gate.set()
-        a.close()
+    a, events = assistant(speaker=speaker)
+    speaker.gate.clear()
+    assert a.hear("run talk").reply == "Running talk."
+    assert speaker.speaking.wait(30)
+    assert a.hear("stop").reply == "Stopping talk."
+    assert a.wait_idle(30), "the run waited for the sentence to end"
+    assert _outcomes(events)[-1]["outcome"] == "stopped"
+    assert "move" not in robot.calls
+    speaker.gate.set()
+    assert speaker.wait_for("a very long sentence")
+    _usable(a, robot)
 
 
 @pytest.mark.parametrize("when", ["first question", "replacement question", "during the action"])
-def test_stop_in_correction_mode_ends_the_run(library, tmp_path, when):
-    robot = ScriptedRobot()
-    a, events = assistant(library, tmp_path, robot)
-    try:
-        first = a.hear("correct far")
-        assert first.state is State.CORRECTING and "Should I confirm" in first.reply
-        if when == "replacement question":
-            assert "new command" in a.hear("revert").reply
-        elif when == "during the action":
-            a.hear("confirm")
-            t0 = robot.t
-            assert _wait(lambda: robot.t > t0 + 0.1)
-        a.hear("stop")
+def test_stop_in_correction_mode_ends_the_run(robot, assistant, when):
+    a, events = assistant()
+    first = a.hear("correct far")
+    assert first.state is State.CORRECTING and "Should I confirm" in first.reply
+    if when == "replacement question":
+        assert "new command" in a.hear("revert").reply
+    elif when == "during the action":
+        a.hear("confirm")
+        t0 = robot.t
+        assert _wait(lambda: robot.t > t0 + 0.1)
+    a.hear("stop")
+    assert a.wait_idle(30)
+    assert a.state is State.IDLE
+    assert _outcomes(events)[-1]["outcome"] == "stopped"
+    _usable(a, robot)
+
+
+def test_a_second_stop_and_a_stop_after_the_end_are_harmless(robot, assistant):
+    a, events = assistant()
+    a.hear("run far")
+    first, second = a.hear("stop"), a.hear("stop")
+    assert first.reply == "Stopping far."
+    assert second.reply in ("Stopping far.", "I stopped far.",
+                            "OK, the instruction is finished, with no steps.")
+    assert a.wait_idle(30)
+    assert len(_outcomes(events)) == 1
+    _usable(a, robot)
+
+
+def test_stops_from_many_threads_at_once(robot, assistant):
+    a, events = assistant()
+    for _ in range(10):
+        a.hear("run seek")
+        threads = [threading.Thread(target=a.hear, args=(word,))
+                   for word in ("stop", "cancel", "stop", "cancel")]
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join(30)
         assert a.wait_idle(30)
-        assert a.state is State.IDLE
-        assert _outcomes(events)[-1]["outcome"] == "stopped"
-        _usable(a, robot)
-    finally:
-        a.close()
-
-
-def test_a_second_stop_and_a_stop_after_the_end_are_harmless(library, tmp_path):
-    robot = ScriptedRobot()
-    a, events = assistant(library, tmp_path, robot)
-    try:
-        a.hear("run far")
-        first, second = a.hear("stop"), a.hear("stop")
-        assert first.reply == "Stopping far."
-        assert second.reply in ("Stopping far.", "I stopped far.",
-                                "OK, the instruction is finished, with no steps.")
-        assert a.wait_idle(30)
-        assert len(_outcomes(events)) == 1
-        _usable(a, robot)
-    finally:
-        a.close()
-
-
-def test_stops_from_many_threads_at_once(library, tmp_path):
-    robot = ScriptedRobot()
-    a, events = assistant(library, tmp_path, robot)
-    try:
-        for _ in range(10):
-            a.hear("run seek")
-            threads = [threading.Thread(target=a.hear, args=(word,))
-                       for word in ("stop", "cancel", "stop", "cancel")]
-            for thread in threads:
-                thread.start()
-            for thread in threads:
-                thread.join(30)
-            assert a.wait_idle(30)
-        assert [o["outcome"] for o in _outcomes(events)] == ["stopped"] * 10
-        _usable(a, robot)
-    finally:
-        a.close()
+    assert [o["outcome"] for o in _outcomes(events)] == ["stopped"] * 10
+    _usable(a, robot)
 
 
 def test_the_run_states_and_their_table():
@@ -229,59 +218,47 @@ def test_the_run_states_and_their_table():
 
 # -- the e-stop ----------------------------------------------------------------------------------
 
-def test_a_run_while_the_estop_is_latched_is_refused(library, tmp_path):
-    robot = ScriptedRobot()
+def test_a_run_while_the_estop_is_latched_is_refused(robot, assistant):
     robot.estop(True)
-    a, events = assistant(library, tmp_path, robot)
-    try:
-        reply = a.hear("run far")
-        assert reply.reply == ("The e-stop is latched; release it first "
-                               "(teachbot remote --release).")
-        assert a.state is State.IDLE and not _outcomes(events)
-        assert "move" not in robot.calls and robot.latched
-        robot.estop(False)
-        _usable(a, robot)
-    finally:
-        a.close()
+    a, events = assistant()
+    reply = a.hear("run far")
+    assert reply.reply == ("The e-stop is latched; release it first "
+                           "(teachbot remote --release).")
+    assert a.state is State.IDLE and not _outcomes(events)
+    assert "move" not in robot.calls and robot.latched
+    robot.estop(False)
+    _usable(a, robot)
 
 
-def test_a_run_ended_by_the_estop_says_so_and_the_latch_stays(library, tmp_path):
-    robot = ScriptedRobot()
-    a, events = assistant(library, tmp_path, robot)
-    try:
-        for task in ("far", "seek"):
-            a.hear(f"run {task}")
-            t0 = robot.t
-            assert _wait(lambda: robot.t > t0 + 0.2)
-            robot.estop(True)  # the user's e-stop
-            assert a.wait_idle(30)
-            outcome = _outcomes(events)[-1]
-            assert outcome["outcome"] == "stopped" and "e-stop" in outcome["reason"]
-            replies = [e.data["text"] for e in events if e.kind is EventKind.REPLY]
-            assert replies[-1] == "I stopped: the e-stop was pressed."
-            a.hear("stop")
-            assert robot.latched  # nothing the software does releases it
-            robot.estop(False)
-    finally:
-        a.close()
-
-
-def test_a_stop_never_touches_the_estop_only_brakes(library, tmp_path):
-    robot = ScriptedRobot()
-    a, _ = assistant(library, tmp_path, robot)
-    try:
-        a.hear("run far")
+def test_a_run_ended_by_the_estop_says_so_and_the_latch_stays(robot, assistant):
+    a, events = assistant()
+    for task in ("far", "seek"):
+        a.hear(f"run {task}")
         t0 = robot.t
         assert _wait(lambda: robot.t > t0 + 0.2)
-        robot.estop(True)  # the user latches it as the stop comes
-        calls = len(robot.calls)
-        a.hear("stop")
+        robot.estop(True)  # the user's e-stop
         assert a.wait_idle(30)
-        assert robot.latched
-        assert "brake" in robot.calls[calls:]
-        assert not any(c.startswith("estop") for c in robot.calls[calls:])
-    finally:
-        a.close()
+        outcome = _outcomes(events)[-1]
+        assert outcome["outcome"] == "stopped" and "e-stop" in outcome["reason"]
+        replies = [e.data["text"] for e in events if e.kind is EventKind.REPLY]
+        assert replies[-1] == "I stopped: the e-stop was pressed."
+        a.hear("stop")
+        assert robot.latched  # nothing the software does releases it
+        robot.estop(False)
+
+
+def test_a_stop_never_touches_the_estop_only_brakes(robot, assistant):
+    a, _ = assistant()
+    a.hear("run far")
+    t0 = robot.t
+    assert _wait(lambda: robot.t > t0 + 0.2)
+    robot.estop(True)  # the user latches it as the stop comes
+    calls = len(robot.calls)
+    a.hear("stop")
+    assert a.wait_idle(30)
+    assert robot.latched
+    assert "brake" in robot.calls[calls:]
+    assert not any(c.startswith("estop") for c in robot.calls[calls:])
 
 
 # -- the lanes of the real AssistantServer over zenoh -------------------------------------------
@@ -393,8 +370,8 @@ def test_any_sequence_of_inputs_ends_usable_after_a_stop(library, tmp_path_facto
     """Runs, corrections, stops, cancels, e-stops and answers in any order: one "stop" (and the
     user's release) always brings the assistant back to a state that takes a new run."""
     robot = ScriptedRobot()
-    a, events = assistant(library, tmp_path_factory.mktemp("seq"), robot,
-                          speaker=GatedSpeaker())
+    a, events = open_assistant(library, tmp_path_factory.mktemp("seq") / "state", robot=robot,
+                               speaker=GatedSpeaker())
     try:
         for text in inputs:
             if text == "estop":
