@@ -13,11 +13,10 @@ import threading
 import time
 
 import pytest
-from daemon_fixtures import GatedSpeaker, ScriptedRobot
+from daemon_fixtures import GatedSpeaker, ScriptedRobot, open_assistant, write_autosave
 
 from executor.assistant import AssistantError, Event, EventKind, Instruct, State, decode_object
-from executor.daemon import Assistant, Mouth, print_events
-from executor.lesson import Lesson
+from executor.daemon import Mouth, print_events
 from graph.store import TaskLibrary
 from graph.vertices import Do, Graph, Move
 
@@ -27,13 +26,6 @@ def library(tmp_path):
     library = TaskLibrary(tmp_path / "tasks")
     library.save("far", Graph((Do(0, Move(50.0, 0.0, 0.0, 0.5, 0.5), (None,)),), 0, None))
     return library
-
-
-def assistant(library, state_dir, **kw):
-    events: list[Event] = []
-    a = Assistant(library, lesson=Lesson.for_assistant("unit", state_dir),
-                  listeners=[events.append], **kw).open()
-    return a, events
 
 
 def _replies(events) -> list[str]:
@@ -120,7 +112,7 @@ def test_the_mouth_makes_a_new_speaker_when_it_keeps_failing():
 def test_a_say_with_a_lone_surrogate_is_refused_and_later_replies_are_spoken(library, tmp_path):
     speaker = GatedSpeaker()
     speaker.fail_on("\ud800", UnicodeEncodeError("utf-8", "\ud800", 0, 1, "surrogates"))
-    a, events = assistant(library, tmp_path / "state", speaker=speaker)
+    a, events = open_assistant(library, tmp_path / "state", speaker=speaker)
     try:
         with pytest.raises(AssistantError, match="lone surrogate"):
             a.hear("say hello \ud800 world")
@@ -137,13 +129,9 @@ def test_a_say_with_a_lone_surrogate_is_refused_and_later_replies_are_spoken(lib
 
 
 def test_an_autosave_holding_a_lone_surrogate_resumes_and_saves(library, tmp_path):
-    path = tmp_path / "state" / "lessons" / "unit.json"
-    path.parent.mkdir(parents=True)
-    path.write_text(json.dumps({"format": "teachbot-lesson", "version": 1, "steps": [
-        {"text": "forward 1 meter", "kind": "action", "reply": ""},
-        {"text": "say hello \ud800 world", "kind": "action", "reply": ""}]}))
+    path = write_autosave(tmp_path / "state", "forward 1 meter", "say hello \ud800 world")
     assert "\\ud800" in path.read_text()
-    a, events = assistant(library, tmp_path / "state")
+    a, events = open_assistant(library, tmp_path / "state")
     try:
         assert a.state is State.TEACHING and a.dialogue.builder.steps == 2
         a.hear("stop")
@@ -156,11 +144,8 @@ def test_an_autosave_holding_a_lone_surrogate_resumes_and_saves(library, tmp_pat
 
 
 def test_an_unreadable_autosave_is_set_aside_not_deleted(library, tmp_path):
-    path = tmp_path / "state" / "lessons" / "unit.json"
-    path.parent.mkdir(parents=True)
-    path.write_text('{"format": "teachbot-lesson", "version": 1, "steps": [{"text": "gibberish", '
-                    '"kind": "action", "reply": ""}]}')
-    a, events = assistant(library, tmp_path / "state")
+    path = write_autosave(tmp_path / "state", "gibberish")
+    a, events = open_assistant(library, tmp_path / "state")
     try:
         assert a.state is State.IDLE
         kept = list(path.parent.glob("unit.unreadable-*.json"))
@@ -247,7 +232,7 @@ LESSON = ["forward 1 meter", "turn left", "say hello"]
 def test_a_save_the_task_folder_refuses_is_answered_and_nothing_is_lost(tmp_path, tmpfs, fault):
     root = tmpfs("tasks")
     library = TaskLibrary(root)
-    a, events = assistant(library, tmp_path / "state")
+    a, events = open_assistant(library, tmp_path / "state")
     try:
         for line in LESSON:
             a.hear(line)
@@ -278,7 +263,7 @@ def test_a_save_the_task_folder_refuses_is_answered_and_nothing_is_lost(tmp_path
 def test_an_autosave_the_disk_refuses_keeps_the_lesson_in_memory(tmp_path, tmpfs, fault):
     state = tmpfs("state")
     library = TaskLibrary(tmp_path / "tasks")
-    a, events = assistant(library, state)
+    a, events = open_assistant(library, state)
     try:
         a.hear(LESSON[0])
         if fault == "read-only":
@@ -298,7 +283,7 @@ def test_an_autosave_the_disk_refuses_keeps_the_lesson_in_memory(tmp_path, tmpfs
         assert [s["text"] for s in saved["steps"]] == LESSON
     finally:
         a.close()
-    b, _ = assistant(library, state)  # a restart resumes all of it
+    b, _ = open_assistant(library, state)  # a restart resumes all of it
     try:
         assert b.dialogue.builder.steps == 3
     finally:
@@ -309,7 +294,7 @@ def test_an_autosave_the_disk_refuses_keeps_the_lesson_in_memory(tmp_path, tmpfs
 
 def test_a_robot_lost_mid_run_ends_it_as_robot_lost_and_says_so(library, tmp_path):
     robot = ScriptedRobot()
-    a, events = assistant(library, tmp_path / "state", robot=robot)
+    a, events = open_assistant(library, tmp_path / "state", robot=robot)
     try:
         assert a.hear("run far").reply == "Running far."
         t0 = robot.t

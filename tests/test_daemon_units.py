@@ -7,11 +7,11 @@ from __future__ import annotations
 import json
 
 import pytest
+from daemon_fixtures import open_assistant, write_autosave
 from executor_fixtures import KinematicRobot
 
 from executor.assistant import (MAX_TEXT_CHARS, AssistantError, Event, EventKind, Instruct, Reply,
                                 State, decode_object)
-from executor.daemon import Assistant
 from executor.lesson import Lesson, LessonError
 from graph.store import TaskLibrary
 from graph.vertices import Do, Move
@@ -20,13 +20,6 @@ from graph.vertices import Do, Move
 @pytest.fixture
 def library(tmp_path):
     return TaskLibrary(tmp_path / "tasks")
-
-
-def assistant(library, tmp_path, **kw):
-    events: list[Event] = []
-    a = Assistant(library, lesson=Lesson.for_assistant("unit", tmp_path / "state"),
-                  listeners=[events.append], **kw).open()
-    return a, events
 
 
 def test_messages_round_trip_and_refuse_bad_input():
@@ -49,7 +42,7 @@ def test_messages_round_trip_and_refuse_bad_input():
 
 def test_every_confirmed_step_is_autosaved_and_resumed(library, tmp_path):
     library.save("wave", _one_step("say", text="hello"))
-    a, events = assistant(library, tmp_path)
+    a, events = open_assistant(library, tmp_path / "state")
     for text in ("forward 1 meter", "what time is it", "if landmark 3 is visible", "load wave",
                  "end if"):
         a.hear(text)
@@ -59,14 +52,14 @@ def test_every_confirmed_step_is_autosaved_and_resumed(library, tmp_path):
     before = a.graph()["graph"]
     a.close()
     library.save("wave", _one_step("say", text="changed since"))  # resume keeps what was loaded
-    b, events = assistant(library, tmp_path)
+    b, events = open_assistant(library, tmp_path / "state")
     assert b.state is State.TEACHING
     assert b.graph()["graph"] == before
     resumed = [e for e in events if e.kind is EventKind.RESUMED]
     assert resumed and "4 steps kept" in resumed[0].data["reply"]
     b.hear("cancel")  # the undo is a step too, and is kept
     b.close()
-    c, _ = assistant(library, tmp_path)
+    c, _ = open_assistant(library, tmp_path / "state")
     assert c.dialogue.builder.steps == 3  # forward, if, load: the "end if" was undone
     assert str(c.dialogue.builder.innermost.kind) == "if"
     c.hear("stop")
@@ -77,13 +70,10 @@ def test_every_confirmed_step_is_autosaved_and_resumed(library, tmp_path):
 
 
 def test_a_broken_lesson_file_is_reported_not_fatal(library, tmp_path):
-    path = tmp_path / "state" / "lessons" / "unit.json"
-    path.parent.mkdir(parents=True)
-    path.write_text('{"format": "teachbot-lesson", "version": 1, "steps": [{"text": "gibberish", '
-                    '"kind": "action", "reply": ""}]}')
+    path = write_autosave(tmp_path / "state", "gibberish")
     with pytest.raises(LessonError, match="does not replay"):
         Lesson(path).resume(library)
-    a, events = assistant(library, tmp_path)
+    a, events = open_assistant(library, tmp_path / "state")
     assert a.state is State.IDLE
     assert any(e.kind is EventKind.ERROR and "resume" in e.data["error"] for e in events)
     assert a.hear("forward 1 meter").state is State.TEACHING
@@ -91,7 +81,7 @@ def test_a_broken_lesson_file_is_reported_not_fatal(library, tmp_path):
 
 
 def test_new_lesson_after_stop_and_run_refused_without_task(library, tmp_path):
-    a, _ = assistant(library, tmp_path)
+    a, _ = open_assistant(library, tmp_path / "state")
     a.hear("forward 1 meter")
     assert "Say save NAME" in a.hear("stop").reply
     assert a.state is State.IDLE
@@ -106,7 +96,7 @@ def test_correction_mode_takes_answers_from_the_same_inputs(library, tmp_path):
     """Figure 7 through the daemon: correct, revert, replacement, confirm; saved as a new version."""
     library.save("fetch", _one_step("move", dx=5.0))
     robot = KinematicRobot()
-    a, events = assistant(library, tmp_path, robot=robot)
+    a, events = open_assistant(library, tmp_path / "state", robot=robot)
     first = a.hear("correct fetch")
     assert first.state is State.CORRECTING
     assert first.reply == "Go forward for 5 meters. Should I confirm this action or revert it?"
@@ -132,7 +122,7 @@ def _one_step(primitive, **fields):
 
 def test_run_it_right_after_stop_runs_the_task_just_taught(library, tmp_path):
     robot = KinematicRobot()
-    a, events = assistant(library, tmp_path, robot=robot)
+    a, events = open_assistant(library, tmp_path / "state", robot=robot)
     assert "Which task" in a.hear("run it").reply  # nothing taught yet
     a.hear("forward 1 meter")
     a.hear("stop")
