@@ -13,27 +13,11 @@ import threading
 import time
 
 import pytest
-from daemon_fixtures import DaemonProcess, Events
-
-from executor.assistant import AssistantClient
+from daemon_fixtures import connected, daemons  # noqa: F401  (daemons: a fixture)
 
 pytestmark = pytest.mark.integration
 
 SEEK = "forward until landmark 9 is 0.1 meters away"  # no landmark 9 in the empty world
-
-
-@pytest.fixture
-def daemons(tmp_path):
-    started: list[DaemonProcess] = []
-
-    def start(robot_endpoint=None, sub="d", **kw) -> DaemonProcess:
-        daemon = DaemonProcess(tmp_path / sub, robot_endpoint, **kw)
-        started.append(daemon)
-        return daemon
-
-    yield start
-    for daemon in reversed(started):
-        daemon.close()
 
 
 def _teach(client, *lines: str) -> None:
@@ -47,11 +31,7 @@ def test_twenty_stops_during_closed_loop_runs_always_return_the_daemon_to_idle(s
     `stopped`, and the next input is never answered "I am running"."""
     sim = sim_factory(world="empty", speed=3)
     daemon = daemons(sim.endpoint, extra=("--no-voice",))
-    session = daemon.session()
-    try:
-        client = AssistantClient(session, timeout_s=60)
-        client.wait_alive()
-        events = Events(session)
+    with connected(daemon) as (client, events):
         _teach(client, SEEK, "stop", "save seek")
         for trial in range(20):
             assert client.instruct("run seek").reply == "Running seek.", trial
@@ -68,20 +48,13 @@ def test_twenty_stops_during_closed_loop_runs_always_return_the_daemon_to_idle(s
         assert client.instruct("what is this").reply != "I am running seek. Say stop to stop me."
         assert not any(s.estop for s in list(sim.history["state"]))
         assert daemon.process.poll() is None
-        events.close()
-    finally:
-        session.close()
 
 
 @pytest.mark.parametrize("delay_s", [0.0, 0.01, 0.02, 0.03, 0.04, 0.05])
 def test_the_users_estop_latched_just_after_a_stop_stays_latched(sim_factory, daemons, delay_s):
     sim = sim_factory(world="empty", speed=1)
     daemon = daemons(sim.endpoint, extra=("--no-voice",))
-    session = daemon.session()
-    try:
-        client = AssistantClient(session, timeout_s=60)
-        client.wait_alive()
-        events = Events(session)
+    with connected(daemon) as (client, events):
         _teach(client, "forward 6 meters", "stop", "save far")
         assert client.instruct("run far").reply == "Running far."
         sim.wait_for(lambda: sim.state.vel.vx > 0.4, timeout_s=30)
@@ -97,9 +70,6 @@ def test_the_users_estop_latched_just_after_a_stop_stays_latched(sim_factory, da
         assert all(s.estop for s in list(sim.history["state"])[-30:])
         sim.estop(False)  # only the user releases it
         sim.wait_for(lambda: not sim.state.estop, timeout_s=10)
-        events.close()
-    finally:
-        session.close()
 
 
 def test_a_sim_killed_mid_run_ends_it_as_robot_lost_and_a_new_sim_is_found(sim_factory, daemons):
@@ -107,11 +77,7 @@ def test_a_sim_killed_mid_run_ends_it_as_robot_lost_and_a_new_sim_is_found(sim_f
 
     first = sim_factory(world="empty", speed=2)
     daemon = daemons(first.endpoint, extra=("--no-voice",))
-    session = daemon.session()
-    try:
-        client = AssistantClient(session, timeout_s=60)
-        client.wait_alive()
-        events = Events(session)
+    with connected(daemon) as (client, events):
         _teach(client, "forward 6 meters", "stop", "save far")
         assert client.instruct("run far").reply == "Running far."
         first.wait_for(lambda: first.state.vel.vx > 0.1, timeout_s=30)
@@ -137,9 +103,6 @@ def test_a_sim_killed_mid_run_ends_it_as_robot_lost_and_a_new_sim_is_found(sim_f
         client.instruct("stop")
         assert events.wait("outcome", timeout_s=60, count=2).data["outcome"] == "stopped"
         assert daemon.process.poll() is None
-        events.close()
-    finally:
-        session.close()
 
 
 def test_a_task_folder_turned_read_only_is_answered_and_the_lesson_is_kept(tmp_path, daemons):
@@ -151,10 +114,7 @@ def test_a_task_folder_turned_read_only_is_answered_and_the_lesson_is_kept(tmp_p
         pytest.fail(f"cannot mount a tmpfs (the tests run as root): {mounted.stderr.strip()}")
     try:
         daemon = daemons(None, extra=("--no-voice",))
-        session = daemon.session()
-        try:
-            client = AssistantClient(session, timeout_s=60)
-            client.wait_alive()
+        with connected(daemon) as (client, _):
             _teach(client, "forward 1 meter", "turn left", "stop")
             subprocess.run(["mount", "-o", "remount,ro", str(tasks)], check=True)
             reply = client.instruct("save get coffee").reply
@@ -164,12 +124,9 @@ def test_a_task_folder_turned_read_only_is_answered_and_the_lesson_is_kept(tmp_p
             daemon.kill()  # the lesson survives a crash too
             daemon.start()
             daemon.wait_log("I still have the task you finished teaching me, with 2 steps.")
-            client = AssistantClient(session, timeout_s=60)
             client.wait_alive()
             assert client.instruct("save get coffee").reply == "I saved the task as get coffee."
             assert client.tasks() == ["get coffee"]
-        finally:
-            session.close()
     finally:
         subprocess.run(["umount", "-l", str(tasks)], check=False)
 
