@@ -12,10 +12,9 @@ import math
 import time
 
 import pytest
-from daemon_fixtures import DaemonProcess, Events, json_lines
+from daemon_fixtures import connected, daemons, json_lines  # noqa: F401  (daemons: a fixture)
 
-from executor.assistant import (AUDIO_ENCODING, AssistantClient, AssistantError, Leaf,
-                                assistant_key, task_key)
+from executor.assistant import AUDIO_ENCODING, AssistantError, Leaf, assistant_key, task_key
 from graph.store import TaskLibrary
 from sim.api import wrap_angle
 from sim.world import load_world
@@ -38,30 +37,12 @@ def fixture_files(*ids: str) -> list:
 FIGURE_5 = [f"fig5_{i:02d}" for i in range(1, 10)]  # ... "Shutdown", "Stop"
 
 
-@pytest.fixture
-def daemons(tmp_path):
-    started: list[DaemonProcess] = []
-
-    def start(robot_endpoint=None, sub="d", **kw) -> DaemonProcess:
-        daemon = DaemonProcess(tmp_path / sub, robot_endpoint, **kw)
-        started.append(daemon)
-        return daemon
-
-    yield start
-    for daemon in reversed(started):
-        daemon.close()
-
-
 def test_teaching_by_audio_equals_typing_and_the_task_runs(sim_factory, daemons):
     """Figure 5 taught twice over zenoh, typed and as recordings: the same replies and the same
     task; "run get coffee" (spoken) then reaches the counter and asks for coffee."""
     sim = sim_factory(world="get_coffee", speed=3)
     daemon = daemons(sim.endpoint)
-    session = daemon.session()
-    try:
-        client = AssistantClient(session, timeout_s=60)
-        client.wait_alive()
-        events = Events(session)
+    with connected(daemon) as (client, events):
         entries = fixture_files(*FIGURE_5)
         typed = [client.instruct(e["text"]).reply for e in entries]
         assert client.instruct("save as typed coffee").reply == "I saved the task as typed coffee."
@@ -95,9 +76,6 @@ def test_teaching_by_audio_equals_typing_and_the_task_runs(sim_factory, daemons)
         end = sim.truth.robot
         assert math.hypot(end.x - counter.x, end.y - counter.y) <= COUNTER_TOLERANCE_M
         assert abs(math.degrees(wrap_angle(end.theta - counter.theta))) <= 10.0
-        events.close()
-    finally:
-        session.close()
 
 
 def test_a_remote_client_teaches_and_runs_while_another_follows_every_step(sim_factory, daemons):
@@ -146,11 +124,7 @@ def test_stop_while_running_brakes_to_rest_and_never_touches_the_estop(sim_facto
 
     sim = sim_factory(world="empty", speed=2)
     daemon = daemons(sim.endpoint)
-    session = daemon.session()
-    try:
-        client = AssistantClient(session)
-        client.wait_alive()
-        events = Events(session)
+    with connected(daemon) as (client, events):
         for line in ("forward 6 meters", "save far", "stop"):
             client.instruct(line)
         assert client.instruct("run far").reply == "Running far."
@@ -194,31 +168,20 @@ def test_stop_while_running_brakes_to_rest_and_never_touches_the_estop(sim_facto
         assert sim.state.estop
         assert client.estop(False)["estop"] is False
         sim.wait_for(lambda: not sim.state.estop, timeout_s=5)
-        events.close()
-    finally:
-        session.close()
 
 
 def test_sigkill_mid_lesson_then_restart_resumes_every_confirmed_step(daemons):
     daemon = daemons(None, extra=("--no-voice",))
     lesson = ["forward 2 meters", "if landmark 3 is visible", "say the counter is open",
               "end if", "turn right"]
-    session = daemon.session()
-    try:
-        client = AssistantClient(session)
-        client.wait_alive()
+    with connected(daemon) as (client, _):
         for line in lesson:
             client.instruct(line)
         before = client.graph()
-    finally:
-        session.close()
     daemon.kill()
     daemon.start()  # same task library and autosave dir, new process
     daemon.wait_log("I resumed the lesson you were teaching me, with 5 steps kept.")
-    session = daemon.session()
-    try:
-        client = AssistantClient(session)
-        client.wait_alive()
+    with connected(daemon) as (client, _):
         after = client.graph()
         assert after["graph"] == before["graph"] and after["state"] == "teaching"
         assert after["depth"] == 1  # still in the other case of the if
@@ -226,8 +189,6 @@ def test_sigkill_mid_lesson_then_restart_resumes_every_confirmed_step(daemons):
         assert "with 4 steps" in client.instruct("stop").reply
         client.instruct("save resumed")
         assert len(TaskLibrary(daemon.tasks).load("resumed").vertices) == 4
-    finally:
-        session.close()
     # and it said so aloud: replies are rendered on the TTS worker thread, so the WAV may follow
     deadline = time.monotonic() + 30
     while not sorted(daemon.say_to.glob("*i-resumed-the-lesson*.wav")) and time.monotonic() < deadline:
@@ -237,10 +198,7 @@ def test_sigkill_mid_lesson_then_restart_resumes_every_confirmed_step(daemons):
 
 def test_bad_input_on_every_key_is_refused_clearly_and_nothing_is_lost(daemons):
     daemon = daemons(None)
-    session = daemon.session()
-    try:
-        client = AssistantClient(session, timeout_s=30)
-        client.wait_alive()
+    with connected(daemon, timeout_s=30) as (client, _):
         client.instruct("forward 1 meter")
         client.instruct("turn left")
         client.instruct("save keep")
@@ -266,7 +224,7 @@ def test_bad_input_on_every_key_is_refused_clearly_and_nothing_is_lost(daemons):
         for key, payload, encoding, message in bad:
             with pytest.raises(AssistantError, match=message):
                 client.query(key, payload, encoding)
-        session.put(assistant_key("teachbot", Leaf.EVENTS), b"\x00garbage")  # nobody's input
+        client.session.put(assistant_key("teachbot", Leaf.EVENTS), b"\x00garbage")  # nobody's input
         assert client.graph() == good  # nothing lost
         assert client.tasks() == ["keep"]
         assert client.task("keep")["task"]["vertices"][1]["action"]["dtheta"] == pytest.approx(
@@ -275,8 +233,6 @@ def test_bad_input_on_every_key_is_refused_clearly_and_nothing_is_lost(daemons):
         assert reply.reply == "I will go forward for 2 meters. What should I do next?"
         assert len(client.graph()["graph"]["vertices"]) == 3
         assert daemon.process.poll() is None
-    finally:
-        session.close()
 
 
 def test_wav_replay_at_start_up_feeds_the_same_conversation(daemons, tmp_path):
@@ -298,25 +254,16 @@ def test_wav_replay_at_start_up_feeds_the_same_conversation(daemons, tmp_path):
     log = daemon.log()
     assert "robot: I will go forward for 5 meters. What should I do next?" in log
     assert log.index("I will go forward") < log.index("I will turn left") < log.index("I removed")
-    session = daemon.session()
-    try:
-        client = AssistantClient(session)
-        client.wait_alive()
+    with connected(daemon) as (client, _):
         graph = client.graph()["graph"]
         assert [v["action"]["dx"] for v in graph["vertices"]] == [5.0]
-    finally:
-        session.close()
 
 
 def test_correction_mode_over_zenoh_with_a_spoken_answer(sim_factory, daemons):
     """Figure 7 through the daemon: "correct get coffee" spoken, the answers spoken and typed."""
     sim = sim_factory(world="empty", speed=3)
     daemon = daemons(sim.endpoint)
-    session = daemon.session()
-    try:
-        client = AssistantClient(session)
-        client.wait_alive()
-        events = Events(session)
+    with connected(daemon) as (client, events):
         for line in ("forward 5 meters", "save get coffee", "stop"):
             client.instruct(line)
         start = sim.truth.robot
@@ -338,6 +285,3 @@ def test_correction_mode_over_zenoh_with_a_spoken_answer(sim_factory, daemons):
         library = TaskLibrary(daemon.tasks)
         assert library.load("get coffee").vertices[0].action.dx == 1.0
         assert len(library.versions("get coffee")) == 1  # the old one is kept
-        events.close()
-    finally:
-        session.close()
