@@ -25,6 +25,13 @@ def _teach(client, *lines: str) -> None:
         client.instruct(line)
 
 
+def _run_far(client, sim, vx_mps: float) -> None:
+    """Teaches "far" (6 m forward), runs it, and waits until the sim drives faster than vx_mps."""
+    _teach(client, "forward 6 meters", "stop", "save far")
+    assert client.instruct("run far").reply == "Running far."
+    sim.wait_for(lambda: sim.state.vel.vx > vx_mps, timeout_s=30)
+
+
 def test_twenty_stops_during_closed_loop_runs_always_return_the_daemon_to_idle(sim_factory,
                                                                                  daemons):
     """Stops and cancels in the first moments of a run and while it drives: each run ends
@@ -55,9 +62,7 @@ def test_the_users_estop_latched_just_after_a_stop_stays_latched(sim_factory, da
     sim = sim_factory(world="empty", speed=1)
     daemon = daemons(sim.endpoint, extra=("--no-voice",))
     with connected(daemon) as (client, events):
-        _teach(client, "forward 6 meters", "stop", "save far")
-        assert client.instruct("run far").reply == "Running far."
-        sim.wait_for(lambda: sim.state.vel.vx > 0.4, timeout_s=30)
+        _run_far(client, sim, 0.4)
         stopper = threading.Thread(target=client.instruct, args=("stop",))
         stopper.start()
         time.sleep(delay_s)  # the user's hand reaches the e-stop (an input, not a measurement)
@@ -78,9 +83,7 @@ def test_a_sim_killed_mid_run_ends_it_as_robot_lost_and_a_new_sim_is_found(sim_f
     first = sim_factory(world="empty", speed=2)
     daemon = daemons(first.endpoint, extra=("--no-voice",))
     with connected(daemon) as (client, events):
-        _teach(client, "forward 6 meters", "stop", "save far")
-        assert client.instruct("run far").reply == "Running far."
-        first.wait_for(lambda: first.state.vel.vx > 0.1, timeout_s=30)
+        _run_far(client, first, 0.1)
         first.terminate(signal.SIGKILL)
         outcome = events.wait("outcome", timeout_s=60).data
         assert outcome["outcome"] == "robot lost", outcome
