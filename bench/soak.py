@@ -801,19 +801,23 @@ class Soak:
             self.tally.daemon_kills += 1
         self.start_daemon()
 
+    def count_tracebacks(self, child: Child, context: str) -> None:
+        """Report each traceback in the child's log not reported yet; a first one is a crash."""
+        found = tracebacks(child.text())
+        for line in found[child.reported_tracebacks:]:
+            self.find("crashes", f"{child.name} printed a traceback{context}: {line}")
+        if len(found) > child.reported_tracebacks and not child.crashed:
+            child.crashed = True
+            self.tally.crashes += 1
+        child.reported_tracebacks = len(found)
+
     def check_children(self, context: str = "") -> None:
         """Count crashes (exits not injected, tracebacks) and bring the sim and daemon back."""
         for child in list(self.children):
             if child.scanned:
                 continue
             dead = not child.alive
-            found = tracebacks(child.text())
-            for line in found[child.reported_tracebacks:]:
-                self.find("crashes", f"{child.name} printed a traceback{context}: {line}")
-            if len(found) > child.reported_tracebacks and not child.crashed:
-                child.crashed = True
-                self.tally.crashes += 1
-            child.reported_tracebacks = len(found)
+            self.count_tracebacks(child, context)
             if child.role in ("sim", "daemon") and not child.alive and not child.injected \
                     and not child.crashed:
                 child.crashed = True
@@ -864,13 +868,7 @@ class Soak:
             child.stop()
         self.episode = "end"
         for child in self.children:
-            found = tracebacks(child.text())
-            for line in found[child.reported_tracebacks:]:
-                self.find("crashes", f"{child.name} printed a traceback at the end: {line}")
-            if len(found) > child.reported_tracebacks and not child.crashed:
-                child.crashed = True
-                self.tally.crashes += 1
-            child.reported_tracebacks = len(found)
+            self.count_tracebacks(child, " at the end")
         stale = [p for d in (self.tasks_dir, self.state_dir) if d.exists() for p in d.rglob("*")
                  if p.is_file() and ".tmp" in p.name]
         self.tally.stale_temp_files = len(stale)
