@@ -39,21 +39,13 @@ sys.path.insert(0, str(REPO))
 
 from conftest import SimProcess  # noqa: E402  (tests/conftest.py: the sim as a process)
 from daemon_fixtures import DaemonProcess  # noqa: E402
+from percentiles import percentile  # noqa: E402  (bench/percentiles.py)
 
 from executor.assistant import AssistantClient  # noqa: E402
 
 LESSON = ["forward 1 meter", "turn left", "if landmark 3 is visible", "say hello there",
           "end if", "turn right for 30 degrees", "while landmark 1 is visible",
           "turn until landmark 1 is ahead", "end loop", "stop"]
-
-
-def pct(values, q):
-    values = sorted(values)
-    if not values:
-        return float("nan")
-    k = (len(values) - 1) * q
-    lo, hi = math.floor(k), math.ceil(k)
-    return values[lo] + (values[hi] - values[lo]) * (k - lo)
 
 
 def clean_recordings(exclude=("kw_run", "kw_load", "kw_correct")) -> list[Path]:
@@ -185,13 +177,13 @@ def main() -> int:
     print("| measure | median | p95 |")
     print("|---|---|---|")
     print(f"| end of speech -> reply ready in the daemon (ms) | {ms(statistics.median(ready))} | "
-          f"{ms(pct(ready, 0.95))} |")
+          f"{ms(percentile(ready, 0.95))} |")
     print(f"| end of speech -> reply at the zenoh client (ms) | {ms(statistics.median(at_client))} | "
-          f"{ms(pct(at_client, 0.95))} |")
+          f"{ms(percentile(at_client, 0.95))} |")
     print(f"| end of speech -> robot starts moving, \"run get coffee\" (ms) | "
-          f"{ms(statistics.median(latencies))} | {ms(pct(latencies, 0.95))} |")
+          f"{ms(statistics.median(latencies))} | {ms(percentile(latencies, 0.95))} |")
     print(f"| \"stop\" sent -> robot at rest (sim ms) | {ms(statistics.median(stops))} | "
-          f"{ms(pct(stops, 0.95))} |")
+          f"{ms(percentile(stops, 0.95))} |")
     print(f"\n| utterances (after a warm-up hearing each of the {len(recordings)} recordings once) "
           f"| daemon RSS (MiB) |")
     print("|---|---|")

@@ -35,20 +35,12 @@ sys.path.insert(0, str(REPO))
 
 from conftest import SimProcess  # noqa: E402  (tests/conftest.py: the sim as a process)
 from daemon_fixtures import DaemonProcess, Events  # noqa: E402
+from percentiles import percentile  # noqa: E402  (bench/percentiles.py)
 
 from executor.assistant import AssistantClient, AssistantError, Leaf, assistant_key  # noqa: E402
 
 TASKS = {"seek": "forward until landmark 9 is 0.1 meters away", "far": "forward 6 meters"}
 RECORDING = REPO / "audio_fixtures" / "clean" / "fig5_03__en-f3_160.flac"
-
-
-def pct(values, q):
-    values = sorted(values)
-    if not values:
-        return float("nan")
-    k = (len(values) - 1) * q
-    lo, hi = math.floor(k), math.ceil(k)
-    return values[lo] + (values[hi] - values[lo]) * (k - lo)
 
 
 class Flood:
@@ -151,7 +143,8 @@ def main() -> int:
                           ("stop -> outcome event (wall ms)", outcome_ms),
                           ("stop -> daemon idle (wall ms)", idle_ms),
                           ("stop -> robot at rest (sim s)", rest_sim_s)):
-        print(f"{label:44s} {pct(values, 0.5):8.3f} {pct(values, 0.95):8.3f} {max(values):8.3f}")
+        print(f"{label:44s} {percentile(values, 0.5):8.3f} {percentile(values, 0.95):8.3f} "
+              f"{max(values):8.3f}")
     print(f"{'stops refused (goal 0)':44s} {refused:8d}")
     print(f"{'state messages with the e-stop latched (goal 0)':44s} {latched:8d}")
     print(f"{'audio queries sent':44s} {flood.sent:8d}")
