@@ -273,7 +273,8 @@ class _Bridge:
     starting, or the run ending), returning what the robot said in between.
     """
 
-    def __init__(self):
+    def __init__(self, interrupted: Callable[[], bool] = lambda: False):
+        self.interrupted = interrupted  # true: a question waiting for an answer gets none
         self._cv = threading.Condition()
         self._answers: deque[str] = deque()
         self._spoken: list[str] = []
@@ -303,9 +304,11 @@ class _Bridge:
             self.asking = True
             self._cv.notify_all()
             while not self._answers and not self.closed:
-                self._cv.wait()
+                self._cv.wait(POLL_S)
+                if not self._answers and self.interrupted():
+                    break  # the e-stop latched or the robot went: the review ends unanswered
             self.asking = False
-            return None if self.closed else self._answers.popleft()
+            return self._answers.popleft() if self._answers and not self.closed else None
 
     def mark(self) -> int:
         with self._cv:
@@ -440,6 +443,16 @@ class _GuardedLibrary:
         return getattr(self._library, attr)
 
 
+def _estopped_or_gone(robot) -> bool:
+    """True when `robot` (None: not reached yet) has its e-stop latched or is gone."""
+    if robot is None:
+        return False
+    try:
+        return robot.latest().state.estop
+    except TeachbotError:
+        return True
+
+
 def brake(robot) -> None:
     """Bring the robot to rest now without touching its e-stop: the robot's own brake when it
     has one (which also renews its lease), then zero velocity (which also cancels a move)."""
@@ -450,8 +463,8 @@ def brake(robot) -> None:
         if callable(stop_hard):
             stop_hard()  # first, so the move is answered "cancelled by a brake command"
         robot.halt()
-    except TeachbotError:
-        pass  # the robot is gone: nothing to stop
+    except Exception:  # noqa: BLE001 - the robot is gone or its connection is closing: a stop
+        pass  # is never refused for it (a closed connection moves nothing)
 
 
 class Assistant:
@@ -819,7 +832,9 @@ class Assistant:
         if not len(graph):
             return f"The task {name} has no steps.", True
         task = graph.name or name
-        run = _Run(task, graph, _Bridge() if correct else None)
+        run = _Run(task, graph, None)
+        if correct:
+            run.bridge = _Bridge(lambda: _estopped_or_gone(run.robot))
         with self._run_lock:
             self._run = run
         self._idle.clear()

@@ -252,11 +252,21 @@ class ZenohRobot:
                 self._cv.wait(POLL_S)
 
     def cmd_vel(self, vx: float, vy: float, wz: float) -> None:
-        self._cmd_pub.put(api.encode(CmdVel(float(vx), float(vy), float(wz), self.commander)))
+        self._put(self._cmd_pub, api.encode(CmdVel(float(vx), float(vy), float(wz), self.commander)))
 
     def halt(self) -> None:
         if self._cmd_pub is not None:
-            self._cmd_pub.put(api.encode(CmdVel(commander=self.commander)))
+            self._put(self._cmd_pub, api.encode(CmdVel(commander=self.commander)))
+
+    def _put(self, publisher, payload: bytes) -> None:
+        """Publish on one of this robot's keys; RobotError (not zenoh's own error) when the
+        connection is closed or closing."""
+        if publisher is None:
+            raise RobotError(f"the connection to robot {self.name!r} is closed")
+        try:
+            publisher.put(payload)
+        except Exception as error:  # noqa: BLE001 - zenoh.ZError: undeclared publisher, closed session
+            raise RobotError(f"cannot publish to robot {self.name!r}: {error}") from None
 
     def brake(self) -> None:
         """Stop now: the robot cancels its move and brakes to rest at its brake deceleration,
@@ -264,9 +274,11 @@ class ZenohRobot:
 
         The lease is renewed too (a new token, the old one withdrawn), so the robot also brakes
         for its lost commander: a stop does not rest on one message getting through."""
-        if self._brake_pub is not None:
-            self._brake_pub.put(api.encode(api.Brake()))
-        self._renew_lease()
+        try:
+            if self._brake_pub is not None:
+                self._put(self._brake_pub, api.encode(api.Brake()))
+        finally:
+            self._renew_lease()
 
     def _renew_lease(self) -> None:
         if self._token is None:
@@ -282,7 +294,7 @@ class ZenohRobot:
 
     def estop(self, latched: bool = True) -> None:
         """Latch (or release) the robot's e-stop: for remote tools and tests, not used by runs."""
-        self._stop_pub.put(json.dumps({"estop": latched}).encode())
+        self._put(self._stop_pub, json.dumps({"estop": latched}).encode())
 
     def wake(self) -> None:
         with self._cv:

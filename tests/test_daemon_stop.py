@@ -396,3 +396,32 @@ def test_any_sequence_of_inputs_ends_usable_after_a_stop(library, tmp_path_facto
     finally:
         robot.estop(False)
         a.close()
+
+
+def test_a_stop_is_answered_when_the_robot_connection_closes_under_it(tmp_path):
+    """The run's robot connection is closing while "stop" brakes it: zenoh's own error for an
+    undeclared publisher must not turn the stop into a refusal."""
+    from executor.daemon import brake
+
+    class Closing:
+        def brake(self):
+            raise RuntimeError("Undeclared publisher")  # what zenoh.ZError says
+
+        def halt(self):
+            raise RuntimeError("Undeclared publisher")
+
+    brake(Closing())  # returns: nothing is left to stop through a closed connection
+
+
+def test_the_estop_during_a_correction_question_ends_the_run(robot, assistant):
+    """A question waits for its answer; the user's e-stop latched meanwhile ends the run (it
+    does not stay 'correcting' until someone answers)."""
+    a, events = assistant()
+    first = a.hear("correct far")
+    assert first.state is State.CORRECTING and "Should I confirm" in first.reply
+    robot.estop(True)
+    assert a.wait_idle(30), f"still {a.state} with the e-stop latched"
+    assert _outcomes(events)[-1]["outcome"] == "stopped"
+    assert robot.latched
+    robot.estop(False)
+    _usable(a, robot)
