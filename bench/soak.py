@@ -692,7 +692,8 @@ class Soak:
         self.talk: Talk | None = None
         self.clips = load_clips()
         self._events_sub = None
-        self.events: deque = deque(maxlen=2000)
+        self.events: deque = deque(maxlen=2000)  # appended on zenoh's thread: read snapshot()
+        self._events_lock = threading.Lock()
         self.event_state: str | None = None  # the state in the daemon's newest state or reply event
         self.probes = 0
         self.rss_stretch = 0  # one daemon process between hostile bursts (RSS is fitted within)
@@ -863,6 +864,11 @@ class Soak:
             if time.monotonic() >= deadline:
                 return
 
+    def snapshot(self) -> list:
+        """The events received so far, copied under the lock zenoh's thread appends with."""
+        with self._events_lock:
+            return list(self.events)
+
     def close(self) -> None:
         for child in self.children:
             child.stop()
@@ -896,7 +902,8 @@ class Soak:
                 self.tally.outcomes[str(event.get("outcome"))] += 1
             if event.get("kind") in ("state", "reply") and isinstance(event.get("state"), str):
                 self.event_state = event["state"]
-            self.events.append(event)
+            with self._events_lock:
+                self.events.append(event)
         except Exception:  # noqa: BLE001 - the fuzzer publishes garbage here too
             pass
 
@@ -1451,7 +1458,7 @@ class Soak:
     def run_hostile_lesson(self) -> None:
         """Run what the hostile texts taught ("run it"): it must end, with an outcome."""
         self.talk.text("stop")
-        seen = len([e for e in self.events if e.get("kind") == "outcome"])
+        seen = len([e for e in self.snapshot() if e.get("kind") == "outcome"])
         self.home(TASKS["far"])
         answer = self.talk.text("run it")
         if not self.started_run(answer):
@@ -1464,17 +1471,17 @@ class Soak:
         if self.talk.state(1.0) in RUN_STATES:
             self.stop_typed("stop", "the run of the hostile lesson")
         time.sleep(0.5)
-        if len([e for e in self.events if e.get("kind") == "outcome"]) == seen:
+        if len([e for e in self.snapshot() if e.get("kind") == "outcome"]) == seen:
             self.tally.runs_without_outcome += 1
             self.find("runs_without_outcome", "the run of the hostile lesson ended without an "
                                               f"outcome event: {self._last_error()}")
 
     def _last_error(self) -> str:
-        error = next((e for e in reversed(self.events) if e.get("kind") == "error"), None)
+        error = next((e for e in reversed(self.snapshot()) if e.get("kind") == "error"), None)
         return str(error.get("error"))[:200] if error else "no error event either"
 
     def _last_outcome(self) -> str:
-        outcome = next((e for e in reversed(self.events) if e.get("kind") == "outcome"), None)
+        outcome = next((e for e in reversed(self.snapshot()) if e.get("kind") == "outcome"), None)
         return f"{outcome.get('outcome')} ({outcome.get('reason')})" if outcome else "no outcome"
 
     def wait_moving(self, timeout_s: float) -> Sample | None:
