@@ -277,19 +277,9 @@ class _Reader:
 
 def _kind(value: Any) -> str:
     """A value's JSON kind for an error message, with short values shown."""
-    if value is None:
-        return "null"
-    if isinstance(value, bool):
-        return f"the boolean {str(value).lower()}"
-    if isinstance(value, (int, float)):
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
         return f"the number {limits.shown(value)}"
-    if isinstance(value, str):
-        return f"the string {_short(value)}"
-    if isinstance(value, list):
-        return "a list"
-    if isinstance(value, dict):
-        return "an object"
-    return type(value).__name__
+    return limits.shown(value, limit=60)
 
 
 def _short(value: Any, limit: int = 60) -> str:
