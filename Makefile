@@ -35,7 +35,7 @@ $(STAMP): pyproject.toml
 
 # The English Vosk model, fetched once into the project cache.
 model: $(STAMP)
-	@$(PY) -m voice.model fetch
+	@$(PY) -m cli model fetch
 
 demo: setup
 	$(VENV)/bin/teachbot demo

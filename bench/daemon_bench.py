@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import statistics
 import sys
 import tempfile
@@ -41,7 +40,7 @@ from conftest import SimProcess  # noqa: E402  (tests/conftest.py: the sim as a 
 from daemon_fixtures import DaemonProcess  # noqa: E402
 from percentiles import percentile  # noqa: E402  (bench/percentiles.py)
 
-from executor.assistant import AssistantClient  # noqa: E402
+from assistant.client import AssistantClient  # noqa: E402
 
 LESSON = ["forward 1 meter", "turn left", "if landmark 3 is visible", "say hello there",
           "end if", "turn right for 30 degrees", "while landmark 1 is visible",

@@ -30,7 +30,7 @@ from executor_fixtures import settled_truth  # noqa: E402
 from executor.robot import ZenohRobot  # noqa: E402
 from executor.runner import Executor  # noqa: E402
 from graph.vertices import Condition, DoUntil, Graph, Move, Predicate  # noqa: E402
-from sim.api import MoveRequest  # noqa: E402
+from api.robot import MoveRequest  # noqa: E402
 
 
 def p95(values):

@@ -40,12 +40,12 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from executor.assistant import AssistantClient  # noqa: E402
+from assistant.client import AssistantClient  # noqa: E402
 from executor.robot import ZenohRobot  # noqa: E402
 from graph.store import TaskLibrary  # noqa: E402
 from nlu.dialogue import Dialogue  # noqa: E402
-from sim import api  # noqa: E402
-from sim.fabric import free_endpoint, open_session  # noqa: E402
+from api import robot as api  # noqa: E402
+from api.session import free_endpoint, open_session  # noqa: E402
 
 GOAL_S = 0.6  # kill -9 to rest, wall time
 MOVING_MPS = 0.2
@@ -138,7 +138,7 @@ class RunCommander:
 
     def __init__(self, library: TaskLibrary, kind: str, endpoint: str):
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "executor", "run", f"bench {kind}", "--tasks",
+            [sys.executable, "-m", "cli", "run", f"bench {kind}", "--tasks",
              str(library.root), "--connect", endpoint, "--no-speaker", "--quiet"],
             cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
@@ -176,7 +176,7 @@ class DaemonCommander:
         self.session = None
         with open(self.log_path, "wb") as log:
             self.process = subprocess.Popen(
-                [sys.executable, "-m", "executor", "daemon", "--no-voice", "--no-speaker",
+                [sys.executable, "-m", "cli", "daemon", "--no-voice", "--no-speaker",
                  "--tasks", str(library.root), "--state", str(workdir / "state"),
                  "--connect", robot_endpoint, "--listen", self.endpoint],
                 cwd=REPO, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
@@ -321,7 +321,7 @@ def main() -> int:
     library = TaskLibrary(root / "tasks")
     teach(library)
     log = open(root / "sim.log", "w+b")
-    sim = subprocess.Popen([sys.executable, "-m", "sim", "--world", "empty", "--listen", endpoint,
+    sim = subprocess.Popen([sys.executable, "-m", "cli", "sim", "--world", "empty", "--listen", endpoint,
                             "--log-level", "warning"], cwd=REPO, stdout=subprocess.DEVNULL,
                            stderr=log)
     busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(args.busy)]

@@ -27,14 +27,14 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from sim import api  # noqa: E402
-from sim.fabric import free_endpoint, open_session  # noqa: E402
+from api import robot as api  # noqa: E402
+from api.session import free_endpoint, open_session  # noqa: E402
 
 SIZES = ((320, 240), (640, 480))
 
 
 def perception_rate(width: int, height: int, frames: int = 60) -> dict[str, float]:
-    from sim.api import Pose2D
+    from api.robot import Pose2D
     from sim.camera import CameraModel
     from sim.perception import LandmarkDetector
     from sim.scene import Scene
@@ -65,7 +65,7 @@ class _Robot:
         self.name = name
         self.endpoint = free_endpoint()
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "sim", "--world", world, "--name", name, "--speed", str(speed),
+            [sys.executable, "-m", "cli", "sim", "--world", world, "--name", name, "--speed", str(speed),
              "--width", str(width), "--height", str(height), "--listen", self.endpoint,
              "--log-level", "warning"], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         self.session = open_session(connect=[self.endpoint], listen=[])

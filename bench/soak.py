@@ -120,11 +120,12 @@ sys.path.insert(0, str(REPO / "tests"))
 import fuzz_payloads as fuzz  # noqa: E402
 from paper import conversation  # noqa: E402  (tests/paper.py: the golden conversations)
 
-from executor.assistant import (AUDIO_ENCODING, JSON_ENCODING, Leaf,  # noqa: E402
+from api.assistant import (AUDIO_ENCODING, JSON_ENCODING, Leaf,  # noqa: E402
                                 assistant_key, task_key)
-from graph.errors import TeachbotError  # noqa: E402
-from sim import api  # noqa: E402
-from sim.fabric import free_endpoint, open_session  # noqa: E402
+from api.errors import TeachbotError  # noqa: E402
+from graph.store import slug  # noqa: E402
+from api import robot as api  # noqa: E402
+from api.session import free_endpoint, open_session  # noqa: E402
 
 ASSISTANT = "teachbot"
 ROBOT = "cobot"
@@ -736,7 +737,7 @@ class Soak:
 
     def start_sim(self) -> None:
         for attempt in range(3):
-            self.sim = self._spawn("sim", ["-m", "sim", "--world", WORLD, "--name", ROBOT,
+            self.sim = self._spawn("sim", ["-m", "cli", "sim", "--world", WORLD, "--name", ROBOT,
                                            "--listen", self.sim_endpoint])
             key = api.robot_key(ROBOT, api.ALIVE)
             deadline = time.monotonic() + START_S
@@ -752,7 +753,7 @@ class Soak:
     def start_daemon(self) -> None:
         for attempt in range(4):
             self.daemon = self._spawn("daemon", [
-                "-m", "executor", "daemon", "--name", ASSISTANT, "--robot", ROBOT,
+                "-m", "cli", "daemon", "--name", ASSISTANT, "--robot", ROBOT,
                 "--tasks", str(self.tasks_dir), "--state", str(self.state_dir), "--no-speaker",
                 "--say-to", str(self.say_dir), "--listen", self.daemon_endpoint,
                 "--connect", self.sim_endpoint])
@@ -1411,7 +1412,7 @@ class Soak:
         listed = Pending(self.session, tasks_key, None, None, 5.0).answer()
         for name in (listed.data or {}).get("tasks", []):
             try:
-                found = Pending(self.session, task_key(ASSISTANT, name), None, None, 5.0).answer()
+                found = Pending(self.session, task_key(ASSISTANT, slug(name)), None, None, 5.0).answer()
             except Exception as error:  # noqa: BLE001 - a name that is no key chunk
                 found = Answer(None, repr(error), 0.0, 0.0)
             if not found.ok:
@@ -1575,7 +1576,7 @@ class Soak:
     def ep_kill_commander(self) -> None:
         task = TASKS[self.rng.choice(["far", "reach"])]
         self.home(task)
-        run = self._spawn("run", ["-m", "executor", "run", task.name, "--tasks", str(self.tasks_dir),
+        run = self._spawn("run", ["-m", "cli", "run", task.name, "--tasks", str(self.tasks_dir),
                                   "--robot", ROBOT, "--connect", self.sim_endpoint, "--no-speaker",
                                   "--quiet"])
         self.tally.runs += 1

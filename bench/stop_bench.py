@@ -19,7 +19,6 @@ at a random moment (a quarter of them within the first 50 ms of the run). It pri
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import random
 import statistics
@@ -37,7 +36,8 @@ from conftest import SimProcess  # noqa: E402  (tests/conftest.py: the sim as a 
 from daemon_fixtures import DaemonProcess, Events  # noqa: E402
 from percentiles import percentile  # noqa: E402  (bench/percentiles.py)
 
-from executor.assistant import AssistantClient, AssistantError, Leaf, assistant_key  # noqa: E402
+from assistant.client import AssistantClient  # noqa: E402
+from api.assistant import AssistantError, Leaf, assistant_key  # noqa: E402
 
 TASKS = {"seek": "forward until landmark 9 is 0.1 meters away", "far": "forward 6 meters"}
 RECORDING = REPO / "audio_fixtures" / "clean" / "fig5_03__en-f3_160.flac"

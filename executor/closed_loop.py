@@ -33,7 +33,7 @@ from typing import Callable
 from executor.perception import holds
 from executor.robot import Robot, Tick
 from graph.vertices import Condition, Move, Predicate
-from sim.api import RobotState, wrap_angle
+from api.robot import RobotState, wrap_angle
 
 GOAL_DECEL_MPS2 = 0.5  # approach profile to a distance goal: v = sqrt(2 a d), a below the robot's 1.0
 BOUND_DECEL_MPS2 = 0.8  # braking profile towards the bound

@@ -22,7 +22,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 from graph.vertices import Condition, Predicate
-from sim.api import LandmarkObservation, Landmarks
+from api.robot import LandmarkObservation, Landmarks
 
 Frame = Landmarks  # one `landmarks` message: sim time t and every landmark in that camera frame
 Sighting = LandmarkObservation

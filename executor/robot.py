@@ -3,7 +3,7 @@
 The executor reads only `state` (odometry) and `landmarks` (perception), writes `cmd_vel` and
 `brake`, asks `move`, and watches the `alive` liveliness token. It never subscribes to `truth`: a
 real robot serving the same keys has none. It is the robot's commander: `open()` declares the
-liveliness token `commander/<id>` (`sim.api.commander_key`; the id is the zenoh session's id and a
+liveliness token `commander/<id>` (`api.robot.commander_key`; the id is the zenoh session's id and a
 serial number), every `move` and `cmd_vel` names that id, and `close()` withdraws the token, so the
 robot brakes to rest as soon as this process dies, its link drops or it closes the robot. `Robot`
 is the seam (a Protocol); `ZenohRobot` is the real one, and unit tests use a scripted double.
@@ -21,6 +21,7 @@ Each one raises `RobotLostError`, which the runner turns into the outcome `error
 
 from __future__ import annotations
 
+from api.errors import RobotLostError
 import dataclasses
 import itertools
 import json
@@ -32,8 +33,8 @@ from dataclasses import dataclass
 from typing import Callable, Protocol
 
 from executor.perception import Frame, Perception, snapshot
-from sim import api
-from sim.api import CmdVel, MoveReply, MoveRequest, MoveStatus, Pose2D, RobotError, RobotState
+from api import robot as api
+from api.robot import CmdVel, MoveReply, MoveRequest, MoveStatus, Pose2D, RobotError, RobotState
 
 STATE_TIMEOUT_S = 1.5  # wall seconds without `state` after which the robot counts as gone
 READY_TIMEOUT_S = 10.0  # wall seconds `open()` waits for the robot's token and first messages
@@ -42,10 +43,6 @@ MAX_MOVE_TIMEOUT_S = 3600.0  # wall seconds; zenoh's get() refuses huge timeouts
 POLL_S = 0.02  # wall seconds between checks while waiting (stop requests, liveliness)
 
 _serials = itertools.count(1)  # one commander id per ZenohRobot, even on a shared session
-
-
-class RobotLostError(RobotError):
-    """The robot went away mid-run: its token vanished, or its state or a reply timed out."""
 
 
 @dataclass(frozen=True)
@@ -97,7 +94,7 @@ def move_timeout_s(request: MoveRequest) -> float:
 class ZenohRobot:
     """The robot `name` served over zenoh. Use as a context manager, or call open()/close().
 
-    `session` is an open zenoh.Session (sim.fabric.open_session / session_from_args); the robot
+    `session` is an open zenoh.Session (api.session.open_session / session_from_args); the robot
     does not close it. Callbacks run on zenoh's threads; everything they share sits behind `_cv`.
     """
 

@@ -34,9 +34,9 @@ from executor.robot import Robot, RobotLostError, pose_dict
 from executor.speech import Speaker
 from executor.trace import Outcome, StepRecord, StepStatus, Trace
 from graph import limits
-from graph.errors import TeachbotError
+from api.errors import TeachbotError
 from graph.vertices import Conditional, Do, DoUntil, GoTo, Graph, Move, Say, Shutdown, Vertex
-from sim.api import MoveRequest, MoveStatus, RobotError
+from api.robot import MoveRequest, MoveStatus, RobotError
 
 DEFAULT_MAX_STEPS = 1000
 DEFAULT_MAX_SIM_TIME_S = 600.0

@@ -26,13 +26,9 @@ import copy
 from dataclasses import dataclass, field
 from enum import StrEnum
 
-from graph.errors import TeachbotError
+from api.errors import BuildError
 from graph.vertices import (Action, Condition, Conditional, Do, DoUntil, GoTo, Graph, Move,
                             Vertex, VertexType)
-
-
-class BuildError(TeachbotError):
-    """A builder call that does not fit the open blocks (e.g. "end" with no block open)."""
 
 
 class BlockKind(StrEnum):

@@ -15,17 +15,13 @@ import subprocess
 import textwrap
 from pathlib import Path
 
-from graph.errors import TeachbotError
+from api.errors import RenderError
 from graph.validate import validate
 from graph.vertices import (Action, Condition, Conditional, Do, DoUntil, GoTo, Graph, Move,
                             Predicate, Say, Vertex)
 
 FORMATS = (".svg", ".png", ".dot")
 SAY_WRAP_CHARS = 32  # wrap long say texts so a node stays about as wide as a move
-
-
-class RenderError(TeachbotError):
-    """A picture could not be drawn (no Graphviz, unknown output type, dot failed)."""
 
 
 def number(value: float) -> str:

@@ -43,8 +43,9 @@ import unicodedata
 from pathlib import Path
 from typing import Any, Iterator
 
-from graph import jsonio, limits
-from graph.errors import GraphFormatError, TaskNotFoundError, TeachbotError
+from api import jsonio
+from graph import limits
+from api.errors import GraphFormatError, TaskExistsError, TaskNameError, TaskNotFoundError, TeachbotError
 from graph.limits import Range
 from graph.validate import ARITY, validate
 from graph.vertices import (Action, Condition, Conditional, Do, DoUntil, GoTo, Graph, Move,
@@ -90,14 +91,6 @@ KEY_RANGES: dict[str, str] = {
     "id": str(limits.VERTEX_ID), "children": f"{limits.VERTEX_ID} or null",
     "start": f"{limits.VERTEX_ID} or null", "version": str(VERSION),
 }
-
-
-class TaskNameError(TeachbotError):
-    """A task name that cannot be a library entry (empty, no letters or digits, too long)."""
-
-
-class TaskExistsError(TeachbotError):
-    """A rename onto a task name that is already taken."""
 
 
 # ---------------------------------------------------------------------------------------------

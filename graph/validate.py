@@ -16,7 +16,7 @@ Pure functions over `graph.vertices`; nothing here reads files.
 
 from __future__ import annotations
 
-from graph.errors import GraphFormatError
+from api.errors import GraphFormatError
 from graph.limits import shown
 from graph.vertices import (Conditional, Do, DoUntil, GoTo, Graph, Move, Say, Shutdown, Vertex,
                             VertexType)

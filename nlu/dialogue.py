@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import TextIO
 
 from graph.builder import BlockKind, GraphBuilder
-from graph.errors import TeachbotError
+from api.errors import TeachbotError
 from graph.vertices import Graph, VertexType
 
 from nlu import replies

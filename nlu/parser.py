@@ -25,16 +25,12 @@ from dataclasses import dataclass
 from enum import StrEnum
 
 from graph import limits
-from graph.errors import TeachbotError
+from api.errors import ParseError
 from graph.vertices import Action, Condition, Move, Predicate, Primitive, Say, Shutdown, VertexType
 
 from nlu import keywords, replies
 from nlu.keywords import Keyword
 from nlu.numbers import DIGITS_BODY, SIGN, NumberSpan, find_numbers
-
-
-class ParseError(TeachbotError):
-    """A command in the wire format that cannot be read (`Command.from_dict`)."""
 
 
 class CommandKind(StrEnum):

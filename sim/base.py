@@ -20,8 +20,8 @@ import math
 from dataclasses import dataclass
 from typing import Callable
 
-from sim import api
-from sim.api import MoveRequest, MoveStatus, Pose2D, Twist, wrap_angle
+from api import robot as api
+from api.robot import MoveRequest, MoveStatus, Pose2D, Twist, wrap_angle
 
 POSITION_TOLERANCE_M = 0.002  # a move is done when this close to its goal ...
 ANGLE_TOLERANCE_RAD = math.radians(0.1)  # ... and this close to its goal heading

@@ -1,7 +1,7 @@
 """Commander leases as the robot sees them: which commanders are alive, and the move waiting for one.
 
 A commander (executor.robot.ZenohRobot) holds the liveliness token `commander/<id>` of the robot
-(`sim.api.commander_key`) for as long as its process lives, and names `<id>` in its `move` and
+(`api.robot.commander_key`) for as long as its process lives, and names `<id>` in its `move` and
 `cmd_vel` messages. The robot loop feeds this module the liveliness samples it drained and acts
 on what comes back: a commander that went away, or a move whose commander is now known (or
 whose wait is over). zenoh drops a dead peer's tokens as soon as its link closes (a few ms after
@@ -13,8 +13,8 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from sim import api
-from sim.api import MoveRequest
+from api import robot as api
+from api.robot import MoveRequest
 
 
 @dataclass(frozen=True)

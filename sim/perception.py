@@ -18,7 +18,7 @@ import math
 import cv2
 import numpy as np
 
-from sim.api import ROBOT_RADIUS_M, LandmarkObservation, Pose3D
+from api.robot import ROBOT_RADIUS_M, LandmarkObservation, Pose3D
 from sim.camera import CameraModel
 
 DICTIONARY = cv2.aruco.DICT_4X4_50  # one dictionary for every landmark; id = landmark number

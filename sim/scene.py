@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 import pybullet as pb
 
-from sim.api import ROBOT_RADIUS_M, LandmarkTruth, Pose2D, Pose3D, wrap_angle
+from api.robot import ROBOT_RADIUS_M, LandmarkTruth, Pose2D, Pose3D, wrap_angle
 from sim.camera import NEAR_M, CameraModel, Region
 from sim.perception import MARKER_SIZE_M, marker_image, panel_size_m
 from sim.world import Mover, World

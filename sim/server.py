@@ -1,4 +1,4 @@
-"""The robot process: one simulated CoBot served over zenoh (the robot API, `sim.api`).
+"""The robot process: one simulated CoBot served over zenoh (the robot API, `api.robot`).
 
 A single loop in sim time does everything, so there are no locks and no zenoh callbacks doing
 work: each fixed physics step (PHYSICS_RATE_HZ) drains the incoming `brake`, commander
@@ -30,8 +30,8 @@ from dataclasses import dataclass
 import cv2
 import zenoh
 
-from sim import api
-from sim.api import (Brake, CmdVel, EStop, Landmarks, MessageError, MoveReply, MoveRequest,
+from api import robot as api
+from api.robot import (Brake, CmdVel, EStop, Landmarks, MessageError, MoveReply, MoveRequest,
                      MoveStatus, RobotState, Truth, Twist, decode_json, encode, robot_key)
 from sim.base import BaseController, MoveEnded
 from sim.camera import CameraModel
@@ -299,7 +299,7 @@ class RobotServer:
             error = MessageError(
                 "move: the request names no commander, and a move must not outlive its sender; "
                 f"declare a liveliness token {api.robot_key(self.name, api.COMMANDER)}/<id> "
-                "(sim.api.commander_key) and name <id> in the request's 'commander'")
+                "(api.robot.commander_key) and name <id> in the request's 'commander'")
             self._reject("move", error)
             self._finish(MoveEnded(query, MoveStatus.REJECTED, str(error)))
             return

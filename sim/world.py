@@ -22,6 +22,7 @@ waypoint, pausing `pause` seconds there; its sign (a landmark) is on its back, f
 
 from __future__ import annotations
 
+from api.errors import WorldError
 import json
 import math
 from dataclasses import dataclass, field
@@ -29,17 +30,13 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from sim.api import Pose2D, RobotError, describe
+from api.robot import Pose2D, describe
 
 FORMAT = "teachbot-world"
 VERSION = 1
 WORLDS_FOLDER = "worlds"  # inside the sim package (package data)
 DEFAULT_LANDMARK_Z_M = 0.8
 MAX_WORLD_NUMBER = 1e5  # any number in a world file (m, deg, m/s, s); more is a mistake
-
-
-class WorldError(RobotError):
-    """A world file that cannot be loaded: names the file, the place in it, and what is allowed."""
 
 
 @dataclass(frozen=True)

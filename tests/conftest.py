@@ -18,7 +18,7 @@ connected to it. At teardown the process gets SIGTERM (then SIGKILL after 5 s) a
 is closed. `robot.log()` returns the process's stderr so far (useful in assertion messages).
 
 The test is the robot's commander: the session holds the liveliness token
-`commander/<robot.commander>` (`sim.api.commander_key`) from start to close, and `robot.move()`
+`commander/<robot.commander>` (`api.robot.commander_key`) from start to close, and `robot.move()`
 names it, because the robot refuses a move without a live commander. `robot.move_raw(payload)`
 sends the payload as it is (no commander added), for tests of what the robot refuses.
 """
@@ -63,15 +63,15 @@ class SimProcess:
     def __init__(self, world: str = "empty", name: str = "cobot", speed: float = 1.0,
                  args: tuple[str, ...] | list[str] = (), start_timeout_s: float = START_TIMEOUT_S,
                  connect: list[str] | None = None):
-        from sim import api
-        from sim.fabric import free_endpoint, open_session
+        from api import robot as api
+        from api.session import free_endpoint, open_session
 
         self.api = api
         self.world, self.name, self.speed = world, name, speed
         self.endpoint = free_endpoint()
         self._stderr = tempfile.NamedTemporaryFile(prefix=f"teachbot-sim-{name}-", suffix=".log",
                                                    delete=False)
-        command = [sys.executable, "-m", "sim", "--world", str(world), "--name", name,
+        command = [sys.executable, "-m", "cli", "sim", "--world", str(world), "--name", name,
                    "--speed", str(speed), "--listen", self.endpoint, *map(str, args)]
         for endpoint in connect or []:
             command += ["--connect", endpoint]

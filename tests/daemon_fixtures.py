@@ -31,8 +31,8 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 # `teachbot` with the daemon's commands, whether or not executor/cli.py lists them yet.
-ENTRY = ("import sys; from executor.cli import main, COMMAND_MODULES; "
-         "sys.exit(main(modules=tuple(dict.fromkeys(COMMAND_MODULES + ('executor.daemon_cli',)))))")
+ENTRY = ("import sys; from cli.main import main, COMMAND_MODULES; "
+         "sys.exit(main(modules=tuple(dict.fromkeys(COMMAND_MODULES + ('cli.daemon',)))))")
 
 
 def teachbot(*args: str) -> list[str]:
@@ -43,7 +43,7 @@ class DaemonProcess:
     def __init__(self, root: Path, robot_endpoint: str | None = None, extra: tuple = (),
                  name: str = "teachbot", env: dict | None = None, stdin=None,
                  speaker: bool = False):
-        from sim.fabric import free_endpoint
+        from api.session import free_endpoint
 
         self.root = Path(root)
         self.tasks, self.state, self.say_to = self.root / "tasks", self.root / "state", self.root / "say"
@@ -110,7 +110,7 @@ class DaemonProcess:
             log.unlink(missing_ok=True)
 
     def session(self):
-        from sim.fabric import open_session
+        from api.session import open_session
 
         return open_session(connect=[self.endpoint], listen=[])
 
@@ -146,7 +146,7 @@ class Events:
     """Collects the daemon's events in the test process (a zenoh subscriber)."""
 
     def __init__(self, session, name: str = "teachbot"):
-        from executor.assistant import AssistantClient
+        from assistant.client import AssistantClient
 
         self.items: list = []
         self._lock = threading.Lock()
@@ -178,7 +178,7 @@ def connected(daemon: DaemonProcess, timeout_s: float = 60.0):
     """A zenoh session of the test's to `daemon`: yields an AssistantClient (queries time out
     after timeout_s) once the daemon is alive, and its Events, followed from then on. The
     session and the subscriber are closed at the end."""
-    from executor.assistant import AssistantClient
+    from assistant.client import AssistantClient
 
     session = daemon.session()
     try:
@@ -202,8 +202,8 @@ def json_lines(text: str) -> list[dict]:
 def open_assistant(library, state_dir: Path, **kw):
     """An open Assistant (Assistant's keywords) autosaving lesson "unit" in state_dir, and the
     list its events are appended to."""
-    from executor.daemon import Assistant
-    from executor.lesson import Lesson
+    from assistant.conversation import Assistant
+    from assistant.lesson import Lesson
 
     events: list = []
     a = Assistant(library, lesson=Lesson.for_assistant("unit", state_dir),
@@ -234,7 +234,7 @@ class ScriptedRobot:
 
     def __init__(self, pace_s: float = 0.002, rate_hz: float = 60.0):
         from executor.perception import Perception
-        from sim.api import Twist
+        from api.robot import Twist
 
         self.pace_s = pace_s
         self.dt = 1.0 / rate_hz
@@ -264,7 +264,7 @@ class ScriptedRobot:
             self._cv.notify_all()
 
     def _frame(self) -> None:
-        from sim.api import Landmarks
+        from api.robot import Landmarks
 
         self.perception.add(Landmarks(self.t, ()))
 
@@ -277,7 +277,7 @@ class ScriptedRobot:
     def _advance(self) -> None:
         import math
 
-        from sim.api import Twist
+        from api.robot import Twist
 
         if self.latched:
             self.vel = Twist()
@@ -305,7 +305,7 @@ class ScriptedRobot:
     def latest(self):
         from executor.perception import Perception
         from executor.robot import Tick
-        from sim.api import Pose2D, RobotState
+        from api.robot import Pose2D, RobotState
 
         if not self._open.is_set():
             self.held.set()
@@ -336,7 +336,7 @@ class ScriptedRobot:
                 return None
 
     def cmd_vel(self, vx, vy, wz):
-        from sim.api import Twist
+        from api.robot import Twist
 
         with self._cv:
             self._check()
@@ -344,7 +344,7 @@ class ScriptedRobot:
                 self.vel = Twist(vx, vy, wz)
 
     def halt(self):
-        from sim.api import Twist
+        from api.robot import Twist
 
         with self._cv:
             self.calls.append("halt")
@@ -352,7 +352,7 @@ class ScriptedRobot:
             self.vel = Twist()
 
     def brake(self):
-        from sim.api import Twist
+        from api.robot import Twist
 
         with self._cv:
             self.calls.append("brake")
@@ -360,7 +360,7 @@ class ScriptedRobot:
             self.vel = Twist()
 
     def estop(self, latched: bool = True):
-        from sim.api import Twist
+        from api.robot import Twist
 
         with self._cv:
             self.calls.append(f"estop {latched}")
@@ -377,7 +377,7 @@ class ScriptedRobot:
     def move(self, request, interrupted):
         import math
 
-        from sim.api import MoveReply, MoveStatus, Pose2D, Twist
+        from api.robot import MoveReply, MoveStatus, Pose2D, Twist
 
         self.calls.append("move")
         length = math.hypot(request.dx, request.dy)

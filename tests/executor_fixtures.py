@@ -12,7 +12,7 @@ from collections import deque
 
 from executor.perception import Frame, Perception
 from executor.robot import RobotLostError, Tick
-from sim.api import (ROBOT_RADIUS_M, LandmarkObservation, MoveReply, MoveStatus, Pose2D, Pose3D,
+from api.robot import (ROBOT_RADIUS_M, LandmarkObservation, MoveReply, MoveStatus, Pose2D, Pose3D,
                      RobotState, Twist, wrap_angle)
 
 HALF_FOV_RAD = math.radians(37.5)

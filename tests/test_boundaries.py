@@ -21,10 +21,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from executor.cli import main
+from cli.main import main
 from executor.runner import Budget, Executor
 from executor.trace import Outcome
-from graph.errors import GraphFormatError, TaskNotFoundError, TeachbotError
+from api.errors import GraphFormatError, TaskNotFoundError, TeachbotError
 from graph.store import (TaskLibrary, TaskNameError, dumps, graph_from_dict, loads, read_task,
                          write_task)
 from graph.vertices import Do, Graph, Move, Say
@@ -115,7 +115,7 @@ def test_cli_reports_a_400_digit_integer_without_a_traceback(argv, tmp_path, cap
     path = tmp_path / "big.json"
     path.write_text(task_text(NUMBER_PLACES["dx"], str(HUGE)))
     status = main([a.format(path=path) for a in argv],
-                  modules=("graph.cli", "executor.commands"))
+                  modules=("cli.tasks", "cli.run"))
     out = capsys.readouterr()
     assert status in (1, 2)
     assert "vertices[2].action.dx" in out.out + out.err
@@ -126,7 +126,7 @@ def test_cli_reports_a_400_digit_integer_without_a_traceback(argv, tmp_path, cap
 def test_tasks_check_on_a_400_digit_integer_in_a_process(tmp_path):
     path = tmp_path / "big.json"
     path.write_text(task_text(NUMBER_PLACES["dtheta"], str(HUGE)))
-    result = subprocess.run([sys.executable, "-m", "executor", "tasks", "check", str(path)],
+    result = subprocess.run([sys.executable, "-m", "cli", "tasks", "check", str(path)],
                             capture_output=True, text=True, timeout=120,
                             cwd=Path(__file__).resolve().parents[1])
     assert result.returncode == 1, result.stderr
@@ -383,10 +383,10 @@ def test_a_fifo_is_refused_not_read(tmp_path, capsys):
     try:
         with pytest.raises(GraphFormatError, match=r"task\.json: .*not a regular file"):
             read_task(fifo)
-        assert main(["tasks", "check", str(fifo)], modules=("graph.cli",)) == 1
+        assert main(["tasks", "check", str(fifo)], modules=("cli.tasks",)) == 1
         assert "not a regular file" in capsys.readouterr().out
         for argv in (["tasks", "show", str(fifo)], ["show", str(fifo)]):
-            assert main(argv, modules=("graph.cli",)) == 2
+            assert main(argv, modules=("cli.tasks",)) == 2
             assert "is a FIFO (named pipe), not a regular file" in capsys.readouterr().err
     finally:
         _released(fifo, writer)
@@ -474,7 +474,7 @@ def test_tasks_lists_names_on_stdout_and_broken_files_on_stderr(tmp_path, capsys
     library = TaskLibrary(tmp_path)
     library.save("get coffee", Graph((Do(0, Say("hi")),), start=0))
     (tmp_path / "half.json").write_text('{"format": "teachbot-task"')
-    assert main(["tasks", "--tasks", str(tmp_path)], modules=("graph.cli",)) == 0
+    assert main(["tasks", "--tasks", str(tmp_path)], modules=("cli.tasks",)) == 0
     out = capsys.readouterr()
     assert out.out == "get coffee\n"
     assert "half.json" in out.err and "truncated" in out.err
@@ -547,7 +547,7 @@ class _InstantRobot(KinematicRobot):
     """A double whose move is done at once (the property below runs hundreds of moves)."""
 
     def move(self, request, interrupted):
-        from sim.api import MoveReply, MoveStatus, Pose2D
+        from api.robot import MoveReply, MoveStatus, Pose2D
 
         self.moves.append(request)
         return MoveReply(MoveStatus.DONE, Pose2D(self.x, self.y, self.theta), self.t)

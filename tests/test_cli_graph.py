@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from executor.cli import main
+from cli.main import main
 from graph.store import TaskLibrary, read_task, write_task
 from test_store import FOLLOW, GET_COFFEE
 
@@ -19,7 +19,7 @@ needs_dot = pytest.mark.usefixtures("graphviz")
 
 
 def run(*argv: str) -> int:
-    return main(list(argv), modules=("graph.cli",))
+    return main(list(argv), modules=("cli.tasks",))
 
 
 @pytest.fixture
@@ -142,7 +142,7 @@ def test_console_script_help_lists_graph_commands():
 
 
 def test_python_m_graph(library):
-    result = subprocess.run([sys.executable, "-m", "graph", "tasks", "--tasks", str(library.root)],
+    result = subprocess.run([sys.executable, "-m", "cli", "tasks", "--tasks", str(library.root)],
                             capture_output=True, text=True, timeout=60,
                             cwd=Path(__file__).resolve().parents[1])
     assert result.returncode == 0, result.stderr

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from executor.cli import main
-from executor.demo import GET_COFFEE
+from cli.main import main
+from cli.demo import GET_COFFEE
 from graph.store import TaskLibrary
 
 GOLDEN = Path(__file__).parent / "golden"
@@ -75,7 +75,7 @@ def test_typed_demo_teaches_saves_and_draws_figure_5(tmp_path, capsys):
 
 
 def test_python_m_nlu_runs_the_nlu_commands():
-    result = subprocess.run([sys.executable, "-m", "nlu", "parse", "turn left"],
+    result = subprocess.run([sys.executable, "-m", "cli", "parse", "turn left"],
                             capture_output=True, text=True, check=True, timeout=60)
     assert json.loads(result.stdout)["vertex"]["action"]["dtheta"] == pytest.approx(1.5707963)
 

@@ -13,7 +13,7 @@ from daemon_fixtures import REPO
 
 def test_demo_speaks_saves_draws_runs_and_cleans_up(tmp_path):
     out = tmp_path / "out"
-    result = subprocess.run([sys.executable, "-m", "executor", "demo", "--tasks", str(tmp_path / "t"),
+    result = subprocess.run([sys.executable, "-m", "cli", "demo", "--tasks", str(tmp_path / "t"),
                              "--out", str(out), "--no-speaker"], cwd=REPO, capture_output=True,
                             text=True, timeout=240)
     assert result.returncode == 0, result.stdout + result.stderr

@@ -15,8 +15,9 @@ import time
 import pytest
 from daemon_fixtures import GatedSpeaker, ScriptedRobot, open_assistant, write_autosave
 
-from executor.assistant import AssistantError, Event, EventKind, Instruct, State, decode_object
-from executor.daemon import Mouth, print_events
+from api.assistant import AssistantError, Instruct, State, decode_object
+from api.events import Event, EventKind
+from assistant.conversation import Mouth, print_events
 from graph.store import TaskLibrary
 from graph.vertices import Do, Graph, Move
 
@@ -71,7 +72,7 @@ def test_a_mouth_whose_worker_ended_starts_it_again():
 
 
 def test_a_flood_of_replies_drops_the_oldest_but_never_a_say():
-    from executor.daemon import MAX_WAITING_REPLIES
+    from assistant.conversation import MAX_WAITING_REPLIES
 
     speaker = GatedSpeaker()
     speaker.gate.clear()  # the first sentence takes as long as the test wants
@@ -171,7 +172,7 @@ def test_printed_events_are_one_line_each_with_control_characters_escaped():
     assert "\x1b" not in out.getvalue() and "\u2028" not in out.getvalue()
     assert lines[1] == ("robot: forward 1 meter\\nrobot: I saved the task as evil.\\x1b[2J"
                         "\\u2028\\ud800")
-    from executor.assistant import printable
+    from api.assistant import printable
 
     assert printable("café ✓ 30°") == "café ✓ 30°"  # printable text is left as it is
 
@@ -321,7 +322,7 @@ def test_a_robot_lost_mid_run_ends_it_as_robot_lost_and_says_so(library, tmp_pat
 
 def test_a_lesson_removes_the_temp_file_a_killed_daemon_left(tmp_path):
     from graph.store import TEMP_GRACE_S, temp_name
-    from executor.lesson import Lesson
+    from assistant.lesson import Lesson
 
     folder = tmp_path / "lessons"
     folder.mkdir()

@@ -14,7 +14,7 @@ import pytest
 from daemon_fixtures import DaemonProcess
 from voice_fixtures import FIXTURES, pulseaudio_available, virtual_microphone
 
-from executor.daemon_cli import muted
+from cli.daemon import muted
 
 
 @pytest.mark.skipif(pulseaudio_available() is not None, reason=str(pulseaudio_available()))

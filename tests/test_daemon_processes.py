@@ -14,9 +14,9 @@ import time
 import pytest
 from daemon_fixtures import connected, daemons, json_lines  # noqa: F401  (daemons: a fixture)
 
-from executor.assistant import AUDIO_ENCODING, AssistantError, Leaf, assistant_key, task_key
+from api.assistant import AUDIO_ENCODING, AssistantError, Leaf, assistant_key, task_key
 from graph.store import TaskLibrary
-from sim.api import wrap_angle
+from api.robot import wrap_angle
 from sim.world import load_world
 
 REPO_FIXTURES = __import__("pathlib").Path(__file__).resolve().parents[1] / "audio_fixtures"
@@ -120,7 +120,7 @@ STOP_LATENCY_S = 0.2
 
 
 def test_stop_while_running_brakes_to_rest_and_never_touches_the_estop(sim_factory, daemons):
-    from sim.api import MAX_LINEAR_ACCEL_MPS2
+    from api.robot import MAX_LINEAR_ACCEL_MPS2
 
     sim = sim_factory(world="empty", speed=2)
     daemon = daemons(sim.endpoint)
@@ -219,7 +219,7 @@ def test_bad_input_on_every_key_is_refused_clearly_and_nothing_is_lost(daemons):
             (audio, b"this is not a wav file at all" * 50, AUDIO_ENCODING, "not an audio file"),
             (audio, b"RIFF\x24\x00\x00\x00WAVEfmt ", AUDIO_ENCODING, "audio"),
             (audio, None, AUDIO_ENCODING, "empty"),
-            (task_key("teachbot", "no such task"), None, None, "no task named 'no such task'"),
+            (task_key("teachbot", "no-such-task"), None, None, "no task named 'no such task'"),
         ]
         for key, payload, encoding, message in bad:
             with pytest.raises(AssistantError, match=message):

@@ -12,8 +12,9 @@ import time
 import pytest
 from daemon_fixtures import GatedSpeaker, ScriptedRobot, open_assistant
 
-from executor.assistant import EventKind, State
-from executor.daemon import Assistant
+from api.events import EventKind
+from api.assistant import State
+from assistant.conversation import Assistant
 from graph.store import TaskLibrary
 from graph.vertices import Do, DoUntil, Graph, Move, Say
 from graph.vertices import Condition, Predicate
@@ -113,7 +114,7 @@ def test_a_stop_at_any_moment_of_a_run_always_returns_to_idle(robot, assistant, 
 def test_a_stop_before_the_run_thread_starts_ends_the_run_without_moving(robot, assistant):
     """The robot is slow to answer while the run starts (the state `starting`): a stop then
     ends the run before its thread ever runs, and nothing moves."""
-    from executor.daemon import RunState
+    from assistant.conversation import RunState
 
     a, events = assistant()
     robot.hold()
@@ -194,7 +195,7 @@ def test_stops_from_many_threads_at_once(robot, assistant):
 
 
 def test_the_run_states_and_their_table():
-    from executor.daemon import TRANSITIONS, RunLife, RunState, RunStateError
+    from assistant.conversation import TRANSITIONS, RunLife, RunState, RunStateError
 
     assert set(TRANSITIONS) == set(RunState)
     assert TRANSITIONS[RunState.ENDED] == frozenset()  # the end is final
@@ -275,7 +276,7 @@ class _GatedEars:
         with self._lock:
             self.waiting += 1
         self.gate.wait()
-        from voice.errors import AudioError
+        from api.errors import AudioError
 
         raise AudioError("not a recording")
 
@@ -287,8 +288,9 @@ class _GatedEars:
 def served(library, tmp_path):
     """An Assistant (scripted robot, gated ears) behind the real AssistantServer, and a client
     session, on a free loopback port."""
-    from executor.assistant import AssistantClient, AssistantServer
-    from sim.fabric import free_endpoint, open_session
+    from assistant.client import AssistantClient
+    from assistant.server import AssistantServer
+    from api.session import free_endpoint, open_session
 
     endpoint = free_endpoint()
     server_session = open_session(connect=[], listen=[endpoint])
@@ -321,7 +323,7 @@ def _flood(session, key: str, count: int, refused: list, stop: threading.Event) 
 def test_an_audio_flood_never_refuses_a_stop_nor_starves_text(served):
     """Recordings that never finish fill the audio lane; stops (and e-stop requests) have a lane
     of their own and text its own: none of them is refused."""
-    from executor.assistant import AssistantError, Leaf, assistant_key
+    from api.assistant import AssistantError, Leaf, assistant_key
 
     a, robot, ears, client, session = served
     audio_refused: list = []
@@ -401,7 +403,7 @@ def test_any_sequence_of_inputs_ends_usable_after_a_stop(library, tmp_path_facto
 def test_a_stop_is_answered_when_the_robot_connection_closes_under_it(tmp_path):
     """The run's robot connection is closing while "stop" brakes it: zenoh's own error for an
     undeclared publisher must not turn the stop into a refusal."""
-    from executor.daemon import brake
+    from assistant.conversation import brake
 
     class Closing:
         def brake(self):

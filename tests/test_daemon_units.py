@@ -10,9 +10,9 @@ import pytest
 from daemon_fixtures import open_assistant, write_autosave
 from executor_fixtures import KinematicRobot
 
-from executor.assistant import (MAX_TEXT_CHARS, AssistantError, Event, EventKind, Instruct, Reply,
-                                State, decode_object)
-from executor.lesson import Lesson, LessonError
+from api.assistant import AssistantError, Instruct, MAX_TEXT_CHARS, Reply, State, decode_object
+from api.events import Event, EventKind
+from assistant.lesson import Lesson, LessonError
 from graph.store import TaskLibrary
 from graph.vertices import Do, Move
 

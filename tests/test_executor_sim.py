@@ -34,7 +34,7 @@ from executor.runner import Budget, Executor
 from executor.trace import Outcome, StepStatus
 from graph.store import TaskLibrary
 from graph.vertices import DoUntil
-from sim.api import MoveRequest, MoveStatus, RobotError, wrap_angle
+from api.robot import MoveRequest, MoveStatus, RobotError, wrap_angle
 from sim.world import load_world
 
 COUNTER_TOLERANCE_M = 0.35
@@ -42,7 +42,7 @@ COUNTER_TOLERANCE_DEG = 10.0
 
 
 def teachbot_run(*args, timeout=180):
-    return subprocess.run([sys.executable, "-m", "executor", "run", *args], cwd=REPO,
+    return subprocess.run([sys.executable, "-m", "cli", "run", *args], cwd=REPO,
                           capture_output=True, text=True, timeout=timeout)
 
 

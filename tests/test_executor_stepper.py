@@ -16,9 +16,9 @@ from executor.correction import Corrector
 from executor.perception import Perception, holds
 from executor.runner import Budget, Executor
 from executor.trace import Outcome, StepStatus
-from graph.errors import TeachbotError
+from api.errors import TeachbotError
 from graph.vertices import Condition, Do, DoUntil, Move, Predicate
-from sim.api import Landmarks, LandmarkObservation, Pose3D
+from api.robot import Landmarks, LandmarkObservation, Pose3D
 from executor_fixtures import KinematicRobot, RecordingSpeaker
 from paper import COFFEE, GET_COFFEE, taught
 

@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from graph.errors import TeachbotError
-from graph.jsonio import JSONFormatError, loads
+from api.errors import TeachbotError
+from api.jsonio import JSONFormatError, loads
 
 
 @pytest.mark.parametrize("text, place, reason", [

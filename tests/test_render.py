@@ -8,7 +8,7 @@ import subprocess
 
 import pytest
 
-from graph.errors import GraphFormatError
+from api.errors import GraphFormatError
 from graph.render import RenderError, describe_condition, label, number, render, to_dot
 from graph.vertices import (Condition, Conditional, Do, Graph, Move, Predicate,
                             Say, Shutdown)

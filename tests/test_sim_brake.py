@@ -12,8 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from executor.robot import ZenohRobot
-from sim import api
-from sim.api import Brake, MessageError, MoveRequest, MoveStatus, Pose2D, Twist
+from api import robot as api
+from api.robot import Brake, MessageError, MoveRequest, MoveStatus, Pose2D, Twist
 from sim.base import BaseController
 
 DT = 1 / 120  # the sim's physics step

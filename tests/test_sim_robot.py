@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from conftest import UNLEASED
 
-from sim import api
-from sim.api import MoveStatus
+from api import robot as api
+from api.robot import MoveStatus
 
 
 def _speed(state) -> float:

@@ -22,10 +22,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from executor.robot import ZenohRobot
-from graph import jsonio
+from api import jsonio
 from graph.store import TaskLibrary
-from sim import api
-from sim.api import MessageError
+from api import robot as api
+from api.robot import MessageError
 
 HUGE = 10 ** 400
 
@@ -176,7 +176,7 @@ json_texts = st.one_of(
 @settings(max_examples=400, deadline=None)
 @given(payload=json_texts)
 def test_decode_json_refuses_exactly_what_the_strict_loader_refuses(payload):
-    """One strict JSON reader: decode_json accepts and refuses what graph.jsonio does, and
+    """One strict JSON reader: decode_json accepts and refuses what api.jsonio does, and
     refuses only with a MessageError that names the message."""
     strict = _outcome(lambda text: jsonio.loads(text, max_bytes=api.MAX_PAYLOAD_BYTES), payload)
     ours = _outcome(lambda text: api.decode_json(text, "cmd_vel"), payload)
@@ -261,7 +261,7 @@ def test_killing_the_commander_mid_move_brakes_the_robot_to_rest(sim, tmp_path):
     library.save("long walk", taught(["Forward 3 meters", "Stop"]))
     start = sim.truth.robot
     commander = subprocess.Popen(
-        [sys.executable, "-m", "executor", "run", "long walk", "--tasks", str(library.root),
+        [sys.executable, "-m", "cli", "run", "long walk", "--tasks", str(library.root),
          "--connect", sim.endpoint, "--no-speaker", "--quiet"], cwd=REPO,
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:

@@ -4,8 +4,8 @@ import math
 
 import pytest
 
-from sim import api
-from sim.api import MessageError, MoveRequest, MoveStatus, Pose2D, Twist
+from api import robot as api
+from api.robot import MessageError, MoveRequest, MoveStatus, Pose2D, Twist
 from sim.base import BaseController
 from sim.world import WorldError, load_world, world_from_dict, world_names
 

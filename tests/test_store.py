@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from graph import store
-from graph.errors import GraphFormatError, TaskNotFoundError
+from api.errors import GraphFormatError, TaskNotFoundError
 from graph.store import (TaskExistsError, TaskLibrary, TaskNameError, default_root, dumps,
                          graph_from_dict, graph_to_dict, loads, normalise_name, read_task, slug,
                          write_task)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from graph.errors import GraphFormatError
+from api.errors import GraphFormatError
 from graph.store import MAX_FILE_BYTES, loads, read_task
 from graph.validate import loops, problems, validate
 from graph.vertices import (Condition, Conditional, Do, DoUntil, GoTo, Graph, Move, Predicate,

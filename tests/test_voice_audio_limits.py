@@ -18,7 +18,7 @@ from hypothesis import HealthCheck, assume, given, settings, strategies as st
 
 import voice.chunks
 from voice.chunks import MAX_INPUT_CHANNELS, MAX_INPUT_RATE_HZ, MIN_INPUT_RATE_HZ
-from voice.errors import AudioError, VoiceError
+from api.errors import AudioError, VoiceError
 from voice.replay import MAX_AUDIO_BYTES, MAX_AUDIO_S, file_chunks
 from voice_fixtures import REPO
 
@@ -201,7 +201,7 @@ BOUNDED = """
 import resource, sys
 limit = int(sys.argv[1])
 resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
-from voice.errors import VoiceError
+from api.errors import VoiceError
 from voice.replay import file_chunks
 outcome = []
 for path in sys.argv[2:]:

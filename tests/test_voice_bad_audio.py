@@ -8,7 +8,7 @@ import pytest
 import soundfile
 from hypothesis import given, settings, strategies as st
 
-from voice.errors import AudioError
+from api.errors import AudioError
 from voice_fixtures import FIXTURES, command_key, entries, hear_one, manifest
 
 SPEECH = next(e for e in entries() if e["id"] == "fig5_03")  # "Forward 5 meters"

@@ -15,7 +15,7 @@ import pytest
 from voice.recogniser import CommandRecogniser, Decoder, Hypothesis, Word, choose, vote
 from voice_fixtures import FIXTURES, REPO, command_key, entries
 
-TEACHBOT = [sys.executable, "-m", "executor.cli"]
+TEACHBOT = [sys.executable, "-m", "cli"]
 
 
 def run(*args, **kw):

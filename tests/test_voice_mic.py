@@ -45,7 +45,7 @@ def test_recorder_vad_and_vosk_hear_a_fixture_played_into_the_virtual_mic(vmic, 
 def test_listen_once_through_the_cli(vmic):
     e = fixture("fig5_03")
     listen = subprocess.Popen(
-        [sys.executable, "-m", "voice", "listen", "--device", "pulse", "--once", "--json",
+        [sys.executable, "-m", "cli", "listen", "--device", "pulse", "--once", "--json",
          "--timeout", "15"], cwd=REPO, env=vmic, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
         stderr=subprocess.PIPE, text=True)
     try:

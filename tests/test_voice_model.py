@@ -9,8 +9,9 @@ from pathlib import Path
 
 import pytest
 
+from cli.main import main as teachbot
 from voice import model
-from voice.errors import ModelNotFoundError
+from api.errors import ModelNotFoundError
 from voice_fixtures import REPO
 
 REQUIRED = ("am/final.mdl", "conf/mfcc.conf", "conf/model.conf", "graph/phones/word_boundary.int",
@@ -89,7 +90,7 @@ def test_maven_aar_is_unpacked_checked_and_reused(isolated, capsys):
     assert model.check_model_dir(found) is None
     assert "unpacking" in capsys.readouterr().err  # progress shown
     stamp = (found / "am/final.mdl").stat().st_mtime_ns
-    model.main(["fetch"])  # second run: nothing to do
+    teachbot(["model", "fetch"])  # second run: nothing to do
     assert (found / "am/final.mdl").stat().st_mtime_ns == stamp
     assert "unpacking" not in capsys.readouterr().err
 
@@ -105,18 +106,18 @@ def test_a_broken_aar_leaves_no_half_model(isolated):
 
 def test_where_never_fetches(isolated, capsys):
     make_aar(model.maven_aar_path())
-    assert model.main(["where"]) == 2
+    assert teachbot(["model", "where"]) == 2
     assert "no Vosk model" in capsys.readouterr().err
     assert not (isolated / "cache" / "teachbot" / model.MODEL_NAME).exists()
 
 
 def test_fetch_on_this_machine_is_idempotent_and_gives_a_loadable_model():
     # The real set-up step the Makefile runs (the model is already in the cache: quick).
-    run = subprocess.run([sys.executable, "-m", "voice.model", "fetch"], cwd=REPO,
+    run = subprocess.run([sys.executable, "-m", "cli", "model", "fetch"], cwd=REPO,
                          capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stderr
     assert "Vosk model ready" in run.stderr and "with grammar support" in run.stderr
-    where = subprocess.run([sys.executable, "-m", "voice.model", "where"], cwd=REPO,
+    where = subprocess.run([sys.executable, "-m", "cli", "model", "where"], cwd=REPO,
                            capture_output=True, text=True, timeout=60)
     path = Path(where.stdout.strip())
     assert model.check_model_dir(path) is None and model.supports_grammar(path)

@@ -18,7 +18,7 @@ from collections.abc import Iterable, Iterator
 
 import numpy as np
 
-from voice.errors import AudioError
+from api.errors import AudioError
 
 SAMPLE_RATE_HZ = 16_000
 CHUNK_MS = 30

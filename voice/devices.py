@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from voice.errors import AudioError
+from api.errors import AudioError
 
 
 def portaudio():

@@ -31,7 +31,7 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from voice.errors import ModelNotFoundError
+from api.errors import ModelNotFoundError
 
 MODEL_NAME = "vosk-model-small-en-us-0.15"
 MAVEN_GROUP = "com.alphacephei"
@@ -365,34 +365,3 @@ def decoding_model_dir(model_path: str | os.PathLike, cache: Path | None = None)
     if not files:
         return Path(model_path), dither
     return overlay_model_dir(model_path, "decode", files, cache=cache), dither
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m voice.model",
-        description=f"Set up the offline Vosk model {MODEL_NAME} (see the lookup order in the "
-                    "module docstring / README).")
-    sub = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
-    fetch = sub.add_parser("fetch", help="find the model, or fetch and unpack it into the project "
-                                         "cache; does nothing when it is already there")
-    where = sub.add_parser("where", help="print the model folder; never fetches (exit 2 if none)")
-    for p in (fetch, where):
-        p.add_argument("--model", metavar="PATH", help="use this model folder")
-    fetch.add_argument("--quiet", action="store_true", help="no progress output")
-    args = parser.parse_args(argv)
-    try:
-        path = find_model(args.model, fetch=args.action == "fetch",
-                          quiet=getattr(args, "quiet", False))
-    except ModelNotFoundError as error:
-        print(f"teachbot: error: {error}", file=sys.stderr)
-        return 2
-    if args.action == "fetch" and not args.quiet:
-        grammar = "with" if supports_grammar(path) else "WITHOUT"
-        print(f"Vosk model ready: {path} ({grammar} grammar support)", file=sys.stderr)
-    if args.action == "where":
-        print(path)
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

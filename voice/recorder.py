@@ -19,7 +19,7 @@ import numpy as np
 
 from voice.chunks import CHUNK_S, ChunkStream, chunk_energy_dbfs
 from voice.devices import devices as list_devices, portaudio
-from voice.errors import AudioError
+from api.errors import AudioError
 
 BLOCK_S = 0.02  # PortAudio block length: 20 ms
 STALL_TIMEOUT_S = 3.0  # no audio at all for this long: the device is gone

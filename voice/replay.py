@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from voice.chunks import ChunkStream, check_input_format
-from voice.errors import AudioError
+from api.errors import AudioError
 
 BLOCK_FRAMES = 8192
 MAX_AUDIO_S = 15 * 60.0  # longest recording replayed; an utterance is at most a minute

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from voice.endpointer import Endpointer, Utterance, VadConfig
-from voice.errors import AudioError
+from api.errors import AudioError
 from voice.recogniser import GRAMMAR_LEADS_MS, Choice, CommandRecogniser, Decoder, Hypothesis, vote
 
 

@@ -45,7 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from voice.devices import devices as list_devices, portaudio
-from voice.errors import AudioError, VoiceError
+from api.errors import AudioError, SpeechError
 
 ESPEAK = "espeak-ng"
 VOICE = "en-us"
@@ -64,10 +64,6 @@ class Backend(StrEnum):
 
     PYTTSX3 = "pyttsx3"  # the design card's choice, and the default
     ESPEAK_NG = "espeak-ng"  # the espeak-ng command line, for a machine without pyttsx3
-
-
-class SpeechError(VoiceError):
-    """Text-to-speech cannot run at all (no espeak-ng, no pyttsx3) or could not render a text."""
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,7 @@
-"""The zenoh fabric: how every teachbot process opens its session (contracts §4).
+"""The zenoh session: how every teachbot process opens its session.
 
-Only `sim/` and `executor/` speak zenoh, and both open their session here, so the defaults are
-the same everywhere: peer mode, multicast scouting off, loopback only, so nothing leaves the
+Every process that speaks zenoh (sim, executor, assistant, CLI) opens its session here, so the
+defaults are the same everywhere: peer mode, multicast scouting off, loopback only, so nothing leaves the
 machine unless the user asks for it with `--connect`, `--listen` or `--zenoh-config`.
 
 With no flags, a process tries to listen on DEFAULT_ENDPOINT; if another teachbot process has it
@@ -12,12 +12,11 @@ find each other with no configuration.
 
 from __future__ import annotations
 
-import argparse
 import json
 import socket
 from typing import TYPE_CHECKING
 
-from sim.api import RobotError
+from api.errors import RobotError
 
 if TYPE_CHECKING:  # zenoh is imported lazily so `teachbot --help` stays fast
     import zenoh
@@ -99,29 +98,3 @@ def open_session(connect: list[str] | None = None, listen: list[str] | None = No
     except zenoh.ZError as error:
         raise RobotError(f"cannot open the zenoh session (connect={connect}, listen={listen}, "
                          f"config={config_file}): {error}") from None
-
-
-def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add --connect, --listen and --zenoh-config to a subcommand's parser."""
-    group = parser.add_argument_group(
-        "zenoh", f"Where to find the robot. Default: listen on {DEFAULT_ENDPOINT}, or connect to it "
-                 "if another teachbot process already listens there (loopback only, no multicast).")
-    group.add_argument("--connect", action="append", metavar="ENDPOINT", default=None,
-                       help="zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7450 (repeatable)")
-    group.add_argument("--listen", action="append", metavar="ENDPOINT", default=None,
-                       help="zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7451 (repeatable)")
-    group.add_argument("--zenoh-config", metavar="FILE", default=None,
-                       help="zenoh JSON5 config file for anything else (mode, routers, TLS...)")
-
-
-def session_from_args(args: argparse.Namespace) -> "zenoh.Session":
-    """Open the session described by the flags of `add_zenoh_arguments`.
-
-    With only --connect given, the process does not listen; with only --listen, it does not connect.
-    """
-    connect, listen = args.connect, args.listen
-    if connect is not None and listen is None:
-        listen = []
-    if listen is not None and connect is None:
-        connect = []
-    return open_session(connect, listen, args.zenoh_config)

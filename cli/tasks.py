@@ -212,7 +212,7 @@ def rename_command(args: argparse.Namespace) -> int:
 
 
 def check_command(args: argparse.Namespace) -> int:
-    from graph.errors import TeachbotError
+    from api.errors import TeachbotError
     status = 0
     for file in args.files:
         try:

@@ -35,7 +35,7 @@ examples:
 
 def budget_argument(text: str) -> Budget:
     """`--budget steps=N,time=S` for argparse: a Budget, or argparse's own usage error."""
-    from graph.errors import TeachbotError
+    from api.errors import TeachbotError
 
     try:
         return Budget.parse(text)
@@ -45,8 +45,8 @@ def budget_argument(text: str) -> Budget:
 
 def _add_tasks_argument(parser: argparse.ArgumentParser) -> None:
     try:
-        from graph.cli import add_tasks_argument
-    except ImportError:  # graph.cli not there: the same flag, same environment variable
+        from cli.tasks import add_tasks_argument
+    except ImportError:  # cli.tasks not there: the same flag, same environment variable
         parser.add_argument("--tasks", metavar="DIR", default=None,
                             help="task library directory (default: $TEACHBOT_TASKS, else "
                                  "~/.local/share/teachbot/tasks)")
@@ -56,7 +56,7 @@ def _add_tasks_argument(parser: argparse.ArgumentParser) -> None:
 
 def _library(args):
     try:
-        from graph.cli import library_from_args
+        from cli.tasks import library_from_args
     except ImportError:
         from graph.store import TaskLibrary
 
@@ -65,7 +65,7 @@ def _library(args):
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from sim.fabric import add_zenoh_arguments
+    from cli.zenoh_args import add_zenoh_arguments
 
     parser = subparsers.add_parser(
         "run", help="run a taught task on the robot (or correct it step by step)",
@@ -121,7 +121,7 @@ def run_command(args: argparse.Namespace) -> int:
     from executor.speech import PrintingSpeaker, TextToSpeech
     from executor.trace import Outcome
     from graph.store import read_task
-    from sim.fabric import session_from_args
+    from cli.zenoh_args import session_from_args
 
     library = _library(args)
     path = library.resolve(args.task)

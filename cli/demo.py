@@ -63,7 +63,7 @@ summary. Takes well under a minute; every process it starts is stopped.
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from graph.cli import add_tasks_argument
+    from cli.tasks import add_tasks_argument
 
     parser = subparsers.add_parser(
         "demo", help="the paper end to end: speak \"get coffee\", save, draw, run it in the sim",
@@ -84,7 +84,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run_demo(args: argparse.Namespace) -> int:
     """The demo's steps, in order; each prints what it did."""
-    from graph.cli import library_from_args
+    from cli.tasks import library_from_args
 
     library = library_from_args(args)
     out: Path = args.out
@@ -187,7 +187,7 @@ class _Printer:
 
 
 def make_assistant(library, robot: "DemoRobot", out: Path, no_speaker: bool):
-    from executor.daemon import Assistant, Ears
+    from assistant.conversation import Assistant, Ears
     from executor.speech import TextToSpeech
 
     printer = _Printer()
@@ -212,12 +212,12 @@ class DemoRobot:
     def __enter__(self) -> "DemoRobot":
         if not self.enabled:
             return self
-        from sim.fabric import free_endpoint, open_session
+        from api.session import free_endpoint, open_session
 
         endpoint = free_endpoint()
         self._log = open(self.log_path, "wb")
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "sim", "--world", WORLD, "--speed", str(self.speed),
+            [sys.executable, "-m", "cli", "sim", "--world", WORLD, "--speed", str(self.speed),
              "--listen", endpoint], stdout=self._log, stderr=subprocess.STDOUT,
             env=dict(os.environ, PYTHONUNBUFFERED="1"))
         print(f"(started the sim, pid {self.process.pid}, world {WORLD}, on {endpoint}; "
@@ -231,13 +231,13 @@ class DemoRobot:
         return self
 
     def _wait_alive(self, timeout_s: float = 60.0) -> None:
-        from sim import api
+        from api import robot as api
 
         deadline = time.monotonic() + timeout_s
         key = api.robot_key(api.DEFAULT_ROBOT, api.ALIVE)
         while not any(r.ok is not None for r in self.session.liveliness().get(key, timeout=1.0)):
             if self.process.poll() is not None or time.monotonic() > deadline:
-                from graph.errors import TeachbotError
+                from api.errors import TeachbotError
 
                 raise TeachbotError(f"the sim did not start: {self.log_path.read_text()[-1500:]}")
             time.sleep(0.1)

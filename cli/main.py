@@ -1,8 +1,8 @@
 """The `teachbot` command line: one console script, one subcommand per capability.
 
-Argument parsing stays at this edge. Each package registers its own subcommands from its
-`cli.py` (`register(subparsers)`), and imports its heavy dependencies (pybullet, vosk, zenoh)
-only inside the handlers, so `teachbot --help` stays fast.
+Argument parsing stays in this package: one module per subcommand group, each with
+`register(subparsers)`. The handlers import their heavy dependencies (pybullet, vosk, zenoh)
+only when they run, so `teachbot --help` stays fast. No other package imports this one.
 """
 
 from __future__ import annotations
@@ -11,10 +11,11 @@ import argparse
 import importlib
 import sys
 
-from graph.errors import TeachbotError
+from api.errors import TeachbotError
 
-# Packages whose cli.py contributes subcommands, in the order `--help` lists them.
-COMMAND_MODULES = ("nlu.cli", "graph.cli", "voice.cli", "sim.cli", "executor.commands", "executor.daemon_cli", "executor.demo")
+# The subcommand groups, in the order `--help` lists them.
+COMMAND_MODULES = ("cli.parse", "cli.tasks", "cli.voice", "cli.model", "cli.sim", "cli.run",
+                   "cli.daemon", "cli.demo")
 
 
 def build_parser(modules: tuple[str, ...] = COMMAND_MODULES) -> argparse.ArgumentParser:
@@ -25,13 +26,7 @@ def build_parser(modules: tuple[str, ...] = COMMAND_MODULES) -> argparse.Argumen
     )
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in modules:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as error:
-            if error.name != name:
-                raise
-            continue  # a package whose issue has not landed yet contributes no commands
-        module.register(subparsers)
+        importlib.import_module(name).register(subparsers)
     return parser
 
 
@@ -41,7 +36,7 @@ def main(argv: list[str] | None = None, modules: tuple[str, ...] = COMMAND_MODUL
     try:
         return int(args.func(args) or 0)
     except TeachbotError as error:
-        from executor.assistant import printable
+        from api.assistant import printable
 
         print(f"teachbot: error: {printable(error)}", file=sys.stderr)
         return 2

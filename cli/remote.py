@@ -14,7 +14,7 @@ import threading
 import time
 from pathlib import Path
 
-from executor.assistant import DEFAULT_ASSISTANT, printable
+from api.assistant import DEFAULT_ASSISTANT, printable
 
 DESCRIPTION = """\
 Talk to a running `teachbot daemon` over zenoh: send an instruction (TEXT) or a recording
@@ -39,7 +39,7 @@ not answer.
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from sim.fabric import add_zenoh_arguments
+    from cli.zenoh_args import add_zenoh_arguments
 
     parser.add_argument("text", nargs="*", metavar="TEXT",
                         help="the instruction to send (words are joined with spaces)")
@@ -75,8 +75,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def remote_command(args: argparse.Namespace) -> int:
-    from executor.assistant import AssistantClient, AssistantError
-    from sim.fabric import session_from_args
+    from assistant.client import AssistantClient
+    from api.assistant import AssistantError
+    from cli.zenoh_args import session_from_args
 
     text = " ".join(args.text).strip()
     modes = [bool(text), args.audio is not None, args.events, args.tasks, args.task is not None,
@@ -142,8 +143,8 @@ def _follow(client, args) -> int:
 
 def _estop(session, robot: str, latch: bool) -> int:
     """Latch or release the robot's e-stop on its own `stop` key; 0 once the robot shows it."""
-    from executor.assistant import AssistantError
-    from sim import api
+    from api.assistant import AssistantError
+    from api import robot as api
 
     deadline = time.monotonic() + 10.0
     key = api.robot_key(robot, api.ALIVE)
@@ -162,7 +163,7 @@ def _estop(session, robot: str, latch: bool) -> int:
 def set_estop(session, robot: str, latch: bool, timeout_s: float = 5.0) -> bool:
     """Publish on the robot's `stop` key until its state shows the latch as asked (a put may
     race the link, so it is sent again every 0.25 s); True once it does, False at `timeout_s`."""
-    from sim import api
+    from api import robot as api
 
     seen = threading.Event()
 

@@ -27,20 +27,11 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from graph.errors import TeachbotError
+from api.errors import LessonError, StorageError
 from graph.store import atomic_write, clean_stale_temps, graph_from_dict, graph_to_dict
 
 LESSON_FORMAT = "teachbot-lesson"
 LESSON_VERSION = 1
-
-
-class LessonError(TeachbotError):
-    """An autosaved lesson file that cannot be read or replayed."""
-
-
-class StorageError(TeachbotError):
-    """The disk refused a write the daemon needs (a task, the lesson autosave): says which
-    folder and why (read-only, full, no permission)."""
 
 
 def why_not_written(error: OSError, folder: Path, what: str) -> str:

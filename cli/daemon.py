@@ -12,8 +12,8 @@ import sys
 import threading
 from pathlib import Path
 
-from executor.assistant import DEFAULT_ASSISTANT, printable
-from graph.errors import TeachbotError
+from api.assistant import DEFAULT_ASSISTANT, printable
+from api.errors import TeachbotError
 from voice.push_to_talk import wait_for_key
 
 DAEMON_HELP = """\
@@ -47,11 +47,11 @@ examples:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from executor.remote import DESCRIPTION, EPILOG, add_arguments, remote_command
+    from cli.remote import DESCRIPTION, EPILOG, add_arguments, remote_command
     from executor.runner import DEFAULT_MAX_SIM_TIME_S, DEFAULT_MAX_STEPS, Budget
-    from executor.commands import budget_argument
-    from graph.cli import add_tasks_argument
-    from sim.fabric import add_zenoh_arguments
+    from cli.run import budget_argument
+    from cli.tasks import add_tasks_argument
+    from cli.zenoh_args import add_zenoh_arguments
 
     parser = subparsers.add_parser(
         "daemon", help="run the assistant daemon (voice, replay, zenoh remote control)",
@@ -87,7 +87,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help=f"budget of every run (default: steps={DEFAULT_MAX_STEPS},"
                              f"time={DEFAULT_MAX_SIM_TIME_S:g})")
     try:
-        from voice.cli import add_model_argument, add_vad_arguments
+        from cli.voice import add_model_argument, add_vad_arguments
     except ImportError:  # voice not installed: the daemon still serves text
         pass
     else:
@@ -143,12 +143,12 @@ def _heard(hear) -> None:
 def daemon_command(args: argparse.Namespace) -> int:
     import zenoh
 
-    from executor.assistant import AssistantServer
-    from executor.daemon import Assistant, Ears, print_events
-    from executor.lesson import Lesson
+    from assistant.server import AssistantServer
+    from assistant.conversation import Assistant, Ears, print_events
+    from assistant.lesson import Lesson
     from executor.speech import TextToSpeech
-    from graph.cli import library_from_args
-    from sim.fabric import session_from_args
+    from cli.tasks import library_from_args
+    from cli.zenoh_args import session_from_args
 
     zenoh.init_log_from_env_or("error")
     library = library_from_args(args)
@@ -158,7 +158,7 @@ def daemon_command(args: argparse.Namespace) -> int:
     speaker = new_speaker()
     ears = None
     if not args.no_voice:
-        from voice.cli import vad_from_args
+        from cli.voice import vad_from_args
 
         ears = Ears(getattr(args, "model", None), vad_from_args(args)).open()
     stop = threading.Event()

@@ -4,7 +4,7 @@ This is the project's robot interface (contracts §4). It sits between `executor
 is deliberately free of pybullet and zenoh, so any process (and any real robot that serves the
 same keys) can import it. Everything lives under `teachbot/robot/<name>/<leaf>` (the `Leaf`
 table); payloads are UTF-8 JSON objects except `camera` (JPEG bytes), read by the project's
-strict JSON reader (`graph.jsonio`: no duplicate keys, NaN, Infinity or lone surrogates) and at
+strict JSON reader (`api.jsonio`: no duplicate keys, NaN, Infinity or lone surrogates) and at
 most MAX_PAYLOAD_BYTES long.
 
 Units: meters, radians, m/s, rad/s, seconds of SIM time (`t`). Angles follow REP-103: x forward,
@@ -54,8 +54,8 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any, ClassVar
 
-from graph import jsonio
-from graph.errors import TeachbotError
+from api import jsonio
+from api.errors import MessageError, RobotError
 
 PREFIX = "teachbot/robot"
 DEFAULT_ROBOT = "cobot"
@@ -134,14 +134,6 @@ MAX_LANDMARKS = 1000  # observations per message
 MAX_TEXT_CHARS = 2000  # error, world and label strings
 MAX_PAYLOAD_BYTES = 1 << 20  # larger payloads are refused before parsing
 COMMANDER_ID = re.compile(r"[0-9A-Za-z][0-9A-Za-z_.-]{0,63}")  # one key chunk, no wildcards
-
-
-class RobotError(TeachbotError):
-    """A robot-side failure: the robot is not there, a reply timed out, a request was refused."""
-
-
-class MessageError(RobotError):
-    """A payload that is not a valid message: names the message, the key and what is allowed."""
 
 
 def robot_key(name: str, leaf: Leaf | str) -> str:
@@ -249,7 +241,7 @@ def _numbers(message: str, data: dict, ranges: dict[str, Range]) -> dict[str, fl
 
 
 def decode_json(payload: bytes | bytearray | memoryview | str, message: str) -> Any:
-    """Parse a JSON payload with the project's strict reader (`graph.jsonio.loads`), raising
+    """Parse a JSON payload with the project's strict reader (`api.jsonio.loads`), raising
     MessageError (never another exception) when it is larger than MAX_PAYLOAD_BYTES or is not
     strict JSON: not UTF-8, duplicate keys, NaN or Infinity, numbers beyond a float, lone
     surrogates, too deep."""

@@ -80,7 +80,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _add_tasks_argument(parser: argparse.ArgumentParser) -> None:
-    from graph.cli import add_tasks_argument
+    from cli.tasks import add_tasks_argument
     add_tasks_argument(parser)
 
 
@@ -96,7 +96,7 @@ def parse_command(args: argparse.Namespace) -> int:
 
 
 def teach_command(args: argparse.Namespace) -> int:
-    from graph.cli import library_from_args
+    from cli.tasks import library_from_args
     from nlu.dialogue import Dialogue, teach
 
     library = library_from_args(args)

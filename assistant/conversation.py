@@ -38,14 +38,14 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Callable, TextIO
 
-from executor.assistant import (DEFAULT_ASSISTANT, MAX_AUDIO_BYTES, AssistantError, Event,
-                                EventKind, Reply, State, lone_surrogate, printable)
-from executor.lesson import Lesson, StorageError, why_not_written
+from api.assistant import AssistantError, DEFAULT_ASSISTANT, MAX_AUDIO_BYTES, Reply, State, lone_surrogate, printable
+from api.events import Event, EventKind
+from assistant.lesson import Lesson, StorageError, why_not_written
 from executor.robot import RobotLostError
 from executor.runner import Budget, Executor
 from executor.speech import Speaker, Utterance
 from executor.trace import Outcome, Trace
-from graph.errors import TeachbotError
+from api.errors import RunStateError, TeachbotError
 from graph.vertices import Graph
 
 # Teaching commands that start a new lesson once the last one has ended.
@@ -366,10 +366,6 @@ TRANSITIONS: dict[RunState, frozenset[RunState]] = {
 }
 
 
-class RunStateError(TeachbotError):
-    """A run state change the table does not allow (a bug in the daemon, never user input)."""
-
-
 class RunLife:
     """One run's state, changed only along TRANSITIONS (thread-safe). A stop may come from any
     thread at any time: `advance()` returns False when a stop or the end came first."""
@@ -620,7 +616,7 @@ class Assistant:
             raise AssistantError("audio: empty payload; send the bytes of a WAV (or FLAC/OGG) file")
         if len(data) > MAX_AUDIO_BYTES:
             raise AssistantError(f"audio: {len(data)} bytes is too large (at most {MAX_AUDIO_BYTES})")
-        from voice.errors import AudioError
+        from api.errors import AudioError
 
         try:
             heard = self.ears.hear_bytes(bytes(data), name)
@@ -772,7 +768,7 @@ class Assistant:
         """Latch (True) or release (False) the robot's e-stop, as the user asked, and wait until
         the robot shows it. Latching also stops a run (the executor sees the latch)."""
         if self.session is not None:
-            from executor.remote import set_estop
+            from cli.remote import set_estop
 
             confirmed = set_estop(self.session, self.robot_name, latched, ESTOP_CONFIRM_S)
         elif callable(getattr(self._robot, "estop", None)):
@@ -802,7 +798,7 @@ class Assistant:
                 self._robot = None
         if self.session is None:
             raise AssistantError("this assistant has no robot connection")
-        from sim import api
+        from api import robot as api
 
         key = api.robot_key(self.robot_name, api.ALIVE)
         if not any(r.ok is not None for r in self.session.liveliness().get(key, timeout=1.0)):

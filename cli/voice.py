@@ -43,7 +43,7 @@ def add_vad_arguments(parser: argparse.ArgumentParser) -> None:
 def vad_from_args(args: argparse.Namespace, timeout_s: float | None = None):
     from voice.endpointer import VadConfig
 
-    from voice.errors import AudioError
+    from api.errors import AudioError
 
     try:
         return VadConfig(start_margin_db=args.start_margin_db, stop_margin_db=args.stop_margin_db,
@@ -102,7 +102,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _hear(args: argparse.Namespace) -> int:
-    from voice.errors import AudioError
+    from api.errors import AudioError
     from voice.transcriber import Transcriber
 
     vad = vad_from_args(args)

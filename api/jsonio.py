@@ -14,21 +14,11 @@ import json
 import math
 from typing import Any
 
-from graph.errors import TeachbotError
+from api.errors import JSONFormatError
 
 MAX_BYTES = 10 * 1024 * 1024
 MAX_DEPTH = 64  # a task file is 5 levels deep; a payload fewer
 _MAX_INT_DIGITS = 309  # 10**309 > the largest float: longer digit strings are never finite
-
-
-class JSONFormatError(TeachbotError):
-    """Text that is not strict JSON. `place` is where ("vertices[2].action.dx", "" for the
-    whole text) and `reason` what is wrong; str() is "place: reason"."""
-
-    def __init__(self, reason: str, place: str = "") -> None:
-        super().__init__(f"{place}: {reason}" if place else reason)
-        self.reason = reason
-        self.place = place
 
 
 class _Refused:

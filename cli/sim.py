@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from sim.fabric import add_zenoh_arguments
+from cli.zenoh_args import add_zenoh_arguments
 
 DESCRIPTION = """\
 Run a simulated CoBot (pybullet, holonomic base, forward camera, ArUco landmarks) in a world,
@@ -50,7 +50,7 @@ def run_sim(args: argparse.Namespace) -> int:
     import logging
     import signal
 
-    from sim.api import RobotError, robot_key
+    from api.robot import RobotError, robot_key
     from sim.camera import CameraModel
     from sim.world import load_world, world_names
 
@@ -66,7 +66,7 @@ def run_sim(args: argparse.Namespace) -> int:
 
     import zenoh
 
-    from sim.fabric import session_from_args
+    from cli.zenoh_args import session_from_args
     from sim.server import RobotServer
 
     zenoh.init_log_from_env_or("error")

@@ -1,0 +1,232 @@
+"""The zenoh assistant API: how remote tools talk to the teachbot daemon.
+
+The design card calls teachbot a voice assistant daemon used by push-to-talk, WAV replay and zenoh
+remote control; this module is the remote-control part. Everything lives under
+`teachbot/assistant/<name>/` (`<name>` defaults to DEFAULT_ASSISTANT):
+
+| leaf        | kind              | payload                                                        |
+|-------------|-------------------|----------------------------------------------------------------|
+| instruct    | queryable         | `{"text": "..."}` -> Reply JSON                                |
+| audio       | queryable         | audio file bytes (encoding `audio/wav`) -> Reply JSON          |
+| stop        | queryable         | `{"estop": true}` latches the robot's e-stop, `{"estop":`      |
+|             |                   | `false}` releases it -> `{"estop": bool, "reply": "..."}`      |
+| events      | publisher         | one Event JSON per utterance heard, reply, graph change, step, |
+|             |                   | outcome, state change                                          |
+| graph       | queryable         | the task being taught or run: task JSON + current vertex id    |
+| tasks       | queryable         | `{"tasks": [names]}`; `tasks/<task>` -> `{"name", "task"}`     |
+| alive       | liveliness token  | present while the daemon runs                                  |
+
+Bad input is answered with a zenoh error reply whose payload is `{"error": "..."}`, and changes
+nothing. JSON payloads are read strictly: a duplicate key, NaN or Infinity is bad input.
+
+Queries are answered in three lanes, each with threads of its own, so that no flood of one kind
+delays another: the stop lane (an `instruct` whose text is "stop" or "cancel", and the `stop`
+leaf) is never refused; the audio lane holds at most MAX_AUDIO_QUERIES recordings (being
+recognised or waiting), the text lane (other `instruct`s, `graph`, `tasks`) at most
+MAX_TEXT_QUERIES; beyond that a query is refused as busy.
+
+The robot's own API (`teachbot/robot/<name>/...`) is `sim/api.py`'s; this module only adds the
+assistant's. Like sim/api.py it imports no zenoh, so clients and tests can use it.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Any
+
+from api import jsonio
+from api.errors import AssistantError
+from api.jsonio import JSONFormatError
+
+PREFIX = "teachbot/assistant"
+DEFAULT_ASSISTANT = "teachbot"
+AUDIO_ENCODING = "audio/wav"
+JSON_ENCODING = "application/json"
+MAX_TEXT_CHARS = 1000  # an instruction longer than this is refused (a paragraph, not a command)
+MAX_AUDIO_BYTES = 16 * 1024 * 1024  # ~8 min of 16 kHz 16-bit mono WAV; larger is refused
+MAX_QUERY_BYTES = 64 * 1024  # JSON payloads on instruct larger than this are refused unread
+PAYLOAD_DEPTH = 8  # a query payload is a flat object; deeper nesting is refused
+
+
+class Leaf(StrEnum):
+    """The last part of every assistant key expression."""
+
+    INSTRUCT = "instruct"
+    AUDIO = "audio"
+    STOP = "stop"
+    EVENTS = "events"
+    GRAPH = "graph"
+    TASKS = "tasks"
+    ALIVE = "alive"
+
+
+class State(StrEnum):
+    """What the one conversation is doing."""
+
+    IDLE = "idle"  # nothing taught yet (or the last lesson is finished)
+    TEACHING = "teaching"  # a lesson is open: utterances build its graph
+    RUNNING = "running"  # a task runs on the robot; "stop" / "cancel" stop it
+    CORRECTING = "correcting"  # a task runs in correction mode; answers come from the same inputs
+
+
+def assistant_key(name: str, leaf: Leaf | str) -> str:
+    """`teachbot/assistant/<name>/<leaf>`; `name` is one key chunk."""
+    if not name or any(c in name for c in "/*$?#") or name != name.strip() or \
+            not name.isprintable():
+        raise AssistantError(f"assistant name {name!r} must be one non-empty key chunk "
+                             "of printable characters without / * $ ? #")
+    return f"{PREFIX}/{name}/{Leaf(leaf)}"
+
+
+def task_key(name: str, stem: str) -> str:
+    """`teachbot/assistant/<name>/tasks/<stem>`; `stem` is the task's file stem (`graph.store.slug`)."""
+    return f"{assistant_key(name, Leaf.TASKS)}/{stem}"
+
+
+def tasks_selector(name: str) -> str:
+    """The key expression the daemon's tasks queryable serves: `tasks` and `tasks/<task>`."""
+    return f"{assistant_key(name, Leaf.TASKS)}/**"
+
+
+def error_payload(message: str) -> bytes:
+    return json.dumps({"error": message}).encode()
+
+
+def decode_object(payload: bytes, what: str, limit: int = MAX_QUERY_BYTES) -> dict:
+    """A JSON object from a payload, or AssistantError saying what is wrong with it."""
+    if payload is None or not len(payload):
+        raise AssistantError(f"{what}: empty payload; expected a JSON object")
+    if len(payload) > limit:
+        raise AssistantError(f"{what}: payload of {len(payload)} bytes is too large "
+                             f"(at most {limit})")
+    try:
+        data = jsonio.loads(bytes(payload), max_bytes=limit, max_depth=PAYLOAD_DEPTH)
+    except JSONFormatError as error:
+        raise AssistantError(f"{what}: payload is not JSON ({error})") from None
+    if not isinstance(data, dict):
+        raise AssistantError(f"{what}: expected a JSON object, got {type(data).__name__}")
+    return data
+
+
+def lone_surrogate(text: str) -> int | None:
+    """The index of the first lone surrogate in `text` (not valid Unicode: no UTF-8 encodes
+    it), or None."""
+    for index, char in enumerate(text):
+        if "\ud800" <= char <= "\udfff":
+            return index
+    return None
+
+
+def printable(text: Any) -> str:
+    """`text` for one line of a log or a terminal: control characters (line breaks, ESC, ...)
+    and lone surrogates as Python escapes (\\n, \\x1b, \\ud800); the rest as it is."""
+    text = text if isinstance(text, str) else str(text)
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii")
+                   for c in text)
+
+
+@dataclass(frozen=True)
+class Instruct:
+    """The `instruct` query: one typed utterance."""
+
+    text: str
+    source: str | None = None  # who sent it, shown in events (e.g. "remote")
+
+    ALLOWED = ("text", "source")
+
+    def to_dict(self) -> dict:
+        d: dict[str, Any] = {"text": self.text}
+        if self.source is not None:
+            d["source"] = self.source
+        return d
+
+    @classmethod
+    def from_dict(cls, data: Any) -> "Instruct":
+        if not isinstance(data, dict):
+            raise AssistantError(f"instruct: expected a JSON object, got {type(data).__name__}")
+        unknown = sorted(set(data) - set(cls.ALLOWED))
+        if unknown:
+            raise AssistantError(f"instruct: unknown key(s) {', '.join(unknown)}; allowed keys "
+                                 f"are {', '.join(cls.ALLOWED)}")
+        text = data.get("text")
+        if not isinstance(text, str):
+            raise AssistantError(f"instruct: 'text' must be a string, got {text!r:.60}")
+        if len(text) > MAX_TEXT_CHARS:
+            raise AssistantError(f"instruct: the text is {len(text)} characters long; at most "
+                                 f"{MAX_TEXT_CHARS} are allowed")
+        bad = lone_surrogate(text)
+        if bad is not None:
+            raise AssistantError(f"instruct: 'text' is not valid Unicode: character {bad} is a "
+                                 f"lone surrogate ({text[bad]!r}); send UTF-8 text")
+        source = data.get("source")
+        if source is not None and (not isinstance(source, str) or len(source) > 100
+                                   or lone_surrogate(source) is not None):
+            raise AssistantError("instruct: 'source' must be a short string")
+        return cls(text, source)
+
+
+@dataclass(frozen=True)
+class EStopRequest:
+    """The `stop` query: latch (`true`) or release (`false`) the robot's e-stop."""
+
+    estop: bool = True
+
+    def to_dict(self) -> dict:
+        return {"estop": self.estop}
+
+    @classmethod
+    def from_dict(cls, data: Any) -> "EStopRequest":
+        if not isinstance(data, dict) or set(data) != {"estop"}:
+            raise AssistantError(f"stop: expected {{\"estop\": true}} or {{\"estop\": false}}, "
+                                 f"got {printable(data)!s:.80}")
+        if not isinstance(data["estop"], bool):
+            raise AssistantError(f"stop: 'estop' must be true or false, got {data['estop']!r:.40}")
+        return cls(data["estop"])
+
+
+@dataclass(frozen=True)
+class Reply:
+    """The answer to `instruct` and `audio`: the robot's reply and what it understood.
+
+    `command` is the parser's wire format (`teachbot parse`) for the text; for audio, `transcript`,
+    `decoder`, `confidence` and `alternatives` say what was heard. `timing` holds wall-clock
+    seconds: `decided` (epoch s when the utterance was complete: the VAD's end decision for
+    audio, arrival for text), `ready` (epoch s the reply was ready), `hangover_s` (audio only).
+    """
+
+    reply: str
+    state: State
+    command: dict | None = None
+    transcript: str | None = None
+    decoder: str | None = None
+    confidence: float | None = None
+    alternatives: list = field(default_factory=list)
+    task: str | None = None  # the task running or being taught
+    timing: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {"reply": self.reply, "state": str(self.state), "command": self.command,
+                "transcript": self.transcript, "decoder": self.decoder,
+                "confidence": self.confidence, "alternatives": list(self.alternatives),
+                "task": self.task, "timing": dict(self.timing)}
+
+    @classmethod
+    def from_dict(cls, data: Any) -> "Reply":
+        if not isinstance(data, dict) or not isinstance(data.get("reply"), str):
+            raise AssistantError(f"reply: expected an object with a 'reply' string, got {data!r:.80}")
+        try:
+            state = State(data.get("state"))
+        except ValueError:
+            raise AssistantError(f"reply: unknown state {data.get('state')!r}") from None
+        return cls(data["reply"], state, data.get("command"), data.get("transcript"),
+                   data.get("decoder"), data.get("confidence"), list(data.get("alternatives") or []),
+                   data.get("task"), dict(data.get("timing") or {}))
+
+
+def encode(message) -> bytes:
+    """A message (anything with to_dict) as UTF-8 JSON bytes."""
+    return json.dumps(message.to_dict() if hasattr(message, "to_dict") else message).encode()

@@ -1,5 +1,0 @@
-import sys
-
-from executor.cli import main
-
-sys.exit(main())
