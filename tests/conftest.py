@@ -1,6 +1,6 @@
 """Shared fixtures: the simulated robot as its own process, driven over zenoh from the test.
 
-`sim_factory` (function scope) starts `python -m sim` processes and cleans them all up:
+`sim_factory` (function scope) starts `python -m cli sim` processes and cleans them all up:
 
     def test_something(sim_factory):
         robot = sim_factory(world="get_coffee", speed=4)       # waits for the `alive` token
@@ -42,7 +42,8 @@ import shutil
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
+from paths import REPO, TESTS
+
 START_TIMEOUT_S = 60.0
 
 _commanders = itertools.count(1)  # one commander id per SimProcess in this test process
@@ -52,9 +53,17 @@ UNLEASED = "names no commander"  # in the robot's refusal of a move without a co
 def pytest_configure(config):
     config.addinivalue_line("markers", "sim(world=..., speed=..., name=..., args=[...]): "
                                        "options for the `sim` fixture's robot process")
-    config.addinivalue_line("markers", "integration: starts processes (sim, daemon, CLI) or "
-                                       "plays audio through devices; `-m 'not integration'` "
-                                       "runs the quick unit tests only")
+    config.addinivalue_line("markers", "integration: needs a real part (the sim process, the "
+                                       "daemon, the Vosk model, espeak-ng, an audio device); "
+                                       "every test under tests/integration/ has it, and "
+                                       "`-m 'not integration'` runs the quick unit tests only")
+
+
+def pytest_collection_modifyitems(config, items):
+    integration = TESTS / "integration"
+    for item in items:
+        if integration in Path(item.fspath).parents:
+            item.add_marker(pytest.mark.integration)
 
 
 class SimProcess:

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
+from paths import REPO
 # `teachbot` with the daemon's commands, whether or not executor/cli.py lists them yet.
 ENTRY = ("import sys; from cli.main import main, COMMAND_MODULES; "
          "sys.exit(main(modules=tuple(dict.fromkeys(COMMAND_MODULES + ('cli.daemon',)))))")

@@ -4,11 +4,10 @@ teaches Figures 4 and 5 with exactly the words the goldens check."""
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 from nlu.dialogue import Dialogue
 
-GOLDEN = Path(__file__).parent / "golden"
+from paths import GOLDEN
 
 
 def conversation(name: str) -> list[str]:

@@ -20,7 +20,7 @@ from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
+from paths import REPO
 FIXTURES = REPO / "audio_fixtures"
 WORKERS = 2  # Vosk releases the GIL while decoding: two threads use both cores
 

@@ -19,7 +19,7 @@ from graph.store import (TaskExistsError, TaskLibrary, TaskNameError, default_ro
 from graph.vertices import (Condition, Conditional, Do, DoUntil, GoTo, Graph, Move, Predicate,
                             Say, Shutdown, degrees)
 
-REPO = Path(__file__).resolve().parents[1]
+from paths import REPO
 
 # Figure 5b, "get coffee", as our data model draws it (turn left is +pi/2, see contracts §7).
 GET_COFFEE = Graph(name="get coffee", start=0, vertices=(

@@ -19,7 +19,7 @@ from graph.store import TaskLibrary
 from api.robot import wrap_angle
 from sim.world import load_world
 
-REPO_FIXTURES = __import__("pathlib").Path(__file__).resolve().parents[1] / "audio_fixtures"
+from paths import AUDIO_FIXTURES as REPO_FIXTURES
 COFFEE = "I would like to order a cup of coffee"
 COUNTER_TOLERANCE_M = 0.35  # as tests/test_executor_sim.py
 

@@ -18,6 +18,8 @@ import threading
 from pathlib import Path
 
 import pytest
+
+from paths import REPO
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -32,7 +34,7 @@ from nlu.dialogue import Dialogue
 from nlu.parser import parse
 from executor_fixtures import KinematicRobot
 
-BAD = Path(__file__).parent / "bad_tasks"
+from paths import BAD_TASKS as BAD
 CONTROL = json.loads((BAD / "_control-valid.json").read_text())
 HUGE = int("1" * 400)  # a 400-digit integer: too large for a float
 SETTINGS = settings(max_examples=150, deadline=None,
@@ -128,7 +130,7 @@ def test_tasks_check_on_a_400_digit_integer_in_a_process(tmp_path):
     path.write_text(task_text(NUMBER_PLACES["dtheta"], str(HUGE)))
     result = subprocess.run([sys.executable, "-m", "cli", "tasks", "check", str(path)],
                             capture_output=True, text=True, timeout=120,
-                            cwd=Path(__file__).resolve().parents[1])
+                            cwd=REPO)
     assert result.returncode == 1, result.stderr
     assert "Traceback" not in result.stderr
     assert "vertices[3].action.dtheta" in result.stdout

@@ -3,7 +3,6 @@ naming the file and the place, and nothing in them is ever executed (§3.3, no `
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import pytest
 
@@ -13,7 +12,7 @@ from graph.validate import loops, problems, validate
 from graph.vertices import (Condition, Conditional, Do, DoUntil, GoTo, Graph, Move, Predicate,
                             Say, Shutdown)
 
-BAD = Path(__file__).parent / "bad_tasks"
+from paths import BAD_TASKS as BAD
 MARKER = "teachbot-pwned-marker"  # the hostile fixtures' code would create this file
 
 # fixture file -> the place and message its error must contain

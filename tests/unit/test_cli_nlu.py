@@ -4,7 +4,6 @@ import io
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
@@ -12,7 +11,7 @@ from cli.main import main
 from cli.demo import GET_COFFEE
 from graph.store import TaskLibrary
 
-GOLDEN = Path(__file__).parent / "golden"
+from paths import GOLDEN
 
 
 def test_parse_prints_one_json_object_per_argument(capsys):

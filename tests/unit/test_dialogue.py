@@ -4,7 +4,6 @@ the graphs of Figures 4b and 5b (golden files, compared whole); block closing, u
 import dataclasses
 import json
 import math
-from pathlib import Path
 
 import pytest
 
@@ -15,7 +14,7 @@ from nlu import replies
 from nlu.dialogue import Dialogue, teach
 from nlu.parser import parse
 
-GOLDEN = Path(__file__).parent / "golden"
+from paths import GOLDEN
 CONVERSATIONS = sorted(p for p in GOLDEN.glob("*.json") if not p.name.endswith(".graph.json"))
 
 

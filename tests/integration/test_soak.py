@@ -11,11 +11,10 @@ import json
 import signal
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
+from paths import REPO
 SOAK = REPO / "bench" / "soak.py"
 SEED = 1
 WALL_LIMIT_S = 900  # the soak bounds itself; this only guards against a hung driver

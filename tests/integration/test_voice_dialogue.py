@@ -4,7 +4,6 @@ VAD and Vosk, builds the same graph (and gets the same replies) as the typed con
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pytest
 
@@ -12,7 +11,9 @@ from graph.store import graph_to_dict
 from nlu.dialogue import Dialogue
 from voice_fixtures import FIXTURES, entries, hear_all
 
-TYPED = json.loads((Path(__file__).parent / "golden" / "fig5_get_coffee.json").read_text())
+from paths import GOLDEN
+
+TYPED = json.loads((GOLDEN / "fig5_get_coffee.json").read_text())
 
 
 def fig5_files(variant: int) -> list[str]:

@@ -10,11 +10,13 @@ from pathlib import Path
 
 import pytest
 
+from paths import REPO
+
 from cli.main import main
 from graph.store import TaskLibrary, read_task, write_task
 from test_store import FOLLOW, GET_COFFEE
 
-BAD = Path(__file__).parent / "bad_tasks"
+from paths import BAD_TASKS as BAD
 needs_dot = pytest.mark.usefixtures("graphviz")
 
 
@@ -144,7 +146,7 @@ def test_console_script_help_lists_graph_commands():
 def test_python_m_graph(library):
     result = subprocess.run([sys.executable, "-m", "cli", "tasks", "--tasks", str(library.root)],
                             capture_output=True, text=True, timeout=60,
-                            cwd=Path(__file__).resolve().parents[1])
+                            cwd=REPO)
     assert result.returncode == 0, result.stderr
     assert result.stdout == "follow the sign\nget coffee\n"
     assert read_task(library.path("follow the sign")).name == "follow the sign"
