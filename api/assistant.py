@@ -1,6 +1,6 @@
 """The zenoh assistant API: how remote tools talk to the teachbot daemon.
 
-The design card calls teachbot a voice assistant daemon used by push-to-talk, WAV replay and zenoh
+teachbot is a voice assistant daemon used by push-to-talk, WAV replay and zenoh
 remote control; this module is the remote-control part. Everything lives under
 `teachbot/assistant/<name>/` (`<name>` defaults to DEFAULT_ASSISTANT):
 

@@ -1,6 +1,6 @@
 """The robot API: zenoh key expressions and message types the sim serves and the executor uses.
 
-This is the project's robot interface (contracts §4). It sits between `executor/` and `sim/` and
+This is the project's robot interface. It sits between `executor/` and `sim/` and
 is deliberately free of pybullet and zenoh, so any process (and any real robot that serves the
 same keys) can import it. Everything lives under `teachbot/robot/<name>/<leaf>` (the `Leaf`
 table); payloads are UTF-8 JSON objects except `camera` (JPEG bytes), read by the project's

@@ -43,7 +43,7 @@ from api.events import Event, EventKind
 from assistant.lesson import Lesson, StorageError, why_not_written
 from executor.robot import RobotLostError
 from executor.runner import Budget, Executor
-from executor.speech import Speaker, Utterance
+from executor.speech import Speaker, Spoken
 from executor.trace import Outcome, Trace
 from api.errors import RunStateError, TeachbotError
 from graph.vertices import Graph
@@ -74,7 +74,7 @@ class _Sentence:
     text: str
     reply: bool  # a reply (speak(): may be dropped when too many wait) or a Say (say(): never)
     done: threading.Event = field(default_factory=threading.Event)
-    utterance: Utterance | None = None
+    utterance: Spoken | None = None
 
 
 class Mouth:
@@ -99,7 +99,7 @@ class Mouth:
         self.speaker = speaker
         self.renew = renew
         self.guard_s = guard_s
-        self.spoken: deque[Utterance] = deque(maxlen=500)
+        self.spoken: deque[Spoken] = deque(maxlen=500)
         self.failures = 0  # sentences the speaker failed on
         self.renewals = 0  # speakers made anew
         self.restarts = 0  # workers started again
@@ -156,18 +156,18 @@ class Mouth:
         if self.speaker is not None and text and not self._closed:
             self._queue(_Sentence(text, reply=True))
 
-    def say(self, text: str, interrupted: Callable[[], bool] | None = None) -> Utterance:
+    def say(self, text: str, interrupted: Callable[[], bool] | None = None) -> Spoken:
         if self.speaker is None or self._closed:
-            return Utterance(text)
+            return Spoken(text)
         sentence = _Sentence(text, reply=False)
         self._queue(sentence)
         while not sentence.done.wait(POLL_S):
             if interrupted is not None and interrupted():
-                return Utterance(text)
+                return Spoken(text)
             if self._closed:
-                return Utterance(text)
+                return Spoken(text)
             self._ensure_worker()
-        return sentence.utterance or Utterance(text)
+        return sentence.utterance or Spoken(text)
 
     def _work(self) -> None:
         while True:
@@ -186,7 +186,7 @@ class Mouth:
                     self._quiet_since = time.monotonic()
                 sentence.done.set()
 
-    def _say_one(self, text: str) -> Utterance | None:
+    def _say_one(self, text: str) -> Spoken | None:
         try:
             utterance = self.speaker.say(text)
         except BaseException as error:  # noqa: BLE001 - any engine error: this sentence is lost
@@ -335,7 +335,7 @@ class _Bridge:
 
 
 class _ReviewingCorrector:
-    """E's Corrector, plus a turn boundary when its review is over (the action starts)."""
+    """The Corrector, plus a turn boundary when its review is over (the action starts)."""
 
     def __init__(self, inner, bridge: _Bridge):
         self.inner, self.bridge = inner, bridge
@@ -999,7 +999,7 @@ class _SayVoice:
     def __init__(self, assistant: Assistant, run: _Run):
         self.assistant, self.run = assistant, run
 
-    def say(self, text: str) -> Utterance:
+    def say(self, text: str) -> Spoken:
         self.assistant._emit(EventKind.SAID, text=text)
         return self.assistant.mouth.say(text, interrupted=lambda: not self.run.life.live)
 
@@ -1011,7 +1011,7 @@ class _CorrectionVoice:
     def __init__(self, assistant: Assistant, run: _Run):
         self.assistant, self.run = assistant, run
 
-    def say(self, text: str) -> Utterance:
+    def say(self, text: str) -> Spoken:
         self.run.bridge.spoke(text)
         self.assistant._emit(EventKind.REPLY, text=text, state=str(State.CORRECTING))
         return self.assistant.mouth.say(text, interrupted=lambda: not self.run.life.live)

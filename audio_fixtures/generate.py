@@ -1,4 +1,4 @@
-"""Regenerate the recorded-instruction fixtures and their manifest (issue 4, audio_fixtures/).
+"""Regenerate the recorded-instruction fixtures and their manifest (audio_fixtures/).
 
     .venv/bin/python audio_fixtures/generate.py
 

@@ -1,4 +1,4 @@
-"""Benchmark of the teachbot daemon (issue 6): latency from the end of speech to the reply and to
+"""Benchmark of the teachbot daemon: latency from the end of speech to the reply and to
 the robot moving, and the daemon's memory over 1,000 utterances.
 
 Real processes, as in the tests: `python -m sim` (empty world), `teachbot daemon`, and this

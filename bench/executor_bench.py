@@ -1,4 +1,4 @@
-"""Executor benchmark (issue 5): control-loop rate and jitter, zenoh round trip, stop error.
+"""Executor benchmark: control-loop rate and jitter, zenoh round trip, stop error.
 
 Starts the sim (`python -m sim --world empty`) in its own process on a free loopback port and
 drives it over zenoh exactly as `teachbot run` does. Prints one table with median and p95:

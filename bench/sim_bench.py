@@ -1,4 +1,4 @@
-"""Benchmark of the simulated robot (issue 3): real-time factor, perception rate, robots at 30 Hz.
+"""Benchmark of the simulated robot: real-time factor, perception rate, robots at 30 Hz.
 
     .venv/bin/python bench/sim_bench.py [--seconds 6] [--max-robots 3]
 

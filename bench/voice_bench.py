@@ -1,4 +1,4 @@
-"""Benchmark of the speech input (issue 4) on audio_fixtures/, printed as a table.
+"""Benchmark of the speech input on audio_fixtures/, printed as a table.
 
     .venv/bin/python bench/voice_bench.py [--workers 2] [--limit N]
 

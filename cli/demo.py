@@ -4,7 +4,7 @@
    on a free loopback port; the demo's assistant (executor/daemon.py, in this process) joins it
    over zenoh.
 2. The paper's "get coffee" conversation (Figure 5) is replayed from the recorded fixtures in
-   audio_fixtures/ (issue 4): each recording goes through the VAD and Vosk, and the recognised
+   audio_fixtures/: each recording goes through the VAD and Vosk, and the recognised
    text, the robot's replies and its prompts are printed as they happen. "Save as get coffee"
    (spoken too) saves the task; the demo draws its graph (like Figure 5b) with Graphviz.
 3. "Run get coffee" (spoken) runs it in get_coffee: the robot drives to the cafe counter, sees

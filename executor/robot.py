@@ -1,4 +1,4 @@
-"""The robot as the executor sees it: a client of the zenoh robot API (contracts §4).
+"""The robot as the executor sees it: a client of the zenoh robot API.
 
 The executor reads only `state` (odometry) and `landmarks` (perception), writes `cmd_vel` and
 `brake`, asks `move`, and watches the `alive` liveliness token. It never subscribes to `truth`: a

@@ -16,13 +16,13 @@ import sys
 from dataclasses import dataclass
 from typing import Protocol
 
-from voice.tts import Backend, SpeechError, TextToSpeech, Utterance
+from voice.tts import Backend, SpeechError, TextToSpeech, Spoken
 
-__all__ = ["Backend", "PrintingSpeaker", "Speaker", "SpeechError", "TextToSpeech", "Utterance"]
+__all__ = ["Backend", "PrintingSpeaker", "Speaker", "SpeechError", "TextToSpeech", "Spoken"]
 
 
 class Speaker(Protocol):
-    def say(self, text: str) -> Utterance:
+    def say(self, text: str) -> Spoken:
         """Speak `text` (blocking until done); never raises for a missing audio device."""
 
 
@@ -33,6 +33,6 @@ class PrintingSpeaker:
     inner: Speaker | None = None
     stream: object = None
 
-    def say(self, text: str) -> Utterance:
+    def say(self, text: str) -> Spoken:
         print(f"robot: {text}", file=self.stream or sys.stdout, flush=True)
-        return self.inner.say(text) if self.inner else Utterance(text)
+        return self.inner.say(text) if self.inner else Spoken(text)

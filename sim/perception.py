@@ -7,8 +7,7 @@ same with OpenCV: `cv2.aruco.ArucoDetector` finds the markers in the rendered im
 (IPPE_SQUARE, the marker's known size) gives the camera-frame pose, and the camera mount turns
 it into the base frame. Nothing here reads the simulator's ground truth.
 
-Distance is planar, from the robot body's edge (ROBOT_RADIUS_M) to the marker centre (team
-contracts §7); bearing is atan2(y, x) in the base frame, positive to the left.
+Distance is planar, from the robot body's edge (ROBOT_RADIUS_M) to the marker centre; bearing is atan2(y, x) in the base frame, positive to the left.
 """
 
 from __future__ import annotations

@@ -416,7 +416,7 @@ class GatedSpeaker:
         self.failures[text] = error
 
     def say(self, text):
-        from executor.speech import Utterance
+        from executor.speech import Spoken
 
         for needle, error in self.failures.items():
             if needle in text:
@@ -428,7 +428,7 @@ class GatedSpeaker:
             self.speaking.clear()
         with self._lock:
             self.sentences.append(text)
-        return Utterance(text)
+        return Spoken(text)
 
     def wait_for(self, text: str, timeout_s: float = 30.0) -> bool:
         deadline = time.monotonic() + timeout_s

@@ -141,10 +141,10 @@ class RecordingSpeaker:
         self.sentences: list[str] = []
 
     def say(self, text):
-        from executor.speech import Utterance
+        from executor.speech import Spoken
 
         self.sentences.append(text)
-        return Utterance(text)
+        return Spoken(text)
 
 
 # -- the real sim (tests/conftest.py's SimProcess) ------------------------------------------------

@@ -3,8 +3,7 @@
 §4 of the paper records "a mono FLAC file at 16KHz"; we keep the same rate and stream it. Every
 source (the microphone in `voice/recorder.py`, a file in `voice/replay.py`) turns whatever it reads
 (any rate, any channel count, any sample format) into these chunks with the same `Resampler` and
-`Chunker`, so the VAD and the recognisers never know where the audio came from (STYLE.md: "Audio is
-data", after wyoming's `wav_to_chunks()`).
+`Chunker`, so the VAD and the recognisers never know where the audio came from.
 
 Input rates and channel counts are a boundary: `check_input_format()` refuses anything outside
 MIN_INPUT_RATE_HZ..MAX_INPUT_RATE_HZ and 1..MAX_INPUT_CHANNELS before a resampler is built (at

@@ -1,7 +1,7 @@
 """Finding, fetching and loading the offline Vosk model that stands in for the paper's Google
 Speech API (§4).
 
-The model is `vosk-model-small-en-us-0.15`. It is looked for in this order (issue 4):
+The model is `vosk-model-small-en-us-0.15`. It is looked for in this order:
 
 1. an explicit path (`--model PATH`);
 2. the environment variable `VOSK_MODEL_PATH` (the model folder itself, or a folder holding it,

@@ -1,7 +1,7 @@
 """Text to speech: the robot's voice for the Say primitive (§3.4) and the dialogue's replies
 (§3.3, §3.5), the output end of the voice package (the paper's robot spoke through its own TTS).
 
-The design card's TTS is pyttsx3 with its espeak driver (the espeak-ng engine). Each sentence is
+The TTS is pyttsx3 with its espeak driver (the espeak-ng engine). Each sentence is
 rendered to a WAV file (22 050 Hz mono int16, espeak-ng's own format), checked, and played to
 the audio device through sounddevice (PortAudio), resampled to the device's rate if it refuses
 22 050 Hz. pyttsx3's own playback shells out to `aplay`, which a PortAudio set-up need not have.
@@ -62,12 +62,12 @@ REPO = Path(__file__).resolve().parent.parent
 class Backend(StrEnum):
     """Which renderer makes the WAV (both use the espeak-ng engine and play through PortAudio)."""
 
-    PYTTSX3 = "pyttsx3"  # the design card's choice, and the default
+    PYTTSX3 = "pyttsx3"  # the default
     ESPEAK_NG = "espeak-ng"  # the espeak-ng command line, for a machine without pyttsx3
 
 
 @dataclass(frozen=True)
-class Utterance:
+class Spoken:
     """One sentence the robot said, and the WAV it was rendered to (if any)."""
 
     text: str
@@ -270,13 +270,13 @@ class TextToSpeech:
     def speaks_aloud(self) -> bool:
         return self.device is not False
 
-    def say(self, text: str) -> Utterance:
+    def say(self, text: str) -> Spoken:
         """Render `text`, keep its WAV in `say_to`, play it; blocks until played. Raises
         SpeechError (and nothing else) only if the text cannot be rendered or kept, never for a
         missing device. A text with nothing to say (empty, only spaces) is said silently."""
         with self._lock:
             if not speakable(text) or (self.say_to is None and not self.speaks_aloud):
-                return Utterance(text)
+                return Spoken(text)
             try:
                 with tempfile.TemporaryDirectory(prefix="teachbot-tts-") as scratch:
                     rendered = Path(scratch) / "say.wav"
@@ -287,7 +287,7 @@ class TextToSpeech:
                 raise
             except Exception as error:  # a fault of ours must not kill the caller's thread either
                 raise SpeechError(f"cannot say {text[:60]!r}: {type(error).__name__}: {error}") from error
-            return Utterance(text, wav, played)
+            return Spoken(text, wav, played)
 
     def render(self, text: str, path: Path) -> None:
         """Render `text` to the WAV file `path` (22 050 Hz mono int16) with this backend."""

@@ -1,4 +1,4 @@
-"""The executor against the real sim: `python -m sim` in its own process, over zenoh (issue 5).
+"""The executor against the real sim: `python -m cli sim` in its own process, over zenoh.
 
 Ground truth (`truth`) is read by these tests only, to check where the robot really is; the
 executor itself never subscribes to it. The sim runs at --speed 2-3 (sim time drives every

@@ -1,5 +1,5 @@
 """Bad audio gives a clear AudioError or is handled correctly (converted, or heard as nothing),
-never a crash and never a spurious command (issue 4). Real Vosk model."""
+never a crash and never a spurious command. Real Vosk model."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The microphone path for real (issue 4): a PulseAudio null sink of the test's own is the
+"""The microphone path for real: a PulseAudio null sink of the test's own is the
 virtual microphone; paplay plays a fixture into it; the sounddevice (PortAudio) recorder records
 from the `pulse` device, the VAD ends the recording, and Vosk recognises the right command.
 The test stops only the sound server it started (by pid)."""

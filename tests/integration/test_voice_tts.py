@@ -23,7 +23,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from voice.tts import (LEAD_IN_S, MAX_SPOKEN_CHARS, TTS_RATE_HZ, VOICE, WORDS_PER_MINUTE, Backend,
-                       SpeechError, TextToSpeech, Utterance, play_wav)
+                       SpeechError, TextToSpeech, Spoken, play_wav)
 from voice_fixtures import REPO, virtual_microphone
 
 SENTENCES = [  # what the robot says (§3.4, §3.5), chosen among those the small model hears well
@@ -72,7 +72,7 @@ def heard_whole(path: Path, text: str) -> bool:
 
 def test_pyttsx3_renders_whole_sentences_in_a_row_that_vosk_hears_back(tmp_path):
     tts = TextToSpeech(tmp_path / "said", device=False)
-    assert tts.backend is Backend.PYTTSX3  # the design card's default
+    assert tts.backend is Backend.PYTTSX3  # the default
     spoken = [tts.say(text) for text in SENTENCES]
     assert [u.wav.name[:4] for u in spoken] == ["001-", "002-", "003-", "004-"]
     for text, utterance in zip(SENTENCES, spoken):
@@ -263,7 +263,7 @@ def test_a_text_longer_than_the_limit_is_cut_at_a_word(tmp_path):
 
 def test_nothing_to_say_is_said_silently(tmp_path):
     tts = TextToSpeech(tmp_path, device=False)
-    assert [tts.say(t) for t in ("", "  \n\x1b[0m")] == [Utterance(""), Utterance("  \n\x1b[0m")]
+    assert [tts.say(t) for t in ("", "  \n\x1b[0m")] == [Spoken(""), Spoken("  \n\x1b[0m")]
     assert list(tmp_path.iterdir()) == []
 
 

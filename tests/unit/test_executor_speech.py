@@ -13,12 +13,12 @@ import io
 import pytest
 
 import voice.tts
-from executor.speech import Backend, PrintingSpeaker, SpeechError, TextToSpeech, Utterance
+from executor.speech import Backend, PrintingSpeaker, SpeechError, TextToSpeech, Spoken
 from executor.trace import Outcome, StepRecord, StepStatus, Trace
 
 
 def test_the_executor_speaks_through_voice_tts_with_pyttsx3_by_default(tmp_path):
-    assert TextToSpeech is voice.tts.TextToSpeech and Utterance is voice.tts.Utterance
+    assert TextToSpeech is voice.tts.TextToSpeech and Spoken is voice.tts.Spoken
     assert TextToSpeech(tmp_path, device=False).backend is Backend.PYTTSX3
     assert TextToSpeech(tmp_path, device=False, backend="espeak-ng").backend is Backend.ESPEAK_NG
     with pytest.raises(SpeechError, match="choose one of: pyttsx3, espeak-ng"):
@@ -50,7 +50,7 @@ def test_printing_speaker_prints_and_hands_on(tmp_path):
     out = io.StringIO()
     spoken = PrintingSpeaker(TextToSpeech(tmp_path, device=False), stream=out).say("hello")
     assert out.getvalue() == "robot: hello\n" and spoken.wav.exists()
-    assert PrintingSpeaker(stream=out).say("hi") == Utterance("hi")
+    assert PrintingSpeaker(stream=out).say("hi") == Spoken("hi")
 
 
 def test_trace_json_round_trips_its_fields(tmp_path):

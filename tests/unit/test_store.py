@@ -21,7 +21,7 @@ from graph.vertices import (Condition, Conditional, Do, DoUntil, GoTo, Graph, Mo
 
 from paths import REPO
 
-# Figure 5b, "get coffee", as our data model draws it (turn left is +pi/2, see contracts §7).
+# Figure 5b, "get coffee", as our data model draws it (turn left is +pi/2, counter-clockwise).
 GET_COFFEE = Graph(name="get coffee", start=0, vertices=(
     DoUntil(0, Move(5.0, 0.0, 0.0, 0.5, 0.5), Condition(1, Predicate.DISTANCE, 0.1), (1,)),
     DoUntil(1, Move(0.0, 0.0, -12.5, 0.2, 0.2), Condition(2, Predicate.ANGLE, degrees(30)), (2,)),
