@@ -1,6 +1,6 @@
 """`teachbot daemon` and `teachbot remote`: the assistant daemon and its remote control.
 
-Registered by executor/cli.py (`register(subparsers)`); zenoh, vosk and sounddevice are imported
+Registered by cli/main.py (`register(subparsers)`); zenoh, vosk and sounddevice are imported
 inside the handlers, so `teachbot --help` stays fast.
 """
 
@@ -51,6 +51,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     from executor.runner import DEFAULT_MAX_SIM_TIME_S, DEFAULT_MAX_STEPS, Budget
     from cli.run import budget_argument
     from cli.tasks import add_tasks_argument
+    from cli.voice import add_model_argument, add_vad_arguments
     from cli.zenoh_args import add_zenoh_arguments
 
     parser = subparsers.add_parser(
@@ -86,13 +87,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--budget", type=budget_argument, default=Budget(), metavar="steps=N,time=S",
                         help=f"budget of every run (default: steps={DEFAULT_MAX_STEPS},"
                              f"time={DEFAULT_MAX_SIM_TIME_S:g})")
-    try:
-        from cli.voice import add_model_argument, add_vad_arguments
-    except ImportError:  # voice not installed: the daemon still serves text
-        pass
-    else:
-        add_model_argument(parser)
-        add_vad_arguments(parser)
+    add_model_argument(parser)
+    add_vad_arguments(parser)
     add_tasks_argument(parser)
     add_zenoh_arguments(parser)
     parser.set_defaults(func=daemon_command)

@@ -1,8 +1,8 @@
 """`teachbot demo`: the README's main job, the whole paper from the user's mouth to the wheels.
 
-1. The simulated CoBot starts headless as a child process (`python -m sim --world get_coffee`)
-   on a free loopback port; the demo's assistant (executor/daemon.py, in this process) joins it
-   over zenoh.
+1. The simulated CoBot starts headless as a child process (`python -m cli sim --world
+   get_coffee`) on a free loopback port; the demo's assistant (assistant/conversation.py, in this
+   process) joins it over zenoh.
 2. The paper's "get coffee" conversation (Figure 5) is replayed from the recorded fixtures in
    audio_fixtures/: each recording goes through the VAD and Vosk, and the recognised
    text, the robot's replies and its prompts are printed as they happen. "Save as get coffee"

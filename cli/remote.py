@@ -1,8 +1,8 @@
 """`teachbot remote`: the zenoh remote control of a teachbot daemon.
 
 It sends what a user would say (typed text, or a recording) to the daemon's assistant API
-(executor/assistant.py) and prints the robot's reply; it follows the event stream, lists the
-task library, and drives the robot's e-stop directly on the robot API (sim/api.py `stop`).
+(api/assistant.py) and prints the robot's reply; it follows the event stream, lists the
+task library, and drives the robot's e-stop directly on the robot API (api/robot.py `stop`).
 """
 
 from __future__ import annotations

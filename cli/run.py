@@ -1,6 +1,6 @@
 """`teachbot run TASK`: run a taught task on the robot over zenoh (§3.4), or correct it (§3.5).
 
-Registered by executor/cli.py (`register(subparsers)`); heavy imports (zenoh) stay inside the
+Registered by cli/main.py (`register(subparsers)`); heavy imports (zenoh) stay inside the
 handler so `teachbot --help` stays fast.
 """
 
@@ -43,28 +43,8 @@ def budget_argument(text: str) -> Budget:
         raise argparse.ArgumentTypeError(str(error)) from None
 
 
-def _add_tasks_argument(parser: argparse.ArgumentParser) -> None:
-    try:
-        from cli.tasks import add_tasks_argument
-    except ImportError:  # cli.tasks not there: the same flag, same environment variable
-        parser.add_argument("--tasks", metavar="DIR", default=None,
-                            help="task library directory (default: $TEACHBOT_TASKS, else "
-                                 "~/.local/share/teachbot/tasks)")
-        return
-    add_tasks_argument(parser)
-
-
-def _library(args):
-    try:
-        from cli.tasks import library_from_args
-    except ImportError:
-        from graph.store import TaskLibrary
-
-        return TaskLibrary(args.tasks)
-    return library_from_args(args)
-
-
 def register(subparsers: argparse._SubParsersAction) -> None:
+    from cli.tasks import add_tasks_argument
     from cli.zenoh_args import add_zenoh_arguments
 
     parser = subparsers.add_parser(
@@ -92,7 +72,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help=f"run budget (default: steps={DEFAULT_MAX_STEPS},"
                              f"time={DEFAULT_MAX_SIM_TIME_S:g})")
     parser.add_argument("--quiet", action="store_true", help="do not print each step")
-    _add_tasks_argument(parser)
+    add_tasks_argument(parser)
     add_zenoh_arguments(parser)
     parser.set_defaults(func=run_command)
 
@@ -120,10 +100,11 @@ def run_command(args: argparse.Namespace) -> int:
     from executor.runner import Executor
     from executor.speech import PrintingSpeaker, TextToSpeech
     from executor.trace import Outcome
-    from graph.store import read_task
+    from cli.tasks import library_from_args
     from cli.zenoh_args import session_from_args
+    from graph.store import read_task
 
-    library = _library(args)
+    library = library_from_args(args)
     path = library.resolve(args.task)
     graph = read_task(path)
     name = graph.name or path.stem
