@@ -74,9 +74,11 @@ class Dialogue:
         """The task so far (open ends lead to the end of the task); the final task after stop."""
         return self._final if self._final is not None else self.builder.build()
 
-    def hear(self, text: str) -> Turn:
-        """Take one utterance and answer it."""
-        command = parse(text)
+    def hear(self, text: str, command: Command | None = None) -> Turn:
+        """Take one utterance and answer it. `command`: the utterance already parsed (the voice
+        path's `Heard.command`), used as it is; None parses `text`."""
+        if command is None:
+            command = parse(text)
         if not command.understood:
             turn = Turn(command, command.reply, self.done)
         elif self.done:

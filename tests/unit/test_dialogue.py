@@ -169,6 +169,15 @@ def test_not_understood_asks_to_repeat_and_changes_nothing():
     assert len(dialogue.graph) == 1
 
 
+def test_a_command_parsed_already_is_taken_as_it_is(monkeypatch):
+    """The voice path parses its transcript once: the dialogue uses that command."""
+    heard = parse("turn left")
+    monkeypatch.setattr("nlu.dialogue.parse", lambda text: pytest.fail(f"parsed {text!r} again"))
+    dialogue = Dialogue()
+    turn = dialogue.hear("turn left", command=heard)
+    assert turn.command is heard and turn.changed
+    assert dialogue.graph.vertices[0].action == heard.action
+
 def test_confirm_revert_and_run_are_answered_outside_their_modes():
     dialogue = Dialogue()
     for word in ("confirm", "revert"):
