@@ -24,7 +24,8 @@ fsync the directory), so a crash leaves the old file intact; a temp file left by
 died is removed when the library is next listed or saved to.
 
 `TaskLibrary` keeps tasks under names users say ("get coffee" -> `get-coffee.json`) and keeps the
-previous version of a task each time it is saved again (`.versions/get-coffee/1.json`, ...).
+previous version of a task each time it is saved again (`.versions/get-coffee/1.json`, ...);
+`restore` makes a kept version current again as one more save, so no version is ever lost.
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ import stat
 import tempfile
 import time
 import unicodedata
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
 
@@ -422,11 +424,13 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def atomic_write(path: Path, data: bytes) -> None:
+def atomic_write(path: Path, data: bytes, mtime_ns: int | None = None) -> None:
     """Write a temp file in `path`'s directory, fsync it, rename it over `path`, fsync the dir.
 
     Temp files are named by `temp_name` (`.<name>.<pid>.<random>.tmp`), so a crash mid-write
     never leaves anything a library would take for a task, and the leftover can be cleaned.
+    `mtime_ns`, if given, becomes the file's modification time (a kept version keeps the time
+    it was saved).
     """
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, temp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.{os.getpid()}.",
@@ -440,6 +444,8 @@ def atomic_write(path: Path, data: bytes) -> None:
         view = memoryview(data)
         while view:
             view = view[os.write(fd, view):]
+        if mtime_ns is not None:
+            os.utime(fd, ns=(mtime_ns, mtime_ns))
         os.fsync(fd)
         os.close(fd)
         fd = -1
@@ -505,6 +511,16 @@ def slug(name: str) -> str:
         raise TaskNameError(f"the task name {name!r} needs at least one letter or digit "
                             "(a-z, 0-9) to be saved")
     return stem[:100]
+
+
+@dataclass(frozen=True)
+class TaskVersion:
+    """One kept older version of a task, as `TaskLibrary.versions` lists it."""
+
+    number: int  # 1 = the oldest; what `load(name, version)` and `restore` take
+    saved_s: float  # when it was saved as the task (Unix time of its file)
+    vertices: int | None  # how many vertices it has; None when its file does not load
+    path: Path
 
 
 class TaskLibrary:
@@ -584,9 +600,28 @@ class TaskLibrary:
                 raise TaskNotFoundError(f"{text}: no such task file")
         return self._existing(text)
 
-    def versions(self, name: str) -> list[Path]:
+    def versions(self, name: str) -> list[TaskVersion]:
         """The kept older versions of task `name`, oldest first (the current file not included)."""
-        return [path for _, path in self._versions(self._existing(name))]
+        found = []
+        for number, path in self._versions(self._existing(name)):
+            try:
+                saved_s = path.stat().st_mtime
+            except OSError:
+                continue  # deleted since the folder was listed
+            try:
+                vertices = len(read_task(path))
+            except TeachbotError:
+                vertices = None
+            found.append(TaskVersion(number, saved_s, vertices, path))
+        return found
+
+    def restore(self, name: str, version: int) -> Path:
+        """Make kept version `version` of task `name` current again; the task's path.
+
+        It is saved like any correction: the current file becomes the newest kept version, so
+        restoring never loses one. Restoring a version equal to the current task changes nothing.
+        """
+        return self.save(name, read_task(self.version_path(name, version)))
 
     def delete(self, name: str) -> None:
         """Remove the task `name` and its kept versions."""
@@ -702,7 +737,8 @@ class TaskLibrary:
             return  # saving the same task again is not a new version
         kept = self._versions(path)
         number = kept[-1][0] + 1 if kept else 1
-        atomic_write(self._versions_dir(path) / f"{number}{SUFFIX}", old)
+        atomic_write(self._versions_dir(path) / f"{number}{SUFFIX}", old,
+                     mtime_ns=path.stat().st_mtime_ns)
 
     @contextlib.contextmanager
     def _locked(self) -> Iterator[None]:

@@ -117,7 +117,7 @@ def test_crash_during_save_leaves_the_old_file_intact(tmp_path, moment):
     assert library.names() == ["get coffee"]
     assert list(tmp_path.rglob("*.tmp")) == []
     if moment == "replace":  # the old file was archived before the crash
-        assert [read_task(p) for p in library.versions("get coffee")] == [GET_COFFEE]
+        assert [read_task(v.path) for v in library.versions("get coffee")] == [GET_COFFEE]
     else:
         assert library.versions("get coffee") == []
 
@@ -197,14 +197,78 @@ def test_saving_again_keeps_the_old_version(tmp_path):
     library.save("get coffee", corrected)
     library.save("get coffee", FOLLOW)
     versions = library.versions("get coffee")
-    assert versions == [tmp_path / ".versions" / "get-coffee" / "1.json",
-                        tmp_path / ".versions" / "get-coffee" / "2.json"]
-    assert read_task(versions[0]) == GET_COFFEE
+    assert [v.path for v in versions] == [tmp_path / ".versions" / "get-coffee" / "1.json",
+                                          tmp_path / ".versions" / "get-coffee" / "2.json"]
+    assert read_task(versions[0].path) == GET_COFFEE
     assert library.load("get coffee", version=2) == corrected
     assert library.load("get coffee") == Graph(FOLLOW.vertices, 0, "get coffee")
     assert library.names() == ["get coffee"]
     with pytest.raises(TaskNotFoundError, match="has no version 7; kept versions: 1, 2"):
         library.load("get coffee", version=7)
+
+
+def test_versions_list_number_saved_time_and_size(tmp_path):
+    library = TaskLibrary(tmp_path)
+    first = library.save("get coffee", GET_COFFEE)
+    os.utime(first, (1_000_000_000, 1_000_000_000))  # saved long ago
+    library.save("get coffee", FOLLOW)
+    library.save("get coffee", Graph())
+    assert [(v.number, v.vertices) for v in library.versions("get coffee")] == [(1, 7), (2, 4)]
+    oldest = library.versions("get coffee")[0]
+    assert oldest.saved_s == 1_000_000_000  # when it was saved, not when it was replaced
+    assert oldest.path == tmp_path / ".versions" / "get-coffee" / "1.json"
+
+
+def test_a_kept_version_that_does_not_load_is_listed_without_a_size(tmp_path):
+    library = TaskLibrary(tmp_path)
+    library.save("get coffee", GET_COFFEE)
+    library.save("get coffee", FOLLOW)
+    library.versions("get coffee")[0].path.write_text("{")
+    assert [(v.number, v.vertices) for v in library.versions("get coffee")] == [(1, None)]
+
+
+def test_restore_makes_a_version_current_as_a_new_version(tmp_path):
+    library = TaskLibrary(tmp_path)
+    library.save("get coffee", GET_COFFEE)
+    broken = Graph(GET_COFFEE.vertices[:2] + (Do(2, Move(6.0), (3,)),) + GET_COFFEE.vertices[3:],
+                   start=0, name="get coffee")
+    library.save("get coffee", broken)
+    assert library.restore("Get  Coffee", 1) == library.path("get coffee")
+    assert library.load("get coffee") == GET_COFFEE
+    kept = library.versions("get coffee")
+    assert [read_task(v.path) for v in kept] == [GET_COFFEE, broken]  # nothing is lost
+    library.restore("get coffee", 2)
+    assert library.load("get coffee") == broken
+    assert [v.number for v in library.versions("get coffee")] == [1, 2, 3]
+
+
+def test_restoring_the_current_task_adds_no_version(tmp_path):
+    library = TaskLibrary(tmp_path)
+    library.save("get coffee", GET_COFFEE)
+    library.save("get coffee", FOLLOW)
+    library.restore("get coffee", 1)
+    library.restore("get coffee", 1)
+    assert [v.number for v in library.versions("get coffee")] == [1, 2]
+
+
+def test_restore_keeps_the_name_it_is_restored_under(tmp_path):
+    library = TaskLibrary(tmp_path)
+    library.save("get coffee", GET_COFFEE)
+    library.save("get coffee", FOLLOW)
+    library.rename("get coffee", "fetch coffee")
+    library.restore("fetch coffee", 1)
+    assert library.load("fetch coffee").name == "fetch coffee"
+    assert library.names() == ["fetch coffee"]
+
+
+def test_restore_of_a_missing_version_or_task_says_what_exists(tmp_path):
+    library = TaskLibrary(tmp_path)
+    library.save("get coffee", GET_COFFEE)
+    with pytest.raises(TaskNotFoundError, match="has no version 3; kept versions: none"):
+        library.restore("get coffee", 3)
+    with pytest.raises(TaskNotFoundError, match="no task named 'tea'.*saved tasks: 'get coffee'"):
+        library.restore("tea", 1)
+    assert library.load("get coffee") == GET_COFFEE
 
 
 def test_missing_task_lists_what_exists(tmp_path):
@@ -268,7 +332,7 @@ def test_rename_moves_the_versions_too(tmp_path):
     assert path == tmp_path / "fetch-coffee.json"
     assert library.names() == ["fetch coffee"]
     assert library.load("fetch coffee").name == "fetch coffee"
-    assert [read_task(p) for p in library.versions("fetch coffee")] == [GET_COFFEE]
+    assert [read_task(v.path) for v in library.versions("fetch coffee")] == [GET_COFFEE]
     with pytest.raises(TaskNotFoundError):
         library.load("get coffee")
 
