@@ -233,6 +233,10 @@ class Dialogue:
         return Turn(command, f"I cannot correct a task while I am being taught. When we are done, "
                              f"say correct {command.name}. {NEXT}")
 
+    def _run_it(self, command: Command) -> Turn:
+        return Turn(command, f"I cannot run a task while I am being taught. Say stop to finish "
+                             f"it, then run it. {NEXT}")
+
     def _correction(self, command: Command) -> Turn:
         return Turn(command, f"I ask to confirm or revert an action only in correction mode "
                              f"(teachbot run --correct). {NEXT}")
@@ -270,7 +274,7 @@ class Dialogue:
         CommandKind.DO: _do, CommandKind.DO_WHILE: _do_while, CommandKind.ELSE: _else,
         CommandKind.END: _end, CommandKind.SHUTDOWN: _shutdown, CommandKind.STOP: _stop,
         CommandKind.SAVE: _save_command, CommandKind.LOAD: _load, CommandKind.RUN: _run,
-        CommandKind.CORRECT: _correct,
+        CommandKind.CORRECT: _correct, CommandKind.RUN_IT: _run_it,
         CommandKind.CONFIRM: _correction, CommandKind.REVERT: _correction,
         CommandKind.CANCEL: _cancel,
     }

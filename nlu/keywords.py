@@ -39,8 +39,8 @@ class Keyword(StrEnum):
     NOTHING = "nothing"  # "nothing" closes a branch with no steps (an empty else)
     SAVE = "save"
     LOAD = "load"
-    RUN = "run"
-    CORRECT = "correct"  # correct NAME: run a task in correction mode (§3.5)
+    RUN = "run"  # run / start NAME; without a name, "run it": the task just taught
+    CORRECT = "correct"  # correct / correction NAME: run a task in correction mode (§3.5)
     SHUTDOWN = "shutdown"
     STOP = "stop"
     CONFIRM = "confirm"
@@ -73,7 +73,8 @@ WORDS: dict[str, Keyword] = {
     "end": Keyword.END, "finish": Keyword.END,
     "loop": Keyword.LOOP,
     "nothing": Keyword.NOTHING,
-    "save": Keyword.SAVE, "load": Keyword.LOAD, "run": Keyword.RUN, "correct": Keyword.CORRECT,
+    "save": Keyword.SAVE, "load": Keyword.LOAD, "run": Keyword.RUN, "start": Keyword.RUN,
+    "correct": Keyword.CORRECT, "correction": Keyword.CORRECT,
     "shutdown": Keyword.SHUTDOWN,
     "stop": Keyword.STOP,
     "confirm": Keyword.CONFIRM, "confirmed": Keyword.CONFIRM,
@@ -110,6 +111,15 @@ DEGREE_SIGN = "°"  # the tokenizer reads "30°" as "30 degrees"
 # Words that introduce a task name after save / load / run ("save the task as get coffee").
 NAME_FILLER = frozenset({"as", "the", "this", "that", "it", "task", "called", "named", "my"})
 POLITE_WORDS = frozenset({"please", "now", "thanks", "thank", "you"})
+# "run it", "do it", "start", "run this task now": run the task just taught. One of these verbs,
+# then nothing but one of these objects (and polite words); only "start" may stand alone ("do"
+# alone opens a do loop, and "run" alone asks for a task name).
+RUN_IT_VERBS = ("run", "do", "start")
+RUN_IT_OBJECTS = ("it", "this", "that", "the task", "this task")
+RUN_IT_ALONE = "start"
+# Words between "correct" and the task name: "correction mode for NAME", "correction of NAME".
+CORRECTION_MODE = "mode"
+CORRECTION_LINKS = ("for", "of")
 # Words that point at something rather than name it: a task name made only of these, NAME_FILLER
 # and POLITE_WORDS is no name ("load their", "run those", like "load that").
 POINTING_WORDS = frozenset({"their", "there", "these", "those", "them", "here", "its", "his", "her",
@@ -158,6 +168,9 @@ def grammar_phrases() -> list[str]:
     items.update(number_words())
     items.update(NAME_FILLER)
     items.update(POLITE_WORDS)
+    items.update(RUN_IT_VERBS)
+    items.update(RUN_IT_OBJECTS)
+    items.update((CORRECTION_MODE, *CORRECTION_LINKS))
     items.update(FILLER_WORDS)
     items.update(COMMAND_PHRASES)
     return sorted(items)

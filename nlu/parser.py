@@ -47,6 +47,7 @@ class CommandKind(StrEnum):
     LOAD = "load"
     RUN = "run"
     CORRECT = "correct"  # run a task in correction mode (§3.5, Figure 7)
+    RUN_IT = "run_it"  # run the task just taught ("run it", "do it", "start")
     SHUTDOWN = "shutdown"
     STOP = "stop"
     CONFIRM = "confirm"
@@ -382,6 +383,11 @@ def _say(u: _Utterance, head: Spot) -> Command:
 def _task_name(u: _Utterance, head: Spot) -> str:
     words = u.words[head.index + head.length:]
     words = [w for w in words if w != "please"]
+    if head.keyword == Keyword.CORRECT:  # "correction mode for NAME", "correction of NAME"
+        if words[:1] == [keywords.CORRECTION_MODE]:
+            words = words[1:]
+        if words[:1] and words[0] in keywords.CORRECTION_LINKS:
+            words = words[1:]
     while len(words) > 1 and words[0] in keywords.NAME_FILLER:
         words = words[1:]
     if len(words) > 1 and words[-1] == "task":
@@ -389,12 +395,26 @@ def _task_name(u: _Utterance, head: Spot) -> str:
     return " ".join(words)
 
 
+def _run_it(u: _Utterance, head: Spot) -> Command | None:
+    """"run it", "do it", "start", "run this task now": a run verb and nothing after it but one
+    of RUN_IT_OBJECTS (and polite words), or "start" alone; None for anything else."""
+    if u.words[head.index] not in keywords.RUN_IT_VERBS:
+        return None
+    rest = " ".join(w for w in u.words[head.index + head.length:] if w not in keywords.POLITE_WORDS)
+    if rest in keywords.RUN_IT_OBJECTS or (not rest and u.words[head.index] == keywords.RUN_IT_ALONE):
+        return Command(True, u.text, "I will run the task just taught.", kind=CommandKind.RUN_IT)
+    return None
+
+
 def _named(kind: CommandKind, verb: str, reply: str):
     def rule(u: _Utterance, head: Spot) -> Command:
         name = _task_name(u, head)
         if not name or all(w in keywords.NAME_FILLER | keywords.POLITE_WORDS | keywords.POINTING_WORDS
                            for w in name.split()):
-            # "load that", "run now", "load their": no name at all ("run it" is the daemon's own phrase)
+            # "load that", "run now", "load their": no name at all
+            run_it = _run_it(u, head) if kind == CommandKind.RUN else None
+            if run_it is not None:
+                return run_it
             return _not_understood(u.text, f"{verb} needs a task name ({verb} get coffee)")
         return Command(True, u.text, reply.format(name=name), kind=kind, name=name)
     return rule
@@ -428,6 +448,9 @@ def _condition_command(kind: CommandKind, what: str):
 
 
 def _do(u: _Utterance, head: Spot) -> Command:
+    run_it = _run_it(u, head)  # "do it"; "do" alone opens a do loop
+    if run_it is not None:
+        return run_it
     loop_while = u.first(Keyword.WHILE, head.index + 1)
     if loop_while is not None:
         condition = _condition(u, loop_while.index + 1, len(u.words))

@@ -29,6 +29,11 @@ import struct
 from dataclasses import dataclass
 from pathlib import Path
 
+from nlu.keywords import (ANGLE_UNITS_RAD, CORRECTION_LINKS, CORRECTION_MODE, DISTANCE_UNITS_M,
+                          POLITE_WORDS, RUN_IT_ALONE, RUN_IT_OBJECTS, RUN_IT_VERBS, WORDS, Keyword,
+                          grammar_phrases)
+from nlu.numbers import HALF, POINT, TEENS, TENS, UNITS
+
 UNK = "[unk]"
 KNOWN_SAYINGS = ("hello", "i would like to order a cup of coffee")  # the paper's (Figure 5)
 KNOWN_TASKS = ("get coffee", "follow the sign")  # the paper's two tasks (Figures 4, 5)
@@ -160,17 +165,13 @@ def compile_grammar(expr) -> Acceptor:
 
 # -- the command language --------------------------------------------------------------------
 
-def _synonyms(keyword) -> list[str]:
-    from nlu.keywords import WORDS
-
+def _synonyms(keyword: Keyword) -> list[str]:
     return sorted(word for word, kw in WORDS.items() if kw == keyword)
 
 
 def number_grammar():
     """Spoken numbers the parser reads (`nlu.numbers`): 0-999 in words, decimals with "point",
     "half a", "N and a half"."""
-    from nlu.numbers import HALF, POINT, TEENS, TENS, UNITS
-
     digits = words_of(w for w in UNITS if w != "oh")
     nonzero = words_of(w for w in UNITS if w not in ("oh", "zero"))
     tens = words_of(w for w in TENS if w != "fourty")
@@ -188,8 +189,6 @@ def number_grammar():
 
 
 def landmark_number_grammar():
-    from nlu.numbers import TEENS, UNITS
-
     # Landmarks are numbered from one; rooms have a few, so one to nine are the usual numbers
     # (the paper's tasks use 1-3) and a teen is twenty times less likely than a digit.
     return Alt(words_of(w for w in UNITS if w != "oh"), words_of(TEENS), weights=(20, 1))
@@ -199,9 +198,6 @@ def command_grammar(commands_only: bool = False):
     """The command language as one grammar expression (see the module docstring): the commands,
     the out-of-vocabulary branch and the unlikely any-word fallback; `commands_only`: the
     commands alone."""
-    from nlu.keywords import (ANGLE_UNITS_RAD, DISTANCE_UNITS_M, POLITE_WORDS, Keyword,
-                              grammar_phrases)
-
     kw = lambda k: words_of(_synonyms(k))  # noqa: E731
     number = number_grammar()
     # units as they are said: not the written "m", "cm", "deg", "rad"
@@ -250,8 +246,9 @@ def command_grammar(commands_only: bool = False):
     task_name = Alt(*KNOWN_TASKS, Plus(any_word, 0.6), weights=(1,) * len(KNOWN_TASKS) + (3,))
     name = Seq(Opt(Alt("the task", "this task", "it", "this"), 0.3),
                Opt(Alt("as", "called", "named"), 0.5), task_name)
-    named = Alt(*(kw(k) for k in (Keyword.SAVE, Keyword.LOAD, Keyword.RUN, Keyword.CORRECT)))
-    run_it = Seq(kw(Keyword.RUN), Alt("it", "this", "the task", "this task"))  # the daemon's
+    named = Alt(*(kw(k) for k in (Keyword.SAVE, Keyword.LOAD, Keyword.RUN)),
+                Seq(kw(Keyword.CORRECT), Opt(CORRECTION_MODE, 0.1), Opt(words_of(CORRECTION_LINKS), 0.1)))
+    run_it = Alt(Seq(words_of(RUN_IT_VERBS), words_of(RUN_IT_OBJECTS)), RUN_IT_ALONE, weights=(4, 1))
     library = Alt(Seq(kw(Keyword.SAY), payload), Seq(named, name), run_it, weights=(1, 1, 0.2))
     polite = words_of(POLITE_WORDS - {"you"})
     command = Seq(Opt(polite, 0.05), Alt(motion, blocks, control, library, weights=(8, 5, 2, 2)),

@@ -66,6 +66,15 @@ def test_numbers_and_open_vocabulary(strict):
     assert strict.accepts("turn left seventy six degrees") == pytest.approx(strict.accepts("turn left seventy eight degrees"))
 
 
+@pytest.mark.parametrize("sentence", [
+    "run it", "do it", "start", "run this task now", "please run it", "start the task",
+    "correction mode for get coffee", "correction of follow the sign", "please correct get coffee",
+    "start get coffee",
+])
+def test_run_it_and_the_correction_phrasings_are_in_the_grammar(strict, sentence):
+    assert parse(sentence).understood
+    assert strict.accepts(sentence) is not None
+
 def test_every_word_of_the_vocabulary_table_is_in_the_grammar(full):
     words = full.words()
     assert set(WORDS) - {"m", "cm", "deg", "rad"} <= words

@@ -12,7 +12,7 @@ from graph.validate import problems
 from graph.vertices import Condition, Conditional, Do, DoUntil, GoTo, Graph, Move, Predicate, Say, Shutdown
 from nlu import replies
 from nlu.dialogue import Dialogue, teach
-from nlu.parser import parse
+from nlu.parser import CommandKind, parse
 
 from paths import GOLDEN
 CONVERSATIONS = sorted(p for p in GOLDEN.glob("*.json") if not p.name.endswith(".graph.json"))
@@ -177,6 +177,13 @@ def test_a_command_parsed_already_is_taken_as_it_is(monkeypatch):
     turn = dialogue.hear("turn left", command=heard)
     assert turn.command is heard and turn.changed
     assert dialogue.graph.vertices[0].action == heard.action
+
+def test_run_it_while_being_taught_says_how_to_run_the_task():
+    dialogue = Dialogue()
+    converse(dialogue, "forward 1 meter")
+    turn = dialogue.hear("run it")
+    assert turn.command.kind == CommandKind.RUN_IT and not turn.changed and turn.run is None
+    assert "Say stop to finish it, then run it" in turn.reply and len(dialogue.graph) == 1
 
 def test_confirm_revert_and_run_are_answered_outside_their_modes():
     dialogue = Dialogue()

@@ -262,6 +262,42 @@ def test_task_names_are_the_rest_of_the_utterance(text, kind, name):
     assert (command.kind, command.name) == (kind, name)
 
 
+RUN_IT = ["run it", "do it", "start", "run this task now", "please run it", "Run it!",
+          "do that", "start the task now", "please start this task", "start now"]
+
+
+@pytest.mark.parametrize("text", RUN_IT)
+def test_run_it_runs_the_task_just_taught(text):
+    command = parse(text)
+    assert (command.understood, command.kind, command.name) == (True, CommandKind.RUN_IT, None)
+
+
+@pytest.mark.parametrize("text,kind", [
+    ("do", CommandKind.DO), ("do the following", CommandKind.DO), ("do now", CommandKind.DO),
+    ("run get coffee", CommandKind.RUN), ("start get coffee", CommandKind.RUN),
+    ("run this task called get coffee", CommandKind.RUN),
+])
+def test_a_run_verb_with_a_name_or_a_do_loop_is_not_run_it(text, kind):
+    assert parse(text).kind == kind
+
+
+@pytest.mark.parametrize("text", ["run", "run now", "run their", "run the", "correct",
+                                  "correction mode"])
+def test_a_task_word_without_a_name_is_not_understood(text):
+    assert not parse(text).understood
+
+
+CORRECT = ["correct get coffee", "please correct get coffee", "correction mode for get coffee",
+           "correction of get coffee", "correction get coffee", "correction mode get coffee",
+           "Correct mode for get coffee.", "please correct the task get coffee"]
+
+
+@pytest.mark.parametrize("text", CORRECT)
+def test_every_correction_phrasing_names_the_task(text):
+    command = parse(text)
+    assert (command.kind, command.name) == (CommandKind.CORRECT, "get coffee")
+    assert Command.from_dict(command.to_dict()) == command
+
 def test_say_keeps_the_free_text_even_with_keywords_in_it():
     assert action_of("say turn left until you stop")[0] == Say("turn left until you stop")
     assert action_of("Say: Hello, World!")[0] == Say("Hello, World!")
