@@ -90,7 +90,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_model_argument(parser)
     add_vad_arguments(parser)
     add_tasks_argument(parser)
-    add_zenoh_arguments(parser)
+    add_zenoh_arguments(parser, "Where to find the robot (`teachbot sim`), and where "
+                                "`teachbot remote` finds this daemon.")
     parser.set_defaults(func=daemon_command)
 
     remote = subparsers.add_parser(

@@ -25,7 +25,7 @@ being taught or run (--graph); latch or release the robot's emergency stop (--es
 
 EPILOG = """\
 examples:
-  teachbot remote "forward 1 meter"          # -> I will go forward for 1 meters. What should ...
+  teachbot remote "forward 1 meter"          # -> I will go forward for 1 meter. What should ...
   teachbot remote --audio audio_fixtures/clean/fig5_03__en_180.flac
   teachbot remote "run get coffee"
   teachbot remote stop
@@ -71,7 +71,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(e.g. outcome)")
     parser.add_argument("--for", dest="for_s", type=float, default=None, metavar="S",
                         help="with --events: stop after S seconds")
-    add_zenoh_arguments(parser)
+    add_zenoh_arguments(parser, "Where to find the daemon (`teachbot daemon`); --estop and "
+                                "--release reach the robot through the same endpoints.")
 
 
 def remote_command(args: argparse.Namespace) -> int:
@@ -94,7 +95,10 @@ def remote_command(args: argparse.Namespace) -> int:
         if args.estop or args.release:
             return _estop(session, args.robot, args.estop)
         client = AssistantClient(session, args.assistant, args.timeout)
-        client.wait_alive(min(args.timeout, 10.0))
+        try:
+            client.wait_alive(min(args.timeout, 10.0))
+        except AssistantError as error:
+            raise AssistantError(f"{error}. {unreachable_hint(args)}") from None
         if args.events:
             return _follow(client, args)
         if args.tasks:
@@ -115,6 +119,16 @@ def remote_command(args: argparse.Namespace) -> int:
                 print(f"heard: {printable(reply.transcript)}")
             print(printable(reply.reply))
         return 0
+
+
+def unreachable_hint(args: argparse.Namespace) -> str:
+    """What to try when no daemon answers."""
+    from api.session import DEFAULT_ENDPOINT
+
+    name = "" if args.assistant == DEFAULT_ASSISTANT else f" --name {printable(args.assistant)}"
+    return (f"Try: `teachbot daemon{name} --connect E` and `teachbot remote --connect E` with "
+            "the same E, the endpoint that `teachbot sim --listen E` (or `teachbot daemon "
+            f"--listen E`) listens on; or no zenoh flags anywhere (all meet on {DEFAULT_ENDPOINT})")
 
 
 def _follow(client, args) -> int:

@@ -73,7 +73,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                              f"time={DEFAULT_MAX_SIM_TIME_S:g})")
     parser.add_argument("--quiet", action="store_true", help="do not print each step")
     add_tasks_argument(parser)
-    add_zenoh_arguments(parser)
+    add_zenoh_arguments(parser, "Where to find the robot (`teachbot sim`).")
     parser.set_defaults(func=run_command)
 
 

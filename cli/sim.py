@@ -42,7 +42,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--list-worlds", action="store_true", help="list the shipped worlds and exit")
     parser.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"),
                         help="stderr log level (default: info)")
-    add_zenoh_arguments(parser)
+    add_zenoh_arguments(parser, "Where `teachbot run`, `daemon` and `remote` find this robot.")
     parser.set_defaults(func=run_sim)
 
 

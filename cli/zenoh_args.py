@@ -3,19 +3,27 @@
 from __future__ import annotations
 
 import argparse
+import textwrap
 from typing import TYPE_CHECKING
 
-from api.session import DEFAULT_ENDPOINT, open_session
+from api.session import ANY_PORT_ENDPOINT, DEFAULT_ENDPOINT, open_session
 
 if TYPE_CHECKING:
     import zenoh
 
+TOPOLOGY_HELP = (
+    f"Default: listen on {DEFAULT_ENDPOINT}, or connect to it if another teachbot process "
+    "already listens there. With only --connect, this process also listens on a free loopback "
+    "port, so the peers it meets there reach it too: `sim --listen E`, `daemon --connect E` and "
+    "`remote --connect E` find each other. Loopback only, no multicast.")
 
-def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add --connect, --listen and --zenoh-config to a subcommand's parser."""
-    group = parser.add_argument_group(
-        "zenoh", f"Where to find the robot. Default: listen on {DEFAULT_ENDPOINT}, or connect to it "
-                 "if another teachbot process already listens there (loopback only, no multicast).")
+
+def add_zenoh_arguments(parser: argparse.ArgumentParser,
+                        purpose: str = "Where to find the robot.") -> None:
+    """Add --connect, --listen and --zenoh-config to a subcommand's parser; `purpose` opens
+    the group's help (what the endpoints are for, in this subcommand)."""
+    text = textwrap.fill(f"{purpose} {TOPOLOGY_HELP}", width=78, break_on_hyphens=False)  # kept as is by raw formatters
+    group = parser.add_argument_group("zenoh", text)
     group.add_argument("--connect", action="append", metavar="ENDPOINT", default=None,
                        help="zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7450 (repeatable)")
     group.add_argument("--listen", action="append", metavar="ENDPOINT", default=None,
@@ -24,14 +32,18 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
                        help="zenoh JSON5 config file for anything else (mode, routers, TLS...)")
 
 
-def session_from_args(args: argparse.Namespace) -> "zenoh.Session":
-    """Open the session described by the flags of `add_zenoh_arguments`.
-
-    With only --connect given, the process does not listen; with only --listen, it does not connect.
-    """
+def endpoints_from_args(args: argparse.Namespace) -> tuple[list[str] | None, list[str] | None]:
+    """(connect, listen) for `open_session`: None for both when no flag is given (the default
+    topology), a free loopback listener with only --connect, no connection with only --listen."""
     connect, listen = args.connect, args.listen
     if connect is not None and listen is None:
-        listen = []
+        listen = [ANY_PORT_ENDPOINT]  # gossip gives peers this port, so they can reach us
     if listen is not None and connect is None:
         connect = []
+    return connect, listen
+
+
+def session_from_args(args: argparse.Namespace) -> "zenoh.Session":
+    """Open the session described by the flags of `add_zenoh_arguments`."""
+    connect, listen = endpoints_from_args(args)
     return open_session(connect, listen, args.zenoh_config)
