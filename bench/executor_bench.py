@@ -1,6 +1,6 @@
 """Executor benchmark: control-loop rate and jitter, zenoh round trip, stop error.
 
-Starts the sim (`python -m sim --world empty`) in its own process on a free loopback port and
+Starts the sim (`python -m cli sim --world empty`) in its own process on a free loopback port and
 drives it over zenoh exactly as `teachbot run` does. Prints one table with median and p95:
 - control-loop rate (Hz, sim time) and jitter (ms, sim time): the intervals between successive
   `cmd_vel` commands of a closed-loop action (paced by `state` messages);
@@ -24,8 +24,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from conftest import SimProcess  # noqa: E402
-from executor_fixtures import settled_truth  # noqa: E402
+from sim_fixtures import SimProcess  # noqa: E402
 
 from executor.robot import ZenohRobot  # noqa: E402
 from executor.runner import Executor  # noqa: E402
@@ -91,12 +90,12 @@ def run(sim, args, rows) -> None:
             robot.move(MoveRequest(dtheta=math.radians((-1) ** i * (10 + 2 * i))), lambda: False)
             Executor(one(DoUntil(0, Move(dtheta=4 * math.pi, vt=0.2, vr=0.2),
                                  Condition(1, Predicate.FACING))), robot).run()
-            facing_err.append(abs(math.degrees(settled_truth(sim).landmark(1).bearing)))
+            facing_err.append(abs(math.degrees(sim.settled_truth().landmark(1).bearing)))
             start_m = 1.0 + 0.1 * (i % 5)
-            robot.move(MoveRequest(dx=settled_truth(sim).landmark(1).distance - start_m), lambda: False)
+            robot.move(MoveRequest(dx=sim.settled_truth().landmark(1).distance - start_m), lambda: False)
             rec = Recording(robot)
             Executor(one(DoUntil(0, Move(dx=10.0), Condition(1, Predicate.DISTANCE, 0.5))), rec).run()
-            distance_err.append(abs(settled_truth(sim).landmark(1).distance - 0.5) * 100)
+            distance_err.append(abs(sim.settled_truth().landmark(1).distance - 0.5) * 100)
             stamps = rec.stamps
             periods_sim += [(b[0] - a[0]) * 1000 for a, b in zip(stamps, stamps[1:])]
             periods_wall += [(b[1] - a[1]) * 1000 for a, b in zip(stamps, stamps[1:])]

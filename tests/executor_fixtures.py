@@ -145,31 +145,3 @@ class RecordingSpeaker:
 
         self.sentences.append(text)
         return Spoken(text)
-
-
-# -- the real sim (tests/conftest.py's SimProcess) ------------------------------------------------
-import time
-
-
-def settled_truth(sim, timeout_s: float = 10.0):
-    """The sim's newest ground truth once the robot has stopped (pose unchanged over 0.2 s sim).
-
-    Test-only: the executor never reads `truth`.
-    """
-    deadline = time.monotonic() + timeout_s
-    previous = sim.truth
-    while time.monotonic() < deadline:
-        time.sleep(0.05)
-        now = sim.truth
-        if now.t - previous.t >= 0.2:
-            if math.dist((now.robot.x, now.robot.y), (previous.robot.x, previous.robot.y)) < 1e-4 \
-                    and abs(wrap_angle(now.robot.theta - previous.robot.theta)) < 1e-4:
-                return now
-            previous = now
-    raise AssertionError("the robot did not come to rest")
-
-
-def truth_since(sim, t: float) -> list:
-    """Every ground-truth message from sim time t on."""
-    with sim._lock:
-        return [s for s in sim.history["truth"] if s.t >= t]

@@ -23,8 +23,8 @@ import time
 import wave
 
 import pytest
-from conftest import REPO
-from executor_fixtures import RecordingSpeaker, settled_truth, truth_since
+from paths import REPO
+from executor_fixtures import RecordingSpeaker
 from paper import COFFEE, FOLLOW_THE_SIGN, GET_COFFEE, taught
 
 from executor.answers import ScriptedAnswers
@@ -70,7 +70,7 @@ def test_get_coffee_reaches_the_counter_and_asks_for_coffee(tmp_path, library, s
     result = teachbot_run("get coffee", "--tasks", str(library.root), "--connect", sim.endpoint,
                           "--no-speaker", "--say-to", str(tmp_path / "said"),
                           "--trace", str(tmp_path / "trace.json"))
-    end = settled_truth(sim)
+    end = sim.settled_truth()
     assert result.returncode == 0, result.stdout + result.stderr
     trace = json.loads((tmp_path / "trace.json").read_text())
     assert trace["outcome"] == "completed", trace["reason"]
@@ -129,7 +129,7 @@ def test_follow_the_sign_keeps_the_sign_between_0_3_and_1_0_m(sim_factory):
         trace = Executor(graph, robot, budget=Budget(max_sim_time_s=60.0)).run()
         # on a loaded machine the truth stream may lag the run's end: wait for its last minute
         sim.wait_for(lambda: sim.truth is not None and sim.truth.t >= t0 + 60.0, 60.0)
-        samples = [s for s in truth_since(sim, t0) if s.t <= t0 + 60.0]
+        samples = [s for s in sim.truth_since(t0) if s.t <= t0 + 60.0]
     assert trace.outcome is Outcome.BUDGET, trace.reason  # the loop follows until the budget
     distances = [s.landmark(1).distance for s in samples]
     inside = sum(0.3 <= d <= 1.0 for d in distances) / len(distances)
@@ -149,12 +149,12 @@ def test_closed_loop_precision_and_an_open_to_closed_switch(sim_factory):
         trace = executor.run()
         assert isinstance(executor.graph[0], DoUntil) and trace.outcome is Outcome.COMPLETED
         assert trace.steps[0].result is StepStatus.HELD
-        assert settled_truth(sim).landmark(1).distance == pytest.approx(0.5, abs=0.03)
+        assert sim.settled_truth().landmark(1).distance == pytest.approx(0.5, abs=0.03)
         # Turn away, then face it again.
         robot.move(MoveRequest(dtheta=math.radians(50)), lambda: False)
         trace = Executor(graph_face, robot).run()
         assert trace.steps[0].result is StepStatus.HELD
-        assert abs(math.degrees(settled_truth(sim).landmark(1).bearing)) <= 2.0
+        assert abs(math.degrees(sim.settled_truth().landmark(1).bearing)) <= 2.0
 
 
 def test_while_true_stops_at_the_budget(sim_factory):
@@ -176,7 +176,7 @@ def test_estop_mid_run_stops_with_the_robot_at_rest(sim_factory):
         sim.wait_for(lambda: math.hypot(sim.truth.robot.x - start.x, sim.truth.robot.y - start.y) >= 0.5)
         sim.estop(True)
         runner.join(20)
-        rest = settled_truth(sim)
+        rest = sim.settled_truth()
         state = robot.latest().state
         sim.estop(False)
     assert executor.trace.outcome is Outcome.STOPPED and "e-stop" in executor.trace.reason

@@ -9,7 +9,7 @@ import time
 import cv2
 import numpy as np
 import pytest
-from conftest import UNLEASED
+from sim_fixtures import UNLEASED
 
 from api import robot as api
 from api.robot import MoveStatus

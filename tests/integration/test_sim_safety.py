@@ -15,8 +15,8 @@ import threading
 import time
 
 import pytest
-from conftest import REPO, UNLEASED
-from executor_fixtures import settled_truth
+from paths import REPO
+from sim_fixtures import UNLEASED
 from paper import taught
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -269,7 +269,7 @@ def test_killing_the_commander_mid_move_brakes_the_robot_to_rest(sim, tmp_path):
         commander.send_signal(signal.SIGKILL)
         commander.wait(10)
         sim.wait_for(lambda: _at_rest(sim.state) and not sim.state.moving)
-        rest = settled_truth(sim)
+        rest = sim.settled_truth()
     finally:
         commander.kill()
         commander.wait()
@@ -293,7 +293,7 @@ def test_a_commander_that_withdraws_its_token_gets_commander_lost_and_the_robot_
     mover.join(30)
     assert replies and replies[0].status is api.MoveStatus.COMMANDER_LOST, replies
     assert "tester-1" in replies[0].error
-    rest = settled_truth(sim)
+    rest = sim.settled_truth()
     assert math.hypot(rest.robot.x - start.x, rest.robot.y - start.y) < 1.5
 
 
@@ -357,4 +357,4 @@ def test_a_live_commanders_move_completes_while_other_commanders_come_and_go(sim
         done.set()
         churner.join()
     assert reply.status is api.MoveStatus.DONE, reply
-    assert settled_truth(sim).robot.x - start.x == pytest.approx(1.0, abs=0.02)
+    assert sim.settled_truth().robot.x - start.x == pytest.approx(1.0, abs=0.02)
