@@ -40,6 +40,13 @@ move ends it, unless it arrives in the brake's own physics step (samples on two 
 order within a step, so the brake wins it). It needs no lease and latches nothing: unlike the
 e-stop (`stop`), which latches until released, it leaves the e-stop exactly as it was.
 
+Resetting: `reset` (a ResetRequest: `{}` for the world's start pose, or `{"pose": {...}}`) puts
+the robot back, so a task can run twice from the same start. Like a brake it needs no lease and
+leaves the e-stop as it is: it cancels the current move (answered "cancelled"), drops any
+cmd_vel, then puts the robot at the pose at rest and the world's walkers back at their starts;
+a pose where the body would overlap a wall or a landmark's board is refused. The reply
+(ResetReply) carries the robot's state after the reset; odometry then reads that pose.
+
 The paper's CoBot (§4) serves the same primitives over ROS: Move(dx, dy, dtheta, vt, vr) run by
 the robot's own controller, and AR tags recognised at 30 Hz, converted to the base frame because
 people speak relative to the robot body.
@@ -74,6 +81,7 @@ class Leaf(StrEnum):
     TRUTH = "truth"  # publisher: Truth (ground truth, for tests only; executors must never read it)
     ALIVE = "alive"  # liveliness token, present while the robot process runs
     COMMANDER = "commander"  # liveliness tokens `commander/<id>`, one per live commander (its lease)
+    RESET = "reset"  # queryable: ResetRequest -> ResetReply (the robot at rest at the pose)
 
 
 CMD_VEL = Leaf.CMD_VEL
@@ -86,6 +94,7 @@ CAMERA = Leaf.CAMERA
 TRUTH = Leaf.TRUTH
 ALIVE = Leaf.ALIVE
 COMMANDER = Leaf.COMMANDER
+RESET = Leaf.RESET
 
 # The robot's published limits (the sim enforces them; a real robot would publish its own).
 ROBOT_RADIUS_M = 0.25  # round footprint; landmark distance is measured from this edge
@@ -497,6 +506,48 @@ class RobotState:
                    Twist.from_dict(data["vel"], f"{message} vel"),
                    _flag(message, "estop", data.get("estop", False)),
                    _flag(message, "moving", data.get("moving", False)))
+
+
+@dataclass(frozen=True)
+class ResetRequest:
+    """The `reset` query payload: `pose`, where to put the robot (world frame, which odometry
+    then follows), or None for the world's start pose."""
+
+    pose: Pose2D | None = None
+
+    def to_dict(self) -> dict:
+        return {} if self.pose is None else {"pose": self.pose.to_dict()}
+
+    @classmethod
+    def from_dict(cls, data: Any, message: str = "reset") -> ResetRequest:
+        data = _object(message, data, ("pose",))
+        pose = data.get("pose")
+        return cls(None if pose is None else Pose2D.from_dict(pose, f"{message} pose"))
+
+
+@dataclass(frozen=True)
+class ResetReply:
+    """The reply to `reset`: `state` is the robot's state after it (the old one when refused),
+    `error` says why a reset was refused."""
+
+    state: RobotState
+    error: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None
+
+    def to_dict(self) -> dict:
+        return {"ok": self.ok, "state": self.state.to_dict(), "error": self.error}
+
+    @classmethod
+    def from_dict(cls, data: Any, message: str = "reset reply") -> ResetReply:
+        data = _object(message, data, ("ok", "state", "error"), ("state",))
+        error = data.get("error")
+        error = None if error is None else _text(message, "error", error)
+        if "ok" in data and _flag(message, "ok", data["ok"]) != (error is None):
+            raise MessageError(f"{message}: 'ok' is {data['ok']} but 'error' is {describe(error)}")
+        return cls(RobotState.from_dict(data["state"], f"{message} state"), error)
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,8 @@ serial number), every `move` and `cmd_vel` names that id, and `close()` withdraw
 robot brakes to rest as soon as this process dies, its link drops or it closes the robot. `Robot`
 is the seam (a Protocol); `ZenohRobot` is the real one, and unit tests use a scripted double.
 `ZenohRobot.brake()` stops harder than `halt()` (the robot's brake deceleration); it is an optional
-extra that the assistant's stop uses when a robot has it.
+extra that the assistant's stop uses when a robot has it. `reset_robot()` puts the robot back at
+its start between runs (a sim's `reset` query; a real robot may not serve it).
 
 Timing: the control loop is paced by incoming `state` messages, so its rate is the robot's
 state rate in SIM time whatever `--speed` the sim runs at. Wall-clock timeouts guard only
@@ -34,7 +35,8 @@ from typing import Callable, Protocol
 
 from executor.perception import Frame, Perception, snapshot
 from api import robot as api
-from api.robot import CmdVel, MoveReply, MoveRequest, MoveStatus, Pose2D, RobotError, RobotState
+from api.robot import (CmdVel, MoveReply, MoveRequest, MoveStatus, Pose2D, ResetReply, ResetRequest,
+                       RobotError, RobotState)
 
 STATE_TIMEOUT_S = 1.5  # wall seconds without `state` after which the robot counts as gone
 READY_TIMEOUT_S = 10.0  # wall seconds `open()` waits for the robot's token and first messages
@@ -333,6 +335,27 @@ class ZenohRobot:
             return MoveReply.from_dict(api.decode_json(reply.ok.payload.to_bytes(), "move reply"))
         except RobotError as error:
             raise RobotLostError(f"robot {self.name!r} sent a malformed move reply: {error}") from None
+
+
+def reset_robot(session, robot_name: str = api.DEFAULT_ROBOT, timeout_s: float = 5.0,
+                pose: Pose2D | None = None) -> Pose2D:
+    """Put robot `robot_name` back at its world's start pose (or at `pose`), at rest, and return
+    its odometry pose after the reset. Any move in progress is cancelled first.
+
+    Raises RobotError when the robot refuses (the pose is not free) or no robot answers within
+    `timeout_s` wall seconds."""
+    key = api.robot_key(robot_name, api.RESET)
+    payload = api.encode(ResetRequest(pose))
+    for reply in session.get(key, payload=payload, timeout=timeout_s):
+        if reply.ok is None:
+            raise RobotError(f"robot {robot_name!r} refused the reset: "
+                             f"{reply.err.payload.to_string()}")
+        answer = ResetReply.from_dict(api.decode_json(reply.ok.payload.to_bytes(), "reset reply"))
+        if not answer.ok:
+            raise RobotError(f"robot {robot_name!r} refused the reset: {answer.error}")
+        return answer.state.pose
+    raise RobotError(f"robot {robot_name!r} did not answer a reset on {key} within {timeout_s:g} s "
+                     "(is `teachbot sim` running, and are --connect/--listen right?)")
 
 
 def pose_dict(pose: Pose2D) -> dict:

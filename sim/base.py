@@ -10,6 +10,7 @@ Every commanded velocity passes the same limiter: speed caps (|v| <= MAX_LINEAR_
 stronger brake deceleration, and so do `brake()` and the stop when the commander of the current
 motion goes away (`lose_commander`). A brake holds through zero velocity commands and ends at
 the next motion commanded in a later step (commands between two `step()` calls are one step's).
+`reset()` cancels the motion as `brake()` does and puts the base elsewhere, at rest.
 A step that would push the body into an obstacle is not taken: the base stops there
 (translation is zeroed, rotation of the round body is still allowed).
 """
@@ -156,6 +157,16 @@ class BaseController:
         self._cmd_commander = None
         self._braking = self._braked_this_step = True
         return self._cancel(MoveStatus.CANCELLED, "cancelled by a brake command")
+
+    def reset(self, pose: Pose2D) -> MoveEnded | None:
+        """Put the base at `pose`, at rest: the move is cancelled and the velocity command and
+        any brake dropped, as a stop would; the e-stop is left as it is."""
+        self._cmd = None
+        self._cmd_commander = None
+        self._braking = self._watchdog_tripped = self.blocked = False
+        self.vel = Twist()
+        self.x, self.y, self.theta_total = pose.x, pose.y, pose.theta
+        return self._cancel(MoveStatus.CANCELLED, "cancelled by a reset")
 
     def set_estop(self, engaged: bool) -> MoveEnded | None:
         self.estop = engaged

@@ -176,6 +176,12 @@ class Scene:
             state.step(dt)
             self._place_mover(state, body)
 
+    def reset_movers(self) -> None:
+        """Every walker back at the start of its path, as when the world was loaded."""
+        self.movers = [(_MoverState(state.mover), body) for state, body in self.movers]
+        for state, body in self.movers:
+            self._place_mover(state, body)
+
     def set_robot(self, pose: Pose2D) -> None:
         pb.resetBasePositionAndOrientation(self.robot, (pose.x, pose.y, ROBOT_HEIGHT_M / 2),
                                            pb.getQuaternionFromEuler((0, 0, pose.theta)),

@@ -2,8 +2,9 @@
 
 A single loop in sim time does everything, so there are no locks and no zenoh callbacks doing
 work: each fixed physics step (PHYSICS_RATE_HZ) drains the incoming `brake`, commander
-liveliness, `stop`, `cmd_vel`, `move` and `camera` channels (in that order: a brake is in force
-before the step's leases and velocity commands are read), advances the walkers and the base, publishes
+liveliness, `stop`, `cmd_vel`, `move`, `reset` and `camera` channels (in that order: a brake is
+in force before the step's leases and velocity commands are read, and a reset wins its step),
+advances the walkers and the base, publishes
 `state` every other step and renders + detects + publishes `landmarks` and `truth` every fourth
 (30 Hz). A `move` query is kept until its motion ends and answered from this loop, so a long
 move never blocks zenoh; clients must give `get()` a timeout longer than the motion (distance /
@@ -32,7 +33,8 @@ import zenoh
 
 from api import robot as api
 from api.robot import (Brake, CmdVel, EStop, Landmarks, MessageError, MoveReply, MoveRequest,
-                     MoveStatus, RobotState, Truth, Twist, decode_json, encode, robot_key)
+                       MoveStatus, ResetReply, ResetRequest, RobotState, Truth, Twist, decode_json,
+                       encode, robot_key)
 from sim.base import BaseController, MoveEnded
 from sim.camera import CameraModel
 from sim.lease import Commanders
@@ -94,6 +96,7 @@ class RobotServer:
         self._stop = threading.Event()
         self._bad = _RateLimitedLog()
         self._frame = None
+        self._perceive_now = False  # a reset moved the robot: perceive at the end of this step
         self._estop_refusals = 0
         self.key = {leaf: robot_key(name, leaf) for leaf in api.Leaf}
 
@@ -113,6 +116,7 @@ class RobotServer:
         brake_sub = session.declare_subscriber(key[api.BRAKE])
         move_queryable = session.declare_queryable(key[api.MOVE])
         camera_queryable = session.declare_queryable(key[api.CAMERA])
+        reset_queryable = session.declare_queryable(key[api.RESET])
         state_pub = session.declare_publisher(key[api.STATE])
         landmarks_pub = session.declare_publisher(key[api.LANDMARKS])
         truth_pub = session.declare_publisher(key[api.TRUTH])
@@ -131,6 +135,8 @@ class RobotServer:
                 self._drain(cmd_sub, api.CMD_VEL, self._on_cmd_vel, t)
                 while (query := move_queryable.try_recv()) is not None:
                     self._answer(query, api.MOVE, self._on_move)
+                while (query := reset_queryable.try_recv()) is not None:
+                    self._answer(query, api.RESET, self._on_reset)
                 while (query := camera_queryable.try_recv()) is not None:
                     self._answer(query, api.CAMERA, self._on_camera)
                 self._admit()
@@ -141,9 +147,9 @@ class RobotServer:
                 self._finish(ended)
                 self.counters.steps += 1
                 if self.counters.steps % STATE_EVERY == 0:
-                    state_pub.put(encode(RobotState(self.t, self.base.pose, self.base.vel,
-                                                    self.base.estop, self.base.moving)))
-                if self.counters.steps % CAMERA_EVERY == 0:
+                    state_pub.put(encode(self._state()))
+                if self.counters.steps % CAMERA_EVERY == 0 or self._perceive_now:
+                    self._perceive_now = False
                     self._perceive(landmarks_pub, truth_pub)
                 target = wall_ref + (self.t - t_ref) / self.speed
                 now = time.monotonic()
@@ -155,7 +161,7 @@ class RobotServer:
             self._finish(self.base.shutdown())
             self._end_waiting(MoveStatus.SHUTDOWN, "the robot process is shutting down")
             for entity in (token, commander_sub, cmd_sub, stop_sub, brake_sub, move_queryable,
-                           camera_queryable, state_pub, landmarks_pub, truth_pub):
+                           camera_queryable, reset_queryable, state_pub, landmarks_pub, truth_pub):
                 try:
                     entity.undeclare()
                 except Exception:  # noqa: BLE001 - best effort during shutdown
@@ -317,6 +323,32 @@ class RobotServer:
     def _start_move(self, query, request: MoveRequest) -> None:
         log.info("move %s", request.to_dict())
         self._finish(self.base.start_move(request, query))
+
+    def _state(self) -> RobotState:
+        return RobotState(self.t, self.base.pose, self.base.vel, self.base.estop, self.base.moving)
+
+    def _on_reset(self, query) -> None:
+        with query:
+            try:
+                payload = b"{}" if query.payload is None else query.payload.to_bytes()
+                request = ResetRequest.from_dict(decode_json(payload, "reset"))
+                pose = self.world.robot if request.pose is None else request.pose
+                if self.scene.clearance(pose) < 0:
+                    raise MessageError(f"reset: the robot's body at x={pose.x:g} m, y={pose.y:g} m "
+                                       "would overlap a wall, a landmark's board or a person; "
+                                       "choose a free pose (or send {} for the world's start)")
+            except MessageError as error:
+                self._reject("reset", error)
+                query.reply(self.key[api.RESET], encode(ResetReply(self._state(), str(error))))
+                return
+            log.info("reset to x=%.3f y=%.3f theta=%.3f at sim time %.2f s", pose.x, pose.y,
+                     pose.theta, self.t)
+            self._end_waiting(MoveStatus.CANCELLED, "cancelled by a reset")
+            self._finish(self.base.reset(pose))
+            self.scene.reset_movers()
+            self.scene.set_robot(self.base.pose)
+            self._perceive_now = True
+            query.reply(self.key[api.RESET], encode(ResetReply(self._state())))
 
     def _on_camera(self, query) -> None:
         with query:

@@ -14,7 +14,7 @@ def test_keys_live_under_the_robot_name():
     assert api.robot_key("cobot", api.MOVE) == "teachbot/robot/cobot/move"
     assert [str(leaf) for leaf in api.Leaf] == ["cmd_vel", "move", "stop", "brake", "state",
                                                 "landmarks", "camera", "truth", "alive",
-                                                "commander"]
+                                                "commander", "reset"]
     assert api.commander_key("cobot", "a1-2") == "teachbot/robot/cobot/commander/a1-2"
     assert api.commander_from_key("cobot", "teachbot/robot/cobot/commander/a1-2") == "a1-2"
     assert api.commander_from_key("cobot", "teachbot/robot/cobot2/commander/a1-2") is None
@@ -135,6 +135,40 @@ def test_losing_the_commander_brakes_its_motion_to_rest_and_no_other():
         # at the brake deceleration: rest within v / a of sim time (plus one step)
         _run(base, moving / api.BRAKE_LINEAR_DECEL_MPS2 + 1 / 120, t0=0.4)
         assert base.vel == Twist()
+
+
+def test_a_reset_cancels_the_move_drops_the_brake_and_puts_the_base_at_rest_elsewhere():
+    base = BaseController(Pose2D())
+    base.start_move(MoveRequest(dx=3.0, commander="c1"), "q")
+    _run(base, 1.0)
+    ended = base.reset(Pose2D(2.0, -1.0, 0.5))
+    assert ended is not None and ended.status is MoveStatus.CANCELLED and "reset" in ended.error
+    assert base.pose == Pose2D(2.0, -1.0, 0.5) and base.vel == Twist() and not base.moving
+    assert base.commander is None
+    base.brake()
+    assert base.reset(Pose2D(2.0, -1.0, 0.5)) is None and not base.braking
+    _run(base, 0.5, t0=1.0)
+    assert base.pose == Pose2D(2.0, -1.0, 0.5)  # at rest: nothing commands it
+    base.set_estop(True)
+    base.reset(Pose2D())
+    assert base.estop and base.pose == Pose2D()  # the e-stop is left as it was
+
+
+@pytest.mark.parametrize("data, needle", [
+    ({"pose": {"x": 1, "y": 0}}, "missing key"), ({"where": 1}, "unknown key"),
+    ({"pose": {"x": 1e9, "y": 0, "theta": 0}}, r"'x' must be in"), ([], "JSON object")])
+def test_a_bad_reset_request_is_refused(data, needle):
+    with pytest.raises(MessageError, match=needle):
+        api.ResetRequest.from_dict(data)
+
+
+def test_reset_messages_round_trip_and_ok_agrees_with_error():
+    state = api.RobotState(2.0, Pose2D(1, 0, 0), Twist())
+    for message in (api.ResetRequest(), api.ResetRequest(Pose2D(1, 2, 0.5)), api.ResetReply(state),
+                    api.ResetReply(state, "the pose is inside a wall")):
+        assert type(message).from_dict(api.decode_json(api.encode(message), "x")) == message
+    with pytest.raises(MessageError, match="'ok' is True"):
+        api.ResetReply.from_dict({"ok": True, "state": state.to_dict(), "error": "refused"})
 
 
 def test_commanders_follow_their_tokens():
