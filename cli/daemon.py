@@ -33,7 +33,8 @@ the run at once), "correct NAME" (correction mode: confirm / revert each action)
 DAEMON_EPILOG = """\
 autosave: the lesson being taught is saved after every confirmed step to
 STATE/lessons/NAME.json (STATE: --state, else $TEACHBOT_STATE, else
-~/.local/state/teachbot); a daemon killed mid-lesson resumes it on restart and says so.
+${XDG_STATE_HOME:-~/.local/state}/teachbot); a daemon killed mid-lesson resumes it on restart
+and says so.
 
 zenoh API (see the README): instruct, audio (queryables), events (publisher), graph, tasks,
 tasks/TASK (queryables), alive (liveliness token), all under teachbot/assistant/NAME/.
@@ -83,7 +84,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="no speech recogniser (audio is refused; starts faster)")
     parser.add_argument("--state", type=Path, metavar="DIR", default=None,
                         help="where the lesson autosave lives (default: $TEACHBOT_STATE, else "
-                             "~/.local/state/teachbot)")
+                             "${XDG_STATE_HOME:-~/.local/state}/teachbot)")
     parser.add_argument("--budget", type=budget_argument, default=Budget(), metavar="steps=N,time=S",
                         help=f"budget of every run (default: steps={DEFAULT_MAX_STEPS},"
                              f"time={DEFAULT_MAX_SIM_TIME_S:g})")

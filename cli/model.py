@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from cli.voice import add_model_argument
 from voice.model import MODEL_NAME, find_model, supports_grammar
 
 
@@ -12,13 +13,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     model = subparsers.add_parser(
         "model", help=f"set up the offline Vosk model ({MODEL_NAME}) or print where it is",
         description=f"Set up the offline Vosk model {MODEL_NAME}: look for it (--model, "
-                    "$TEACHBOT_VOSK_MODEL, the project cache), else fetch and unpack it once.")
+                    "$VOSK_MODEL_PATH, the project cache ${XDG_CACHE_HOME:-~/.cache}/teachbot, "
+                    "vosk's own folders), else fetch it from the local Maven repository, "
+                    "with `mvn`, or by vosk's download, and unpack it into the project cache.")
     sub = model.add_subparsers(dest="action", required=True, metavar="ACTION")
     fetch = sub.add_parser("fetch", help="find the model, or fetch and unpack it into the project "
                                          "cache; does nothing when it is already there")
     where = sub.add_parser("where", help="print the model folder; never fetches (exit 2 if none)")
     for p in (fetch, where):
-        p.add_argument("--model", metavar="PATH", help="use this model folder")
+        add_model_argument(p)
     fetch.add_argument("--quiet", action="store_true", help="no progress output")
     model.set_defaults(func=_model)
 

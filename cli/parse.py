@@ -9,21 +9,33 @@ import argparse
 import json
 import math
 import sys
+import textwrap
 
 from graph import limits
+from nlu.parser import Block, CommandKind
 
-PARSE_HELP = """\
+
+def _listed(lead: str, values, last_word: str) -> str:
+    """`lead a, b and c.`: the values of an enum in its order, wrapped for --help."""
+    words = [str(value) for value in values]
+    return textwrap.fill(f"{lead} {', '.join(words[:-1])} {last_word} {words[-1]}.", width=95)
+
+
+PARSE_HELP = f"""\
 Parse typed instructions with the keyword parser (paper §3.2, §4) and print one JSON object
 per input, each on its own line: the project's command wire format. With no TEXT, read one
 instruction per line from standard input.
 
-  {"understood": true, "kind": "action", "vertex": {"type": "Do"|"DoUntil",
-   "action": ACTION, "until": CONDITION}, "condition": CONDITION, "name": "get coffee",
-   "reply": "I will go forward for 5 meters.", "text": "<the input>"}
+  {{"understood": true, "kind": KIND, "vertex": {{"type": "Do"|"DoUntil",
+   "action": ACTION, "until": CONDITION}}, "condition": CONDITION, "name": "get coffee",
+   "block": BLOCK, "reply": "I will go forward for 5 meters.", "text": "<the input>"}}
 
-kind is one of action, if, while, do, do_while, else, end, save, load, run, shutdown, stop,
-confirm, revert, cancel. Input that is not understood prints
-{"understood": false, "reply": "...", "reason": "..."}; the exit status is still 0.
+Fields that do not apply to the kind are left out: vertex for action and shutdown, condition
+for if, while and do_while, name for save, load, run and correct, block for end.
+{_listed("kind is one of", CommandKind, "and")}
+{_listed("block (kind end) is one of", Block, "or")}
+Input that is not understood prints
+{{"understood": false, "reply": "...", "reason": "..."}}; the exit status is still 0.
 
 examples:
   teachbot parse "forward 5 meters" "turn right until you are 30 degrees from landmark 2"

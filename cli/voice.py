@@ -10,6 +10,7 @@ import argparse
 import json
 import sys
 
+from voice.model import MODEL_NAME
 from voice.push_to_talk import wait_for_key
 
 VAD_HELP = """\
@@ -54,10 +55,15 @@ def vad_from_args(args: argparse.Namespace, timeout_s: float | None = None):
         raise AudioError(f"invalid VAD settings: {error}") from error
 
 
+MODEL_HELP = (f"Vosk model folder (default: $VOSK_MODEL_PATH, else "
+              f"${{XDG_CACHE_HOME:-~/.cache}}/teachbot/{MODEL_NAME}, else vosk's own folders; "
+              "`teachbot model fetch` fetches it once, `teachbot model where` prints the one "
+              "found)")
+
+
 def add_model_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--model", metavar="PATH", default=None,
-                        help="Vosk model folder (else VOSK_MODEL_PATH, the project cache "
-                             "~/.cache/teachbot, vosk's cache, Maven, vosk's download)")
+                        help=MODEL_HELP)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
