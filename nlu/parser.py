@@ -295,7 +295,7 @@ HEADS = frozenset({
 
 
 @dataclass
-class _Utterance:
+class _Pieces:
     """The pieces of one utterance the rules look at."""
 
     text: str  # printable: every unprintable character replaced (see the module docstring)
@@ -338,7 +338,7 @@ def parse(text: str) -> Command:
     tokens = tokenize(text)
     words = [t.word for t in tokens]
     spots = spot_keywords(words)
-    utterance = _Utterance(text, raw, tokens, words, spots, find_numbers(words))
+    utterance = _Pieces(text, raw, tokens, words, spots, find_numbers(words))
     head = next((s for s in spots if s.keyword in HEADS), None)
     if head is None:
         return _not_understood(text, "no action keyword (forward, turn, say, if, while, do, "
@@ -358,13 +358,13 @@ class _Refusal:
     reason: str
     reply: str = replies.NOT_UNDERSTOOD
 
-    def command(self, u: _Utterance, prefix: str = "") -> Command:
+    def command(self, u: _Pieces, prefix: str = "") -> Command:
         return _not_understood(u.text, prefix + self.reason, self.reply)
 
 
 # --- the rules, one per head keyword ---------------------------------------------------------
 
-def _say(u: _Utterance, head: Spot) -> Command:
+def _say(u: _Pieces, head: Spot) -> Command:
     rest = u.raw[u.tokens[head.index].end:]
     problem = limits.text_problem(rest.strip().replace("\t", " "))
     if problem:
@@ -380,7 +380,7 @@ def _say(u: _Utterance, head: Spot) -> Command:
                    action=action)
 
 
-def _task_name(u: _Utterance, head: Spot) -> str:
+def _task_name(u: _Pieces, head: Spot) -> str:
     words = u.words[head.index + head.length:]
     words = [w for w in words if w != "please"]
     if head.keyword == Keyword.CORRECT:  # "correction mode for NAME", "correction of NAME"
@@ -395,7 +395,7 @@ def _task_name(u: _Utterance, head: Spot) -> str:
     return " ".join(words)
 
 
-def _run_it(u: _Utterance, head: Spot) -> Command | None:
+def _run_it(u: _Pieces, head: Spot) -> Command | None:
     """"run it", "do it", "start", "run this task now": a run verb and nothing after it but one
     of RUN_IT_OBJECTS (and polite words), or "start" alone; None for anything else."""
     if u.words[head.index] not in keywords.RUN_IT_VERBS:
@@ -407,7 +407,7 @@ def _run_it(u: _Utterance, head: Spot) -> Command | None:
 
 
 def _named(kind: CommandKind, verb: str, reply: str):
-    def rule(u: _Utterance, head: Spot) -> Command:
+    def rule(u: _Pieces, head: Spot) -> Command:
         name = _task_name(u, head)
         if not name or all(w in keywords.NAME_FILLER | keywords.POLITE_WORDS | keywords.POINTING_WORDS
                            for w in name.split()):
@@ -420,7 +420,7 @@ def _named(kind: CommandKind, verb: str, reply: str):
     return rule
 
 
-def _end(u: _Utterance, head: Spot) -> Command:
+def _end(u: _Pieces, head: Spot) -> Command:
     after = u.spots_between(head.index + head.length, len(u.words))
     block = None
     if after:
@@ -430,12 +430,12 @@ def _end(u: _Utterance, head: Spot) -> Command:
     return Command(True, u.text, reply, kind=CommandKind.END, block=block)
 
 
-def _nothing(u: _Utterance, head: Spot) -> Command:
+def _nothing(u: _Pieces, head: Spot) -> Command:
     return Command(True, u.text, "OK.", kind=CommandKind.END)
 
 
 def _condition_command(kind: CommandKind, what: str):
-    def rule(u: _Utterance, head: Spot) -> Command:
+    def rule(u: _Pieces, head: Spot) -> Command:
         condition = _condition(u, head.index + head.length, len(u.words))
         if isinstance(condition, _Refusal):
             return condition.command(u, f"{what} needs a condition: ")
@@ -447,7 +447,7 @@ def _condition_command(kind: CommandKind, what: str):
     return rule
 
 
-def _do(u: _Utterance, head: Spot) -> Command:
+def _do(u: _Pieces, head: Spot) -> Command:
     run_it = _run_it(u, head)  # "do it"; "do" alone opens a do loop
     if run_it is not None:
         return run_it
@@ -462,13 +462,13 @@ def _do(u: _Utterance, head: Spot) -> Command:
 
 
 def _simple(kind: CommandKind, reply: str):
-    def rule(u: _Utterance, head: Spot) -> Command:
+    def rule(u: _Pieces, head: Spot) -> Command:
         action = Shutdown() if kind == CommandKind.SHUTDOWN else None
         return Command(True, u.text, reply, kind=kind, action=action)
     return rule
 
 
-def _motion(u: _Utterance, head: Spot) -> Command:
+def _motion(u: _Pieces, head: Spot) -> Command:
     until = u.first(Keyword.UNTIL, head.index)
     end = until.index if until is not None else len(u.words)
     is_turn = head.keyword == Keyword.TURN
@@ -486,12 +486,12 @@ def _motion(u: _Utterance, head: Spot) -> Command:
     return _move(u, head, until, end)
 
 
-def _max_bound(u: _Utterance, start: int) -> NumberSpan | None:
+def _max_bound(u: _Pieces, start: int) -> NumberSpan | None:
     bound = u.first(Keyword.MAX, start)
     return u.number_after(bound.index + bound.length) if bound is not None else None
 
 
-def _distance_m(u: _Utterance, number: NumberSpan) -> float | _Refusal:
+def _distance_m(u: _Pieces, number: NumberSpan) -> float | _Refusal:
     """The number in meters as said (sign kept), or why it is not a distance."""
     if number.problem:
         return _Refusal(number.problem, replies.unreadable(_written(u, number)))
@@ -501,7 +501,7 @@ def _distance_m(u: _Utterance, number: NumberSpan) -> float | _Refusal:
     return number.value * keywords.DISTANCE_UNITS_M.get(unit or "meters", 1.0)
 
 
-def _angle_rad(u: _Utterance, number: NumberSpan,
+def _angle_rad(u: _Pieces, number: NumberSpan,
                default_unit: str = "degrees") -> float | _Refusal:
     """The number in radians as said (sign kept), or why it is not an angle."""
     if number.problem:
@@ -512,11 +512,11 @@ def _angle_rad(u: _Utterance, number: NumberSpan,
     return number.value * keywords.ANGLE_UNITS_RAD[unit or default_unit]
 
 
-def _written(u: _Utterance, number: NumberSpan) -> str:
+def _written(u: _Pieces, number: NumberSpan) -> str:
     return " ".join(u.words[number.start:number.end])
 
 
-def _travel_m(u: _Utterance, number: NumberSpan, direction: str, what: str) -> float | _Refusal:
+def _travel_m(u: _Pieces, number: NumberSpan, direction: str, what: str) -> float | _Refusal:
     """How far a move goes: above zero and within the limits (graph/limits.py)."""
     distance = _distance_m(u, number)
     if isinstance(distance, _Refusal):
@@ -538,7 +538,7 @@ def _travel_m(u: _Utterance, number: NumberSpan, direction: str, what: str) -> f
     return distance
 
 
-def _rotation_rad(u: _Utterance, number: NumberSpan, side: str, what: str) -> float | _Refusal:
+def _rotation_rad(u: _Pieces, number: NumberSpan, side: str, what: str) -> float | _Refusal:
     """How far a turn turns: above zero and within the limits (graph/limits.py)."""
     angle = _angle_rad(u, number)
     if isinstance(angle, _Refusal):
@@ -560,7 +560,7 @@ def _rotation_rad(u: _Utterance, number: NumberSpan, side: str, what: str) -> fl
     return angle
 
 
-def _move(u: _Utterance, head: Spot, until: Spot | None, end: int) -> Command:
+def _move(u: _Pieces, head: Spot, until: Spot | None, end: int) -> Command:
     backward = any(s.keyword == Keyword.BACKWARD for s in u.spots_between(head.index, end))
     sign = -1.0 if backward else 1.0
     direction = "backward" if backward else "forward"
@@ -593,7 +593,7 @@ def _move(u: _Utterance, head: Spot, until: Spot | None, end: int) -> Command:
                    action=action)
 
 
-def _turn(u: _Utterance, head: Spot, until: Spot | None, end: int) -> Command:
+def _turn(u: _Pieces, head: Spot, until: Spot | None, end: int) -> Command:
     # §4: the direction next to "turn", then the first number after the direction.
     sides = [s for s in u.spots_between(head.index, end)
              if s.keyword in (Keyword.LEFT, Keyword.RIGHT)]
@@ -629,7 +629,7 @@ def _turn(u: _Utterance, head: Spot, until: Spot | None, end: int) -> Command:
                    action=action)
 
 
-def _landmark(u: _Utterance, number: NumberSpan) -> int | _Refusal:
+def _landmark(u: _Pieces, number: NumberSpan) -> int | _Refusal:
     if number.problem:
         return _Refusal(number.problem, replies.unreadable(_written(u, number)))
     value = number.value
@@ -643,7 +643,7 @@ def _landmark(u: _Utterance, number: NumberSpan) -> int | _Refusal:
     return int(value)
 
 
-def _condition(u: _Utterance, start: int, end: int, stop_at_max: bool = False,
+def _condition(u: _Pieces, start: int, end: int, stop_at_max: bool = False,
                angle_default: bool = False) -> Condition | _Refusal:
     """A landmark condition from words[start:end], or why there is none.
 

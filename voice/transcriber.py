@@ -1,10 +1,12 @@
-"""One utterance from chunks to a parsed command: VAD -> two recognisers -> choice -> nlu parser.
+"""One utterance from chunks to a parsed command: VAD -> two recognisers -> nlu's choice and parse.
 
 This is the single path both sources use (§4: record while the signal is strong, recognise, take
 the most likely hypothesis, hand the text to the parser). `Transcriber.hear_chunks()` takes any
 iterator of 16 kHz chunks (a file from `voice/replay.py`, the microphone from `voice/recorder.py`),
-feeds the recognisers while the utterance is spoken, and returns a `Heard` value. Not understood
-is a value (`heard.command.understood is False`), never an exception.
+feeds the recognisers while the utterance is spoken, hands their hypotheses to `nlu.ranking`,
+which chooses one and parses it, and returns a `Heard` value that carries that command (nothing
+parses the transcript again). Not understood is a value (`heard.command.understood is False`),
+never an exception.
 """
 
 from __future__ import annotations
@@ -16,9 +18,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from voice.endpointer import Endpointer, Utterance, VadConfig
 from api.errors import AudioError
-from voice.recogniser import GRAMMAR_LEADS_MS, Choice, CommandRecogniser, Decoder, Hypothesis, vote
+from nlu.hypotheses import Hypothesis
+from nlu.parser import Command
+from nlu.ranking import Decoder, nothing_heard, vote
+from voice.endpointer import Endpointer, Utterance, VadConfig
+from voice.recogniser import GRAMMAR_LEADS_MS, CommandRecogniser
 
 
 @dataclass(frozen=True)
@@ -29,7 +34,7 @@ class Heard:
     confidence: float | None  # the chosen hypothesis's share of the N-best (0..1)
     alternatives: list[dict]  # [{"transcript", "confidence"}], best first ("did you mean ...?")
     decoder: Decoder
-    command: object  # nlu.parser.Command of `transcript`
+    command: Command  # the parsed `transcript`, parsed once (by nlu.ranking)
     utterance: Utterance
     grammar: list[Hypothesis] = field(default_factory=list, repr=False)  # raw N-best lists
     free: list[Hypothesis] = field(default_factory=list, repr=False)
@@ -89,8 +94,6 @@ class Transcriber:
     def hear_chunks(self, chunks: Iterable[np.ndarray], source: str | None = None,
                     vad: VadConfig | None = None, on_start=None) -> Heard:
         """Endpoint and recognise one utterance from `chunks` (stops reading at its end)."""
-        from nlu.parser import parse
-
         endpointer = Endpointer(vad or self.vad)
         utterance: Utterance | None = None
         fed = False
@@ -113,15 +116,14 @@ class Transcriber:
         grammar, free = [], []
         if utterance.heard_speech and fed:
             readings, free = self.recogniser.finish()
-            choice, index = vote(readings, free, parse)
+            choice, index = vote(readings, free)
             grammar = readings[index] if readings else []
         else:
             self.recogniser.reset()
-            choice = Choice("", Decoder.NONE, None, [])
-        command = parse(choice.transcript)
+            choice = nothing_heard()
         compute = time.perf_counter() - decided
         return Heard(transcript=choice.transcript, confidence=choice.confidence,
-                     alternatives=choice.alternatives, decoder=choice.decoder, command=command,
+                     alternatives=choice.alternatives, decoder=choice.decoder, command=choice.command,
                      utterance=utterance, grammar=grammar, free=free, compute_s=compute,
                      source=source)
 

@@ -1,0 +1,106 @@
+"""The choice among the recognisers' hypotheses (nlu/ranking.py), on scripted N-best lists."""
+
+from __future__ import annotations
+
+from nlu.hypotheses import Hypothesis, Word
+from nlu.parser import CommandKind, parse
+from nlu.ranking import Decoder, choose, vote
+
+
+def words(text, start=0.0, step=0.3):
+    return tuple(Word(w, start + i * step, start + (i + 1) * step) for i, w in enumerate(text.split()))
+
+
+def hyp(text, score=100.0, start=0.0):
+    return Hypothesis(words(text, start), score)
+
+
+def test_grammar_command_is_used_and_misheard_numbers_are_repaired_from_the_n_best():
+    c = choose([hyp("turn right until you are thirty degrees from landmark to", 101),
+                hyp("turn right until you are thirty degrees from landmark two", 100)],
+               [hyp("turn right until you're thirty degrees from landmark to")])
+    assert c.decoder == Decoder.GRAMMAR and c.transcript.endswith("landmark two")
+    assert 0 < c.confidence < 0.5  # the repaired hypothesis was the runner-up
+
+
+def test_out_of_vocabulary_speech_is_not_understood_even_if_forced_onto_grammar_words():
+    mostly_unk = choose([hyp("[unk] [unk] turn [unk] [unk]")], [hyp("i'd like to return the book")])
+    assert not mostly_unk.command.understood
+    # forced words fit the audio badly: the free hypothesis scores far higher (measured ~40/s)
+    forced = choose([hyp("while tag eleven is visible", 100.0)], [hyp("what time is it", 150.0)])
+    assert forced.transcript == "what time is it" and forced.decoder == Decoder.FREE
+    assert not forced.command.understood
+    # a command the free recogniser merely misheard fits about as well: the grammar is trusted
+    noisy = choose([hyp("forward six meters", 100.0)], [hyp("home with me", 101.0)])
+    assert noisy.command.understood
+
+
+def test_say_payload_with_unknown_words_comes_from_the_free_recogniser():
+    c = choose([hyp("say [unk] [unk] closed today")], [hyp("say the kitchen is closed today")])
+    assert c.decoder == Decoder.GRAMMAR_FREE and c.transcript == "say the kitchen is closed today"
+    # the free recogniser misheard the keyword: its words after the grammar's "say" are spliced on
+    c = choose([hyp("say [unk] [unk]")], [Hypothesis(words("so the kitchen", 0.0), 50.0)])
+    assert c.transcript == "say the kitchen"
+    # every payload word known to the grammar: kept as heard, pronoun I restored
+    c = choose([hyp("say i would like to order a cup of coffee")], [hyp("so you would like to order a cup of coffee")])
+    assert c.decoder == Decoder.GRAMMAR and c.transcript == "say I would like to order a cup of coffee"
+
+
+def test_a_keyword_the_free_recogniser_heard_without_a_name_is_no_command():
+    # "hello there" (espeak-ng en-us): the free recogniser's own hypotheses with "load" name no
+    # task, so no lower-ranked "the load air" is taken and nothing is spliced on
+    grammar = [Hypothesis((Word("load", 0.33, 0.75), Word("[unk]", 0.81, 1.2)), 95.7)]
+    free = [hyp("the load their", 98.9), hyp("the load there", 98.9), hyp("the load air", 97.9)]
+    c = choose(grammar, free)
+    assert not c.command.understood
+    # with a name it is the free recogniser's most likely hypothesis that heard the keyword
+    free = [hyp("the low their", 99.0), hyp("the load get coffee", 98.0), hyp("the load air", 97.9)]
+    assert choose(grammar, free).command.name == "get coffee"
+
+
+def test_the_payload_keyword_is_the_one_both_recognisers_heard():
+    # "say" and "save" differ by a consonant: the grammar's runner-up "say", which the free
+    # recogniser heard throughout, beats its "save" that the free recogniser never heard
+    grammar = [hyp("save [unk] load [unk]", 142.4), hyp("say [unk] load named [unk]", 140.8)]
+    free = [hyp("say the kitchen is closed today", 120.0), hyp("say lucky is closed today", 119.0)]
+    c = choose(grammar, free)
+    assert c.transcript == "say the kitchen is closed today" and c.decoder == Decoder.GRAMMAR_FREE
+    # ... but not a "say" the grammar holds below MIN_ALTERNATIVE_SHARE (here e^-6 = 0.25 %)
+    grammar = [hyp("save as [unk] [unk]", 142.4), hyp("say [unk] [unk]", 136.4)]
+    c = choose(grammar, [hyp("say as get coffee", 120.0)])
+    assert c.command.kind == CommandKind.SAVE
+    # and when they agree nothing changes
+    c = choose([hyp("save as [unk]", 142.4), hyp("say [unk]", 141.0)], [hyp("save as lunch", 120.0)])
+    assert c.transcript == "save as lunch"
+
+
+def test_nothing_heard_is_nothing():
+    c = choose([], [])
+    assert c.transcript == "" and c.decoder == Decoder.NONE and c.confidence is None
+
+
+def test_the_grammar_readings_of_the_frame_shifts_vote():
+    nine, eight = "turn until landmark nine is ahead", "turn until landmark eight is ahead"
+    free = [hyp("don't feel landmark idea of head", 150.0)]
+    choice, index = vote([[hyp(eight, 172.6), hyp(nine, 171.0)], [hyp(nine, 170.0)], [hyp(nine, 171.3)]],
+                         free)
+    assert choice.transcript == nine and index == 1  # two of three: the first of them
+    choice, index = vote([[hyp(eight)], [hyp("turn until landmark six is ahead")], [hyp(nine)]], free)
+    assert choice.transcript == eight and index == 0  # no majority: the unshifted reading
+    choice, index = vote([], [hyp("go forward two meters")])  # no grammar recogniser
+    assert choice.decoder == Decoder.FREE and choice.transcript == "go forward two meters"
+    # a reading that heard nothing (the grammar recogniser exists) never passes a free command
+    choice, index = vote([[], [], []], [hyp("go forward two meters")])
+    assert not choice.command.understood
+
+
+def test_each_text_is_parsed_once_and_the_choice_carries_its_command(monkeypatch):
+    parsed = []
+    monkeypatch.setattr("nlu.ranking.parse", lambda text: parsed.append(text) or parse(text))
+    grammar = [hyp("turn right until you are thirty degrees from landmark to", 101),
+               hyp("turn right until you are thirty degrees from landmark two", 100)]
+    free = [hyp("turn right until you're thirty degrees from landmark to")]
+    choice, _ = vote([grammar, grammar[::-1], grammar], free)
+    assert choice.transcript.endswith("landmark two")
+    assert choice.command == parse(choice.transcript) and choice.command.understood
+    assert parsed and len(parsed) == len(set(parsed))  # no text twice, over all three readings
