@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 
-from graph.store import TaskLibrary, read_regular, read_task
+from graph.store import TaskLibrary, normalise_name, read_regular, read_task
 from graph.vertices import Conditional, Graph
 
 TASKS_ARGUMENT_HELP = ("task library directory (default: $TEACHBOT_TASKS, else "
@@ -40,7 +41,9 @@ said ("get coffee", case and spacing do not matter) as a file named by its slug
   teachbot tasks                        list the saved tasks (same as `tasks list`); files
                                         that are not loadable tasks are reported on stderr
   teachbot tasks show NAME [--json]     the task's vertices, or its file with --json
-  teachbot tasks versions NAME          the kept older versions of a task
+  teachbot tasks versions NAME          the kept older versions of a task (number, saved, size)
+  teachbot tasks restore NAME VERSION   make kept version VERSION current again (the replaced
+                                        one is kept as the newest version)
   teachbot tasks delete NAME            remove a task and its kept versions
   teachbot tasks rename OLD NEW         rename a task (its versions move with it)
   teachbot tasks check FILE...          validate task files, naming any problem's place
@@ -76,7 +79,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     show.set_defaults(func=show_command)
 
     tasks = subparsers.add_parser(
-        "tasks", help="list, show, delete or rename saved tasks",
+        "tasks", help="list, show, restore, delete or rename saved tasks",
         description=TASKS_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     _add_nested_tasks_argument(tasks)
     tasks.set_defaults(func=list_command)
@@ -99,10 +102,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     versions = actions.add_parser("versions", help="list a task's kept older versions",
                                   description="List the kept older versions of a task, oldest "
-                                              "first: number and file.")
+                                              "first: number, when it was saved, its vertices "
+                                              "and its file.")
     versions.add_argument("name", metavar="NAME")
     _add_nested_tasks_argument(versions)
     versions.set_defaults(func=versions_command)
+
+    restore = actions.add_parser(
+        "restore", help="make a kept older version of a task current again",
+        description="Make kept version VERSION of a task (a number from `tasks versions`) the "
+                    "current task again. It is saved like a correction: the replaced task is "
+                    "kept as the newest version, so no version is lost.")
+    restore.add_argument("name", metavar="NAME")
+    restore.add_argument("version", type=int, metavar="VERSION")
+    _add_nested_tasks_argument(restore)
+    restore.set_defaults(func=restore_command)
 
     delete = actions.add_parser("delete", help="remove a task and its kept versions",
                                 description="Remove a task and its kept older versions.")
@@ -190,10 +204,24 @@ def outline(graph: Graph) -> list[str]:
 def versions_command(args: argparse.Namespace) -> int:
     library = library_from_args(args)
     kept = library.versions(args.name)
-    for path in kept:
-        print(f"{path.stem}\t{path}")
+    for version in kept:
+        saved = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(version.saved_s))
+        size = "not loadable" if version.vertices is None else f"{version.vertices} vertices"
+        print(f"{version.number}\t{saved}\t{size}\t{version.path}")
     if not kept:
         print(f"{args.name!r} has no older versions", file=sys.stderr)
+    return 0
+
+
+def restore_command(args: argparse.Namespace) -> int:
+    library = library_from_args(args)
+    before = len(library.versions(args.name))
+    path = library.restore(args.name, args.version)
+    kept = library.versions(args.name)
+    replaced = (f"the replaced one is kept as version {kept[-1].number}" if len(kept) > before
+                else "it was the current task already")
+    print(f"restored version {args.version} of {normalise_name(args.name)!r} to {path} "
+          f"({replaced})")
     return 0
 
 

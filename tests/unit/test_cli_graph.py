@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -125,6 +126,24 @@ def test_tasks_versions_show_version_delete_rename(library, capsys):
     assert library.names() == ["follow the sign"]
     assert run("tasks", "delete", "fetch coffee", "--tasks", root) == 2
     assert "no task named 'fetch coffee'" in capsys.readouterr().err
+
+
+def test_tasks_restore_makes_a_kept_version_current_and_keeps_the_replaced_one(library, capsys):
+    root = str(library.root)
+    library.save("get coffee", FOLLOW)  # a correction gone wrong: version 1 is the good one
+    assert run("tasks", "restore", "Get Coffee", "1", "--tasks", root) == 0
+    assert capsys.readouterr().out == (f"restored version 1 of 'get coffee' to "
+                                       f"{library.path('get coffee')} (the replaced one is kept "
+                                       "as version 2)\n")
+    assert library.load("get coffee") == dataclasses.replace(GET_COFFEE, name="get coffee")
+    assert library.load("get coffee", version=2) == dataclasses.replace(FOLLOW, name="get coffee")
+    assert run("tasks", "versions", "get coffee", "--tasks", root) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split("\t")[0] for line in lines] == ["1", "2"]
+    assert lines[1].split("\t")[2:] == [f"{len(FOLLOW)} vertices",
+                                        str(library.version_path("get coffee", 2))]
+    assert run("tasks", "restore", "get coffee", "7", "--tasks", root) == 2
+    assert "task 'get coffee' has no version 7; kept versions: 1, 2" in capsys.readouterr().err
 
 
 def test_tasks_check(library, capsys):
