@@ -33,7 +33,7 @@ from executor.perception import VISIBLE_WINDOW_FRAMES, holds
 from executor.robot import Robot, RobotLostError, pose_dict
 from executor.speech import Speaker
 from executor.trace import Outcome, StepRecord, StepStatus, Trace
-from graph import limits
+from graph import codec, limits
 from api.errors import TeachbotError
 from graph.vertices import Conditional, Do, DoUntil, GoTo, Graph, Move, Say, Shutdown, Vertex
 from api.robot import MoveRequest, MoveStatus, RobotError
@@ -239,14 +239,13 @@ class Executor:
             t_end = self.robot.latest().state.t if not isinstance(vertex, GoTo) else t_start
             self.trace.sim_time_s += max(0.0, t_end - t_start)
             self._step_t0 = None
+        parts = codec.encode_vertex(vertex)
         record = StepRecord(
             step=len(self.trace.steps), vertex=vertex.id, type=str(vertex.type), result=status,
             t_start=round(t_start, 4), t_end=round(t_end, 4),
             pose=pose_dict(self.robot.latest().state.pose), next=next_id,
-            action=vertex.action.to_dict() if isinstance(vertex, (Do, DoUntil)) else None,
-            until=vertex.until.to_dict() if isinstance(vertex, DoUntil) else None,
-            condition=vertex.condition.to_dict() if isinstance(vertex, Conditional) else None,
-            detail=detail)
+            action=parts.get("action"), until=parts.get("until"),
+            condition=parts.get("condition"), detail=detail)
         self.trace.steps.append(record)
         self.current = next_id
         if status is StepStatus.SHUTDOWN:
@@ -258,8 +257,8 @@ class Executor:
 
         review = self.corrector.review(vertex)
         if review.revised:
-            self.trace.revisions.append({"vertex": vertex.id, "old": _vertex_dict(vertex),
-                                         "new": _vertex_dict(review.vertex)})
+            self.trace.revisions.append({"vertex": vertex.id, "old": codec.encode_vertex(vertex),
+                                         "new": codec.encode_vertex(review.vertex)})
             self.graph = with_vertex(self.graph, review.vertex)
         if review.stop_reason:
             raise _Abort(Outcome.STOPPED, review.stop_reason)
@@ -356,14 +355,3 @@ def _limits_problem(vertex: Vertex) -> str | None:
             return f"the condition's {problem[0]} {problem[1]}"
     return None
 
-
-def _vertex_dict(vertex: Vertex) -> dict:
-    """A vertex in the task file's form (graph.store), for the trace's revisions."""
-    d = {"id": vertex.id, "type": str(vertex.type), "children": list(vertex.children)}
-    if isinstance(vertex, (Do, DoUntil)):
-        d["action"] = vertex.action.to_dict()
-    if isinstance(vertex, DoUntil):
-        d["until"] = vertex.until.to_dict()
-    if isinstance(vertex, Conditional):
-        d["condition"] = vertex.condition.to_dict()
-    return d

@@ -10,16 +10,17 @@ Every run builds a `Trace`; `teachbot run --trace FILE` writes it as JSON (`Trac
      "revisions": [{"vertex": 2, "old": {...}, "new": {...}}], "saved": PATH|null,
      "sim_time_s": 42.0}
 Times are sim seconds (`state.t`); poses are odometry (the executor never reads ground truth).
+Actions, conditions and the revisions' vertices are the task file's JSON (graph/codec.py).
 """
 
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import asdict, dataclass, field
 from enum import StrEnum
 from pathlib import Path
+
+from graph.store import atomic_write
 
 TRACE_FORMAT = "teachbot-trace"
 TRACE_VERSION = 1
@@ -94,17 +95,6 @@ class Trace:
                 "sim_time_s": round(self.sim_time_s, 4)}
 
     def write(self, path: Path) -> None:
-        """Write the JSON atomically (temp file in the same directory, then rename)."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-        try:
-            with os.fdopen(fd, "w") as out:
-                json.dump(self.to_dict(), out, indent=2)
-                out.write("\n")
-                out.flush()
-                os.fsync(out.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        """Write the JSON atomically, as the task library saves a task (graph.store)."""
+        text = json.dumps(self.to_dict(), indent=2) + "\n"
+        atomic_write(Path(path), text.encode("utf-8"))

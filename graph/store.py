@@ -16,8 +16,9 @@ primitive's name, so a hostile file can be rejected but never run. The format (v
 
 Every key is required and no other key is allowed; `null` children end the task. Every number is
 finite and within its range (graph/limits.py: a move goes at most 100 m and turns at most four
-full turns, landmarks are 0..999, ...), and every text is one line of printable Unicode. The
-text is strict JSON (graph/jsonio.py: no duplicate keys, NaN or lone surrogates). A file written
+full turns, landmarks are 0..999, ...), and every text is one line of printable Unicode: the
+rules of the task language's one codec (graph/codec.py). The text is strict JSON (api/jsonio.py:
+no duplicate keys, NaN or lone surrogates). A file written
 by a newer teachbot (version > 1) is refused rather than half-read. Only regular files are read
 (never a FIFO or a device). Saves are atomic (temp file in the same directory, fsync, rename,
 fsync the directory), so a crash leaves the old file intact; a temp file left by a writer that
@@ -43,18 +44,16 @@ import time
 import unicodedata
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Iterator
 
 from api import jsonio
-from graph import limits
 from api.errors import GraphFormatError, TaskExistsError, TaskNameError, TaskNotFoundError, TeachbotError
-from graph.limits import Range
-from graph.validate import ARITY, validate
-from graph.vertices import (Action, Condition, Conditional, Do, DoUntil, GoTo, Graph, Move,
-                            Predicate, Primitive, Say, Shutdown, Vertex, VertexType)
+from graph import limits
+from graph.codec import TOP_KEYS, VERSION, kind_of
+from graph.codec import decode_graph as graph_from_dict
+from graph.codec import encode_graph as graph_to_dict
+from graph.vertices import Graph
 
-FORMAT = "teachbot-task"
-VERSION = 1
 SUFFIX = ".json"
 VERSIONS_DIR = ".versions"
 MAX_FILE_BYTES = 10 * 1024 * 1024  # a task of 10 MB is ~50,000 vertices: no human teaches that
@@ -67,22 +66,6 @@ TEMP_SUFFIX = ".tmp"
 TEMP_GRACE_S = 60.0
 STALE_TEMP_S = 3600.0
 
-TOP_KEYS = ("format", "version", "name", "start", "vertices")
-VERTEX_KEYS: dict[VertexType, tuple[str, ...]] = {
-    VertexType.DO: ("id", "type", "action", "children"),
-    VertexType.DO_UNTIL: ("id", "type", "action", "until", "children"),
-    VertexType.CONDITIONAL: ("id", "type", "condition", "children"),
-    VertexType.GOTO: ("id", "type", "children"),
-}
-ACTION_KEYS: dict[Primitive, tuple[str, ...]] = {
-    Primitive.MOVE: ("primitive", "dx", "dy", "dtheta", "vt", "vr"),
-    Primitive.SAY: ("primitive", "text"),
-    Primitive.SHUTDOWN: ("primitive",),
-}
-CONDITION_KEYS = ("landmark", "predicate", "value", "negate")
-# Predicates whose condition carries a value (meters for distance, radians for angle).
-VALUED = {Predicate.DISTANCE: limits.LANDMARK_DISTANCE_M,
-          Predicate.ANGLE: limits.LANDMARK_ANGLE_RAD}
 # The range of each numeric key, for messages about numbers the JSON decoder refuses.
 KEY_RANGES: dict[str, str] = {
     "dx": str(limits.MOVE_DISTANCE_M), "dy": str(limits.MOVE_DISTANCE_M),
@@ -93,193 +76,6 @@ KEY_RANGES: dict[str, str] = {
     "id": str(limits.VERTEX_ID), "children": f"{limits.VERTEX_ID} or null",
     "start": f"{limits.VERTEX_ID} or null", "version": str(VERSION),
 }
-
-
-# ---------------------------------------------------------------------------------------------
-# Graph <-> dict
-
-
-def graph_to_dict(graph: Graph) -> dict:
-    """The task file's JSON object for `graph` (validated first: invalid graphs are not saved)."""
-    validate(graph, "graph to save")
-    data = {"format": FORMAT, "version": VERSION, "name": graph.name, "start": graph.start,
-            "vertices": [_vertex_to_dict(v) for v in graph.vertices]}
-    graph_from_dict(data, "graph to save")  # never write what the reader would refuse
-    return data
-
-
-def _vertex_to_dict(vertex: Vertex) -> dict:
-    out: dict[str, Any] = {"id": vertex.id, "type": str(vertex.type)}
-    if isinstance(vertex, (Do, DoUntil)):
-        out["action"] = vertex.action.to_dict()
-    if isinstance(vertex, DoUntil):
-        out["until"] = vertex.until.to_dict()
-    if isinstance(vertex, Conditional):
-        out["condition"] = vertex.condition.to_dict()
-    out["children"] = list(vertex.children)
-    return out
-
-
-def graph_from_dict(data: Any, source: str = "<task>") -> Graph:
-    """The Graph a task file's JSON object describes, after checking every key and type.
-
-    Raises GraphFormatError naming `source` and the place, e.g.
-    `get-coffee.json: vertices[3].action: unknown key(s) 'code'; allowed keys are dx, dy, ...`.
-    """
-    reader = _Reader(source)
-    top = reader.object(data, "", "the task")
-    if top.get("format") != FORMAT:
-        reader.fail("format", f"must be {FORMAT!r}, not {_short(top.get('format'))} "
-                              "(is this a teachbot task file?)")
-    version = reader.integer(top.get("version"), "version", limits.FORMAT_VERSION)
-    if version > VERSION:
-        reader.fail("version", f"is {version}: written by a newer teachbot; this one reads "
-                               f"version {VERSION}")
-    reader.keys(top, TOP_KEYS, "")
-    name = top["name"]
-    if name is not None:
-        name = reader.text(name, "name", MAX_NAME_CHARS)
-    raw_vertices = top["vertices"]
-    if not isinstance(raw_vertices, list):
-        reader.fail("vertices", f"must be a list, not {_kind(raw_vertices)}")
-    vertices = tuple(reader.vertex(raw, index) for index, raw in enumerate(raw_vertices))
-    start = top["start"]
-    if start is not None:
-        start = reader.integer(start, "start", limits.VERTEX_ID)
-    return validate(Graph(vertices=vertices, start=start, name=name), source)
-
-
-class _Reader:
-    """Checks one task file's JSON value, raising GraphFormatError at the first problem."""
-
-    def __init__(self, source: str) -> None:
-        self.source = source
-
-    def fail(self, place: str, message: str) -> None:
-        where = f"{self.source}: {place}: " if place else f"{self.source}: "
-        raise GraphFormatError(where + message)
-
-    def object(self, value: Any, place: str, what: str) -> dict:
-        if not isinstance(value, dict):
-            self.fail(place, f"{what} must be a JSON object, not {_kind(value)}")
-        return value
-
-    def keys(self, value: dict, allowed: tuple[str, ...], place: str) -> None:
-        unknown = [key for key in value if key not in allowed]
-        if unknown:
-            self.fail(place, f"unknown key(s) {', '.join(_short(k) for k in unknown)}; "
-                             f"allowed keys are {', '.join(sorted(allowed))}")
-        missing = [key for key in allowed if key not in value]
-        if missing:
-            self.fail(place, f"missing key(s) {', '.join(repr(k) for k in missing)}; "
-                             f"required keys are {', '.join(sorted(allowed))}")
-
-    def integer(self, value: Any, place: str, allowed: Range) -> int:
-        problem = limits.range_problem(value, allowed)
-        if problem:
-            self.fail(place, problem)
-        return value
-
-    def number(self, value: Any, place: str, allowed: Range) -> float:
-        problem = limits.range_problem(value, allowed)
-        if problem:
-            self.fail(place, problem)
-        return float(value)
-
-    def text(self, value: Any, place: str, limit: int = MAX_TEXT_CHARS) -> str:
-        if not isinstance(value, str):
-            self.fail(place, f"must be a string, not {_kind(value)}")
-        problem = limits.text_problem(value, limit)
-        if problem:
-            self.fail(place, problem)
-        return value
-
-    def enum(self, value: Any, enum: type, place: str, what: str):
-        if not isinstance(value, str) or value not in {str(member) for member in enum}:
-            self.fail(place, f"unknown {what} {_short(value)}; allowed are "
-                             f"{', '.join(str(member) for member in enum)}")
-        return enum(value)
-
-    def vertex(self, raw: Any, index: int) -> Vertex:
-        place = f"vertices[{index}]"
-        raw = self.object(raw, place, "a vertex")
-        vertex_type = self.enum(raw.get("type"), VertexType, f"{place}.type", "vertex type")
-        self.keys(raw, VERTEX_KEYS[vertex_type], place)
-        vertex_id = self.integer(raw["id"], f"{place}.id", limits.VERTEX_ID)
-        if vertex_id != index:
-            self.fail(f"{place}.id", f"is {vertex_id}; ids must be 0..n-1 in order, so this "
-                                     f"one must be {index}")
-        children = self.children(raw["children"], vertex_type, place)
-        if vertex_type is VertexType.DO:
-            return Do(vertex_id, self.action(raw["action"], f"{place}.action"), children)
-        if vertex_type is VertexType.DO_UNTIL:
-            action = self.action(raw["action"], f"{place}.action")
-            if not isinstance(action, Move):
-                self.fail(f"{place}.action.primitive", "a DoUntil vertex needs a move action, "
-                                                       f"not {action.primitive}")
-            return DoUntil(vertex_id, action, self.condition(raw["until"], f"{place}.until"),
-                           children)
-        if vertex_type is VertexType.CONDITIONAL:
-            return Conditional(vertex_id, self.condition(raw["condition"], f"{place}.condition"),
-                               children)
-        return GoTo(vertex_id, children)
-
-    def children(self, value: Any, vertex_type: VertexType, place: str) -> tuple:
-        place = f"{place}.children"
-        if not isinstance(value, list):
-            self.fail(place, f"must be a list, not {_kind(value)}")
-        if len(value) != ARITY[vertex_type]:
-            self.fail(place, f"a {vertex_type} vertex has exactly {ARITY[vertex_type]} "
-                             f"child(ren), this one has {len(value)}")
-        for slot, child in enumerate(value):
-            if child is not None:
-                self.integer(child, f"{place}[{slot}]", limits.VERTEX_ID)
-        return tuple(value)
-
-    def action(self, raw: Any, place: str) -> Action:
-        raw = self.object(raw, place, "an action")
-        primitive = self.enum(raw.get("primitive"), Primitive, f"{place}.primitive", "primitive")
-        self.keys(raw, ACTION_KEYS[primitive], place)
-        if primitive is Primitive.MOVE:
-            ranges = {"dx": limits.MOVE_DISTANCE_M, "dy": limits.MOVE_DISTANCE_M,
-                      "dtheta": limits.MOVE_ROTATION_RAD, "vt": limits.SPEED_CAP_MPS,
-                      "vr": limits.TURN_RATE_CAP_RADPS}
-            move = Move(**{key: self.number(raw[key], f"{place}.{key}", allowed)
-                           for key, allowed in ranges.items()})
-            problem = limits.move_problem(move)
-            if problem:
-                self.fail(f"{place}.{problem[0]}", problem[1])
-            return move
-        if primitive is Primitive.SAY:
-            return Say(self.text(raw["text"], f"{place}.text"))
-        return Shutdown()
-
-    def condition(self, raw: Any, place: str) -> Condition:
-        raw = self.object(raw, place, "a condition")
-        self.keys(raw, CONDITION_KEYS, place)
-        landmark = self.integer(raw["landmark"], f"{place}.landmark", limits.LANDMARK_ID)
-        predicate = self.enum(raw["predicate"], Predicate, f"{place}.predicate", "predicate")
-        value = raw["value"]
-        if predicate in VALUED:
-            value = self.number(value, f"{place}.value", VALUED[predicate])
-        elif value is not None:
-            self.fail(f"{place}.value", f"a {predicate} condition has no value; use null")
-        negate = raw["negate"]
-        if not isinstance(negate, bool):
-            self.fail(f"{place}.negate", f"must be true or false, not {_kind(negate)}")
-        return Condition(landmark, predicate, value, negate)
-
-
-def _kind(value: Any) -> str:
-    """A value's JSON kind for an error message, with short values shown."""
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        return f"the number {limits.shown(value)}"
-    return limits.shown(value, limit=60)
-
-
-def _short(value: Any, limit: int = 60) -> str:
-    text = repr(value)
-    return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
 # ---------------------------------------------------------------------------------------------
@@ -489,7 +285,7 @@ def normalise_name(name: str) -> str:
     name is printable text, and only its letters and digits make its file name (`slug`).
     """
     if not isinstance(name, str):
-        raise TaskNameError(f"a task name must be text, not {_kind(name)}")
+        raise TaskNameError(f"a task name must be text, not {kind_of(name)}")
     problem = limits.text_problem(name, MAX_NAME_CHARS * 4)
     if problem:
         raise TaskNameError(f"the task name {limits.printable(name)!r} {problem}")

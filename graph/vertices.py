@@ -60,8 +60,7 @@ class Move:
     primitive: Primitive = field(default=Primitive.MOVE, init=False)
 
     def to_dict(self) -> dict:
-        return {"primitive": str(self.primitive), "dx": self.dx, "dy": self.dy,
-                "dtheta": self.dtheta, "vt": self.vt, "vr": self.vr}
+        return _encoded(self)
 
 
 @dataclass(frozen=True)
@@ -72,7 +71,7 @@ class Say:
     primitive: Primitive = field(default=Primitive.SAY, init=False)
 
     def to_dict(self) -> dict:
-        return {"primitive": str(self.primitive), "text": self.text}
+        return _encoded(self)
 
 
 @dataclass(frozen=True)
@@ -82,10 +81,16 @@ class Shutdown:
     primitive: Primitive = field(default=Primitive.SHUTDOWN, init=False)
 
     def to_dict(self) -> dict:
-        return {"primitive": str(self.primitive)}
+        return _encoded(self)
 
 
 Action = Move | Say | Shutdown
+
+
+def _encoded(action: Action) -> dict:
+    """An action's JSON, by the task language's one codec (graph/codec.py imports this module)."""
+    from graph.codec import encode_action
+    return encode_action(action)
 
 
 @dataclass(frozen=True)
@@ -98,8 +103,8 @@ class Condition:
     negate: bool = False
 
     def to_dict(self) -> dict:
-        return {"landmark": self.landmark, "predicate": str(self.predicate),
-                "value": self.value, "negate": self.negate}
+        from graph.codec import encode_condition
+        return encode_condition(self)
 
 
 @dataclass(frozen=True)

@@ -24,9 +24,9 @@ import re
 from dataclasses import dataclass
 from enum import StrEnum
 
-from graph import limits
-from api.errors import ParseError
-from graph.vertices import Action, Condition, Move, Predicate, Primitive, Say, Shutdown, VertexType
+from graph import codec, limits
+from api.errors import GraphFormatError, ParseError
+from graph.vertices import Action, Condition, Move, Predicate, Say, Shutdown, VertexType
 
 from nlu import keywords, replies
 from nlu.keywords import Keyword
@@ -87,12 +87,12 @@ class Command:
         out: dict = {"understood": True, "kind": str(self.kind)}
         if self.kind in (CommandKind.ACTION, CommandKind.SHUTDOWN) and self.action is not None:
             vertex: dict = {"type": str(VertexType.DO_UNTIL if self.until else VertexType.DO),
-                            "action": self.action.to_dict()}
+                            "action": codec.encode_action(self.action)}
             if self.until is not None:
-                vertex["until"] = self.until.to_dict()
+                vertex["until"] = codec.encode_condition(self.until)
             out["vertex"] = vertex
         if self.condition is not None:
-            out["condition"] = self.condition.to_dict()
+            out["condition"] = codec.encode_condition(self.condition)
         if self.name is not None:
             out["name"] = self.name
         if self.block is not None:
@@ -123,9 +123,9 @@ class Command:
             vertex = data.get("vertex")
             if not isinstance(vertex, dict):
                 raise ParseError("command: kind 'action' needs a 'vertex' object")
-            action = action_from_dict(vertex.get("action"), "command.vertex.action")
+            action = _decoded(codec.decode_action, vertex.get("action"), "command.vertex.action")
             if vertex.get("until") is not None:
-                until = condition_from_dict(vertex["until"], "command.vertex.until")
+                until = _decoded(codec.decode_condition, vertex["until"], "command.vertex.until")
             if vertex.get("type") not in (VertexType.DO, VertexType.DO_UNTIL):
                 raise ParseError("command.vertex.type must be 'Do' or 'DoUntil'")
             if (vertex["type"] == VertexType.DO_UNTIL) != (until is not None):
@@ -135,7 +135,7 @@ class Command:
         elif kind == CommandKind.SHUTDOWN:
             action = Shutdown()  # a Shutdown is a Do vertex in a task (§3.1)
         if data.get("condition") is not None:
-            condition = condition_from_dict(data["condition"], "command.condition")
+            condition = _decoded(codec.decode_condition, data["condition"], "command.condition")
         if kind in (CommandKind.IF, CommandKind.WHILE, CommandKind.DO_WHILE) and condition is None:
             raise ParseError(f"command: kind {kind.value!r} needs a 'condition'")
         name = _str_field(data, "name", default=None)
@@ -162,65 +162,13 @@ def _str_field(data: dict, key: str, default: str | None) -> str | None:
     return value
 
 
-def _number_field(data: dict, key: str, where: str, allowed: limits.Range) -> float:
-    problem = limits.range_problem(data.get(key), allowed)
-    if problem:
-        raise ParseError(f"{where}.{key}: {problem}")
-    return float(data[key])
-
-
-def action_from_dict(data: object, where: str) -> Action:
-    """An ACTION dict of the wire format -> a typed action (no code strings, no eval), within
-    the task language's limits (graph/limits.py)."""
-    if not isinstance(data, dict):
-        raise ParseError(f"{where} must be an object")
+def _decoded(decode, data: object, place: str):
+    """`decode(data, place)` by the task language's codec (graph/codec.py), the same rules as a
+    task file's; its refusal is the wire format's ParseError."""
     try:
-        primitive = Primitive(data.get("primitive"))
-    except ValueError:
-        raise ParseError(f"{where}.primitive: unknown {limits.shown(data.get('primitive'))}; "
-                         "allowed are " + ", ".join(p.value for p in Primitive)) from None
-    if primitive == Primitive.MOVE:
-        ranges = (("dx", limits.MOVE_DISTANCE_M), ("dy", limits.MOVE_DISTANCE_M),
-                  ("dtheta", limits.MOVE_ROTATION_RAD), ("vt", limits.SPEED_CAP_MPS),
-                  ("vr", limits.TURN_RATE_CAP_RADPS))
-        move = Move(*(_number_field(data, key, where, allowed) for key, allowed in ranges))
-        problem = limits.move_problem(move)
-        if problem:
-            raise ParseError(f"{where}.{problem[0]}: {problem[1]}")
-        return move
-    if primitive == Primitive.SAY:
-        text = data.get("text")
-        if not isinstance(text, str):
-            raise ParseError(f"{where}.text must be a string")
-        problem = limits.text_problem(text)
-        if problem:
-            raise ParseError(f"{where}.text: {problem}")
-        return Say(text)
-    return Shutdown()
-
-
-def condition_from_dict(data: object, where: str) -> Condition:
-    """A CONDITION dict of the wire format -> a `Condition`, within the task language's limits."""
-    if not isinstance(data, dict):
-        raise ParseError(f"{where} must be an object")
-    number = data.get("landmark")
-    problem = limits.range_problem(number, limits.LANDMARK_ID)
-    if problem:
-        raise ParseError(f"{where}.landmark: {problem}")
-    try:
-        predicate = Predicate(data.get("predicate"))
-    except ValueError:
-        raise ParseError(f"{where}.predicate: unknown {limits.shown(data.get('predicate'))}; "
-                         "allowed are " + ", ".join(p.value for p in Predicate)) from None
-    value = None
-    if predicate == Predicate.DISTANCE:
-        value = _number_field(data, "value", where, limits.LANDMARK_DISTANCE_M)
-    elif predicate == Predicate.ANGLE:
-        value = _number_field(data, "value", where, limits.LANDMARK_ANGLE_RAD)
-    negate = data.get("negate", False)
-    if not isinstance(negate, bool):
-        raise ParseError(f"{where}.negate must be true or false")
-    return Condition(number, predicate, value, negate)
+        return decode(data, place)
+    except GraphFormatError as error:
+        raise ParseError(str(error)) from None
 
 
 # --- tokens and keyword spotting -------------------------------------------------------------
