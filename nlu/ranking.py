@@ -17,7 +17,11 @@ command, and `vote()` takes the command most readings agree on:
    the free recogniser heard a sentence, no word of it resembles a content word of the command's,
    and it fits the audio clearly better (its lattice score leads by FREE_VETO_MARGIN_PER_S per
    second of speech): then the grammar forced out-of-vocabulary speech onto its words, and the
-   utterance is not understood (as in 2).
+   utterance is not understood (as in 2);
+4. when the voted command is not understood but the free recogniser heard "run it" or a
+   correction request from its first word on ("correction mode for get coffee", "start the task
+   now"), wordier than the grammar's sentences, the free transcript is the command (decoder
+   "free").
 
 Every text is parsed once per utterance (`_Parses`), and the `Choice` carries the command of its
 transcript, so nothing downstream parses it again.
@@ -187,7 +191,24 @@ def vote(readings: list[list[Hypothesis]], free: list[Hypothesis]) -> tuple[Choi
     keys = [_command_key(c.command) for c in choices]
     counts = {k: keys.count(k) for k in keys}
     best = max(range(len(choices)), key=lambda i: (counts[keys[i]], -i))
+    if not choices[best].command.understood:
+        return _free_task_request(free, parse) or choices[best], best
     return choices[best], best
+
+
+def _free_task_request(free: list[Hypothesis], parse: _Parses) -> Choice | None:
+    """Rule 4: the free recogniser's best hypothesis when it is a run-it or correct command
+    whose verb is its first word (polite words aside), else None."""
+    if not free or not free[0].words:
+        return None
+    text = truecase(free[0].text)
+    command = parse(text)
+    if not command.understood or command.kind not in (CommandKind.RUN_IT, CommandKind.CORRECT):
+        return None
+    words = [w for w in text.lower().split() if w not in POLITE_WORDS]
+    if WORDS.get(words[0]) not in (Keyword.RUN, Keyword.DO, Keyword.CORRECT):
+        return None
+    return parse.choice(text, Decoder.FREE, round(posteriors(free)[0], 4), _alternatives(free))
 
 
 def _command_key(command: Command) -> str:

@@ -104,3 +104,15 @@ def test_each_text_is_parsed_once_and_the_choice_carries_its_command(monkeypatch
     assert choice.transcript.endswith("landmark two")
     assert choice.command == parse(choice.transcript) and choice.command.understood
     assert parsed and len(parsed) == len(set(parsed))  # no text twice, over all three readings
+
+
+def test_a_run_it_or_correction_only_the_free_recogniser_heard_is_taken_from_it():
+    # wordier than the grammar's sentences: the grammar heard nothing it can parse
+    grammar = [hyp("[unk] [unk] [unk] [unk] [unk]")]
+    for said, kind in [("correction mode for get coffee", CommandKind.CORRECT),
+                       ("please start the task now", CommandKind.RUN_IT)]:
+        choice, _ = vote([grammar], [hyp(said)])
+        assert (choice.transcript, choice.decoder, choice.command.kind) == (said, Decoder.FREE, kind)
+    # only from its first word on: "the correct get coffee" is no request
+    choice, _ = vote([grammar], [hyp("i think that is correct get coffee")])
+    assert not choice.command.understood
