@@ -13,8 +13,9 @@ y left, z up, counter-clockwise positive. Landmark `distance` is measured from t
 team contracts: "0.1 meters from landmark 1" means the robot's front is 10 cm from the sign).
 
 Numbers: every number in a payload is a JSON number (never a bool or a string), finite, and
-inside its field's range (each message's `RANGES`, built from the `Range` constants below);
-anything else refuses the whole message with a MessageError that names the field and the range.
+inside its field's range (each message's `RANGES`, built from the `Range` constants below, of
+`api.ranges`); anything else refuses the whole message with a MessageError that names the field,
+the range and the value received (`api.ranges.shown`).
 Negative zero reads as 0. The wire ranges are sanity bounds, wider than the robot's limits:
 - speeds (cmd_vel, state vel): |vx|, |vy| <= 10 m/s, |wz| <= 10 rad/s; the robot then clamps
   them to MAX_LINEAR_SPEED_MPS and MAX_ANGULAR_SPEED_RADPS;
@@ -63,6 +64,7 @@ from typing import Any, ClassVar
 
 from api import jsonio
 from api.errors import MessageError, RobotError
+from api.ranges import Range, shown
 
 PREFIX = "teachbot/robot"
 DEFAULT_ROBOT = "cobot"
@@ -112,21 +114,6 @@ MAX_MOVE_ROTATION_RAD = 8 * math.pi  # larger |dtheta| is refused (four full tur
 COMMANDER_WAIT_S = 1.0  # wall seconds a move waits for its commander's token to reach the robot
 
 
-@dataclass(frozen=True)
-class Range:
-    """The closed interval a number on the wire must lie in, with its unit."""
-
-    low: float
-    high: float
-    unit: str = ""
-
-    def __contains__(self, value: float) -> bool:
-        return self.low <= value <= self.high
-
-    def __str__(self) -> str:
-        return f"[{self.low:g}, {self.high:g}]{' ' + self.unit if self.unit else ''}"
-
-
 WIRE_SPEED_MPS = Range(-10.0, 10.0, "m/s")  # cmd_vel vx, vy; state vel
 WIRE_RATE_RADPS = Range(-10.0, 10.0, "rad/s")  # cmd_vel wz; state vel
 MOVE_DISPLACEMENT_M = Range(-MAX_MOVE_DISTANCE_M, MAX_MOVE_DISTANCE_M, "m")  # dx, dy
@@ -138,7 +125,7 @@ HEADING_RAD = Range(-math.pi, math.pi, "rad")  # wrapped angles: Pose2D theta, b
 QUATERNION = Range(-1.0 - 1e-6, 1.0 + 1e-6)  # unit quaternion components, with rounding slack
 LANDMARK_DISTANCE_M = Range(-ROBOT_RADIUS_M, 1e5, "m")  # from the body's edge, so >= -radius
 SIM_TIME_S = Range(0.0, 1e9, "s")
-LANDMARK_ID = Range(0, 999)  # integers only (the sim's ArUco dictionary uses 0-49)
+LANDMARK_ID = Range(0, 999, integer=True)  # integers only (the sim's ArUco dictionary uses 0-49)
 MAX_LANDMARKS = 1000  # observations per message
 MAX_TEXT_CHARS = 2000  # error, world and label strings
 MAX_PAYLOAD_BYTES = 1 << 20  # larger payloads are refused before parsing
@@ -155,7 +142,7 @@ def robot_key(name: str, leaf: Leaf | str) -> str:
 def commander_key(name: str, commander: str) -> str:
     """`teachbot/robot/<name>/commander/<commander>`: the liveliness token that is a lease."""
     if not isinstance(commander, str) or not COMMANDER_ID.fullmatch(commander):
-        raise RobotError(f"commander id {describe(commander)} must match {COMMANDER_ID.pattern}")
+        raise RobotError(f"commander id {shown(commander)} must match {COMMANDER_ID.pattern}")
     return f"{robot_key(name, COMMANDER)}/{commander}"
 
 
@@ -172,70 +159,58 @@ def wrap_angle(angle_rad: float) -> float:
     return math.pi if wrapped == -math.pi else wrapped
 
 
-def describe(value: Any) -> str:
-    """A short, printable description of a received value, for error messages and logs."""
-    if isinstance(value, bool) or value is None:
-        return repr(value)
-    if isinstance(value, int) and abs(value) >= 10 ** 15:
-        return f"an integer of about {int(value.bit_length() * 0.30103) + 1} digits"
-    if isinstance(value, (int, float)):
-        return repr(value)
-    if isinstance(value, str):
-        return repr(value if len(value) <= 40 else value[:37] + "...")
-    if isinstance(value, (list, dict)):
-        return f"a JSON {'list' if isinstance(value, list) else 'object'} of {len(value)} item(s)"
-    return f"a {type(value).__name__}"
-
-
-def _describe_key(key: Any) -> str:
-    return key if isinstance(key, str) and key.isprintable() and len(key) <= 40 else describe(key)
+def _key_shown(key: Any) -> str:
+    return key if isinstance(key, str) and key.isprintable() and len(key) <= 40 else shown(key)
 
 
 def _number(message: str, key: str, value: Any, allowed: Range) -> float:
     """A finite float within `allowed`; -0.0 becomes 0.0."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise MessageError(f"{message}: {key!r} must be a number in {allowed}, got {describe(value)}")
+        raise MessageError(f"{message}: {key!r} must be a number in {allowed.interval}, "
+                           f"got {shown(value)}")
     if isinstance(value, float) and not math.isfinite(value):
-        raise MessageError(f"{message}: {key!r} must be finite, in {allowed}, got {describe(value)}")
+        raise MessageError(f"{message}: {key!r} must be finite, in {allowed.interval}, "
+                           f"got {shown(value)}")
     if value not in allowed:  # int/float comparison is exact in Python: no overflow
-        raise MessageError(f"{message}: {key!r} must be in {allowed}, got {describe(value)}")
+        raise MessageError(f"{message}: {key!r} must be in {allowed.interval}, got {shown(value)}")
     return float(value) + 0.0
 
 
 def _integer(message: str, key: str, value: Any, allowed: Range) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value not in allowed:
-        raise MessageError(f"{message}: {key!r} must be an integer in {allowed}, got {describe(value)}")
+        raise MessageError(f"{message}: {key!r} must be an integer in {allowed.interval}, "
+                           f"got {shown(value)}")
     return value
 
 
 def _flag(message: str, key: str, value: Any) -> bool:
     if not isinstance(value, bool):
-        raise MessageError(f"{message}: {key!r} must be true or false, got {describe(value)}")
+        raise MessageError(f"{message}: {key!r} must be true or false, got {shown(value)}")
     return value
 
 
 def _text(message: str, key: str, value: Any) -> str:
     if not isinstance(value, str) or len(value) > MAX_TEXT_CHARS:
         raise MessageError(f"{message}: {key!r} must be a string of at most {MAX_TEXT_CHARS} "
-                           f"characters, got {describe(value)}")
+                           f"characters, got {shown(value)}")
     return value
 
 
 def _commander(message: str, value: Any) -> str:
     if not isinstance(value, str) or not COMMANDER_ID.fullmatch(value):
         raise MessageError(f"{message}: 'commander' must be a commander id matching "
-                           f"{COMMANDER_ID.pattern}, got {describe(value)}")
+                           f"{COMMANDER_ID.pattern}, got {shown(value)}")
     return value
 
 
 def _object(message: str, data: Any, allowed: tuple[str, ...], required: tuple[str, ...] = ()) -> dict:
     if not isinstance(data, dict):
-        raise MessageError(f"{message}: expected a JSON object, got {describe(data)}")
+        raise MessageError(f"{message}: expected a JSON object, got {shown(data)}")
     unknown = [key for key in data if key not in allowed]
     if unknown:
-        shown = ", ".join(_describe_key(key) for key in unknown[:5])
+        names = ", ".join(_key_shown(key) for key in unknown[:5])
         more = f" and {len(unknown) - 5} more" if len(unknown) > 5 else ""
-        raise MessageError(f"{message}: unknown key(s) {shown}{more}; "
+        raise MessageError(f"{message}: unknown key(s) {names}{more}; "
                            f"allowed keys are {', '.join(allowed)}")
     missing = [key for key in required if key not in data]
     if missing:
@@ -435,7 +410,7 @@ class MoveReply:
         data = _object(message, data, ("ok", "status", "pose", "t", "error"), ("status", "pose", "t"))
         status = data["status"]
         if not isinstance(status, str) or status not in set(MoveStatus):
-            raise MessageError(f"{message}: status {describe(status)} is not one of "
+            raise MessageError(f"{message}: status {shown(status)} is not one of "
                                f"{', '.join(MoveStatus)}")
         status = MoveStatus(status)
         if "ok" in data and _flag(message, "ok", data["ok"]) != (status is MoveStatus.DONE):
@@ -478,7 +453,7 @@ class Brake:
         data = _object(message, data, ("brake",))
         if "brake" in data and data["brake"] is not True:
             raise MessageError(f"{message}: 'brake' must be true (or absent), got "
-                               f"{describe(data['brake'])}; a cmd_vel or a move ends a brake")
+                               f"{shown(data['brake'])}; a cmd_vel or a move ends a brake")
         return cls()
 
 
@@ -546,7 +521,7 @@ class ResetReply:
         error = data.get("error")
         error = None if error is None else _text(message, "error", error)
         if "ok" in data and _flag(message, "ok", data["ok"]) != (error is None):
-            raise MessageError(f"{message}: 'ok' is {data['ok']} but 'error' is {describe(error)}")
+            raise MessageError(f"{message}: 'ok' is {data['ok']} but 'error' is {shown(error)}")
         return cls(RobotState.from_dict(data["state"], f"{message} state"), error)
 
 
@@ -611,7 +586,7 @@ class LandmarkObservation:
 def _items(message: str, key: str, value: Any) -> list:
     if not isinstance(value, list) or len(value) > MAX_LANDMARKS:
         raise MessageError(f"{message}: {key!r} must be a list of at most {MAX_LANDMARKS} "
-                           f"items, got {describe(value)}")
+                           f"items, got {shown(value)}")
     return value
 
 

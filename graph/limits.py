@@ -5,8 +5,9 @@ The task file reader (graph/store.py), the parser (nlu/parser.py) and the execut
 store saves and the runner sends to the robot. Units as in graph/vertices.py: meters, radians,
 m/s, rad/s; run budgets in vertices and sim seconds.
 
-The move limits are the robot API's own (sim/api.py refuses a move of more than 100 m or four
-full turns); graph/ is below sim/ and does not import it, so they are stated again here.
+The move limits and landmark ids are the robot API's own (`api.robot` refuses a move of more
+than 100 m or four full turns). `Range`, `range_problem` and `shown` come from `api.ranges`, so
+a task file's errors read like the robot's.
 """
 
 from __future__ import annotations
@@ -14,44 +15,16 @@ from __future__ import annotations
 import math
 import re
 import unicodedata
-from dataclasses import dataclass
-from typing import Any
 
+from api import robot
+from api.ranges import Range, plain_number, range_problem, shown  # noqa: F401 - the task's too
 from graph.vertices import Condition, Move, Predicate
 
-
-@dataclass(frozen=True)
-class Range:
-    """The closed interval low..high of allowed values, in `unit` ("" for a count)."""
-
-    low: float
-    high: float
-    unit: str = ""
-    integer: bool = False  # only ints (not bools, not floats) are allowed
-
-    def __contains__(self, value: Any) -> bool:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            return False
-        if self.integer and not isinstance(value, int):
-            return False
-        # int/float comparisons are exact in Python, so a 400-digit int is simply too large;
-        # NaN compares false and is never in range.
-        return self.low <= value <= self.high
-
-    def __str__(self) -> str:
-        unit = f" {self.unit}" if self.unit else ""
-        return f"{_number(self.low)} to {_number(self.high)}{unit}"
-
-
-def _number(value: float) -> str:
-    return str(int(value)) if float(value).is_integer() else f"{value:.6g}"
-
-
 # --- moves (Move of §3.4): one vertex's motion ------------------------------------------------
-MAX_MOVE_DISTANCE_M = 100.0  # the robot API's limit on |(dx, dy)| of one move
-MAX_MOVE_ROTATION_RAD = 8 * math.pi  # the robot API's limit on |dtheta|: four full turns
-MOVE_DISTANCE_M = Range(-MAX_MOVE_DISTANCE_M, MAX_MOVE_DISTANCE_M, "m")  # dx, dy
-MOVE_ROTATION_RAD = Range(-MAX_MOVE_ROTATION_RAD, MAX_MOVE_ROTATION_RAD, "rad")  # dtheta
+MAX_MOVE_DISTANCE_M = robot.MAX_MOVE_DISTANCE_M  # |(dx, dy)| of one move: 100 m
+MAX_MOVE_ROTATION_RAD = robot.MAX_MOVE_ROTATION_RAD  # |dtheta|: four full turns
+MOVE_DISTANCE_M = robot.MOVE_DISPLACEMENT_M  # dx, dy
+MOVE_ROTATION_RAD = robot.MOVE_ROTATION_RAD  # dtheta
 # Speed caps: the robot lowers any cap above its own limits (0.75 m/s, 1 rad/s on the sim), so
 # these only keep a file's caps sensible for an indoor service robot.
 SPEED_CAP_MPS = Range(0.0, 2.0, "m/s")  # vt
@@ -64,7 +37,7 @@ MIN_SAID_ANGLE_RAD = math.radians(1.0)
 # --- conditions (§4): landmarks and what is asked of them -------------------------------------
 # ArUco ids; the largest predefined dictionary (ARUCO_ORIGINAL) has 1024 markers, the sim's
 # DICT_4X4_50 uses 0..49.
-LANDMARK_ID = Range(0, 999, integer=True)  # the robot API's landmark ids (sim/api.py)
+LANDMARK_ID = robot.LANDMARK_ID  # the robot API's landmark ids, 0 to 999
 LANDMARK_DISTANCE_M = Range(0.0, 100.0, "m")  # a distance condition's value
 LANDMARK_ANGLE_RAD = Range(0.0, math.pi, "rad")  # an angle condition's value: a bearing magnitude
 
@@ -78,19 +51,6 @@ MAX_NAME_CHARS = 200  # longest task name
 # --- a run (executor/runner.py Budget) --------------------------------------------------------
 RUN_STEPS = Range(1, 1_000_000, integer=True)  # vertices executed
 RUN_TIME_S = Range(0.001, 86_400.0, "s")  # sim seconds spent executing: at most a day
-
-
-def range_problem(value: Any, allowed: Range) -> str | None:
-    """Why `value` is not a number in `allowed` ("... is out of range; allowed: 0 to 999"),
-    or None if it is one."""
-    if value in allowed:
-        return None
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        return (f"must be {'an integer' if allowed.integer else 'a number'}, not "
-                f"{shown(value)}; allowed: {allowed}")
-    if allowed.integer and not isinstance(value, int):
-        return f"must be an integer, not {shown(value)}; allowed: {allowed}"
-    return f"{shown(value)} is out of range; allowed: {allowed}"
 
 
 def move_problem(move: Move) -> tuple[str, str] | None:
@@ -108,7 +68,7 @@ def move_problem(move: Move) -> tuple[str, str] | None:
     distance_m = math.hypot(move.dx, move.dy)
     if distance_m > MAX_MOVE_DISTANCE_M:
         return "dx", (f"the displacement (dx, dy) is {distance_m:.6g} m; allowed: at most "
-                      f"{_number(MAX_MOVE_DISTANCE_M)} m")
+                      f"{plain_number(MAX_MOVE_DISTANCE_M)} m")
     if (move.dx or move.dy) and move.vt <= 0:
         return "vt", "is 0 m/s but the move goes somewhere; allowed: above 0 m/s"
     if move.dtheta and move.vr <= 0:
@@ -153,29 +113,3 @@ def text_problem(text: str, limit: int = MAX_TEXT_CHARS) -> str | None:
 def printable(text: str) -> str:
     """`text` with every unprintable character (see UNPRINTABLE_CATEGORIES) replaced by U+FFFD."""
     return _UNPRINTABLE.sub("\ufffd", text)
-
-
-def shown(value: Any, limit: int = 40) -> str:
-    """A value for an error message, long numbers shortened ("11111...111 (400 digits)")."""
-    if value is None:
-        return "null"
-    if isinstance(value, bool):
-        return f"the boolean {str(value).lower()}"
-    if isinstance(value, int):
-        digits = str(abs(value)) if abs(value) < 10 ** 4000 else None
-        if digits is None:
-            return "an integer of more than 4000 digits"
-        if len(digits) > limit:
-            sign = "-" if value < 0 else ""
-            return f"{sign}{digits[:6]}...{digits[-3:]} ({len(digits)} digits)"
-        return str(value)
-    if isinstance(value, float):
-        return repr(value)
-    if isinstance(value, str):
-        text = repr(value)
-        return f"the string {text if len(text) <= limit else text[:limit - 3] + '...'}"
-    if isinstance(value, list):
-        return "a list"
-    if isinstance(value, dict):
-        return "an object"
-    return type(value).__name__

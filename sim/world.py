@@ -22,7 +22,6 @@ waypoint, pausing `pause` seconds there; its sign (a landmark) is on its back, f
 
 from __future__ import annotations
 
-from api.errors import WorldError
 import json
 import math
 from dataclasses import dataclass, field
@@ -30,13 +29,16 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from api.robot import Pose2D, describe
+from api.errors import WorldError
+from api.ranges import Range, shown
+from api.robot import Pose2D
 
 FORMAT = "teachbot-world"
 VERSION = 1
 WORLDS_FOLDER = "worlds"  # inside the sim package (package data)
 DEFAULT_LANDMARK_Z_M = 0.8
 MAX_WORLD_NUMBER = 1e5  # any number in a world file (m, deg, m/s, s); more is a mistake
+WORLD_NUMBER = Range(-MAX_WORLD_NUMBER, MAX_WORLD_NUMBER)
 
 
 @dataclass(frozen=True)
@@ -167,20 +169,20 @@ class _Reader:
         value = self.data.get(key, default)
         if not _in_range(value):
             self.fail(f"{key!r} must be a finite number within ±{MAX_WORLD_NUMBER:g}, "
-                      f"got {describe(value)}")
+                      f"got {shown(value)}")
         return float(value) + 0.0
 
     def point(self, key: str) -> tuple[float, float]:
         value = self.data.get(key)
         if not isinstance(value, list) or len(value) != 2 or not all(map(_in_range, value)):
             self.fail(f"{key!r} must be [x, y] in meters within ±{MAX_WORLD_NUMBER:g}, "
-                      f"got {describe(value)}")
+                      f"got {shown(value)}")
         return (float(value[0]) + 0.0, float(value[1]) + 0.0)
 
     def flag(self, key: str, default: bool) -> bool:
         value = self.data.get(key, default)
         if not isinstance(value, bool):
-            self.fail(f"{key!r} must be true or false, got {describe(value)}")
+            self.fail(f"{key!r} must be true or false, got {shown(value)}")
         return value
 
     def items(self, key: str) -> list:
@@ -192,9 +194,7 @@ class _Reader:
 
 def _in_range(value: Any) -> bool:
     """A JSON number (not a bool), finite and within ±MAX_WORLD_NUMBER (exact for huge ints)."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        return False
-    return -MAX_WORLD_NUMBER <= value <= MAX_WORLD_NUMBER  # False for NaN and infinities
+    return value in WORLD_NUMBER  # False for NaN and infinities
 
 
 def _pose(source: str, where: str, data: Any) -> Pose2D:
@@ -258,6 +258,6 @@ def world_from_dict(data: Any, source: str = "<memory>") -> World:
 def _marker_id(reader: _Reader, value: Any) -> int:
     from sim.perception import MAX_MARKER_ID  # the dictionary's size bounds the ids
 
-    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_MARKER_ID:
-        reader.fail(f"landmark id must be an integer 0..{MAX_MARKER_ID}, got {describe(value)}")
+    if value not in Range(0, MAX_MARKER_ID, integer=True):
+        reader.fail(f"landmark id must be an integer 0..{MAX_MARKER_ID}, got {shown(value)}")
     return value

@@ -43,6 +43,19 @@ def test_bad_move_requests_are_refused(data, needle):
         MoveRequest.from_dict(data)
 
 
+def test_the_robot_api_and_a_task_share_one_range_type_and_one_describer():
+    from graph import limits
+
+    assert limits.Range is api.Range and limits.shown is api.shown
+    assert limits.MOVE_DISTANCE_M is api.MOVE_DISPLACEMENT_M and limits.LANDMARK_ID is api.LANDMARK_ID
+    with pytest.raises(MessageError, match=r"'dx' must be a number in \[-100, 100\] m, got the boolean true"):
+        MoveRequest.from_dict({"dx": True})
+    assert limits.range_problem(True, limits.MOVE_DISTANCE_M) == \
+        "must be a number, not the boolean true; allowed: -100 to 100 m"
+    with pytest.raises(WorldError, match="'x' must be a finite number .*got the string '1'"):
+        world_from_dict({"format": "teachbot-world", "version": 1, "name": "w", "robot": {"x": "1", "y": 0}})
+
+
 def test_messages_round_trip_through_json():
     observation = api.LandmarkObservation(1, 0.5, -0.1, api.Pose3D(0.75, 0.1, 0.8, 0.5, -0.5, -0.5, 0.5))
     landmarks = api.Landmarks(1.5, (observation,))
