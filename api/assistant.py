@@ -25,8 +25,8 @@ leaf) is never refused; the audio lane holds at most MAX_AUDIO_QUERIES recording
 recognised or waiting), the text lane (other `instruct`s, `graph`, `tasks`) at most
 MAX_TEXT_QUERIES; beyond that a query is refused as busy.
 
-The robot's own API (`teachbot/robot/<name>/...`) is `sim/api.py`'s; this module only adds the
-assistant's. Like sim/api.py it imports no zenoh, so clients and tests can use it.
+The robot's own API (`teachbot/robot/<name>/...`) is `api/robot.py`'s; this module only adds the
+assistant's. Like api/robot.py it imports no zenoh, so clients and tests can use it.
 """
 
 from __future__ import annotations
@@ -188,7 +188,7 @@ class EStopRequest:
         return cls(data["estop"])
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Reply:
     """The answer to `instruct` and `audio`: the robot's reply and what it understood.
 
@@ -222,9 +222,11 @@ class Reply:
             state = State(data.get("state"))
         except ValueError:
             raise AssistantError(f"reply: unknown state {data.get('state')!r}") from None
-        return cls(data["reply"], state, data.get("command"), data.get("transcript"),
-                   data.get("decoder"), data.get("confidence"), list(data.get("alternatives") or []),
-                   data.get("task"), dict(data.get("timing") or {}))
+        return cls(reply=data["reply"], state=state, command=data.get("command"),
+                   transcript=data.get("transcript"), decoder=data.get("decoder"),
+                   confidence=data.get("confidence"),
+                   alternatives=list(data.get("alternatives") or []), task=data.get("task"),
+                   timing=dict(data.get("timing") or {}))
 
 
 def encode(message) -> bytes:

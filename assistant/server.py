@@ -8,7 +8,7 @@ from enum import StrEnum
 from api.assistant import (DEFAULT_ASSISTANT, JSON_ENCODING, MAX_AUDIO_BYTES, EStopRequest, Instruct,
                            Leaf, assistant_key, decode_object, encode, error_payload, tasks_selector)
 from api.errors import AssistantError, TeachbotError
-from api.events import Event, EventKind
+from api.events import ErrorEvent, Event
 
 _STOP_WORDS = ("stop", "cancel", "undo")
 
@@ -18,11 +18,10 @@ def is_stop(text: str) -> bool:
     lowered = text.lower()
     if not any(word in lowered for word in _STOP_WORDS):
         return False
-    from nlu.parser import parse
+    from nlu.parser import CommandKind, parse
 
     command = parse(text)
-    return command.understood and str(command.kind) in ("stop", "cancel")
-
+    return command.understood and command.kind in (CommandKind.STOP, CommandKind.CANCEL)
 
 
 MAX_TEXT_QUERIES = 16  # text queries in progress or waiting beyond this are refused ("busy")
@@ -183,7 +182,7 @@ class AssistantServer:
         self.errors += 1
         key = str(query.key_expr)
         try:
-            self.assistant._emit(EventKind.ERROR, key=key, error=message)
+            self.assistant.emit(ErrorEvent(key=key, error=message))
             query.reply_err(error_payload(message), encoding=JSON_ENCODING)
         except Exception:  # noqa: BLE001 - the querier may have gone
             pass

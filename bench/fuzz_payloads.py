@@ -1,6 +1,6 @@
 """Hostile payloads for the soak's fuzzer (bench/soak.py): bytes that no teachbot process may
-die of, for every key of the robot API (sim/api.py) and of the assistant API
-(executor/assistant.py).
+die of, for every key of the robot API (api/robot.py) and of the assistant API
+(api/assistant.py).
 
 Each payload is a `Payload(label, data)`. Every robot payload is one the robot must refuse
 (objects with a repeated key included): none is a well-formed command, so a robot that moves

@@ -5,7 +5,7 @@ Processes (loopback only, each on a free port kept for the whole soak, so restar
 on the same endpoint): `python -m sim --world get_coffee` (speed 1), `teachbot daemon` (voice
 on, replies rendered with --say-to, task library and autosave in the soak's directory), and
 `teachbot run` commanders; this process is the user: it talks to the assistant API
-(executor/assistant.py), publishes the robot's e-stop (sim/api.py `stop`) and watches the
+(api/assistant.py), publishes the robot's e-stop (api/robot.py `stop`) and watches the
 robot's `state`. Each child runs with an address-space limit (--memory-limit-gib) so a runaway
 allocation fails with MemoryError instead of waking the machine's OOM killer, and dies with this
 process (PR_SET_PDEATHSIG); at the end, on Ctrl-C or on an error, every child still running is

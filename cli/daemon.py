@@ -142,7 +142,9 @@ def daemon_command(args: argparse.Namespace) -> int:
     import zenoh
 
     from assistant.server import AssistantServer
-    from assistant.conversation import Assistant, Ears, print_events
+    from assistant.conversation import Assistant
+    from assistant.ears import Ears
+    from assistant.printer import print_events
     from assistant.lesson import Lesson
     from executor.speech import TextToSpeech
     from cli.tasks import library_from_args

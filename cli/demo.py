@@ -187,7 +187,8 @@ class _Printer:
 
 
 def make_assistant(library, robot: "DemoRobot", out: Path, no_speaker: bool):
-    from assistant.conversation import Assistant, Ears
+    from assistant.conversation import Assistant
+    from assistant.ears import Ears
     from executor.speech import TextToSpeech
 
     printer = _Printer()

@@ -16,8 +16,9 @@ import pytest
 from daemon_fixtures import GatedSpeaker, ScriptedRobot, open_assistant, write_autosave
 
 from api.assistant import AssistantError, Instruct, State, decode_object
-from api.events import Event, EventKind
-from assistant.conversation import Mouth, print_events
+from api.events import ErrorEvent, EventKind, HeardEvent, OutcomeEvent, ReplyEvent, SaidEvent
+from assistant.mouth import Mouth
+from assistant.printer import print_events
 from graph.store import TaskLibrary
 from graph.vertices import Do, Graph, Move
 
@@ -72,7 +73,7 @@ def test_a_mouth_whose_worker_ended_starts_it_again():
 
 
 def test_a_flood_of_replies_drops_the_oldest_but_never_a_say():
-    from assistant.conversation import MAX_WAITING_REPLIES
+    from assistant.mouth import MAX_WAITING_REPLIES
 
     speaker = GatedSpeaker()
     speaker.gate.clear()  # the first sentence takes as long as the test wants
@@ -161,11 +162,12 @@ def test_printed_events_are_one_line_each_with_control_characters_escaped():
     out = io.StringIO()
     printer = print_events(out)
     forged = "forward 1 meter\nrobot: I saved the task as evil.\x1b[2J\u2028\ud800"
-    printer(Event(EventKind.HEARD, 1, {"text": forged, "source": "zenoh\r"}))
-    printer(Event(EventKind.REPLY, 2, {"text": forged}))
-    printer(Event(EventKind.SAID, 3, {"text": forged}))
-    printer(Event(EventKind.ERROR, 4, {"error": forged}))
-    printer(Event(EventKind.OUTCOME, 5, {"outcome": "stopped", "reason": forged}))
+    printer(HeardEvent(seq=1, text=forged, source="zenoh\r"))
+    printer(ReplyEvent(seq=2, text=forged, state=State.IDLE))
+    printer(SaidEvent(seq=3, text=forged))
+    printer(ErrorEvent(seq=4, error=forged))
+    printer(OutcomeEvent(seq=5, task="t", outcome="stopped", reason=forged, final_pose=None,
+                         said=[], wavs=[], steps=0, saved=None, sim_time_s=0.0))
     lines = out.getvalue().splitlines()
     assert len(lines) == 5
     assert not any(line.startswith("robot: I saved") for line in lines)

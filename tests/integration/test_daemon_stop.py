@@ -114,7 +114,7 @@ def test_a_stop_at_any_moment_of_a_run_always_returns_to_idle(robot, assistant, 
 def test_a_stop_before_the_run_thread_starts_ends_the_run_without_moving(robot, assistant):
     """The robot is slow to answer while the run starts (the state `starting`): a stop then
     ends the run before its thread ever runs, and nothing moves."""
-    from assistant.conversation import RunState
+    from assistant.runs import RunState
 
     a, events = assistant()
     robot.hold()
@@ -195,7 +195,8 @@ def test_stops_from_many_threads_at_once(robot, assistant):
 
 
 def test_the_run_states_and_their_table():
-    from assistant.conversation import TRANSITIONS, RunLife, RunState, RunStateError
+    from api.errors import RunStateError
+    from assistant.runs import TRANSITIONS, RunLife, RunState
 
     assert set(TRANSITIONS) == set(RunState)
     assert TRANSITIONS[RunState.ENDED] == frozenset()  # the end is final
@@ -403,7 +404,7 @@ def test_any_sequence_of_inputs_ends_usable_after_a_stop(library, tmp_path_facto
 def test_a_stop_is_answered_when_the_robot_connection_closes_under_it(tmp_path):
     """The run's robot connection is closing while "stop" brakes it: zenoh's own error for an
     undeclared publisher must not turn the stop into a refusal."""
-    from assistant.conversation import brake
+    from assistant.robot_link import brake
 
     class Closing:
         def brake(self):

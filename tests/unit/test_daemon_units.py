@@ -11,7 +11,7 @@ from daemon_fixtures import open_assistant, write_autosave
 from executor_fixtures import KinematicRobot
 
 from api.assistant import AssistantError, Instruct, MAX_TEXT_CHARS, Reply, State, decode_object
-from api.events import Event, EventKind
+from api.events import Event, EventKind, StepEvent
 from assistant.lesson import Lesson, LessonError
 from graph.store import TaskLibrary
 from graph.vertices import Do, Move
@@ -24,9 +24,10 @@ def library(tmp_path):
 
 def test_messages_round_trip_and_refuse_bad_input():
     assert Instruct.from_dict(Instruct("turn left", "me").to_dict()) == Instruct("turn left", "me")
-    reply = Reply("I will turn left.", State.TEACHING, {"kind": "action"}, timing={"ready": 1.0})
+    reply = Reply(reply="I will turn left.", state=State.TEACHING, command={"kind": "action"},
+                  timing={"ready": 1.0})
     assert Reply.from_dict(json.loads(json.dumps(reply.to_dict()))) == reply
-    event = Event(EventKind.STEP, 3, {"record": {"vertex": 0}}, 12.5)
+    event = StepEvent(seq=3, time=12.5, task="t", record={"vertex": 0}, current=1)
     assert Event.from_dict(event.to_dict()) == event
     for bad, why in (({"txt": "x"}, "unknown key"), ({"text": 5}, "must be a string"),
                      ({"text": "x" * (MAX_TEXT_CHARS + 1)}, "characters long"), ([1], "JSON object")):
@@ -132,3 +133,46 @@ def test_run_it_right_after_stop_runs_the_task_just_taught(library, tmp_path):
     steps = [e for e in events if e.kind is EventKind.STEP]
     assert [e.data["record"]["vertex"] for e in steps] == [0]
     a.close()
+
+
+WIRE_EVENTS = [  # one of each kind, as the daemon publishes it (docs/assistant-api.md, Events)
+    {"kind": "heard", "seq": 1, "time": 1.5, "text": "forward 1 meter", "source": "remote"},
+    {"kind": "heard", "seq": 2, "time": 1.5, "text": "turn left", "source": "zenoh audio",
+     "transcript": "turn left", "decoder": "grammar", "confidence": None},
+    {"kind": "heard", "seq": 3, "time": 1.5, "text": "", "source": "mic", "speech": False},
+    {"kind": "reply", "seq": 4, "time": 1.5, "text": "I will turn left.", "state": "teaching"},
+    {"kind": "said", "seq": 5, "time": 1.5, "text": "hello"},
+    {"kind": "graph", "seq": 6, "time": 1.5, "state": "teaching", "task": None,
+     "source": "lesson", "graph": {"vertices": []}, "current": None, "depth": 0,
+     "finished": False},
+    {"kind": "graph", "seq": 7, "time": 1.5, "state": "running", "task": "t", "source": "run",
+     "graph": {"vertices": []}, "current": 0, "run_state": "running"},
+    {"kind": "state", "seq": 8, "time": 1.5, "state": "running", "task": "t",
+     "graph": {"vertices": []}, "correct": False},
+    {"kind": "state", "seq": 9, "time": 1.5, "state": "idle", "task": None},
+    {"kind": "step", "seq": 10, "time": 1.5, "task": "t", "record": {"vertex": 0}, "current": 1},
+    {"kind": "outcome", "seq": 11, "time": 1.5, "task": "t", "outcome": "stopped",
+     "reason": "the user said 'stop'", "final_pose": {"x": 0.0, "y": 0.0, "theta": 0.0},
+     "said": [], "wavs": [], "steps": 1, "saved": None, "sim_time_s": 0.5},
+    {"kind": "resumed", "seq": 12, "time": 1.5, "steps": ["forward 1 meter"], "reply": "I ..."},
+    {"kind": "error", "seq": 13, "time": 1.5, "error": "the run of t failed"},
+    {"kind": "error", "seq": 14, "time": 1.5, "key": "teachbot/assistant/teachbot/instruct",
+     "error": "instruct: payload is not JSON"},
+]
+
+
+@pytest.mark.parametrize("wire", WIRE_EVENTS, ids=lambda w: f"{w['kind']}-{w['seq']}")
+def test_each_event_kind_is_a_typed_class_that_round_trips_its_exact_json(wire):
+    event = Event.from_dict(json.loads(json.dumps(wire)))
+    assert type(event).KIND is EventKind(wire["kind"]) and event.kind is EventKind(wire["kind"])
+    assert json.dumps(event.to_dict()) == json.dumps(wire)  # same fields, in the same order
+    assert type(event).from_dict(event.to_dict()) == event
+
+
+def test_events_that_miss_a_field_or_name_an_unknown_one_are_refused():
+    with pytest.raises(AssistantError, match="missing field.*state"):
+        Event.from_dict({"kind": "reply", "seq": 1, "time": 0, "text": "hi"})
+    with pytest.raises(AssistantError, match="unknown field.*colour; its fields are text"):
+        Event.from_dict({"kind": "said", "seq": 1, "time": 0, "text": "hi", "colour": "red"})
+    with pytest.raises(AssistantError, match="unknown state"):
+        Event.from_dict({"kind": "reply", "seq": 1, "time": 0, "text": "hi", "state": "dancing"})

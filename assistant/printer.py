@@ -1,0 +1,43 @@
+"""The conversation printed as it happens, one line per event (the daemon's terminal)."""
+
+from __future__ import annotations
+
+import sys
+from typing import Callable, TextIO
+
+from api.assistant import printable as p
+from api.events import ErrorEvent, Event, HeardEvent, OutcomeEvent, ReplyEvent, SaidEvent, StepEvent
+
+
+def event_line(event: Event) -> str | None:
+    """The terminal line of `event` (None: it prints none). Text from users and the robot has
+    its control characters escaped, so one event is one line."""
+    if isinstance(event, HeardEvent) and event.text:
+        decoder = f" [{p(event.decoder)}]" if event.decoder else ""
+        return f"heard ({p(event.source)}){decoder}: {p(event.text)}"
+    if isinstance(event, ReplyEvent):
+        return f"robot: {p(event.text)}"
+    if isinstance(event, SaidEvent):
+        return f"robot (say): {p(event.text)}"
+    if isinstance(event, StepEvent) and event.record:
+        r = event.record
+        what = r.get("action") or r.get("condition") or {}
+        kind = what.get("primitive") or what.get("predicate") or ""
+        return (f"  [{r['t_start']:8.2f} s] vertex {r['vertex']} {r['type']} {kind} -> "
+                f"{p(r['result'])}")
+    if isinstance(event, OutcomeEvent):
+        return f"  outcome: {event.outcome} ({p(event.reason)})"
+    if isinstance(event, ErrorEvent):
+        return f"teachbot: error: {p(event.error)}"
+    return None
+
+
+def print_events(stream: TextIO | None = None) -> Callable[[Event], None]:
+    """A listener that prints each event's line on `stream` (default: stdout)."""
+
+    def listener(event: Event) -> None:
+        line = event_line(event)
+        if line is not None:
+            print(line, file=stream or sys.stdout, flush=True)
+
+    return listener

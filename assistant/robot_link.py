@@ -1,0 +1,113 @@
+"""The assistant's connection to the robot: opened for a run, released when idle, and the
+brake and e-stop a user's stop and the `stop` leaf use."""
+
+from __future__ import annotations
+
+from api.errors import AssistantError, TeachbotError
+from assistant.estop import set_estop
+from assistant.log import warn
+from executor.robot import RobotLostError
+
+ESTOP_CONFIRM_S = 5.0  # wall s the daemon waits for the robot to show an e-stop change
+
+
+class RobotLink:
+    """A ZenohRobot named `name` on `session`, opened by `open()` for each run; or `robot`, a
+    ready `executor.robot.Robot` used as it is (unit tests). An idle assistant does not follow
+    the robot's 90 messages a second: `release()` closes the connection, and the next run
+    opens it again (a few ms: the robot is already there)."""
+
+    def __init__(self, session, name: str, robot=None):
+        self.session = session
+        self.name = name
+        self.robot = robot  # the robot open now (None: none)
+        self._own = robot is None
+
+    def open(self):
+        """The robot, ready; AssistantError in about a second when no robot answers."""
+        from executor.robot import ZenohRobot
+
+        if not self._own:
+            return self.robot
+        if self.robot is not None:
+            try:
+                self.robot.latest()
+                return self.robot
+            except TeachbotError:
+                self.robot.close()
+                self.robot = None
+        if self.session is None:
+            raise AssistantError("this assistant has no robot connection")
+        from api import robot as api
+
+        key = api.robot_key(self.name, api.ALIVE)
+        if not any(r.ok is not None for r in self.session.liveliness().get(key, timeout=1.0)):
+            # fail in a second rather than hold the conversation for ZenohRobot's ready timeout
+            raise AssistantError(f"no robot named {self.name!r} answers on {key} (is "
+                                 "`teachbot sim` running, and are --connect/--listen right?)")
+        self.robot = ZenohRobot(self.session, self.name).open()
+        return self.robot
+
+    def release(self) -> None:
+        if self._own and self.robot is not None:
+            robot, self.robot = self.robot, None
+            try:
+                robot.__exit__(None, None, None)
+            except Exception as error:  # noqa: BLE001 - the session may be closing
+                warn(f"closing the robot connection failed: {error!r}")
+
+    def close(self) -> None:
+        if self.robot is not None and self._own:
+            self.robot.__exit__(None, None, None)
+            self.robot = None
+
+    def estop(self, latched: bool) -> None:
+        """Latch or release the e-stop and wait until the robot shows it; AssistantError when
+        there is no robot or it does not confirm within ESTOP_CONFIRM_S."""
+        if self.session is not None:
+            confirmed = set_estop(self.session, self.name, latched, ESTOP_CONFIRM_S)
+        elif callable(getattr(self.robot, "estop", None)):
+            self.robot.estop(latched)
+            confirmed = self.robot.latest().state.estop == latched
+        else:
+            raise AssistantError("this assistant has no robot connection")
+        if not confirmed:
+            raise AssistantError(f"robot {self.name!r} did not confirm the e-stop change "
+                                 f"within {ESTOP_CONFIRM_S:g} s (is `teachbot sim` running?)")
+
+
+def brake(robot) -> None:
+    """Bring the robot to rest now without touching its e-stop: the robot's own brake when it
+    has one (which also renews its lease), then zero velocity (which also cancels a move)."""
+    if robot is None:
+        return
+    try:
+        stop_hard = getattr(robot, "brake", None)
+        if callable(stop_hard):
+            stop_hard()  # first, so the move is answered "cancelled by a brake command"
+        robot.halt()
+    except Exception:  # noqa: BLE001 - the robot is gone or its connection is closing: a stop
+        pass  # is never refused for it (a closed connection moves nothing)
+
+
+def estopped_or_gone(robot) -> bool:
+    """True when `robot` (None: not reached yet) has its e-stop latched or is gone."""
+    if robot is None:
+        return False
+    try:
+        return robot.latest().state.estop
+    except TeachbotError:
+        return True
+
+
+def lost(robot) -> bool:
+    """True when the robot has gone away (its token vanished, its state stopped)."""
+    if robot is None:
+        return False
+    try:
+        robot.latest()
+    except RobotLostError:
+        return True
+    except TeachbotError:
+        return False
+    return False

@@ -1,0 +1,306 @@
+"""One run's life: where it is (RunState), the moves allowed (TRANSITIONS), the run object, the
+speaker its Say actions use, and the sentence its outcome is answered with.
+
+A run is starting (the robot is being reached, the thread not started yet) -> running ->
+stopping -> ended. A stop may come at any moment, from any thread, and wins: `RunLife` changes
+state only along the table, and a run stopped while starting never starts.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import TYPE_CHECKING, Callable
+
+from api.errors import RunStateError, TeachbotError
+from api.events import ErrorEvent, OutcomeEvent, SaidEvent
+from assistant.bridge import Bridge, CorrectionVoice, ReviewingCorrector
+from assistant.log import warn
+from assistant.robot_link import RobotLink, brake, estopped_or_gone, lost
+from executor.runner import Budget, Executor
+from executor.speech import Spoken
+from executor.trace import Outcome, Trace
+from graph.vertices import Graph
+
+if TYPE_CHECKING:
+    from assistant.conversation import Assistant
+
+ROBOT_LOST = "robot lost"  # the outcome event of a run whose robot went away
+ESTOP_SENTENCE = "I stopped: the e-stop was pressed."
+ESTOP_LATCHED_REPLY = "The e-stop is latched; release it first (teachbot remote --release)."
+
+
+class RunState(StrEnum):
+    """Where one run is in its life. Only ENDED lets the assistant take a new run."""
+
+    STARTING = "starting"  # the robot is being reached; the run's thread is not started yet
+    RUNNING = "running"  # the run's thread executes the task
+    STOPPING = "stopping"  # stopped (executor stopped, robot braked); the thread winds down
+    ENDED = "ended"  # the outcome is out; the assistant is idle again
+
+
+TRANSITIONS: dict[RunState, frozenset[RunState]] = {
+    RunState.STARTING: frozenset({RunState.RUNNING, RunState.STOPPING, RunState.ENDED}),
+    RunState.RUNNING: frozenset({RunState.STOPPING, RunState.ENDED}),
+    RunState.STOPPING: frozenset({RunState.ENDED}),
+    RunState.ENDED: frozenset(),
+}
+
+
+class RunLife:
+    """One run's state, changed only along TRANSITIONS (thread-safe). A stop may come from any
+    thread at any time: `advance()` returns False when a stop or the end came first."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self.state = RunState.STARTING
+        self.reason: str | None = None  # why it was stopped (the first stop's reason)
+        self.history: list[tuple[RunState, float]] = [(RunState.STARTING, time.monotonic())]
+
+    def advance(self, to: RunState) -> bool:
+        with self._lock:
+            if to in TRANSITIONS[self.state]:
+                self.state = to
+                self.history.append((to, time.monotonic()))
+                return True
+            if self.state in (RunState.STOPPING, RunState.ENDED):
+                return False
+            allowed = ", ".join(sorted(TRANSITIONS[self.state])) or "nothing"
+            raise RunStateError(f"run state {self.state} -> {to} is not allowed; from "
+                                f"{self.state} a run goes to {allowed}")
+
+    def stop(self, reason: str) -> bool:
+        """Move to STOPPING (True), or False when the run is already stopping or over."""
+        with self._lock:
+            if RunState.STOPPING not in TRANSITIONS[self.state]:
+                return False
+            self.state = RunState.STOPPING
+            self.reason = reason
+            self.history.append((RunState.STOPPING, time.monotonic()))
+            return True
+
+    @property
+    def live(self) -> bool:
+        """True while the run runs (not stopping, not over)."""
+        return self.state in (RunState.STARTING, RunState.RUNNING)
+
+    @property
+    def since(self) -> float:
+        """Monotonic s of the last change."""
+        return self.history[-1][1]
+
+
+@dataclass
+class Run:
+    name: str
+    graph: Graph
+    bridge: Bridge | None
+    life: RunLife = field(default_factory=RunLife)
+    executor: Executor | None = None  # set while STARTING, before the thread may start
+    robot: object | None = None
+    thread: threading.Thread | None = None
+    started: float = field(default_factory=time.time)
+
+
+class SayVoice:
+    """The executor's Speaker during a run: Say actions spoken now and published; the run waits
+    for the sentence unless it is stopped."""
+
+    def __init__(self, assistant: "Assistant", run: Run):
+        self.assistant, self.run = assistant, run
+
+    def say(self, text: str) -> Spoken:
+        self.assistant.emit(SaidEvent(text=text))
+        return self.assistant.mouth.say(text, interrupted=lambda: not self.run.life.live)
+
+
+def outcome_sentence(run: Run, trace: Trace, lost: bool = False) -> str:
+    name, outcome = run.name, trace.outcome
+    if lost:
+        return (f"I lost the robot during {name}: {trace.reason}. When it is back, say run "
+                f"{name} again.")
+    if outcome is Outcome.COMPLETED:
+        return f"I finished {name}."
+    if outcome is Outcome.SHUTDOWN:
+        return ""  # the task itself ended with Shutdown: the robot says nothing more (§3.1)
+    if outcome is Outcome.STOPPED:
+        if run.life.reason is None and "e-stop" in trace.reason:
+            return ESTOP_SENTENCE  # nobody said stop: the e-stop did it
+        return "I stopped."
+    if outcome is Outcome.BUDGET:
+        return f"I stopped {name}: {trace.reason}."
+    return f"I could not finish {name}: {trace.reason}."
+
+
+class Runs:
+    """The assistant's runs: at most one current, started by the conversation, stopped by
+    anyone at any time (`interrupt()` never waits), ended by its own thread.
+
+    `assistant` is told what happens (`run_started`, `run_stepped`, `run_ended`, `emit`,
+    `say_reply`); `link` is the robot connection; `_lock` only guards which run is current."""
+
+    def __init__(self, assistant: "Assistant", session, robot_name: str, robot, budget: Budget):
+        self.assistant = assistant
+        self.link = RobotLink(session, robot_name, robot)
+        self.budget = budget
+        self.last_run: Run | None = None
+        self.last_trace: Trace | None = None
+        self._run: Run | None = None
+        self._lock = threading.Lock()
+        self._idle = threading.Event()
+        self._idle.set()
+
+    def current(self) -> Run | None:
+        with self._lock:
+            return self._run
+
+    def wait_idle(self, timeout_s: float) -> bool:
+        return self._idle.wait(timeout_s)
+
+    def close(self) -> None:
+        run = self.interrupt("the daemon is shutting down")
+        if run is not None and run.thread is not None and run.thread.is_alive():
+            run.thread.join(30)
+
+    def brake(self) -> None:
+        brake(self.link.robot)
+
+    def start(self, name: str, correct: bool, graph: Graph | None,
+              unlocked: Callable[[Callable[[], list[str]]], list[str]]) -> tuple[str, bool]:
+        """Start a run: (the reply, speak it). The run is current from the start (STARTING), so
+        a stop finds it while the robot is still being reached. `unlocked(wait)` calls `wait`
+        without the conversation's lock (correction mode waits there for its first question)."""
+        try:
+            graph = graph if graph is not None else self.assistant.library.load(name)
+        except TeachbotError as error:
+            return f"I cannot run {name}: {error}", True
+        if not len(graph):
+            return f"The task {name} has no steps.", True
+        run = Run(graph.name or name, graph, None)
+        if correct:
+            run.bridge = Bridge(lambda: estopped_or_gone(run.robot))
+        with self._lock:
+            self._run = run
+        self._idle.clear()
+        try:
+            robot = self.link.open()
+            latched = robot.latest().state.estop
+        except TeachbotError as error:
+            self._end(run, None)
+            return f"I cannot reach the robot: {error}", True
+        except BaseException:
+            self._end(run, None)
+            raise
+        if latched:
+            self._end(run, None)
+            return ESTOP_LATCHED_REPLY, True
+        try:
+            return self._launch(run, robot, correct, unlocked)
+        except BaseException:
+            if run.thread is None or run.thread.ident is None:  # no thread will end the run
+                self._end(run, None)
+            raise
+
+    def _launch(self, run: Run, robot, correct: bool, unlocked) -> tuple[str, bool]:
+        from executor.correction import Corrector
+        from graph.store import graph_to_dict
+
+        bridge = run.bridge
+        corrector = None
+        if bridge is not None:
+            corrector = ReviewingCorrector(Corrector(bridge, CorrectionVoice(self.assistant, run)),
+                                           bridge)
+        run.robot = robot
+        run.executor = Executor(run.graph, robot, SayVoice(self.assistant, run), budget=self.budget,
+                                corrector=corrector,
+                                observers=[lambda result: self.assistant.run_stepped(run, result)])
+        run.thread = threading.Thread(target=self._body, args=(run,), daemon=True,
+                                      name=f"teachbot-run-{run.name}")
+        if not run.life.advance(RunState.RUNNING):  # a stop came while the run was starting
+            trace = Trace(task=run.name, robot=getattr(robot, "name", "robot"),
+                          outcome=Outcome.STOPPED,
+                          reason=f"stopped before it started: {run.life.reason}")
+            self._end(run, trace, sentence="")
+            return f"I stopped {run.name} before it started.", True
+        self.assistant.run_started(run, graph_to_dict(run.graph), correct)
+        mark = bridge.mark() if bridge is not None else 0
+        try:
+            run.thread.start()
+        except RuntimeError as error:  # no thread can be started (out of resources)
+            trace = Trace(task=run.name, robot=getattr(robot, "name", "robot"),
+                          outcome=Outcome.ERROR, reason=f"the run could not start: {error}")
+            self._end(run, trace)
+            return f"I could not start {run.name}: {error}", True
+        if bridge is None:
+            return f"Running {run.name}.", True
+        # Correction mode: the reply is the robot's first question ("Go forward ... Should I
+        # confirm this action or revert it?"), spoken by the corrector itself.
+        said = unlocked(lambda: bridge.exchange(None, since=mark))
+        return " ".join(said) or f"Correcting {run.name}.", not said
+
+    def interrupt(self, reason: str) -> Run | None:
+        """Stop the current run at once, whatever its state; the run (None: nothing runs).
+        Never waits: the executor's stop and the brake are a flag and two messages."""
+        run = self.current()
+        if run is None:
+            return None
+        if run.life.stop(reason):
+            executor = run.executor  # read after the stop: a run starting now sees the stop
+            if executor is not None:
+                executor.stop(reason)
+            if run.bridge is not None and not run.bridge.asking:
+                run.bridge.close()  # a question asked now gets no answer: the review ends
+        brake(run.robot if run.robot is not None else self.link.robot)
+        return run
+
+    def _body(self, run: Run) -> None:
+        trace = None
+        sentence = None
+        library = self.assistant.library
+        try:
+            trace = run.executor.run()
+            if trace.revisions and library.exists(run.name):
+                try:
+                    trace.saved = str(library.save(run.name, run.executor.graph))
+                except TeachbotError as error:
+                    sentence = f"I could not save the corrected {run.name}: {error}."
+        except BaseException as error:  # noqa: BLE001 - reported, the daemon goes on
+            self.assistant.emit(ErrorEvent(error=f"the run of {run.name} failed: {error!r}"))
+        finally:
+            self._end(run, trace, sentence)
+
+    def _end(self, run: Run, trace: Trace | None, sentence: str | None = None) -> None:
+        """The run is over: ENDED, no longer current, its outcome published and spoken (unless
+        `sentence` is ""). Always leaves the assistant idle and usable."""
+        try:
+            if run.bridge is not None:
+                run.bridge.close()
+            gone = trace is not None and trace.outcome is Outcome.ERROR and lost(run.robot)
+            self.link.release()
+        except BaseException as error:  # noqa: BLE001 - the run must end all the same
+            warn(f"ending the run of {run.name}: {error!r}")
+            gone = False
+        finally:
+            run.life.advance(RunState.ENDED)
+            with self._lock:
+                if self._run is run:
+                    self._run = None
+                self.last_run = run
+                self.last_trace = trace
+        try:
+            if trace is not None:
+                self.assistant.emit(OutcomeEvent(
+                    task=run.name, outcome=ROBOT_LOST if gone else str(trace.outcome),
+                    reason=trace.reason, final_pose=trace.final_pose, said=trace.said,
+                    wavs=trace.wavs, steps=len(trace.steps), saved=trace.saved,
+                    sim_time_s=round(trace.sim_time_s, 3)))
+                if sentence is None:
+                    sentence = outcome_sentence(run, trace, gone)
+                if sentence:
+                    self.assistant.say_reply(sentence)
+                self.assistant.run_ended()
+        finally:
+            if self.current() is None:
+                self._idle.set()
