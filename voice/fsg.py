@@ -29,12 +29,12 @@ import struct
 from dataclasses import dataclass
 from pathlib import Path
 
+from nlu.hypotheses import UNK
 from nlu.keywords import (ANGLE_UNITS_RAD, CORRECTION_LINKS, CORRECTION_MODE, DISTANCE_UNITS_M,
                           POLITE_WORDS, RUN_IT_ALONE, RUN_IT_OBJECTS, RUN_IT_VERBS, WORDS, Keyword,
                           grammar_phrases)
 from nlu.numbers import HALF, POINT, TEENS, TENS, UNITS
 
-UNK = "[unk]"
 KNOWN_SAYINGS = ("hello", "i would like to order a cup of coffee")  # the paper's (Figure 5)
 KNOWN_TASKS = ("get coffee", "follow the sign")  # the paper's two tasks (Figures 4, 5)
 
