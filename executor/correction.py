@@ -20,20 +20,21 @@ meters" instead of "revert") is taken as revert-and-replace, which is what a use
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Callable
 
 from executor.answers import UtteranceSource
 from executor.speech import Speaker
 from graph.vertices import Do, DoUntil, Graph, Move, Shutdown, Vertex
-
 from nlu import replies
+from nlu.parser import Command, CommandKind
+from nlu.parser import parse as parse_text
 
 CONFIRM_PROMPT = replies.SHOULD_CONFIRM  # "Should I confirm this action or revert it?"
 REPLACE_PROMPT = replies.GIVE_REPLACEMENT  # "Please give me a new command to replace this with."
 NOT_UNDERSTOOD = replies.NOT_UNDERSTOOD
 REVISED = "Action revised. The new action is {}."
 ENDING = "Ending the run."
+ENDS = (CommandKind.STOP, CommandKind.CANCEL)  # what ends the run at either question
 
 
 @dataclass(frozen=True)
@@ -54,15 +55,17 @@ def _until(vertex: Vertex):
     return vertex.until if isinstance(vertex, DoUntil) else None
 
 
-def replacement(vertex: Do | DoUntil, command) -> Do | DoUntil | None:
+def _kind(command: Command) -> CommandKind | None:
+    return command.kind if command.understood else None
+
+
+def replacement(vertex: Do | DoUntil, command: Command) -> Do | DoUntil | None:
     """The vertex rebuilt from a parsed command (same id and children), or None if it is not an
     action. A closed-loop command makes a DoUntil, an open-loop one a Do (§3.5)."""
-    kind = str(command.kind) if command.kind is not None else None
-    if not command.understood:
-        return None
-    if kind == "shutdown":
+    kind = _kind(command)
+    if kind is CommandKind.SHUTDOWN:
         return Do(vertex.id, Shutdown(), vertex.children)
-    if kind != "action" or command.action is None:
+    if kind is not CommandKind.ACTION or command.action is None:
         return None
     if command.until is not None and isinstance(command.action, Move):
         return DoUntil(vertex.id, command.action, command.until, vertex.children)
@@ -72,22 +75,19 @@ def replacement(vertex: Do | DoUntil, command) -> Do | DoUntil | None:
 class Corrector:
     """Asks about each action through `speaker`, hears answers from `source`.
 
-    `parse` is nlu.parser.parse and `describe` nlu.replies.describe (injected for the daemon and
-    for tests; imported lazily by default so that importing this module stays light).
+    `parse` is nlu.parser.parse and `describe` nlu.replies.describe unless given (the daemon
+    and tests inject their own).
     """
 
     def __init__(self, source: UtteranceSource, speaker: Speaker,
-                 parse: Callable | None = None, describe: Callable | None = None):
-        if parse is None:
-            from nlu.parser import parse
-        if describe is None:
-            describe = replies.describe
+                 parse: Callable[[str], Command] | None = None,
+                 describe: Callable | None = None):
         self.source = source
         self.speaker = speaker
-        self.parse = parse
-        self.describe = describe
+        self.parse = parse or parse_text
+        self.describe = describe or replies.describe
 
-    def _ask(self, prompt: str):
+    def _ask(self, prompt: str) -> Command | None:
         """Say the prompt, hear one answer and parse it; None when the source has run dry."""
         self.speaker.say(prompt)
         text = self.source.next_utterance(prompt)
@@ -97,15 +97,11 @@ class Corrector:
         self.speaker.say(_sentence(self.describe(vertex.action, _until(vertex))))
         while True:
             command = self._ask(CONFIRM_PROMPT)
-            if command is None:
-                return Review(vertex, stop_reason="no more answers in correction mode")
-            kind = str(command.kind) if command.understood and command.kind else None
-            if kind == "confirm":
+            if command is None or _kind(command) in ENDS:
+                return self._ended(vertex, command)
+            if _kind(command) is CommandKind.CONFIRM:
                 return Review(vertex)
-            if kind in ("stop", "cancel"):
-                self.speaker.say(ENDING)
-                return Review(vertex, stop_reason=f"the user said {command.text!r} in correction mode")
-            if kind == "revert":
+            if _kind(command) is CommandKind.REVERT:
                 return self._replace(vertex)
             new = replacement(vertex, command)
             if new is not None:
@@ -115,16 +111,19 @@ class Corrector:
     def _replace(self, vertex: Do | DoUntil) -> Review:
         while True:
             command = self._ask(REPLACE_PROMPT)
-            if command is None:
-                return Review(vertex, stop_reason="no more answers in correction mode")
-            kind = str(command.kind) if command.understood and command.kind else None
-            if kind in ("stop", "cancel"):
-                self.speaker.say(ENDING)
-                return Review(vertex, stop_reason=f"the user said {command.text!r} in correction mode")
+            if command is None or _kind(command) in ENDS:
+                return self._ended(vertex, command)
             new = replacement(vertex, command)
             if new is not None:
                 return self._revised(new)
             self.speaker.say(NOT_UNDERSTOOD)
+
+    def _ended(self, vertex: Do | DoUntil, command: Command | None) -> Review:
+        """The run ends: the source ran dry (`command` None), or the user said stop or cancel."""
+        if command is None:
+            return Review(vertex, stop_reason="no more answers in correction mode")
+        self.speaker.say(ENDING)
+        return Review(vertex, stop_reason=f"the user said {command.text!r} in correction mode")
 
     def _revised(self, new: Do | DoUntil) -> Review:
         self.speaker.say(REVISED.format(self.describe(new.action, _until(new))))
@@ -136,8 +135,3 @@ def with_vertex(graph: Graph, vertex: Vertex) -> Graph:
     vertices = list(graph.vertices)
     vertices[vertex.id] = vertex
     return Graph(tuple(vertices), graph.start, graph.name)
-
-
-def save_revised(library, name: str, graph: Graph) -> Path:
-    """Save the corrected task as a new version (the library keeps the old one)."""
-    return library.save(name, graph)

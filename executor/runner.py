@@ -28,15 +28,16 @@ import threading
 from dataclasses import dataclass
 from typing import Callable, Iterable
 
+from api.errors import TeachbotError
+from api.robot import MoveRequest, MoveStatus, RobotError
 from executor.closed_loop import LoopStatus, run_until
+from executor.correction import with_vertex
 from executor.perception import VISIBLE_WINDOW_FRAMES, holds
 from executor.robot import Robot, RobotLostError, pose_dict
 from executor.speech import Speaker
 from executor.trace import Outcome, StepRecord, StepStatus, Trace
 from graph import codec, limits
-from api.errors import TeachbotError
 from graph.vertices import Conditional, Do, DoUntil, GoTo, Graph, Move, Say, Shutdown, Vertex
-from api.robot import MoveRequest, MoveStatus, RobotError
 
 DEFAULT_MAX_STEPS = 1000
 DEFAULT_MAX_SIM_TIME_S = 600.0
@@ -253,8 +254,6 @@ class Executor:
         return StepResult(record, self.trace.outcome, self.trace.reason)
 
     def _review(self, vertex: Do | DoUntil) -> Vertex:
-        from executor.correction import with_vertex
-
         review = self.corrector.review(vertex)
         if review.revised:
             self.trace.revisions.append({"vertex": vertex.id, "old": codec.encode_vertex(vertex),
