@@ -2,7 +2,7 @@
 (the model is loaded once per process), a cached replay of every fixture file, and a PulseAudio
 virtual microphone of the test's own (its own runtime dir and socket; stopped by its pid).
 
-Imported by tests/test_voice_*.py (`from voice_fixtures import ...`); pytest puts tests/ on the
+Imported by tests/integration/test_voice_*.py (`from voice_fixtures import ...`); pytest puts tests/ on the
 path. Not a conftest: tests/conftest.py belongs to the sim tests.
 """
 

@@ -1,1 +1,2 @@
-"""Speech input: push-to-talk recorder, energy VAD, WAV replay and offline Vosk recognition."""
+"""Speech: push-to-talk recorder, energy VAD, WAV replay, offline Vosk recognition (its hypotheses
+go to nlu.ranking) and text-to-speech."""
