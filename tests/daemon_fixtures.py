@@ -228,6 +228,9 @@ class ScriptedRobot:
 
     `hold()` makes `latest()` block until `release()` (a robot slow to answer); `lose()` makes
     every call raise RobotLostError; `calls` records halt / brake / estop / move, in order.
+    `brake_ends_move_as`: a status (e.g. COMMANDER_LOST) the move answers once a brake comes,
+    as the real robot does when the brake's lease renewal reaches it before the brake itself;
+    until then the move goes on as a real robot's does, whatever `interrupted()` says.
     """
 
     name = "scripted"
@@ -244,6 +247,8 @@ class ScriptedRobot:
         self.latched = False
         self.lost = False
         self.calls: list[str] = []
+        self.brake_ends_move_as = None  # api.robot.MoveStatus, or None: a brake cancels the move
+        self._braked = False
         self.perception = Perception()
         self._cv = threading.Condition()
         self._open = threading.Event()
@@ -358,6 +363,8 @@ class ScriptedRobot:
             self.calls.append("brake")
             self._check()
             self.vel = Twist()
+            self._braked = True
+            self._cv.notify_all()
 
     def estop(self, latched: bool = True):
         from api.robot import Twist
@@ -380,6 +387,9 @@ class ScriptedRobot:
         from api.robot import MoveReply, MoveStatus, Pose2D, Twist
 
         self.calls.append("move")
+        self._braked = False
+        if self.brake_ends_move_as is not None:
+            return self._move_until_braked(request)
         length = math.hypot(request.dx, request.dy)
         duration = max(length / request.vt if length else 0.0,
                        abs(request.dtheta) / request.vr if request.dtheta else 0.0)
@@ -398,6 +408,17 @@ class ScriptedRobot:
         with self._cv:
             self.vel = Twist()
         return MoveReply(MoveStatus.DONE, Pose2D(self.x, self.y, self.theta), self.t)
+
+
+    def _move_until_braked(self, request):
+        from api.robot import MoveReply, Pose2D, Twist
+
+        with self._cv:
+            self.vel = Twist(request.vt, 0.0, 0.0)
+        while not self._braked:
+            self._pace(lambda: self._braked)
+        return MoveReply(self.brake_ends_move_as, Pose2D(self.x, self.y, self.theta), self.t,
+                         "the move ended when the brake came")
 
 
 class GatedSpeaker:

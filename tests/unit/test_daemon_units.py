@@ -5,6 +5,7 @@ tests/test_daemon_mic.py)."""
 from __future__ import annotations
 
 import json
+import time
 
 import pytest
 from daemon_fixtures import open_assistant, write_autosave
@@ -176,3 +177,32 @@ def test_events_that_miss_a_field_or_name_an_unknown_one_are_refused():
         Event.from_dict({"kind": "said", "seq": 1, "time": 0, "text": "hi", "colour": "red"})
     with pytest.raises(AssistantError, match="unknown state"):
         Event.from_dict({"kind": "reply", "seq": 1, "time": 0, "text": "hi", "state": "dancing"})
+
+
+@pytest.mark.parametrize("status", ["commander_lost", "rejected"])
+def test_a_users_stop_ends_the_run_stopped_whatever_the_robot_answers_the_move_after_it(
+        library, tmp_path, status):
+    """The stop brakes the robot, and the brake renews the robot's lease: a robot that sees the
+    old lease go before the brake ends the move 'commander_lost' (the user's e-stop latched at
+    that moment changes nothing). The user's stop came first, so the run ends stopped."""
+    from daemon_fixtures import ScriptedRobot
+
+    from api.robot import MoveStatus
+
+    library.save("far", _one_step("move", dx=50.0, vt=0.5, vr=0.5))
+    robot = ScriptedRobot()
+    robot.brake_ends_move_as = MoveStatus(status)
+    a, events = open_assistant(library, tmp_path / "state", robot=robot)
+    try:
+        assert a.hear("run far").reply == "Running far."
+        t0 = robot.t
+        while robot.t < t0 + 0.1:  # the move is under way
+            time.sleep(0.001)
+        assert a.hear("stop").reply in ("Stopping far.", "I stopped far.")
+        assert a.wait_idle(30)
+        outcome = [e for e in events if e.kind is EventKind.OUTCOME][-1]
+        assert outcome.outcome == "stopped", outcome
+        assert outcome.reason == "the user said 'stop'"
+        assert [e.text for e in events if e.kind is EventKind.REPLY][-1] == "I stopped."
+    finally:
+        a.close()
