@@ -8,17 +8,21 @@ drives it over zenoh exactly as `teachbot run` does. Prints one table with media
 - command round trip (ms, wall): a zero `move` query and its reply over zenoh;
 - closed-loop stop error (cm and deg, ground truth from `truth`, which only the benchmark reads):
   "forward until you are 0.5 meters from landmark 1" and "turn until landmark 1 is ahead", each
-  20 times from varied start poses.
+  20 times from varied start poses;
+- robot lost (ms, wall): from the SIGKILL of a sim mid-run to the run's end with the outcome
+  error, over --kills fresh sims (the goal: within 2 s).
 
-Usage: python bench/executor_bench.py [--speed 2] [--runs 20]
+Usage: python bench/executor_bench.py [--speed 2] [--runs 20] [--kills 5]
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import signal
 import statistics
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -28,6 +32,7 @@ from sim_fixtures import SimProcess  # noqa: E402
 
 from executor.robot import ZenohRobot  # noqa: E402
 from executor.runner import Executor  # noqa: E402
+from executor.trace import Outcome  # noqa: E402
 from graph.vertices import Condition, DoUntil, Graph, Move, Predicate  # noqa: E402
 from api.robot import MoveRequest  # noqa: E402
 
@@ -60,6 +65,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--speed", type=float, default=2.0)
     parser.add_argument("--runs", type=int, default=20)
+    parser.add_argument("--kills", type=int, default=5, help="fresh sims killed mid-run")
     args = parser.parse_args()
     rows = []
     sim = SimProcess(world="empty", speed=args.speed)
@@ -67,6 +73,8 @@ def main() -> int:
         run(sim, args, rows)
     finally:
         sim.close()
+    if args.kills > 0:
+        rows.append(robot_lost(args.kills))
     width = max(len(r[0]) for r in rows)
     print(f"{'metric':<{width}}  {'median':>9}  {'p95':>9}  {'n':>5}")
     for name, median, high, n in rows:
@@ -108,6 +116,36 @@ def run(sim, args, rows) -> None:
         rows.insert(2, (f"control-loop period (ms, wall, sim at {args.speed:g}x)", statistics.median(periods_wall), p95(periods_wall), len(periods_wall)))
         rows.append(("stop error: 0.5 m from landmark 1 (cm, truth)", statistics.median(distance_err), p95(distance_err), len(distance_err)))
         rows.append(("stop error: facing landmark 1 (deg, truth)", statistics.median(facing_err), p95(facing_err), len(facing_err)))
+
+
+def robot_lost(kills: int) -> tuple[str, float, float, int]:
+    """Wall ms from killing the sim (SIGKILL) mid-run to the run's end with the outcome error."""
+    delays = []
+    endless = one(DoUntil(0, Move(dtheta=4 * math.pi, vt=0.2, vr=0.5), Condition(9, Predicate.FACING)))
+    for _ in range(kills):
+        sim = SimProcess(world="empty", speed=1.0)
+        try:
+            with ZenohRobot(sim.session) as robot:
+                executor = Executor(endless, robot)
+                ended = {}
+                runner = threading.Thread(target=lambda: (executor.run(), ended.setdefault(
+                    "t", time.perf_counter())))
+                runner.start()
+                sim.wait_for(lambda: abs(sim.state.vel.wz) > 0.1)
+                killed = time.perf_counter()
+                sim.terminate(signal.SIGKILL)
+                runner.join(60)
+                if "t" in ended and executor.trace.outcome is Outcome.ERROR:
+                    delays.append((ended["t"] - killed) * 1000)
+                else:
+                    print(f"robot lost: the run ended {executor.trace.outcome}, not error",
+                          file=sys.stderr)
+        finally:
+            sim.close()
+    if not delays:
+        return ("robot lost: sim killed -> run error (ms, wall)", math.nan, math.nan, 0)
+    return ("robot lost: sim killed -> run error (ms, wall)", statistics.median(delays), p95(delays),
+            len(delays))
 
 
 if __name__ == "__main__":

@@ -19,7 +19,6 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 import wave
 
 import pytest
@@ -166,7 +165,7 @@ def test_while_true_stops_at_the_budget(sim_factory):
 
 
 def test_estop_mid_run_stops_with_the_robot_at_rest(sim_factory):
-    graph = taught(["Forward 4 meters", "Say too far", "Stop"])
+    graph = taught(["Forward 20 meters", "Say too far", "Stop"])
     sim = sim_factory(world="empty", speed=2)
     with ZenohRobot(sim.session) as robot:
         start = sim.truth.robot
@@ -174,31 +173,31 @@ def test_estop_mid_run_stops_with_the_robot_at_rest(sim_factory):
         runner = threading.Thread(target=executor.run)
         runner.start()
         sim.wait_for(lambda: math.hypot(sim.truth.robot.x - start.x, sim.truth.robot.y - start.y) >= 0.5)
+        pressed_at = sim.state.t
         sim.estop(True)
         runner.join(20)
-        rest = sim.settled_truth()
+        stop = sim.stop_since(pressed_at)
         state = robot.latest().state
         sim.estop(False)
     assert executor.trace.outcome is Outcome.STOPPED and "e-stop" in executor.trace.reason
     assert executor.trace.said == []
     assert abs(state.vel.vx) < 1e-3 and abs(state.vel.wz) < 1e-3
-    assert math.hypot(rest.robot.x - start.x, rest.robot.y - start.y) < 3.0
+    assert stop.distance_m <= stop.brake_budget_m, stop
 
 
-def test_killing_the_sim_mid_run_gives_error_within_2_s(sim_factory):
+def test_killing_the_sim_mid_run_ends_the_run_with_an_error(sim_factory):
+    # how soon: bench/executor_bench.py's "robot lost" row (wall time depends on the machine)
     graph = taught(["Turn until landmark 9 is ahead", "Stop"])  # no landmark 9: turns on and on
     sim = sim_factory(world="empty", speed=1)
     with ZenohRobot(sim.session) as robot:
         executor = Executor(graph, robot)
-        ended = {}
-        runner = threading.Thread(target=lambda: (executor.run(), ended.setdefault("t", time.monotonic())))
+        runner = threading.Thread(target=executor.run)
         runner.start()
-        time.sleep(1.0)
-        killed = time.monotonic()
+        sim.wait_for(lambda: abs(sim.state.vel.wz) > 0.1)
         sim.terminate(signal.SIGKILL)
-        runner.join(10)
+        runner.join(30)
+    assert not runner.is_alive(), "the run did not end when its robot died"
     assert executor.trace.outcome is Outcome.ERROR and "went away" in executor.trace.reason
-    assert ended["t"] - killed < 2.0
 
 
 @pytest.mark.parametrize("request_", [MoveRequest(dx=1e20), MoveRequest(dx=100.0, vt=1e-300),

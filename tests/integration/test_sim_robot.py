@@ -9,7 +9,7 @@ import time
 import cv2
 import numpy as np
 import pytest
-from sim_fixtures import UNLEASED
+from sim_fixtures import UNLEASED, at_rest
 
 from api import robot as api
 from api.robot import MoveStatus
@@ -34,17 +34,16 @@ def test_move_ends_at_its_goal(sim):
 
 
 @pytest.mark.sim(speed=2)
-def test_cmd_vel_then_silence_stops_within_the_watchdog(sim):
-    for _ in range(40):  # ~1 s of commands at 0.4 m/s
-        sim.cmd_vel(vx=0.4)
-        time.sleep(0.025 / sim.speed)
-    last_command_t = sim.state.t
-    sim.wait_sim_time(1.0)
-    after = [s for s in sim.history["state"] if s.t >= last_command_t]
-    assert _speed(after[0]) > 0.3, "the robot was moving when the commands stopped"
-    stopped = next(s for s in after if _speed(s) == 0.0 and s.vel.wz == 0.0)
-    # the last command reached the sim at most one state period after last_command_t was read
-    assert stopped.t - last_command_t <= 0.6 + 1 / api.STATE_RATE_HZ
+def test_cmd_vel_then_silence_stops_the_robot_at_the_brake_deceleration(sim):
+    # a stream of commands until the robot cruises; then silence (the watchdog's time in sim
+    # seconds is the controller's, tested in tests/unit/test_sim_units.py)
+    sim.wait_for(lambda: (sim.cmd_vel(vx=0.4), _speed(sim.state) > 0.39)[1], timeout_s=30.0)
+    stop = sim.stop_since(sim.state.t)
+    assert stop.speed_mps > 0.3, stop  # the robot was moving when the commands stopped
+    assert stop.distance_m <= stop.brake_budget_m, stop
+    sim.wait_sim_time(0.5)
+    assert all(at_rest(s) for s in sim.states_since(stop.rest.t))
+    assert "cmd_vel watchdog" in sim.log()
 
 
 @pytest.mark.sim(speed=3)

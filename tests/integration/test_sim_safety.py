@@ -16,7 +16,7 @@ import time
 
 import pytest
 from paths import REPO
-from sim_fixtures import UNLEASED
+from sim_fixtures import UNLEASED, at_rest
 from paper import taught
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -250,15 +250,11 @@ def _travelled(sim, start) -> float:
     return math.hypot(sim.truth.robot.x - start.x, sim.truth.robot.y - start.y)
 
 
-def _at_rest(state) -> bool:
-    return _speed(state) < 0.01 and abs(state.vel.wz) < 0.01
-
-
 @pytest.mark.integration
 @pytest.mark.sim(speed=2)
 def test_killing_the_commander_mid_move_brakes_the_robot_to_rest(sim, tmp_path):
     library = TaskLibrary(tmp_path / "tasks")
-    library.save("long walk", taught(["Forward 3 meters", "Stop"]))
+    library.save("long walk", taught(["Forward 20 meters", "Stop"]))
     start = sim.truth.robot
     commander = subprocess.Popen(
         [sys.executable, "-m", "cli", "run", "long walk", "--tasks", str(library.root),
@@ -266,15 +262,14 @@ def test_killing_the_commander_mid_move_brakes_the_robot_to_rest(sim, tmp_path):
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         sim.wait_for(lambda: _travelled(sim, start) >= 0.3, timeout_s=60.0)
+        killed_at = sim.state.t
         commander.send_signal(signal.SIGKILL)
         commander.wait(10)
-        sim.wait_for(lambda: _at_rest(sim.state) and not sim.state.moving)
-        rest = sim.settled_truth()
+        stop = sim.stop_since(killed_at)
     finally:
         commander.kill()
         commander.wait()
-    travelled = math.hypot(rest.robot.x - start.x, rest.robot.y - start.y)
-    assert travelled < 1.5, f"the robot went {travelled:.2f} m of the 3 m move: it outlived its commander"
+    assert stop.distance_m <= stop.brake_budget_m, stop
     log = sim.log()
     assert "went away" in log and "move ended: commander_lost" in log, log
 
@@ -285,16 +280,17 @@ def test_a_commander_that_withdraws_its_token_gets_commander_lost_and_the_robot_
     token = sim.session.liveliness().declare_token(api.commander_key(sim.name, "tester-1"))
     start = sim.truth.robot
     replies = []
-    request = api.encode(api.MoveRequest(dx=3.0, commander="tester-1"))
+    request = api.encode(api.MoveRequest(dx=20.0, commander="tester-1"))
     mover = threading.Thread(target=lambda: replies.append(sim.move_raw(request, timeout_s=60.0)))
     mover.start()
     sim.wait_for(lambda: _travelled(sim, start) >= 0.3, timeout_s=30.0)
+    withdrawn_at = sim.state.t
     token.undeclare()
     mover.join(30)
     assert replies and replies[0].status is api.MoveStatus.COMMANDER_LOST, replies
     assert "tester-1" in replies[0].error
-    rest = sim.settled_truth()
-    assert math.hypot(rest.robot.x - start.x, rest.robot.y - start.y) < 1.5
+    stop = sim.stop_since(withdrawn_at)
+    assert stop.distance_m <= stop.brake_budget_m, stop
 
 
 @pytest.mark.integration
@@ -304,11 +300,16 @@ def test_a_velocity_stream_stops_when_its_commander_goes_and_stays_stopped(sim):
     command = api.encode(api.CmdVel(vx=0.5, commander="streamer-1"))
     publisher = sim.session.declare_publisher(sim.key("cmd_vel"))
     sim.wait_for(lambda: (publisher.put(command), _speed(sim.state) > 0.4)[1], timeout_s=30.0)
+    withdrawn_at = sim.state.t
     token.undeclare()
-    for _ in range(100):  # the dead commander's stream goes on (e.g. still in flight): refused
-        publisher.put(command)
-        time.sleep(0.01)
-    assert _at_rest(sim.state) and "streamer-1" in sim.log()
+    # the dead commander's stream goes on (e.g. still in flight): refused, so the robot rests
+    sim.wait_for(lambda: (publisher.put(command), at_rest(sim.state))[1], timeout_s=30.0)
+    rested_at = sim.state.t
+    sim.wait_for(lambda: (publisher.put(command), sim.state.t > rested_at + 0.5)[1], timeout_s=30.0)
+    assert all(at_rest(s) for s in sim.states_since(rested_at))
+    stop = sim.stop_since(withdrawn_at)
+    assert stop.distance_m <= stop.brake_budget_m, stop
+    assert "streamer-1" in sim.log()
     publisher.undeclare()
 
 
@@ -331,7 +332,7 @@ def test_a_move_without_a_commander_is_refused_and_the_robot_stays(sim):
     assert reply.status is api.MoveStatus.REJECTED, reply
     assert UNLEASED in reply.error and api.robot_key(sim.name, api.COMMANDER) in reply.error, reply.error
     sim.wait_sim_time(0.5)
-    assert _travelled(sim, start) < 1e-6 and _at_rest(sim.state) and not sim.state.moving
+    assert _travelled(sim, start) < 1e-6 and at_rest(sim.state) and not sim.state.moving
     assert sim.move(dx=0.3).ok  # the same move, leased to the test's commander, runs
 
 
