@@ -5,7 +5,8 @@ endpoint (tests/conftest.py's `sim_factory`), with its own task library, autosav
 dir; `session()` is a zenoh session of the test's connected to it, and `connected(daemon)` that
 session with a client and the daemon's events. `remote(...)` runs one `teachbot remote`
 process. Every process is stopped at `close()` by its pid; the `daemons` fixture (import it)
-starts them and closes them after the test.
+starts them and closes them after the test, and the `talk` fixture (import it with `daemons`)
+starts a sim, a daemon connected to it and the test's connection to the daemon in one call.
 
 For the in-process unit tests: `open_assistant` (an Assistant whose events are collected),
 `write_autosave` (a lesson as the daemon autosaves it), `ScriptedRobot` (the Robot protocol with
@@ -24,8 +25,9 @@ import tempfile
 import threading
 import time
 from collections import deque
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
+from typing import NamedTuple
 
 import pytest
 
@@ -191,6 +193,32 @@ def connected(daemon: DaemonProcess, timeout_s: float = 60.0):
             events.close()
     finally:
         session.close()
+
+
+class Talk(NamedTuple):
+    """A daemon, the sim it drives (None: none), and the test's client and events on it."""
+
+    sim: object | None
+    daemon: DaemonProcess
+    client: object  # assistant.client.AssistantClient
+    events: Events
+
+
+@pytest.fixture
+def talk(sim_factory, daemons):
+    """`sim, daemon, client, events = talk(world="empty", speed=1, timeout_s=60, **daemons
+    keywords)`: a sim process (none when world is None), a daemon connected to it, and the
+    test's connection to the daemon (`connected`). The connections close first after the test,
+    then the daemons, then the sims."""
+    with ExitStack() as stack:
+        def start(world: str | None = "empty", speed: float = 1, timeout_s: float = 60.0,
+                  **kw) -> Talk:
+            sim = sim_factory(world=world, speed=speed) if world is not None else None
+            daemon = daemons(sim.endpoint if sim is not None else None, **kw)
+            client, events = stack.enter_context(connected(daemon, timeout_s))
+            return Talk(sim, daemon, client, events)
+
+        yield start
 
 
 def json_lines(text: str) -> list[dict]:

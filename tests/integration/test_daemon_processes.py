@@ -12,7 +12,7 @@ import math
 import time
 
 import pytest
-from daemon_fixtures import connected, daemons, json_lines  # noqa: F401  (daemons: a fixture)
+from daemon_fixtures import connected, daemons, json_lines, talk  # noqa: F401  (fixtures)
 
 from api.assistant import AUDIO_ENCODING, AssistantError, Leaf, assistant_key, task_key
 from graph.store import TaskLibrary
@@ -37,45 +37,43 @@ def fixture_files(*ids: str) -> list:
 FIGURE_5 = [f"fig5_{i:02d}" for i in range(1, 10)]  # ... "Shutdown", "Stop"
 
 
-def test_teaching_by_audio_equals_typing_and_the_task_runs(sim_factory, daemons):
+def test_teaching_by_audio_equals_typing_and_the_task_runs(talk):
     """Figure 5 taught twice over zenoh, typed and as recordings: the same replies and the same
     task; "run get coffee" (spoken) then reaches the counter and asks for coffee."""
-    sim = sim_factory(world="get_coffee", speed=3)
-    daemon = daemons(sim.endpoint)
-    with connected(daemon) as (client, events):
-        entries = fixture_files(*FIGURE_5)
-        typed = [client.instruct(e["text"]).reply for e in entries]
-        assert client.instruct("save as typed coffee").reply == "I saved the task as typed coffee."
-        spoken = []
-        for entry in entries:
-            reply = client.audio((REPO_FIXTURES / entry["file"]).read_bytes())
-            assert reply.transcript and reply.command["kind"] == entry["expected"]["kind"], entry
-            assert reply.decoder in ("grammar", "grammar+free", "free")
-            spoken.append(reply.reply)
-        assert spoken == typed
-        save, run = fixture_files("kw_save", "kw_run")  # "save as get coffee", "run get coffee"
-        assert client.audio((REPO_FIXTURES / save["file"]).read_bytes()).reply == \
-            "I saved the task as get coffee."
-        library = TaskLibrary(daemon.tasks)
-        assert library.load("get coffee").vertices == library.load("typed coffee").vertices
-        assert len(library.load("get coffee").vertices) == 7  # Figure 5b
+    sim, daemon, client, events = talk(world="get_coffee", speed=3)
+    entries = fixture_files(*FIGURE_5)
+    typed = [client.instruct(e["text"]).reply for e in entries]
+    assert client.instruct("save as typed coffee").reply == "I saved the task as typed coffee."
+    spoken = []
+    for entry in entries:
+        reply = client.audio((REPO_FIXTURES / entry["file"]).read_bytes())
+        assert reply.transcript and reply.command["kind"] == entry["expected"]["kind"], entry
+        assert reply.decoder in ("grammar", "grammar+free", "free")
+        spoken.append(reply.reply)
+    assert spoken == typed
+    save, run = fixture_files("kw_save", "kw_run")  # "save as get coffee", "run get coffee"
+    assert client.audio((REPO_FIXTURES / save["file"]).read_bytes()).reply == \
+        "I saved the task as get coffee."
+    library = TaskLibrary(daemon.tasks)
+    assert library.load("get coffee").vertices == library.load("typed coffee").vertices
+    assert len(library.load("get coffee").vertices) == 7  # Figure 5b
 
-        reply = client.audio((REPO_FIXTURES / run["file"]).read_bytes())
-        assert reply.reply == "Running get coffee." and str(reply.state) == "running"
-        outcome = events.wait("outcome", timeout_s=180).data
-        # Figure 5: Shutdown is the other case of the if, so an open counter completes the task.
-        assert outcome["outcome"] == "completed", outcome
-        assert outcome["said"] == [COFFEE]
-        steps = [e.data["record"] for e in events.of("step")]
-        assert [s["vertex"] for s in steps] == [0, 1, 2, 3, 4, 5], steps
-        assert steps[4]["result"] == "true"  # landmark 3 (the counter is open) was seen
-        wavs = sorted(daemon.say_to.glob("*i-would-like-to-order*.wav"))
-        assert wavs and wavs[0].stat().st_size > 10_000
-        counter = load_world("get_coffee").places["counter"]
-        sim.wait_for(lambda: sim.truth is not None)
-        end = sim.truth.robot
-        assert math.hypot(end.x - counter.x, end.y - counter.y) <= COUNTER_TOLERANCE_M
-        assert abs(math.degrees(wrap_angle(end.theta - counter.theta))) <= 10.0
+    reply = client.audio((REPO_FIXTURES / run["file"]).read_bytes())
+    assert reply.reply == "Running get coffee." and str(reply.state) == "running"
+    outcome = events.wait("outcome", timeout_s=180).data
+    # Figure 5: Shutdown is the other case of the if, so an open counter completes the task.
+    assert outcome["outcome"] == "completed", outcome
+    assert outcome["said"] == [COFFEE]
+    steps = [e.data["record"] for e in events.of("step")]
+    assert [s["vertex"] for s in steps] == [0, 1, 2, 3, 4, 5], steps
+    assert steps[4]["result"] == "true"  # landmark 3 (the counter is open) was seen
+    wavs = sorted(daemon.say_to.glob("*i-would-like-to-order*.wav"))
+    assert wavs and wavs[0].stat().st_size > 10_000
+    counter = load_world("get_coffee").places["counter"]
+    sim.wait_for(lambda: sim.truth is not None)
+    end = sim.truth.robot
+    assert math.hypot(end.x - counter.x, end.y - counter.y) <= COUNTER_TOLERANCE_M
+    assert abs(math.degrees(wrap_angle(end.theta - counter.theta))) <= 10.0
 
 
 def test_a_remote_client_teaches_and_runs_while_another_follows_every_step(sim_factory, daemons):
@@ -119,55 +117,53 @@ def test_a_remote_client_teaches_and_runs_while_another_follows_every_step(sim_f
 STOP_LATENCY_S = 0.2
 
 
-def test_stop_while_running_brakes_to_rest_and_never_touches_the_estop(sim_factory, daemons):
+def test_stop_while_running_brakes_to_rest_and_never_touches_the_estop(talk):
     from api.robot import MAX_LINEAR_ACCEL_MPS2
 
-    sim = sim_factory(world="empty", speed=2)
-    daemon = daemons(sim.endpoint)
-    with connected(daemon) as (client, events):
-        for line in ("forward 6 meters", "save far", "stop"):
-            client.instruct(line)
-        assert client.instruct("run far").reply == "Running far."
-        sim.wait_for(lambda: sim.state.vel.vx > 0.45, timeout_s=30)  # cruising at 0.5 m/s
-        t_stop, v_stop = sim.state.t, math.hypot(sim.state.vel.vx, sim.state.vel.vy)
-        assert client.instruct("stop").reply == "Stopping far."
-        def at_rest(state):
-            return math.hypot(state.vel.vx, state.vel.vy) < 0.01 and abs(state.vel.wz) < 0.01
+    sim, daemon, client, events = talk(world="empty", speed=2)
+    for line in ("forward 6 meters", "save far", "stop"):
+        client.instruct(line)
+    assert client.instruct("run far").reply == "Running far."
+    sim.wait_for(lambda: sim.state.vel.vx > 0.45, timeout_s=30)  # cruising at 0.5 m/s
+    t_stop, v_stop = sim.state.t, math.hypot(sim.state.vel.vx, sim.state.vel.vy)
+    assert client.instruct("stop").reply == "Stopping far."
+    def at_rest(state):
+        return math.hypot(state.vel.vx, state.vel.vy) < 0.01 and abs(state.vel.wz) < 0.01
 
-        sim.wait_for(lambda: at_rest(sim.state), timeout_s=10)
-        t_rest = next(s.t for s in list(sim.history["state"]) if s.t >= t_stop and at_rest(s))
-        assert t_rest - t_stop <= v_stop / MAX_LINEAR_ACCEL_MPS2 + STOP_LATENCY_S, (t_stop, t_rest)
-        outcome = events.wait("outcome", timeout_s=20).data
-        assert outcome["outcome"] == "stopped"
-        x_rest = sim.truth.robot.x
-        sim.wait_sim_time(1.0)
-        assert abs(sim.truth.robot.x - x_rest) < 0.01  # and it stays stopped
-        assert not any(s.estop for s in list(sim.history["state"]))  # a stop never latches it
-        assert client.instruct("run far").reply == "Running far."  # the robot can go on
-        sim.wait_for(lambda: sim.state.vel.vx > 0.1, timeout_s=30)
-        client.instruct("cancel")
-        assert events.wait("outcome", timeout_s=20, count=2).data["outcome"] == "stopped"
-        latch = daemon.remote("--estop")  # the remote drives the robot's own stop key
-        assert latch.returncode == 0 and "e-stop latched" in latch.stdout, latch.stderr
-        assert sim.state.estop
-        refused = client.instruct("run far")  # refused while the e-stop is latched
-        assert refused.reply == ("The e-stop is latched; release it first "
-                                 "(teachbot remote --release).")
-        assert str(refused.state) == "idle"
-        client.instruct("stop")
-        sim.wait_sim_time(0.5)
-        assert sim.state.estop  # the daemon never releases the user's latch
-        release = daemon.remote("--release")
-        assert release.returncode == 0 and "e-stop released" in release.stdout
-        sim.wait_for(lambda: not sim.state.estop, timeout_s=5)
-        assert client.instruct("run far").reply == "Running far."
-        sim.wait_for(lambda: sim.state.vel.vx > 0.1, timeout_s=30)
-        assert client.estop(True)["estop"] is True  # the daemon's own stop leaf
-        ended = events.wait("outcome", timeout_s=20, count=3).data
-        assert ended["outcome"] == "stopped" and "e-stop" in ended["reason"]
-        assert sim.state.estop
-        assert client.estop(False)["estop"] is False
-        sim.wait_for(lambda: not sim.state.estop, timeout_s=5)
+    sim.wait_for(lambda: at_rest(sim.state), timeout_s=10)
+    t_rest = next(s.t for s in list(sim.history["state"]) if s.t >= t_stop and at_rest(s))
+    assert t_rest - t_stop <= v_stop / MAX_LINEAR_ACCEL_MPS2 + STOP_LATENCY_S, (t_stop, t_rest)
+    outcome = events.wait("outcome", timeout_s=20).data
+    assert outcome["outcome"] == "stopped"
+    x_rest = sim.truth.robot.x
+    sim.wait_sim_time(1.0)
+    assert abs(sim.truth.robot.x - x_rest) < 0.01  # and it stays stopped
+    assert not any(s.estop for s in list(sim.history["state"]))  # a stop never latches it
+    assert client.instruct("run far").reply == "Running far."  # the robot can go on
+    sim.wait_for(lambda: sim.state.vel.vx > 0.1, timeout_s=30)
+    client.instruct("cancel")
+    assert events.wait("outcome", timeout_s=20, count=2).data["outcome"] == "stopped"
+    latch = daemon.remote("--estop")  # the remote drives the robot's own stop key
+    assert latch.returncode == 0 and "e-stop latched" in latch.stdout, latch.stderr
+    assert sim.state.estop
+    refused = client.instruct("run far")  # refused while the e-stop is latched
+    assert refused.reply == ("The e-stop is latched; release it first "
+                             "(teachbot remote --release).")
+    assert str(refused.state) == "idle"
+    client.instruct("stop")
+    sim.wait_sim_time(0.5)
+    assert sim.state.estop  # the daemon never releases the user's latch
+    release = daemon.remote("--release")
+    assert release.returncode == 0 and "e-stop released" in release.stdout
+    sim.wait_for(lambda: not sim.state.estop, timeout_s=5)
+    assert client.instruct("run far").reply == "Running far."
+    sim.wait_for(lambda: sim.state.vel.vx > 0.1, timeout_s=30)
+    assert client.estop(True)["estop"] is True  # the daemon's own stop leaf
+    ended = events.wait("outcome", timeout_s=20, count=3).data
+    assert ended["outcome"] == "stopped" and "e-stop" in ended["reason"]
+    assert sim.state.estop
+    assert client.estop(False)["estop"] is False
+    sim.wait_for(lambda: not sim.state.estop, timeout_s=5)
 
 
 def test_sigkill_mid_lesson_then_restart_resumes_every_confirmed_step(daemons):
@@ -196,43 +192,42 @@ def test_sigkill_mid_lesson_then_restart_resumes_every_confirmed_step(daemons):
     assert sorted(daemon.say_to.glob("*i-resumed-the-lesson*.wav"))
 
 
-def test_bad_input_on_every_key_is_refused_clearly_and_nothing_is_lost(daemons):
-    daemon = daemons(None)
-    with connected(daemon, timeout_s=30) as (client, _):
-        client.instruct("forward 1 meter")
-        client.instruct("turn left")
-        client.instruct("save keep")
-        good = client.graph()
-        instruct = assistant_key("teachbot", Leaf.INSTRUCT)
-        audio = assistant_key("teachbot", Leaf.AUDIO)
-        bad = [
-            (instruct, b"{not json", None, "not JSON"),
-            (instruct, b'["forward 1 meter"]', None, "JSON object"),
-            (instruct, b'{"text": "forward", "extra": 1}', None, "unknown key"),
-            (instruct, b'{"text": 42}', None, "must be a string"),
-            (instruct, b'{"text": "forward 1 meter", "text": "run keep"}', None, "duplicate key"),
-            (instruct, b'{"text": "say hello \\ud800 world"}', None, "lone surrogate"),
-            (assistant_key("teachbot", Leaf.STOP), b'{"estop": "yes"}', None, "true or false"),
-            (instruct, json.dumps({"text": "forward " * 500}).encode(), None, "characters long"),
-            (instruct, json.dumps({"text": "x" * 200_000}).encode(), None, "too large"),
-            (instruct, None, None, "empty payload"),
-            (audio, b"this is not a wav file at all" * 50, AUDIO_ENCODING, "not an audio file"),
-            (audio, b"RIFF\x24\x00\x00\x00WAVEfmt ", AUDIO_ENCODING, "audio"),
-            (audio, None, AUDIO_ENCODING, "empty"),
-            (task_key("teachbot", "no-such-task"), None, None, "no task named 'no such task'"),
-        ]
-        for key, payload, encoding, message in bad:
-            with pytest.raises(AssistantError, match=message):
-                client.query(key, payload, encoding)
-        client.session.put(assistant_key("teachbot", Leaf.EVENTS), b"\x00garbage")  # nobody's input
-        assert client.graph() == good  # nothing lost
-        assert client.tasks() == ["keep"]
-        assert client.task("keep")["task"]["vertices"][1]["action"]["dtheta"] == pytest.approx(
-            math.pi / 2)
-        reply = client.instruct("forward 2 meters")  # and it still listens
-        assert reply.reply == "I will go forward for 2 meters. What should I do next?"
-        assert len(client.graph()["graph"]["vertices"]) == 3
-        assert daemon.process.poll() is None
+def test_bad_input_on_every_key_is_refused_clearly_and_nothing_is_lost(talk):
+    _, daemon, client, _ = talk(world=None, timeout_s=30)
+    client.instruct("forward 1 meter")
+    client.instruct("turn left")
+    client.instruct("save keep")
+    good = client.graph()
+    instruct = assistant_key("teachbot", Leaf.INSTRUCT)
+    audio = assistant_key("teachbot", Leaf.AUDIO)
+    bad = [
+        (instruct, b"{not json", None, "not JSON"),
+        (instruct, b'["forward 1 meter"]', None, "JSON object"),
+        (instruct, b'{"text": "forward", "extra": 1}', None, "unknown key"),
+        (instruct, b'{"text": 42}', None, "must be a string"),
+        (instruct, b'{"text": "forward 1 meter", "text": "run keep"}', None, "duplicate key"),
+        (instruct, b'{"text": "say hello \\ud800 world"}', None, "lone surrogate"),
+        (assistant_key("teachbot", Leaf.STOP), b'{"estop": "yes"}', None, "true or false"),
+        (instruct, json.dumps({"text": "forward " * 500}).encode(), None, "characters long"),
+        (instruct, json.dumps({"text": "x" * 200_000}).encode(), None, "too large"),
+        (instruct, None, None, "empty payload"),
+        (audio, b"this is not a wav file at all" * 50, AUDIO_ENCODING, "not an audio file"),
+        (audio, b"RIFF\x24\x00\x00\x00WAVEfmt ", AUDIO_ENCODING, "audio"),
+        (audio, None, AUDIO_ENCODING, "empty"),
+        (task_key("teachbot", "no-such-task"), None, None, "no task named 'no such task'"),
+    ]
+    for key, payload, encoding, message in bad:
+        with pytest.raises(AssistantError, match=message):
+            client.query(key, payload, encoding)
+    client.session.put(assistant_key("teachbot", Leaf.EVENTS), b"\x00garbage")  # nobody's input
+    assert client.graph() == good  # nothing lost
+    assert client.tasks() == ["keep"]
+    assert client.task("keep")["task"]["vertices"][1]["action"]["dtheta"] == pytest.approx(
+        math.pi / 2)
+    reply = client.instruct("forward 2 meters")  # and it still listens
+    assert reply.reply == "I will go forward for 2 meters. What should I do next?"
+    assert len(client.graph()["graph"]["vertices"]) == 3
+    assert daemon.process.poll() is None
 
 
 def test_wav_replay_at_start_up_feeds_the_same_conversation(daemons, tmp_path):
@@ -259,29 +254,27 @@ def test_wav_replay_at_start_up_feeds_the_same_conversation(daemons, tmp_path):
         assert [v["action"]["dx"] for v in graph["vertices"]] == [5.0]
 
 
-def test_correction_mode_over_zenoh_with_a_spoken_answer(sim_factory, daemons):
+def test_correction_mode_over_zenoh_with_a_spoken_answer(talk):
     """Figure 7 through the daemon: "correct get coffee" spoken, the answers spoken and typed."""
-    sim = sim_factory(world="empty", speed=3)
-    daemon = daemons(sim.endpoint)
-    with connected(daemon) as (client, events):
-        for line in ("forward 5 meters", "save get coffee", "stop"):
-            client.instruct(line)
-        start = sim.truth.robot
-        correct = fixture_files("kw_correct")[0]  # "correct get coffee", spoken
-        first = client.audio((REPO_FIXTURES / correct["file"]).read_bytes())
-        assert first.command["kind"] == "correct" and first.decoder == "grammar"
-        assert first.reply == "Go forward for 5 meters. Should I confirm this action or revert it?"
-        assert str(first.state) == "correcting"
-        revert = fixture_files("fig7_01")[0]  # "Revert", spoken
-        answer = client.audio((REPO_FIXTURES / revert["file"]).read_bytes())
-        assert answer.reply == "Please give me a new command to replace this with."
-        revised = client.instruct("forward 1 meter")
-        assert revised.reply == "Action revised. The new action is go forward for 1 meter."
-        outcome = events.wait("outcome", timeout_s=60).data
-        assert outcome["outcome"] == "completed" and outcome["saved"]
-        sim.wait_for(lambda: abs(sim.state.vel.vx) < 0.01, timeout_s=10)
-        end = sim.truth.robot
-        assert math.hypot(end.x - start.x, end.y - start.y) == pytest.approx(1.0, abs=0.05)
-        library = TaskLibrary(daemon.tasks)
-        assert library.load("get coffee").vertices[0].action.dx == 1.0
-        assert len(library.versions("get coffee")) == 1  # the old one is kept
+    sim, daemon, client, events = talk(world="empty", speed=3)
+    for line in ("forward 5 meters", "save get coffee", "stop"):
+        client.instruct(line)
+    start = sim.truth.robot
+    correct = fixture_files("kw_correct")[0]  # "correct get coffee", spoken
+    first = client.audio((REPO_FIXTURES / correct["file"]).read_bytes())
+    assert first.command["kind"] == "correct" and first.decoder == "grammar"
+    assert first.reply == "Go forward for 5 meters. Should I confirm this action or revert it?"
+    assert str(first.state) == "correcting"
+    revert = fixture_files("fig7_01")[0]  # "Revert", spoken
+    answer = client.audio((REPO_FIXTURES / revert["file"]).read_bytes())
+    assert answer.reply == "Please give me a new command to replace this with."
+    revised = client.instruct("forward 1 meter")
+    assert revised.reply == "Action revised. The new action is go forward for 1 meter."
+    outcome = events.wait("outcome", timeout_s=60).data
+    assert outcome["outcome"] == "completed" and outcome["saved"]
+    sim.wait_for(lambda: abs(sim.state.vel.vx) < 0.01, timeout_s=10)
+    end = sim.truth.robot
+    assert math.hypot(end.x - start.x, end.y - start.y) == pytest.approx(1.0, abs=0.05)
+    library = TaskLibrary(daemon.tasks)
+    assert library.load("get coffee").vertices[0].action.dx == 1.0
+    assert len(library.versions("get coffee")) == 1  # the old one is kept

@@ -13,7 +13,7 @@ import threading
 import time
 
 import pytest
-from daemon_fixtures import connected, daemons  # noqa: F401  (daemons: a fixture)
+from daemon_fixtures import connected, daemons, talk  # noqa: F401  (fixtures)
 
 pytestmark = pytest.mark.integration
 
@@ -32,80 +32,73 @@ def _run_far(client, sim, vx_mps: float) -> None:
     sim.wait_for(lambda: sim.state.vel.vx > vx_mps, timeout_s=30)
 
 
-def test_twenty_stops_during_closed_loop_runs_always_return_the_daemon_to_idle(sim_factory,
-                                                                                 daemons):
+def test_twenty_stops_during_closed_loop_runs_always_return_the_daemon_to_idle(talk):
     """Stops and cancels in the first moments of a run and while it drives: each run ends
     `stopped`, and the next input is never answered "I am running"."""
-    sim = sim_factory(world="empty", speed=3)
-    daemon = daemons(sim.endpoint, extra=("--no-voice",))
-    with connected(daemon) as (client, events):
-        _teach(client, SEEK, "stop", "save seek")
-        for trial in range(20):
-            assert client.instruct("run seek").reply == "Running seek.", trial
-            if trial % 2:
-                sim.wait_for(lambda: sim.state.vel.vx > 0.1, timeout_s=30)
-            reply = client.instruct("cancel" if trial % 4 == 3 else "stop")
-            assert reply.reply in ("Stopping seek.", "I stopped seek."), (trial, reply.reply)
-            outcome = events.wait("outcome", timeout_s=60, count=trial + 1).data
-            assert outcome["outcome"] == "stopped", (trial, outcome)
-            deadline = time.monotonic() + 30
-            while client.graph()["state"] != "idle":
-                assert time.monotonic() < deadline, f"trial {trial}: stuck in {client.graph()}"
-                time.sleep(0.05)
-        assert client.instruct("what is this").reply != "I am running seek. Say stop to stop me."
-        assert not any(s.estop for s in list(sim.history["state"]))
-        assert daemon.process.poll() is None
+    sim, daemon, client, events = talk(world="empty", speed=3, extra=("--no-voice",))
+    _teach(client, SEEK, "stop", "save seek")
+    for trial in range(20):
+        assert client.instruct("run seek").reply == "Running seek.", trial
+        if trial % 2:
+            sim.wait_for(lambda: sim.state.vel.vx > 0.1, timeout_s=30)
+        reply = client.instruct("cancel" if trial % 4 == 3 else "stop")
+        assert reply.reply in ("Stopping seek.", "I stopped seek."), (trial, reply.reply)
+        outcome = events.wait("outcome", timeout_s=60, count=trial + 1).data
+        assert outcome["outcome"] == "stopped", (trial, outcome)
+        deadline = time.monotonic() + 30
+        while client.graph()["state"] != "idle":
+            assert time.monotonic() < deadline, f"trial {trial}: stuck in {client.graph()}"
+            time.sleep(0.05)
+    assert client.instruct("what is this").reply != "I am running seek. Say stop to stop me."
+    assert not any(s.estop for s in list(sim.history["state"]))
+    assert daemon.process.poll() is None
 
 
 @pytest.mark.parametrize("delay_s", [0.0, 0.01, 0.02, 0.03, 0.04, 0.05])
-def test_the_users_estop_latched_just_after_a_stop_stays_latched(sim_factory, daemons, delay_s):
-    sim = sim_factory(world="empty", speed=1)
-    daemon = daemons(sim.endpoint, extra=("--no-voice",))
-    with connected(daemon) as (client, events):
-        _run_far(client, sim, 0.4)
-        stopper = threading.Thread(target=client.instruct, args=("stop",))
-        stopper.start()
-        time.sleep(delay_s)  # the user's hand reaches the e-stop (an input, not a measurement)
-        sim.estop(True)
-        stopper.join(60)
-        assert events.wait("outcome", timeout_s=60).data["outcome"] == "stopped"
-        sim.wait_for(lambda: sim.state.estop, timeout_s=10)
-        sim.wait_sim_time(2.0)
-        assert sim.state.estop, "the software released the user's e-stop"
-        assert all(s.estop for s in list(sim.history["state"])[-30:])
-        sim.estop(False)  # only the user releases it
-        sim.wait_for(lambda: not sim.state.estop, timeout_s=10)
+def test_the_users_estop_latched_just_after_a_stop_stays_latched(talk, delay_s):
+    sim, daemon, client, events = talk(world="empty", speed=1, extra=("--no-voice",))
+    _run_far(client, sim, 0.4)
+    stopper = threading.Thread(target=client.instruct, args=("stop",))
+    stopper.start()
+    time.sleep(delay_s)  # the user's hand reaches the e-stop (an input, not a measurement)
+    sim.estop(True)
+    stopper.join(60)
+    assert events.wait("outcome", timeout_s=60).data["outcome"] == "stopped"
+    sim.wait_for(lambda: sim.state.estop, timeout_s=10)
+    sim.wait_sim_time(2.0)
+    assert sim.state.estop, "the software released the user's e-stop"
+    assert all(s.estop for s in list(sim.history["state"])[-30:])
+    sim.estop(False)  # only the user releases it
+    sim.wait_for(lambda: not sim.state.estop, timeout_s=10)
 
 
-def test_a_sim_killed_mid_run_ends_it_as_robot_lost_and_a_new_sim_is_found(sim_factory, daemons):
+def test_a_sim_killed_mid_run_ends_it_as_robot_lost_and_a_new_sim_is_found(sim_factory, talk):
     import signal
 
-    first = sim_factory(world="empty", speed=2)
-    daemon = daemons(first.endpoint, extra=("--no-voice",))
-    with connected(daemon) as (client, events):
-        _run_far(client, first, 0.1)
-        first.terminate(signal.SIGKILL)
-        outcome = events.wait("outcome", timeout_s=60).data
-        assert outcome["outcome"] == "robot lost", outcome
-        spoken = [e.data["text"] for e in events.of("reply")]
-        assert any(s.startswith("I lost the robot during far:") for s in spoken), spoken
-        deadline = time.monotonic() + 30
-        while not sorted(daemon.say_to.glob("*i-lost-the-robot*.wav")):
-            assert time.monotonic() < deadline, daemon.log()
-            time.sleep(0.1)
-        assert client.graph()["state"] == "idle"
-        assert client.instruct("run far").reply.startswith("I cannot reach the robot")
-        assert client.instruct("turn left").reply.startswith("I will turn left")  # still talks
-        second = sim_factory(world="empty", speed=2, connect=[daemon.endpoint])
-        client.instruct("stop")
-        deadline = time.monotonic() + 30
-        while (reply := client.instruct("run far").reply) != "Running far.":
-            assert time.monotonic() < deadline, reply  # the new robot's token reaches the daemon
-            time.sleep(0.2)
-        second.wait_for(lambda: second.state.vel.vx > 0.1, timeout_s=30)
-        client.instruct("stop")
-        assert events.wait("outcome", timeout_s=60, count=2).data["outcome"] == "stopped"
-        assert daemon.process.poll() is None
+    first, daemon, client, events = talk(world="empty", speed=2, extra=("--no-voice",))
+    _run_far(client, first, 0.1)
+    first.terminate(signal.SIGKILL)
+    outcome = events.wait("outcome", timeout_s=60).data
+    assert outcome["outcome"] == "robot lost", outcome
+    spoken = [e.data["text"] for e in events.of("reply")]
+    assert any(s.startswith("I lost the robot during far:") for s in spoken), spoken
+    deadline = time.monotonic() + 30
+    while not sorted(daemon.say_to.glob("*i-lost-the-robot*.wav")):
+        assert time.monotonic() < deadline, daemon.log()
+        time.sleep(0.1)
+    assert client.graph()["state"] == "idle"
+    assert client.instruct("run far").reply.startswith("I cannot reach the robot")
+    assert client.instruct("turn left").reply.startswith("I will turn left")  # still talks
+    second = sim_factory(world="empty", speed=2, connect=[daemon.endpoint])
+    client.instruct("stop")
+    deadline = time.monotonic() + 30
+    while (reply := client.instruct("run far").reply) != "Running far.":
+        assert time.monotonic() < deadline, reply  # the new robot's token reaches the daemon
+        time.sleep(0.2)
+    second.wait_for(lambda: second.state.vel.vx > 0.1, timeout_s=30)
+    client.instruct("stop")
+    assert events.wait("outcome", timeout_s=60, count=2).data["outcome"] == "stopped"
+    assert daemon.process.poll() is None
 
 
 def test_a_task_folder_turned_read_only_is_answered_and_the_lesson_is_kept(tmp_path, daemons):
