@@ -20,7 +20,8 @@ DESCRIPTION = """\
 Talk to a running `teachbot daemon` over zenoh: send an instruction (TEXT) or a recording
 (--audio FILE.wav) and print the robot's reply; follow everything the daemon hears, says and
 does (--events); list the task library (--tasks) or show one task (--task NAME); show the task
-being taught or run (--graph); latch or release the robot's emergency stop (--estop/--release).
+being taught or run (--graph); latch or release the robot's emergency stop (--estop/--release);
+put the robot back at its world's start (--reset).
 """
 
 EPILOG = """\
@@ -32,6 +33,7 @@ examples:
   teachbot remote --events                   # in another terminal: one JSON event per line
   teachbot remote --tasks
   teachbot remote --estop                    # latch the robot's e-stop; --release to release it
+  teachbot remote --reset                    # the robot back at its world's start, at rest
 
 exit status: 0 on a reply, 2 when the daemon refuses the input (the error is printed) or does
 not answer.
@@ -55,11 +57,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     what.add_argument("--estop", action="store_true", help="latch the robot's emergency stop")
     what.add_argument("--release", action="store_true",
                       help="release the robot's emergency stop (restarts nothing)")
+    what.add_argument("--reset", action="store_true",
+                      help="put the robot back at its world's start pose, at rest (cancels any "
+                           "move), so a task runs again from the same start")
     parser.add_argument("--assistant", default=DEFAULT_ASSISTANT, metavar="NAME",
                         help=f"daemon name: keys teachbot/assistant/NAME/... (default: "
                              f"{DEFAULT_ASSISTANT})")
     parser.add_argument("--robot", default="cobot", metavar="NAME",
-                        help="robot name for --estop/--release (default: cobot)")
+                        help="robot name for --estop/--release/--reset (default: cobot)")
     parser.add_argument("--json", action="store_true",
                         help="print the daemon's whole JSON reply instead of the reply text")
     parser.add_argument("--timeout", type=float, default=60.0, metavar="S",
@@ -71,8 +76,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(e.g. outcome)")
     parser.add_argument("--for", dest="for_s", type=float, default=None, metavar="S",
                         help="with --events: stop after S seconds")
-    add_zenoh_arguments(parser, "Where to find the daemon (`teachbot daemon`); --estop and "
-                                "--release reach the robot through the same endpoints.")
+    add_zenoh_arguments(parser, "Where to find the daemon (`teachbot daemon`); --estop, "
+                                "--release and --reset reach the robot through them too.")
 
 
 def remote_command(args: argparse.Namespace) -> int:
@@ -82,10 +87,10 @@ def remote_command(args: argparse.Namespace) -> int:
 
     text = " ".join(args.text).strip()
     modes = [bool(text), args.audio is not None, args.events, args.tasks, args.task is not None,
-             args.graph, args.estop, args.release]
+             args.graph, args.estop, args.release, args.reset]
     if sum(modes) != 1:
         raise AssistantError("say what to send: TEXT, or one of --audio, --events, --tasks, "
-                             "--task, --graph, --estop, --release")
+                             "--task, --graph, --estop, --release, --reset")
     if args.audio is not None:
         try:
             data = args.audio.read_bytes()
@@ -94,6 +99,8 @@ def remote_command(args: argparse.Namespace) -> int:
     with session_from_args(args) as session:
         if args.estop or args.release:
             return _estop(session, args.robot, args.estop)
+        if args.reset:
+            return _reset(session, args.robot)
         client = AssistantClient(session, args.assistant, args.timeout)
         try:
             client.wait_alive(min(args.timeout, 10.0))
@@ -155,17 +162,33 @@ def _follow(client, args) -> int:
     return 0
 
 
-def _estop(session, robot: str, latch: bool) -> int:
-    """Latch or release the robot's e-stop on its own `stop` key; 0 once the robot shows it."""
+def _wait_robot(session, robot: str, timeout_s: float = 10.0) -> None:
+    """Return once the robot's `alive` token is seen; AssistantError after `timeout_s`."""
     from api.assistant import AssistantError
     from api import robot as api
 
-    deadline = time.monotonic() + 10.0
+    deadline = time.monotonic() + timeout_s
     key = api.robot_key(robot, api.ALIVE)
     while not any(r.ok is not None for r in session.liveliness().get(key, timeout=1.0)):
         if time.monotonic() > deadline:
             raise AssistantError(f"no robot named {printable(robot)!r} answers on "
                                  f"{printable(key)}")
+
+
+def _reset(session, robot: str) -> int:
+    """Put the robot back at its world's start pose, at rest; 0 once it answers."""
+    from executor.robot import reset_robot
+
+    _wait_robot(session, robot)
+    pose = reset_robot(session, robot)
+    print(f"robot {printable(robot)}: reset to its start: x={pose.x:.2f} m, y={pose.y:.2f} m, "
+          f"theta={pose.theta:.2f} rad")
+    return 0
+
+
+def _estop(session, robot: str, latch: bool) -> int:
+    """Latch or release the robot's e-stop on its own `stop` key; 0 once the robot shows it."""
+    _wait_robot(session, robot)
     if not set_estop(session, robot, latch):
         print(f"teachbot: error: robot {printable(robot)!r} did not confirm the e-stop change",
               file=sys.stderr)

@@ -8,9 +8,12 @@ from __future__ import annotations
 
 import argparse
 import signal
+import time
 from pathlib import Path
 
 from executor.runner import DEFAULT_MAX_SIM_TIME_S, DEFAULT_MAX_STEPS, Budget
+
+RESET_STATE_TIMEOUT_S = 5.0
 
 EPILOG = f"""\
 outcomes: completed (end of the task), shutdown (a Shutdown action), stopped (e-stop, stop,
@@ -26,10 +29,15 @@ this action or revert it?"; answer "confirm", "revert" (then give the replacemen
 "stop". Answers come from --answers, else from standard input, one per line. A corrected task
 is saved to the task library as a new version (the old one is kept).
 
+reset (--reset): the robot is first put back at its world's start pose, at rest, so a task
+runs again from the same start (`teachbot remote --reset` does only that).
+
 examples:
   teachbot sim --world get_coffee          # in another terminal
   teachbot run "get coffee" --say-to out/ --trace out/trace.json
-  teachbot run "get coffee" --correct --answers revert "forward 6 meters" confirm confirm
+  # Figure 7: confirm the first two actions, replace "forward 5 meters" by 6, confirm the rest
+  teachbot run "get coffee" --reset --correct \\
+      --answers confirm confirm revert "forward 6 meters" confirm confirm confirm
 """
 
 
@@ -60,6 +68,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="correction mode: confirm or revert each action before it runs")
     parser.add_argument("--answers", nargs="+", metavar="TEXT", default=None,
                         help="scripted answers for --correct, in order (default: standard input)")
+    parser.add_argument("--reset", action="store_true",
+                        help="first put the robot back at its world's start pose, at rest")
     parser.add_argument("--trace", type=Path, metavar="FILE", help="write the run's trace as JSON")
     parser.add_argument("--say-to", type=Path, metavar="DIR",
                         help="also render every sentence the robot says to a WAV file in DIR")
@@ -119,6 +129,8 @@ def run_command(args: argparse.Namespace) -> int:
     previous = signal.signal(signal.SIGTERM, _sigterm)
     try:
         with session_from_args(args) as session, ZenohRobot(session, args.robot) as robot:
+            if args.reset:
+                reset(session, robot)
             executor = Executor(graph, robot, speaker, budget=args.budget, corrector=corrector,
                                 observers=observers)
             trace = executor.run()
@@ -131,6 +143,19 @@ def run_command(args: argparse.Namespace) -> int:
     if args.trace:
         trace.write(args.trace)
     return 1 if trace.outcome is Outcome.ERROR else 0
+
+
+def reset(session, robot) -> None:
+    """Put the robot at its world's start pose and wait for a state from after the reset."""
+    from executor.robot import reset_robot
+
+    pose = reset_robot(session, robot.name)
+    seen = robot.states_received
+    deadline = time.monotonic() + RESET_STATE_TIMEOUT_S
+    while robot.states_received < seen + 2 and time.monotonic() < deadline:
+        time.sleep(0.02)  # the first state may have left the robot before the reset
+    print(f"reset robot {robot.name!r} to its start: x={pose.x:.2f} m, y={pose.y:.2f} m, "
+          f"theta={pose.theta:.2f} rad", flush=True)
 
 
 def _sigterm(signum, frame):
