@@ -1,4 +1,5 @@
-"""Closed-loop actions (DoUntil, §3.4; Algorithm 3 lines 7-11): drive `cmd_vel` until a condition holds.
+"""Closed-loop actions (DoUntil, §3.4; Algorithm 3 lines 7-11): drive `cmd_vel` until a
+condition holds.
 
 The paper re-runs the action until the sense condition is true; we run it as a velocity
 controller paced by the robot's `state` messages (sim time), reading `landmarks` only, and we
@@ -6,10 +7,11 @@ never go past the action's bound (its dx/dy/dtheta, measured by odometry): reach
 is a real stop, reported as `bound reached`, and the run goes on with the next vertex.
 
 The controllers (one per predicate; a negated condition uses the plain "move until it holds"):
-- distance: drive along the action's direction until distance <= value, at the speed from which
-  braking at `GOAL_DECEL_MPS2` stops at the goal (sqrt(2 a d)), between `MIN_SPEED_MPS` and vt. The newest
-  detection is corrected for its age (the robot moved since the frame was taken); when the
-  landmark is out of sight after having been seen, the distance is dead-reckoned by odometry.
+- distance: drive along the action's direction until distance <= value, at the speed from
+  which braking at `GOAL_DECEL_MPS2` stops at the goal (sqrt(2 a d)), between `MIN_SPEED_MPS`
+  and vt. The newest detection is corrected for its age (the robot moved since the frame was
+  taken); when the landmark is out of sight after having been seen, the distance is
+  dead-reckoned by odometry.
 - angle: turn in the action's direction until | |bearing| - value | <= `ANGLE_STOP_RAD`, slowing
   as the bearing nears ±value in the turn direction (the landmark enters from the side we turn
   to, so turning right it stops with the landmark `value` to the right).
@@ -35,7 +37,8 @@ from executor.robot import Robot, Tick
 from graph.vertices import Condition, Move, Predicate
 from api.robot import RobotState, wrap_angle
 
-GOAL_DECEL_MPS2 = 0.5  # approach profile to a distance goal: v = sqrt(2 a d), a below the robot's 1.0
+# The approach profile to a distance goal: v = sqrt(2 a d), a below the robot's 1.0 m/s^2.
+GOAL_DECEL_MPS2 = 0.5
 BOUND_DECEL_MPS2 = 0.8  # braking profile towards the bound
 TURN_DECEL_RADPS2 = 1.0  # turn-rate profile towards an angle or facing goal (robot limit 2.0)
 MIN_SPEED_MPS = 0.04  # slowest approach speed, so the goal is always reached
@@ -74,7 +77,8 @@ class Progress:
         self._last_theta = self.start.pose.theta
 
     def update(self, state: RobotState) -> None:
-        self.travelled_m = math.hypot(state.pose.x - self.start.pose.x, state.pose.y - self.start.pose.y)
+        self.travelled_m = math.hypot(state.pose.x - self.start.pose.x,
+                                      state.pose.y - self.start.pose.y)
         self.turned_rad += wrap_angle(state.pose.theta - self._last_theta)
         self._last_theta = state.pose.theta
 
@@ -155,7 +159,8 @@ class AngleController(Controller):
 
     def satisfied(self, tick: Tick) -> bool:
         seen = tick.perception.seen_now(self.until.landmark)
-        return seen is not None and abs(abs(seen.bearing) - abs(float(self.until.value))) <= ANGLE_STOP_RAD
+        return seen is not None and \
+            abs(abs(seen.bearing) - abs(float(self.until.value))) <= ANGLE_STOP_RAD
 
     def command(self, tick: Tick, progress: Progress):
         frame = tick.perception.latest
@@ -221,7 +226,8 @@ def _within_bound(velocity, action: Move, progress: Progress) -> tuple[float, fl
             vx, vy = vx * cap / speed, vy * cap / speed
     if wz and action.dtheta:
         left_rad = abs(action.dtheta) - abs(progress.turned_rad)
-        wz = math.copysign(min(abs(wz), max(MIN_TURN_RADPS, _profile(TURN_DECEL_RADPS2, left_rad))), wz)
+        cap_radps = max(MIN_TURN_RADPS, _profile(TURN_DECEL_RADPS2, left_rad))
+        wz = math.copysign(min(abs(wz), cap_radps), wz)
     return vx, vy, wz
 
 
@@ -238,25 +244,25 @@ def run_until(robot: Robot, action: Move, until: Condition, interrupted: Callabl
     tick = robot.latest()
     progress = Progress(tick.state)
     ticks = 0
+
+    def ended(status: LoopStatus) -> LoopResult:
+        return LoopResult(status, progress.travelled_m, progress.turned_rad, ticks, tick.state.t)
+
     try:
         while True:
             if controller.satisfied(tick):
-                return LoopResult(LoopStatus.HELD, progress.travelled_m, progress.turned_rad, ticks,
-                                  tick.state.t)
+                return ended(LoopStatus.HELD)
             velocity = controller.command(tick, progress)
             if velocity is None:
-                return LoopResult(LoopStatus.HELD, progress.travelled_m, progress.turned_rad, ticks,
-                                  tick.state.t)
+                return ended(LoopStatus.HELD)
             if bound_reached(action, progress):
-                return LoopResult(LoopStatus.BOUND, progress.travelled_m, progress.turned_rad, ticks,
-                                  tick.state.t)
+                return ended(LoopStatus.BOUND)
             robot.cmd_vel(*(velocity if carry else _within_bound(velocity, action, progress)))
             ticks += 1
             nxt = robot.tick(tick.state.t, interrupted)
             if nxt is None:
                 carry = False
-                return LoopResult(LoopStatus.INTERRUPTED, progress.travelled_m, progress.turned_rad,
-                                  ticks, tick.state.t)
+                return ended(LoopStatus.INTERRUPTED)
             tick = nxt
             progress.update(tick.state)
     except BaseException:

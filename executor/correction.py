@@ -1,4 +1,5 @@
-"""Correction mode (§3.5, §5.3, Figure 7): step-by-step execution where the user may replace actions.
+"""Correction mode (§3.5, §5.3, Figure 7): step-by-step execution where the user may replace
+actions.
 
 Before each action (a Do or DoUntil vertex) the robot says what it is about to do and asks
 whether to confirm or revert it:

@@ -148,7 +148,8 @@ class Executor:
         return self.trace.outcome is not None
 
     # -- the stepper --------------------------------------------------------------------------
-    def _why_abort(self, t_now: float | None = None, estop: bool = False) -> tuple[Outcome, str] | None:
+    def _why_abort(self, t_now: float | None = None,
+                   estop: bool = False) -> tuple[Outcome, str] | None:
         if self._stop_reason is not None:
             return Outcome.STOPPED, self._stop_reason
         if estop:
@@ -271,17 +272,7 @@ class Executor:
         if isinstance(vertex, GoTo):
             return StepStatus.JUMPED, vertex.target, ""
         if isinstance(vertex, Conditional):
-            perception = self.robot.wait_frames(self.robot.latest().state.t, CONDITION_FRESH_FRAMES,
-                                                self._interrupted, CONDITION_WAIT_S,
-                                                window=VISIBLE_WINDOW_FRAMES)
-            if perception is None:
-                self._raise_abort()
-            value = holds(vertex.condition, perception)
-            seen = perception.recent(vertex.condition.landmark)
-            detail = (f"landmark {seen.id}: distance {seen.distance:.3f} m, bearing "
-                      f"{math.degrees(seen.bearing):.1f} deg") if seen else \
-                     f"landmark {vertex.condition.landmark} not seen in {len(perception.frames)} frames"
-            return (StepStatus.TRUE if value else StepStatus.FALSE), vertex.children[0 if value else 1], detail
+            return self._judge(vertex)
         action = vertex.action
         if isinstance(vertex, DoUntil):
             carry = self.corrector is None and self._closed_loop_may_follow(vertex)
@@ -304,6 +295,24 @@ class Executor:
         if isinstance(action, Move):
             return self._move(vertex, action)
         raise TeachbotError(f"vertex {vertex.id}: unknown action {action!r}")
+
+    def _judge(self, vertex: Conditional) -> tuple[StepStatus, int | None, str]:
+        """Decide a fork on frames taken after it starts (at most CONDITION_WAIT_S sim s)."""
+        perception = self.robot.wait_frames(self.robot.latest().state.t, CONDITION_FRESH_FRAMES,
+                                            self._interrupted, CONDITION_WAIT_S,
+                                            window=VISIBLE_WINDOW_FRAMES)
+        if perception is None:
+            self._raise_abort()
+        landmark = vertex.condition.landmark
+        seen = perception.recent(landmark)
+        if seen:
+            detail = (f"landmark {seen.id}: distance {seen.distance:.3f} m, bearing "
+                      f"{math.degrees(seen.bearing):.1f} deg")
+        else:
+            detail = f"landmark {landmark} not seen in {len(perception.frames)} frames"
+        if holds(vertex.condition, perception):
+            return StepStatus.TRUE, vertex.children[0], detail
+        return StepStatus.FALSE, vertex.children[1], detail
 
     def _closed_loop_may_follow(self, vertex: DoUntil) -> bool:
         """True when, through jumps and either branch of conditionals, the next action may be

@@ -136,7 +136,8 @@ NEAR_ACTIONS = st.one_of(
     st.fixed_dictionaries({"primitive": st.sampled_from(["say", "shutdown", "eval"])},
                           optional={"text": st.one_of(st.text(max_size=5), NUMBERS)}))
 NEAR_CONDITIONS = st.fixed_dictionaries(
-    {}, optional={"landmark": NUMBERS, "value": NUMBERS, "negate": st.one_of(st.booleans(), NUMBERS),
+    {}, optional={"landmark": NUMBERS, "value": NUMBERS,
+                  "negate": st.one_of(st.booleans(), NUMBERS),
                   "predicate": st.sampled_from(["visible", "distance", "angle", "facing", "near"]),
                   "x": NUMBERS})
 
