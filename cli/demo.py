@@ -34,6 +34,7 @@ FIXTURES = Path(__file__).resolve().parents[1] / "audio_fixtures"
 WORLD = "get_coffee"
 DEFAULT_SPEED = 3.0
 COFFEE = "I would like to order a cup of coffee"
+SPEECH_TIMEOUT_S = 120.0  # wall s to wait for the replies still being spoken before the summary
 
 # Figure 5a, the instruction conversation for the "get coffee" task (user side).
 GET_COFFEE = (
@@ -127,10 +128,10 @@ def run_demo(args: argparse.Namespace) -> int:
                     assistant.hear_heard(assistant.ears.hear_file(recordings[-1]),
                                          source=recordings[-1].name)
                 assistant.wait_idle(300)
-                assistant.mouth.wait_quiet(60)
                 trace = assistant.last_trace
                 if trace is not None:
                     trace.write(out / "trace.json")
+            assistant.mouth.wait_quiet(SPEECH_TIMEOUT_S)  # every reply's WAV is written
             summary(printer, graph, pictures, trace, robot, out, library, started)
             if trace is not None and str(trace.outcome) not in ("completed", "shutdown"):
                 return 1

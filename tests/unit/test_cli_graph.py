@@ -162,7 +162,7 @@ def test_console_script_help_lists_graph_commands():
     assert "show" in result.stdout and "tasks" in result.stdout
 
 
-def test_python_m_graph(library):
+def test_python_m_cli_runs_the_tasks_command(library):
     result = subprocess.run([sys.executable, "-m", "cli", "tasks", "--tasks", str(library.root)],
                             capture_output=True, text=True, timeout=60,
                             cwd=REPO)

@@ -2,6 +2,7 @@
 
 import io
 import json
+import re
 import subprocess
 import sys
 
@@ -73,7 +74,17 @@ def test_typed_demo_teaches_saves_and_draws_figure_5(tmp_path, capsys):
     assert "digraph" in (tmp_path / "out" / "get-coffee.dot").read_text()
 
 
-def test_python_m_nlu_runs_the_nlu_commands():
+def test_typed_demo_counts_the_reply_wavs_that_exist_when_it_reports(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["demo", "--typed", "--no-run", "--no-speaker", "--tasks", str(tmp_path / "t"),
+                 "--out", str(out)]) == 0
+    reported = re.search(r"replies as WAVs: (\d+) in ", capsys.readouterr().out)
+    wavs = sorted((out / "speech").glob("*.wav"))
+    assert wavs, "the demo's replies were not rendered to WAVs"
+    assert int(reported.group(1)) == len(wavs)
+
+
+def test_python_m_cli_runs_the_parse_command():
     result = subprocess.run([sys.executable, "-m", "cli", "parse", "turn left"],
                             capture_output=True, text=True, check=True, timeout=60)
     assert json.loads(result.stdout)["vertex"]["action"]["dtheta"] == pytest.approx(1.5707963)
