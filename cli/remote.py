@@ -188,6 +188,8 @@ def _reset(session, robot: str) -> int:
 
 def _estop(session, robot: str, latch: bool) -> int:
     """Latch or release the robot's e-stop on its own `stop` key; 0 once the robot shows it."""
+    from assistant.estop import set_estop
+
     _wait_robot(session, robot)
     if not set_estop(session, robot, latch):
         print(f"teachbot: error: robot {printable(robot)!r} did not confirm the e-stop change",
@@ -195,32 +197,3 @@ def _estop(session, robot: str, latch: bool) -> int:
         return 2
     print(f"robot {printable(robot)}: e-stop {'latched' if latch else 'released'}")
     return 0
-
-
-def set_estop(session, robot: str, latch: bool, timeout_s: float = 5.0) -> bool:
-    """Publish on the robot's `stop` key until its state shows the latch as asked (a put may
-    race the link, so it is sent again every 0.25 s); True once it does, False at `timeout_s`."""
-    from api import robot as api
-
-    seen = threading.Event()
-
-    def on_state(sample):
-        try:
-            state = api.RobotState.from_dict(api.decode_json(sample.payload.to_bytes(), "state"))
-        except api.RobotError:
-            return
-        if state.estop == latch:
-            seen.set()
-
-    subscriber = session.declare_subscriber(api.robot_key(robot, api.STATE), on_state)
-    publisher = session.declare_publisher(api.robot_key(robot, api.STOP))
-    deadline = time.monotonic() + timeout_s
-    try:
-        while time.monotonic() < deadline:
-            publisher.put(api.encode(api.EStop(latch)))
-            if seen.wait(0.25):
-                return True
-        return False
-    finally:
-        subscriber.undeclare()
-        publisher.undeclare()
