@@ -17,26 +17,31 @@ import sys
 import threading
 from pathlib import Path
 
-import pytest
+import unicodedata
 
-from paths import REPO
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from api.errors import GraphFormatError, TaskNotFoundError, TeachbotError
+from api.robot import MoveReply, MoveStatus, Pose2D
 from cli.main import main
 from executor.runner import Budget, Executor
 from executor.trace import Outcome
-from api.errors import GraphFormatError, TaskNotFoundError, TeachbotError
+from graph import limits, store
 from graph.store import (TaskLibrary, TaskNameError, dumps, graph_from_dict, loads, read_task,
-                         write_task)
+                         temp_name, write_task)
 from graph.vertices import Do, Graph, Move, Say
 from nlu.dialogue import Dialogue
 from nlu.parser import parse
-from executor_fixtures import KinematicRobot
 
+from executor_fixtures import KinematicRobot
 from paths import BAD_TASKS as BAD
+from paths import REPO
+
 CONTROL = json.loads((BAD / "_control-valid.json").read_text())
 HUGE = int("1" * 400)  # a 400-digit integer: too large for a float
+HI = Graph((Do(0, Say("hi")),), start=0)  # the smallest task: say "hi"
 SETTINGS = settings(max_examples=150, deadline=None,
                     suppress_health_check=[HealthCheck.function_scoped_fixture])
 
@@ -51,6 +56,14 @@ hostile_numbers = st.one_of(
     st.text(max_size=10),
     st.none(),
 )
+
+
+@pytest.fixture
+def library(tmp_path) -> TaskLibrary:
+    """A task library in the test's own folder, holding the task "get coffee" (HI)."""
+    library = TaskLibrary(tmp_path)
+    library.save("get coffee", HI)
+    return library
 
 
 def control_with(place: tuple, value) -> dict:
@@ -139,8 +152,6 @@ def test_tasks_check_on_a_400_digit_integer_in_a_process(tmp_path):
 @SETTINGS
 @given(key=st.sampled_from(sorted(NUMBER_PLACES)), value=hostile_numbers)
 def test_task_reader_takes_only_finite_numbers_in_range(key, value):
-    from graph import limits
-
     place = NUMBER_PLACES[key]
     data = control_with(place, value)
     try:
@@ -266,8 +277,6 @@ number_text = st.one_of(
     "turn until you are {} degrees from landmark 2", "if you are {} meters from landmark 1",
     "while landmark {} is visible", "turn around {}"]))
 def test_parser_understands_only_numbers_within_the_limits(number, template):
-    from graph import limits
-
     command = parse(template.format(number))
     json.dumps(command.to_dict(), ensure_ascii=False).encode("utf-8")
     if not command.understood:
@@ -331,7 +340,7 @@ def test_a_say_text_that_is_not_printable_is_not_saved(text, tmp_path):
 def test_a_task_name_with_control_characters_or_surrogates_is_refused(name, tmp_path):
     library = TaskLibrary(tmp_path)
     with pytest.raises(TaskNameError, match="character"):
-        library.save(name, Graph((Do(0, Say("hi")),), start=0))
+        library.save(name, HI)
     assert list(tmp_path.glob("*.json")) == []
 
 
@@ -394,9 +403,7 @@ def test_a_fifo_is_refused_not_read(tmp_path, capsys):
         _released(fifo, writer)
 
 
-def test_a_fifo_in_the_library_is_reported_not_listed(tmp_path):
-    library = TaskLibrary(tmp_path)
-    library.save("get coffee", Graph((Do(0, Say("hi")),), start=0))
+def test_a_fifo_in_the_library_is_reported_not_listed(library, tmp_path):
     os.mkfifo(tmp_path / "pipe.json")
     assert library.names() == ["get coffee"]
     assert [path.name for path, _ in library.broken()] == ["pipe.json"]
@@ -420,12 +427,7 @@ def _age(path: Path, seconds: float = 7200.0) -> None:
     os.utime(path, (stat.st_atime - seconds, stat.st_mtime - seconds))
 
 
-def test_stale_temp_files_of_dead_writers_are_cleaned_on_list(tmp_path):
-    from graph import store
-    from graph.store import temp_name
-
-    library = TaskLibrary(tmp_path)
-    library.save("get coffee", Graph((Do(0, Say("hi")),), start=0))
+def test_stale_temp_files_of_dead_writers_are_cleaned_on_list(library, tmp_path):
     dead, live = _dead_pid(), os.getpid()
     stale = tmp_path / temp_name("get-coffee.json", dead)
     versions = tmp_path / ".versions" / "get-coffee"
@@ -445,15 +447,13 @@ def test_stale_temp_files_of_dead_writers_are_cleaned_on_list(tmp_path):
     for path in (stale, stale_version, legacy, forgotten):
         assert not path.exists(), path
     assert live_writer.exists() and fresh_dead.exists()
-    library.save("other", Graph((Do(0, Say("hi")),), start=0))  # saving cleans too
+    library.save("other", HI)  # saving cleans too
     _age(fresh_dead, store.TEMP_GRACE_S + 60)
     library.save("other", Graph((Do(0, Say("hello")),), start=0))
     assert not fresh_dead.exists() and live_writer.exists()
 
 
-def test_names_list_only_tasks_that_load_once_each(tmp_path):
-    library = TaskLibrary(tmp_path)
-    library.save("get coffee", Graph((Do(0, Say("hi")),), start=0))
+def test_names_list_only_tasks_that_load_once_each(library, tmp_path):
     good = json.loads((tmp_path / "get-coffee.json").read_text())
     for stem in ("truncated", "truncated-2", "truncated-3"):
         (tmp_path / f"{stem}.json").write_text('{"format": "teachbot-task", "name": "truncated", ')
@@ -472,9 +472,7 @@ def test_names_list_only_tasks_that_load_once_each(tmp_path):
     assert "duplicate key" in broken["dup.json"]
 
 
-def test_tasks_lists_names_on_stdout_and_broken_files_on_stderr(tmp_path, capsys):
-    library = TaskLibrary(tmp_path)
-    library.save("get coffee", Graph((Do(0, Say("hi")),), start=0))
+def test_tasks_lists_names_on_stdout_and_broken_files_on_stderr(library, tmp_path, capsys):
     (tmp_path / "half.json").write_text('{"format": "teachbot-task"')
     assert main(["tasks", "--tasks", str(tmp_path)], modules=("cli.tasks",)) == 0
     out = capsys.readouterr()
@@ -487,7 +485,7 @@ def test_tasks_lists_names_on_stdout_and_broken_files_on_stderr(tmp_path, capsys
 def test_load_by_name_never_leaves_the_library(name, tmp_path, monkeypatch):
     outside = write_task(tmp_path / "outside.json", Graph((Do(0, Say("secret")),), start=0))
     library = TaskLibrary(tmp_path / "lib")
-    library.save("get coffee", Graph((Do(0, Say("hi")),), start=0))
+    library.save("get coffee", HI)
     monkeypatch.chdir(library.root)
     with pytest.raises((TaskNotFoundError, TaskNameError)):
         library.load(name.format(outside=outside))
@@ -508,8 +506,6 @@ def test_a_budget_out_of_range_is_refused_with_the_range(text):
 @SETTINGS
 @given(steps=hostile_numbers, time_s=hostile_numbers)
 def test_a_budget_is_finite_and_in_range_or_refused(steps, time_s):
-    from graph import limits
-
     try:
         budget = Budget(steps, time_s)
     except TeachbotError:
@@ -549,8 +545,6 @@ class _InstantRobot(KinematicRobot):
     """A double whose move is done at once (the property below runs hundreds of moves)."""
 
     def move(self, request, interrupted):
-        from api.robot import MoveReply, MoveStatus, Pose2D
-
         self.moves.append(request)
         return MoveReply(MoveStatus.DONE, Pose2D(self.x, self.y, self.theta), self.t)
 
@@ -558,8 +552,6 @@ class _InstantRobot(KinematicRobot):
 @SETTINGS
 @given(key=st.sampled_from(["dx", "dy", "dtheta", "vt", "vr"]), value=hostile_numbers)
 def test_the_runner_sends_only_moves_within_the_limits(key, value):
-    from graph import limits
-
     move = Move(**{"dx": 1.0, "dtheta": 0.5, key: value})
     robot = _InstantRobot()
     trace = Executor(Graph((Do(0, move),), start=0), robot).run()
@@ -575,10 +567,6 @@ def test_the_runner_sends_only_moves_within_the_limits(key, value):
 @SETTINGS
 @given(char=st.characters(blacklist_categories=()))
 def test_the_unprintable_characters_are_exactly_the_refused_categories(char):
-    import unicodedata
-
-    from graph import limits
-
     refused = unicodedata.category(char) in limits.UNPRINTABLE_CATEGORIES
     assert (limits.text_problem(f"a{char}b") is not None) == refused
     assert limits.printable(f"a{char}b") == ("a\ufffdb" if refused else f"a{char}b")

@@ -1,6 +1,6 @@
 """Narrow unit tests of the executor's stepper with a scripted kinematic robot double.
 
-The real proof is tests/test_executor_sim.py (the sim in its own process, over zenoh); these
+The real proof is tests/integration/test_executor_sim.py (the sim in its own process, over zenoh); these
 pin down Algorithm 3's traversal, budgets, stops, correction mode and the controllers' logic.
 """
 
@@ -11,17 +11,18 @@ import threading
 
 import pytest
 
+from api.errors import TeachbotError
+from api.robot import LandmarkObservation, Landmarks, Pose3D
 from executor.answers import ScriptedAnswers
 from executor.correction import Corrector
 from executor.perception import Perception, holds
 from executor.runner import Budget, Executor
 from executor.trace import Outcome, StepStatus
-from api.errors import TeachbotError
-from graph.vertices import Condition, Do, DoUntil, Move, Predicate
-from api.robot import Landmarks, LandmarkObservation, Pose3D
+from graph import codec
+from graph.vertices import Condition, Do, DoUntil, Graph, Move, Predicate
+
 from executor_fixtures import KinematicRobot, RecordingSpeaker
 from paper import COFFEE, GET_COFFEE, taught
-
 
 
 def coffee_world(open_: bool = True) -> dict:
@@ -131,12 +132,18 @@ def test_robot_lost_gives_error_with_zero_velocity_attempted():
     assert trace.outcome is Outcome.ERROR and "went away" in trace.reason
 
 
+def correcting(graph: Graph, robot: KinematicRobot,
+               answers: list[str]) -> tuple[Executor, RecordingSpeaker]:
+    """An executor in correction mode whose user gives `answers`, and the speaker it talks to."""
+    speaker = RecordingSpeaker()
+    corrector = Corrector(ScriptedAnswers(answers), speaker)
+    return Executor(graph, robot, speaker, corrector=corrector), speaker
+
+
 def test_correction_figure_7_revert_5_to_6_meters():
     graph = taught(["forward 5 meters", "say done", "stop"])
-    speaker = RecordingSpeaker()
-    answers = ScriptedAnswers(["Revert.", "Forward 6 meters", "confirm"])
     robot = KinematicRobot({})
-    executor = Executor(graph, robot, speaker, corrector=Corrector(answers, speaker))
+    executor, speaker = correcting(graph, robot, ["Revert.", "Forward 6 meters", "confirm"])
     trace = executor.run()
     assert speaker.sentences[:4] == [
         "Go forward for 5 meters.",
@@ -148,15 +155,19 @@ def test_correction_figure_7_revert_5_to_6_meters():
     assert executor.graph[0] == Do(0, Move(dx=6.0), (1,))
     assert trace.revisions[0]["old"]["action"]["dx"] == 5.0
     assert trace.outcome is Outcome.COMPLETED
+    # the trace holds the task file's JSON: its vertices and actions decode back
+    revision = trace.revisions[0]
+    assert codec.decode_vertex(revision["old"], 0) == graph[0]
+    assert codec.decode_vertex(revision["new"], 0) == executor.graph[0]
+    assert codec.decode_action(trace.steps[0].action) == Move(dx=6.0)
 
 
 def test_correction_not_understood_is_asked_again_and_switches_to_closed_loop():
     graph = taught(["forward 5 meters", "say done", "stop"])
-    speaker = RecordingSpeaker()
-    answers = ScriptedAnswers(["what?", "revert", "banana", "forward until you are 0.5 meters from landmark 1",
-                               "confirm"])
     robot = KinematicRobot({1: (3.0, 0.0)})
-    executor = Executor(graph, robot, speaker, corrector=Corrector(answers, speaker))
+    executor, speaker = correcting(graph, robot, [
+        "what?", "revert", "banana", "forward until you are 0.5 meters from landmark 1",
+        "confirm"])
     trace = executor.run()
     assert speaker.sentences.count("Should I confirm this action or revert it?") == 3  # 2 + say done
     assert speaker.sentences.count("Please give me a new command to replace this with.") == 2
@@ -167,11 +178,29 @@ def test_correction_not_understood_is_asked_again_and_switches_to_closed_loop():
     assert trace.outcome is Outcome.COMPLETED
 
 
+@pytest.mark.parametrize("answers", [["stop"], ["cancel"], ["revert", "stop"],
+                                     ["revert", "cancel"]])
+def test_stop_or_cancel_at_either_question_ends_the_run_before_the_action(answers):
+    robot = KinematicRobot({})
+    executor, speaker = correcting(taught(["forward 1 meters", "stop"]), robot, answers)
+    trace = executor.run()
+    assert trace.outcome is Outcome.STOPPED and trace.steps == []
+    assert trace.reason == f"the user said {answers[-1]!r} in correction mode"
+    assert speaker.sentences[-1] == "Ending the run."
+    assert robot.x == 0.0 and robot.at_rest
+
+
+def test_shutdown_as_a_replacement_makes_the_vertex_a_shutdown():
+    executor, _ = correcting(taught(["forward 1 meters", "say done"]), KinematicRobot({}),
+                             ["revert", "shutdown"])
+    trace = executor.run()
+    assert trace.outcome is Outcome.SHUTDOWN and trace.said == []
+    assert [s.result for s in trace.steps] == [StepStatus.SHUTDOWN]
+
+
 def test_correction_without_more_answers_stops():
-    graph = taught(["forward 1 meters", "stop"])
-    speaker = RecordingSpeaker()
-    trace = Executor(graph, KinematicRobot({}), speaker,
-                     corrector=Corrector(ScriptedAnswers([]), speaker)).run()
+    executor, _ = correcting(taught(["forward 1 meters", "stop"]), KinematicRobot({}), [])
+    trace = executor.run()
     assert trace.outcome is Outcome.STOPPED and trace.steps == []
 
 

@@ -41,6 +41,12 @@ FOLLOW = Graph(name="follow the sign", start=0, vertices=(
 ))
 
 
+@pytest.fixture
+def library(tmp_path) -> TaskLibrary:
+    """An empty task library in the test's own folder."""
+    return TaskLibrary(tmp_path)
+
+
 @pytest.mark.parametrize("graph", [GET_COFFEE, FOLLOW, Graph()], ids=["coffee", "follow", "empty"])
 def test_round_trip(graph, tmp_path):
     assert loads(dumps(graph)) == graph
@@ -100,8 +106,7 @@ CRASH = textwrap.dedent("""
 
 
 @pytest.mark.parametrize("moment", ["archive", "replace"])
-def test_crash_during_save_leaves_the_old_file_intact(tmp_path, moment):
-    library = TaskLibrary(tmp_path)
+def test_crash_during_save_leaves_the_old_file_intact(library, tmp_path, moment):
     path = library.save("get coffee", GET_COFFEE)
     result = subprocess.run([sys.executable, "-c", CRASH, str(tmp_path), moment], cwd=REPO,
                             capture_output=True, text=True, timeout=60)
@@ -170,8 +175,7 @@ def test_default_root_follows_env(monkeypatch, tmp_path):
 
 # --- the library --------------------------------------------------------------------------
 
-def test_save_and_load_by_spoken_name(tmp_path):
-    library = TaskLibrary(tmp_path)
+def test_save_and_load_by_spoken_name(library, tmp_path):
     path = library.save("Get Coffee", GET_COFFEE)
     assert path == tmp_path / "get-coffee.json"
     assert library.load("get  coffee") == GET_COFFEE
@@ -179,15 +183,13 @@ def test_save_and_load_by_spoken_name(tmp_path):
     assert library.resolve("GET COFFEE") == path
 
 
-def test_save_stores_the_name_it_was_saved_under(tmp_path):
-    library = TaskLibrary(tmp_path)
+def test_save_stores_the_name_it_was_saved_under(library):
     library.save("Morning Round", GET_COFFEE)
     assert library.load("morning round").name == "morning round"
     assert library.names() == ["morning round"]
 
 
-def test_saving_again_keeps_the_old_version(tmp_path):
-    library = TaskLibrary(tmp_path)
+def test_saving_again_keeps_the_old_version(library, tmp_path):
     library.save("get coffee", GET_COFFEE)
     assert library.versions("get coffee") == []
     library.save("get coffee", GET_COFFEE)  # unchanged: not a new version
@@ -207,8 +209,7 @@ def test_saving_again_keeps_the_old_version(tmp_path):
         library.load("get coffee", version=7)
 
 
-def test_versions_list_number_saved_time_and_size(tmp_path):
-    library = TaskLibrary(tmp_path)
+def test_versions_list_number_saved_time_and_size(library, tmp_path):
     first = library.save("get coffee", GET_COFFEE)
     os.utime(first, (1_000_000_000, 1_000_000_000))  # saved long ago
     library.save("get coffee", FOLLOW)
@@ -219,16 +220,14 @@ def test_versions_list_number_saved_time_and_size(tmp_path):
     assert oldest.path == tmp_path / ".versions" / "get-coffee" / "1.json"
 
 
-def test_a_kept_version_that_does_not_load_is_listed_without_a_size(tmp_path):
-    library = TaskLibrary(tmp_path)
+def test_a_kept_version_that_does_not_load_is_listed_without_a_size(library):
     library.save("get coffee", GET_COFFEE)
     library.save("get coffee", FOLLOW)
     library.versions("get coffee")[0].path.write_text("{")
     assert [(v.number, v.vertices) for v in library.versions("get coffee")] == [(1, None)]
 
 
-def test_restore_makes_a_version_current_as_a_new_version(tmp_path):
-    library = TaskLibrary(tmp_path)
+def test_restore_makes_a_version_current_as_a_new_version(library):
     library.save("get coffee", GET_COFFEE)
     broken = Graph(GET_COFFEE.vertices[:2] + (Do(2, Move(6.0), (3,)),) + GET_COFFEE.vertices[3:],
                    start=0, name="get coffee")
@@ -242,8 +241,7 @@ def test_restore_makes_a_version_current_as_a_new_version(tmp_path):
     assert [v.number for v in library.versions("get coffee")] == [1, 2, 3]
 
 
-def test_restoring_the_current_task_adds_no_version(tmp_path):
-    library = TaskLibrary(tmp_path)
+def test_restoring_the_current_task_adds_no_version(library):
     library.save("get coffee", GET_COFFEE)
     library.save("get coffee", FOLLOW)
     library.restore("get coffee", 1)
@@ -251,8 +249,7 @@ def test_restoring_the_current_task_adds_no_version(tmp_path):
     assert [v.number for v in library.versions("get coffee")] == [1, 2]
 
 
-def test_restore_keeps_the_name_it_is_restored_under(tmp_path):
-    library = TaskLibrary(tmp_path)
+def test_restore_keeps_the_name_it_is_restored_under(library):
     library.save("get coffee", GET_COFFEE)
     library.save("get coffee", FOLLOW)
     library.rename("get coffee", "fetch coffee")
@@ -261,8 +258,7 @@ def test_restore_keeps_the_name_it_is_restored_under(tmp_path):
     assert library.names() == ["fetch coffee"]
 
 
-def test_restore_of_a_missing_version_or_task_says_what_exists(tmp_path):
-    library = TaskLibrary(tmp_path)
+def test_restore_of_a_missing_version_or_task_says_what_exists(library):
     library.save("get coffee", GET_COFFEE)
     with pytest.raises(TaskNotFoundError, match="has no version 3; kept versions: none"):
         library.restore("get coffee", 3)
@@ -271,8 +267,7 @@ def test_restore_of_a_missing_version_or_task_says_what_exists(tmp_path):
     assert library.load("get coffee") == GET_COFFEE
 
 
-def test_missing_task_lists_what_exists(tmp_path):
-    library = TaskLibrary(tmp_path)
+def test_missing_task_lists_what_exists(library):
     with pytest.raises(TaskNotFoundError, match="no task named 'get tea' in .*; saved tasks: "
                                                 "none yet"):
         library.load("get tea")
@@ -293,8 +288,7 @@ def test_resolve_accepts_a_path(tmp_path, monkeypatch):
         library.resolve("nope.json")
 
 
-def test_names_ignore_temp_files_versions_and_lock(tmp_path):
-    library = TaskLibrary(tmp_path)
+def test_names_ignore_temp_files_versions_and_lock(library, tmp_path):
     library.save("a", GET_COFFEE)
     library.save("a", FOLLOW)
     (tmp_path / ".a.json.x1y2.tmp").write_text("{half")
@@ -302,8 +296,7 @@ def test_names_ignore_temp_files_versions_and_lock(tmp_path):
     assert library.names() == ["a"]
 
 
-def test_broken_file_is_reported_not_listed(tmp_path):
-    library = TaskLibrary(tmp_path)
+def test_broken_file_is_reported_not_listed(library, tmp_path):
     (tmp_path / "old-task.json").write_text('{"format": "teachbot-task", "vers')
     assert library.names() == []
     [(path, reason)] = library.broken()
@@ -312,8 +305,7 @@ def test_broken_file_is_reported_not_listed(tmp_path):
         library.load("old task")
 
 
-def test_delete(tmp_path):
-    library = TaskLibrary(tmp_path)
+def test_delete(library, tmp_path):
     library.save("get coffee", GET_COFFEE)
     library.save("get coffee", FOLLOW)
     library.save("follow", FOLLOW)
@@ -324,8 +316,7 @@ def test_delete(tmp_path):
         library.delete("get coffee")
 
 
-def test_rename_moves_the_versions_too(tmp_path):
-    library = TaskLibrary(tmp_path)
+def test_rename_moves_the_versions_too(library, tmp_path):
     library.save("get coffee", GET_COFFEE)
     library.save("get coffee", FOLLOW)
     path = library.rename("get coffee", "Fetch Coffee")
@@ -337,8 +328,7 @@ def test_rename_moves_the_versions_too(tmp_path):
         library.load("get coffee")
 
 
-def test_rename_onto_an_existing_task_is_refused(tmp_path):
-    library = TaskLibrary(tmp_path)
+def test_rename_onto_an_existing_task_is_refused(library):
     library.save("a", GET_COFFEE)
     library.save("b", FOLLOW)
     with pytest.raises(TaskExistsError, match="a task named 'b' already exists"):
@@ -346,8 +336,7 @@ def test_rename_onto_an_existing_task_is_refused(tmp_path):
     assert library.load("a") == Graph(GET_COFFEE.vertices, 0, "a")
 
 
-def test_rename_to_same_slug_changes_the_stored_name(tmp_path):
-    library = TaskLibrary(tmp_path)
+def test_rename_to_same_slug_changes_the_stored_name(library):
     library.save("get-coffee", GET_COFFEE)
     library.rename("get-coffee", "get coffee")
     assert library.names() == ["get coffee"]
