@@ -12,7 +12,8 @@ from api.errors import GraphFormatError
 from graph.render import RenderError, describe_condition, label, number, render, to_dot
 from graph.vertices import (Condition, Conditional, Do, Graph, Move, Predicate,
                             Say, Shutdown)
-from test_store import FOLLOW, GET_COFFEE
+from paper import FIGURE_4B as FOLLOW
+from paper import FIGURE_5B as GET_COFFEE
 
 needs_dot = pytest.mark.usefixtures("graphviz")
 

@@ -11,34 +11,16 @@ from pathlib import Path
 
 import pytest
 
-from graph import store
 from api.errors import GraphFormatError, TaskNotFoundError
+from graph import store
 from graph.store import (TaskExistsError, TaskLibrary, TaskNameError, default_root, dumps,
                          graph_from_dict, graph_to_dict, loads, normalise_name, read_task, slug,
                          write_task)
-from graph.vertices import (Condition, Conditional, Do, DoUntil, GoTo, Graph, Move, Predicate,
-                            Say, Shutdown, degrees)
+from graph.vertices import Do, Graph, Move
 
+from paper import FIGURE_4B as FOLLOW
+from paper import FIGURE_5B as GET_COFFEE
 from paths import REPO
-
-# Figure 5b, "get coffee", as our data model draws it (turn left is +pi/2, counter-clockwise).
-GET_COFFEE = Graph(name="get coffee", start=0, vertices=(
-    DoUntil(0, Move(5.0, 0.0, 0.0, 0.5, 0.5), Condition(1, Predicate.DISTANCE, 0.1), (1,)),
-    DoUntil(1, Move(0.0, 0.0, -12.5, 0.2, 0.2), Condition(2, Predicate.ANGLE, degrees(30)), (2,)),
-    Do(2, Move(5.0, 0.0, 0.0, 0.5, 0.5), (3,)),
-    Do(3, Move(0.0, 0.0, degrees(90), 0.2, 0.2), (4,)),
-    Conditional(4, Condition(3, Predicate.VISIBLE), (5, 6)),
-    Do(5, Say("I would like to order a cup of coffee"), (None,)),
-    Do(6, Shutdown(), (None,)),
-))
-
-# Figure 4b, "follow the sign": a while loop with an if/else inside.
-FOLLOW = Graph(name="follow the sign", start=0, vertices=(
-    Conditional(0, Condition(1, Predicate.VISIBLE), (1, None)),
-    DoUntil(1, Move(0.0, 0.0, 12.5, 0.2, 0.2), Condition(1, Predicate.FACING), (2,)),
-    DoUntil(2, Move(0.2, 0.0, 0.0, 0.5, 0.5), Condition(1, Predicate.DISTANCE, 0.5, True), (3,)),
-    GoTo(3, (0,)),
-))
 
 
 @pytest.fixture
