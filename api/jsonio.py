@@ -5,7 +5,7 @@ silently wins), NaN and Infinity, numbers too large for a float (a 400-digit int
 surrogates from "\\ud800" escapes, and nesting deep enough to exhaust the stack. `loads()`
 refuses each with a `JSONFormatError` naming the place (`vertices[2].action.dx`) and the rule.
 So every number it returns is an int or a float that is finite as a float, and every string is
-encodable Unicode. Ranges and keys are the reader's business (graph/store.py, sim/api.py).
+encodable Unicode. Ranges and keys are the reader's business (graph/store.py, api/robot.py).
 """
 
 from __future__ import annotations

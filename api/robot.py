@@ -9,8 +9,8 @@ most MAX_PAYLOAD_BYTES long.
 
 Units: meters, radians, m/s, rad/s, seconds of SIM time (`t`). Angles follow REP-103: x forward,
 y left, z up, counter-clockwise positive. Landmark `distance` is measured from the robot BODY
-(the edge of its round footprint, `ROBOT_RADIUS_M`) to the marker centre, in the plane (§7 of the
-team contracts: "0.1 meters from landmark 1" means the robot's front is 10 cm from the sign).
+(the edge of its round footprint, `ROBOT_RADIUS_M`) to the marker centre, in the plane: "0.1 meters
+from landmark 1" means the robot's front is 10 cm from the sign, as a person would measure it.
 
 Numbers: every number in a payload is a JSON number (never a bool or a string), finite, and
 inside its field's range (each message's `RANGES`, built from the `Range` constants below, of
@@ -157,71 +157,6 @@ def wrap_angle(angle_rad: float) -> float:
     """An angle in (-pi, pi]."""
     wrapped = math.atan2(math.sin(angle_rad), math.cos(angle_rad))
     return math.pi if wrapped == -math.pi else wrapped
-
-
-def _key_shown(key: Any) -> str:
-    return key if isinstance(key, str) and key.isprintable() and len(key) <= 40 else shown(key)
-
-
-def _number(message: str, key: str, value: Any, allowed: Range) -> float:
-    """A finite float within `allowed`; -0.0 becomes 0.0."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise MessageError(f"{message}: {key!r} must be a number in {allowed.interval}, "
-                           f"got {shown(value)}")
-    if isinstance(value, float) and not math.isfinite(value):
-        raise MessageError(f"{message}: {key!r} must be finite, in {allowed.interval}, "
-                           f"got {shown(value)}")
-    if value not in allowed:  # int/float comparison is exact in Python: no overflow
-        raise MessageError(f"{message}: {key!r} must be in {allowed.interval}, got {shown(value)}")
-    return float(value) + 0.0
-
-
-def _integer(message: str, key: str, value: Any, allowed: Range) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value not in allowed:
-        raise MessageError(f"{message}: {key!r} must be an integer in {allowed.interval}, "
-                           f"got {shown(value)}")
-    return value
-
-
-def _flag(message: str, key: str, value: Any) -> bool:
-    if not isinstance(value, bool):
-        raise MessageError(f"{message}: {key!r} must be true or false, got {shown(value)}")
-    return value
-
-
-def _text(message: str, key: str, value: Any) -> str:
-    if not isinstance(value, str) or len(value) > MAX_TEXT_CHARS:
-        raise MessageError(f"{message}: {key!r} must be a string of at most {MAX_TEXT_CHARS} "
-                           f"characters, got {shown(value)}")
-    return value
-
-
-def _commander(message: str, value: Any) -> str:
-    if not isinstance(value, str) or not COMMANDER_ID.fullmatch(value):
-        raise MessageError(f"{message}: 'commander' must be a commander id matching "
-                           f"{COMMANDER_ID.pattern}, got {shown(value)}")
-    return value
-
-
-def _object(message: str, data: Any, allowed: tuple[str, ...], required: tuple[str, ...] = ()) -> dict:
-    if not isinstance(data, dict):
-        raise MessageError(f"{message}: expected a JSON object, got {shown(data)}")
-    unknown = [key for key in data if key not in allowed]
-    if unknown:
-        names = ", ".join(_key_shown(key) for key in unknown[:5])
-        more = f" and {len(unknown) - 5} more" if len(unknown) > 5 else ""
-        raise MessageError(f"{message}: unknown key(s) {names}{more}; "
-                           f"allowed keys are {', '.join(allowed)}")
-    missing = [key for key in required if key not in data]
-    if missing:
-        raise MessageError(f"{message}: missing key(s) {', '.join(missing)}")
-    return data
-
-
-def _numbers(message: str, data: dict, ranges: dict[str, Range]) -> dict[str, float]:
-    """The keys of `ranges` that are present in `data`, each read with `_number`."""
-    return {key: _number(message, key, data[key], allowed) for key, allowed in ranges.items()
-            if key in data}
 
 
 def decode_json(payload: bytes | bytearray | memoryview | str, message: str) -> Any:
@@ -496,8 +431,7 @@ class ResetRequest:
     @classmethod
     def from_dict(cls, data: Any, message: str = "reset") -> ResetRequest:
         data = _object(message, data, ("pose",))
-        pose = data.get("pose")
-        return cls(None if pose is None else Pose2D.from_dict(pose, f"{message} pose"))
+        return cls(Pose2D.from_dict(data["pose"], f"{message} pose") if "pose" in data else None)
 
 
 @dataclass(frozen=True)
@@ -581,13 +515,6 @@ class LandmarkObservation:
                    _number(message, "distance", data["distance"], LANDMARK_DISTANCE_M),
                    _number(message, "bearing", data["bearing"], HEADING_RAD),
                    Pose3D.from_dict(data["pose"], f"{message} pose"))
-
-
-def _items(message: str, key: str, value: Any) -> list:
-    if not isinstance(value, list) or len(value) > MAX_LANDMARKS:
-        raise MessageError(f"{message}: {key!r} must be a list of at most {MAX_LANDMARKS} "
-                           f"items, got {shown(value)}")
-    return value
 
 
 @dataclass(frozen=True)
@@ -680,3 +607,77 @@ class Truth:
 
     def landmark(self, landmark_id: int) -> LandmarkTruth | None:
         return next((m for m in self.landmarks if m.id == landmark_id), None)
+
+
+# -- reading a message's fields: each refuses with a MessageError that names the message,
+# the key, what is allowed and what came --------------------------------------------------------
+def _key_shown(key: Any) -> str:
+    return key if isinstance(key, str) and key.isprintable() and len(key) <= 40 else shown(key)
+
+
+def _number(message: str, key: str, value: Any, allowed: Range) -> float:
+    """A finite float within `allowed`; -0.0 becomes 0.0."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise MessageError(f"{message}: {key!r} must be a number in {allowed.interval}, "
+                           f"got {shown(value)}")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise MessageError(f"{message}: {key!r} must be finite, in {allowed.interval}, "
+                           f"got {shown(value)}")
+    if value not in allowed:  # int/float comparison is exact in Python: no overflow
+        raise MessageError(f"{message}: {key!r} must be in {allowed.interval}, got {shown(value)}")
+    return float(value) + 0.0
+
+
+def _integer(message: str, key: str, value: Any, allowed: Range) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value not in allowed:
+        raise MessageError(f"{message}: {key!r} must be an integer in {allowed.interval}, "
+                           f"got {shown(value)}")
+    return value
+
+
+def _flag(message: str, key: str, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise MessageError(f"{message}: {key!r} must be true or false, got {shown(value)}")
+    return value
+
+
+def _text(message: str, key: str, value: Any) -> str:
+    if not isinstance(value, str) or len(value) > MAX_TEXT_CHARS:
+        raise MessageError(f"{message}: {key!r} must be a string of at most {MAX_TEXT_CHARS} "
+                           f"characters, got {shown(value)}")
+    return value
+
+
+def _commander(message: str, value: Any) -> str:
+    if not isinstance(value, str) or not COMMANDER_ID.fullmatch(value):
+        raise MessageError(f"{message}: 'commander' must be a commander id matching "
+                           f"{COMMANDER_ID.pattern}, got {shown(value)}")
+    return value
+
+
+def _object(message: str, data: Any, allowed: tuple[str, ...], required: tuple[str, ...] = ()) -> dict:
+    if not isinstance(data, dict):
+        raise MessageError(f"{message}: expected a JSON object, got {shown(data)}")
+    unknown = [key for key in data if key not in allowed]
+    if unknown:
+        names = ", ".join(_key_shown(key) for key in unknown[:5])
+        more = f" and {len(unknown) - 5} more" if len(unknown) > 5 else ""
+        raise MessageError(f"{message}: unknown key(s) {names}{more}; "
+                           f"allowed keys are {', '.join(allowed)}")
+    missing = [key for key in required if key not in data]
+    if missing:
+        raise MessageError(f"{message}: missing key(s) {', '.join(missing)}")
+    return data
+
+
+def _numbers(message: str, data: dict, ranges: dict[str, Range]) -> dict[str, float]:
+    """The keys of `ranges` that are present in `data`, each read with `_number`."""
+    return {key: _number(message, key, data[key], allowed) for key, allowed in ranges.items()
+            if key in data}
+
+
+def _items(message: str, key: str, value: Any) -> list:
+    if not isinstance(value, list) or len(value) > MAX_LANDMARKS:
+        raise MessageError(f"{message}: {key!r} must be a list of at most {MAX_LANDMARKS} "
+                           f"items, got {shown(value)}")
+    return value

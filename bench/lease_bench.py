@@ -3,7 +3,7 @@
     .venv/bin/python bench/lease_bench.py [--trials 50] [--healthy 10] [--busy 1] [--seed 1]
         [--kinds KIND [KIND ...]]
 
-Starts `python -m sim --world empty` at real time (speed 1), then, per kind, `--trials` times:
+Starts `python -m cli sim --world empty` at real time (speed 1), then, per kind, `--trials` times:
 starts a commander, has it run a task, waits until the robot moves (> 0.2 m/s), waits a random
 0-0.8 s more, kills the commander with SIGKILL, and measures the wall time from the kill until a
 `state` message arrives that shows the robot at rest (|v| < 0.01 m/s and |wz| < 0.01 rad/s).

@@ -7,7 +7,7 @@ Prints a table. Measures:
   process pinned to one core, over four views (the get_coffee lab looking at the door, the
   corridor wall filling the view, the empty world with landmark 1 2 m ahead, and landmark 1 1 m
   ahead, where its area-integrated panel costs most);
-- sim real-time factor: a `python -m sim` process asked for --speed 100 (as fast as it can),
+- sim real-time factor: a `python -m cli sim` process asked for --speed 100 (as fast as it can),
   camera and detector running at 30 Hz of sim time: sim seconds per wall second;
 - robots at 30 Hz perception: K robot processes at --speed 1 side by side; the largest K for
   which every robot keeps a real-time factor >= 0.95 (so its perception keeps 30 Hz of wall time).

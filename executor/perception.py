@@ -4,7 +4,7 @@ The executor reads only the robot's `landmarks` stream (perception: ArUco detect
 frame), never ground truth. A `Perception` keeps a short window of the latest frames so that a
 single missed detection does not flip a condition, as the paper's 30 Hz AR-tag callback would.
 
-Thresholds (all documented in the README):
+Thresholds:
 - "visible" in a Conditional: the landmark was seen in at least one of the last
   `VISIBLE_WINDOW_FRAMES` = 5 frames, which at the sim's 30 Hz is the last ~0.17 s of sim time;
   a Conditional waits for that many fresh frames taken after it starts, so it is judged on what

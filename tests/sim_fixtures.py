@@ -252,9 +252,17 @@ class SimProcess:
         return self.move_raw(api.encode(request), timeout_s)
 
     def reset(self, pose=None, timeout_s: float = 10.0):
-        """Send a `reset` query; returns the decoded ResetReply."""
-        for reply in self.session.get(self.key(api.RESET), payload=api.encode(api.ResetRequest(pose)),
-                                      timeout=timeout_s):
+        """Send a `reset` query (None: to the world's start); returns the decoded ResetReply."""
+        return self.reset_raw(api.encode(api.ResetRequest(pose)), timeout_s)
+
+    def reset_raw(self, payload: bytes | None, timeout_s: float = 10.0):
+        """Send a raw `reset` query; returns the decoded ResetReply (or raises on no reply)."""
+        kwargs = {"timeout": timeout_s}
+        if payload is not None:
+            kwargs["payload"] = payload
+        for reply in self.session.get(self.key(api.RESET), **kwargs):
+            if reply.ok is None:
+                raise RuntimeError(f"reset error reply: {reply.err.payload.to_bytes()!r}")
             return api.ResetReply.from_dict(json.loads(reply.ok.payload.to_bytes()))
         raise TimeoutError(f"no reset reply within {timeout_s} s; sim log:\n{self.log()}")
 

@@ -4,7 +4,7 @@ Ground truth (`truth`) is read by these tests only, to check where the robot rea
 executor itself never subscribes to it. The sim runs at --speed 2-3 (sim time drives every
 controller, so results hold at any speed the machine keeps up with).
 
-Tolerances checked here (also in the README):
+Tolerances checked here:
 - get coffee ends within COUNTER_TOLERANCE_M (position) and COUNTER_TOLERANCE_DEG (heading)
   of the world's "counter" place;
 - "forward until you are 0.5 meters from landmark 1" stops within 3 cm of 0.5 m;

@@ -1,6 +1,6 @@
 """Perception from rendered frames (ArUco + solvePnP), checked against the sim's ground truth.
 
-Issue 3's accuracy bound (distance error < 3 %, bearing error < 1 deg over 0.3-3 m), at the
+The accuracy bound (distance error < 3 %, bearing error < 1 deg over 0.3-3 m), at the
 default 320x240 camera, where a 0.2 m marker is only ~13 px wide at 3 m.
 """
 

@@ -40,7 +40,7 @@ hostile_json = st.recursive(hostile_leaf, lambda inner: st.one_of(
 
 DECODERS = [api.Twist, api.CmdVel, api.MoveRequest, api.EStop, api.Brake, api.RobotState,
             api.Pose2D, api.Pose3D, api.LandmarkObservation, api.Landmarks, api.LandmarkTruth,
-            api.Truth, api.MoveReply]
+            api.Truth, api.MoveReply, api.ResetRequest, api.ResetReply]
 
 
 def _sample(cls) -> dict:
@@ -56,7 +56,9 @@ def _sample(cls) -> dict:
         api.LandmarkObservation: seen, api.Landmarks: api.Landmarks(1.5, (seen,)),
         api.LandmarkTruth: api.LandmarkTruth(1, pose3, 0.5, 0.1, True),
         api.Truth: api.Truth(1.0, api.Pose2D(), (api.LandmarkTruth(1, pose3, 0.5, 0.1, True),), "empty"),
-        api.MoveReply: api.MoveReply(api.MoveStatus.DONE, api.Pose2D(), 1.0)}
+        api.MoveReply: api.MoveReply(api.MoveStatus.DONE, api.Pose2D(), 1.0),
+        api.ResetRequest: api.ResetRequest(api.Pose2D(1.0, 2.0, 0.5)),
+        api.ResetReply: api.ResetReply(api.RobotState(2.0, api.Pose2D(1, 0, 0), api.Twist()))}
     return examples[cls].to_dict()
 
 
@@ -223,6 +225,7 @@ def test_hostile_payloads_on_every_leaf_leave_the_robot_alive_and_obedient(sim):
     for payload in _hostile(["brake"]):
         sim.put("brake", payload)
     refused = [sim.move_raw(payload, timeout_s=10.0) for payload in _hostile(api.MoveRequest.RANGES)]
+    resets = [sim.reset_raw(payload) for payload in _hostile(["pose"]) + [b'{"pose": null}']]
     for payload in _hostile(["width"]):
         for reply in sim.session.get(sim.key("camera"), payload=payload, timeout=5.0):
             assert reply.ok is None or reply.ok.payload.to_bytes()[:2] == b"\xff\xd8"
@@ -231,6 +234,7 @@ def test_hostile_payloads_on_every_leaf_leave_the_robot_alive_and_obedient(sim):
     assert sim.process.poll() is None, sim.log()
     assert all(r.status is api.MoveStatus.REJECTED and r.error for r in refused), refused
     assert not [r for r in refused if UNLEASED in r.error], "refused for want of a lease, not the payload"
+    assert all(not r.ok and r.error.startswith("reset") for r in resets), [r for r in resets if r.ok]
     assert sim.alive_tokens() and not sim.state.estop
     start = sim.truth.robot
     assert sim.move(dx=0.4).ok

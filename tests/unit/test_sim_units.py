@@ -169,7 +169,8 @@ def test_a_reset_cancels_the_move_drops_the_brake_and_puts_the_base_at_rest_else
 
 @pytest.mark.parametrize("data, needle", [
     ({"pose": {"x": 1, "y": 0}}, "missing key"), ({"where": 1}, "unknown key"),
-    ({"pose": {"x": 1e9, "y": 0, "theta": 0}}, r"'x' must be in"), ([], "JSON object")])
+    ({"pose": {"x": 1e9, "y": 0, "theta": 0}}, r"'x' must be in"), ([], "JSON object"),
+    ({"pose": None}, "reset pose: expected a JSON object, got null")])
 def test_a_bad_reset_request_is_refused(data, needle):
     with pytest.raises(MessageError, match=needle):
         api.ResetRequest.from_dict(data)
