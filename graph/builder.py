@@ -114,12 +114,16 @@ class GraphBuilder:
         """Add a vertex, join every open end to it, and return its id."""
         vertex_id = len(self._vertices)
         self._vertices.append(record)
+        self._join_open_ends(vertex_id)
+        return vertex_id
+
+    def _join_open_ends(self, vertex_id: int) -> None:
+        """Link every open end to `vertex_id`; it is the first vertex of any do body still empty."""
         for source, slot in self._open:
             self._vertices[source]["children"][slot] = vertex_id
         for frame in self._stack:
             if frame.kind == BlockKind.DO and frame.first is None:
                 frame.first = vertex_id
-        return vertex_id
 
     # --- public operations (each one is a step) ------------------------------------------
 
@@ -309,12 +313,7 @@ class GraphBuilder:
                 if child is None:
                     ends.append((vertex.id + offset, slot))
             self._vertices.append(record)
-        # The one extra edge of §3.3: the open ends lead to the loaded task's start.
-        for source, slot in self._open:
-            self._vertices[source]["children"][slot] = start
-        for frame in self._stack:
-            if frame.kind == BlockKind.DO and frame.first is None:
-                frame.first = start
+        self._join_open_ends(start)  # the one extra edge of §3.3: to the loaded task's start
         self._open = ends
         return start
 
