@@ -21,8 +21,8 @@ import math
 from collections import deque
 from dataclasses import dataclass, field
 
-from graph.vertices import Condition, Predicate
 from api.robot import LandmarkObservation, Landmarks
+from graph.vertices import Condition, Predicate
 
 Frame = Landmarks  # one `landmarks` message: sim time t and every landmark in that camera frame
 Sighting = LandmarkObservation

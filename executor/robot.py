@@ -22,7 +22,6 @@ Each one raises `RobotLostError`, which the runner turns into the outcome `error
 
 from __future__ import annotations
 
-from api.errors import RobotLostError
 import dataclasses
 import itertools
 import json
@@ -33,10 +32,11 @@ import time
 from dataclasses import dataclass
 from typing import Callable, Protocol
 
-from executor.perception import Frame, Perception, snapshot
 from api import robot as api
+from api.errors import RobotError, RobotLostError
 from api.robot import (CmdVel, MoveReply, MoveRequest, MoveStatus, Pose2D, ResetReply, ResetRequest,
-                       RobotError, RobotState)
+                       RobotState)
+from executor.perception import Frame, Perception, snapshot
 
 STATE_TIMEOUT_S = 1.5  # wall seconds without `state` after which the robot counts as gone
 READY_TIMEOUT_S = 10.0  # wall seconds `open()` waits for the robot's token and first messages

@@ -16,9 +16,10 @@ import sys
 from dataclasses import dataclass
 from typing import Protocol
 
-from voice.tts import Backend, SpeechError, TextToSpeech, Spoken
+from api.errors import SpeechError
+from voice.tts import Backend, Spoken, TextToSpeech
 
-__all__ = ["Backend", "PrintingSpeaker", "Speaker", "SpeechError", "TextToSpeech", "Spoken"]
+__all__ = ["Backend", "PrintingSpeaker", "Speaker", "SpeechError", "Spoken", "TextToSpeech"]
 
 
 class Speaker(Protocol):

@@ -10,10 +10,11 @@ from __future__ import annotations
 import math
 from collections import deque
 
-from executor.perception import Frame, Perception
-from executor.robot import RobotLostError, Tick
+from api.errors import RobotLostError
 from api.robot import (ROBOT_RADIUS_M, LandmarkObservation, MoveReply, MoveStatus, Pose2D, Pose3D,
-                     RobotState, Twist, wrap_angle)
+                       RobotState, Twist, wrap_angle)
+from executor.perception import Frame, Perception
+from executor.robot import Tick
 
 HALF_FOV_RAD = math.radians(37.5)
 
