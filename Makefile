@@ -5,6 +5,7 @@
 
 SHELL := /bin/bash
 VENV ?= .venv
+PYTHON ?= python3
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.teachbot-installed
 DEB_PACKAGES := libportaudio2 espeak-ng sox graphviz pulseaudio pulseaudio-utils libsndfile1
@@ -25,13 +26,17 @@ system:
 	  fi; \
 	fi
 
-# The virtual environment; reinstalled only when pyproject.toml changes.
+# The virtual environment (Python 3.11 or newer); reinstalled only when pyproject.toml changes.
 python: $(STAMP)
 $(STAMP): pyproject.toml
-	@test -x $(PY) || python3 -m venv $(VENV)
+	@test -x $(PY) || { $(PYTHON) -c 'import sys; sys.exit(sys.version_info < (3, 11))' || \
+	  { echo "error: teachbot needs Python 3.11 or newer; $(PYTHON) is $$($(PYTHON) --version 2>&1)." \
+	    "Run make PYTHON=python3.11 (or newer)" >&2; exit 1; }; $(PYTHON) -m venv $(VENV); }
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e ".[test]"
 	@touch $(STAMP)
+	@echo "teachbot is installed as $(VENV)/bin/teachbot; to type just teachbot:" \
+	  "export PATH=\"$$PWD/$(VENV)/bin:\$$PATH\" (or: source $(VENV)/bin/activate)"
 
 # The English Vosk model, fetched once into the project cache.
 model: $(STAMP)
