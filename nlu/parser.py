@@ -64,6 +64,9 @@ class Block(StrEnum):
     DO = "do"
 
 
+WIRE_VERTEX_KEYS = ("action", "type", "until")  # a command's vertex: no id, no children yet
+
+
 @dataclass(frozen=True)
 class Command:
     """One parsed utterance. Fields that do not apply to the kind are None."""
@@ -123,6 +126,11 @@ class Command:
             vertex = data.get("vertex")
             if not isinstance(vertex, dict):
                 raise ParseError("command: kind 'action' needs a 'vertex' object")
+            unknown = [key for key in vertex if key not in WIRE_VERTEX_KEYS]
+            if unknown:
+                raise ParseError(f"command.vertex: unknown key(s) "
+                                 f"{', '.join(codec.short(key) for key in unknown)}; allowed "
+                                 f"keys are {', '.join(WIRE_VERTEX_KEYS)}")
             action = _decoded(codec.decode_action, vertex.get("action"), "command.vertex.action")
             if vertex.get("until") is not None:
                 until = _decoded(codec.decode_condition, vertex["until"], "command.vertex.until")
@@ -146,7 +154,8 @@ class Command:
         try:
             block = Block(block) if block is not None else None
         except ValueError:
-            raise ParseError(f"command: unknown block {block!r}") from None
+            raise ParseError(f"command: unknown block {codec.short(block)}; allowed are "
+                             + ", ".join(b.value for b in Block)) from None
         return cls(True, text, reply, kind=kind, action=action, until=until,
                    condition=condition, name=name, block=block)
 

@@ -179,3 +179,17 @@ def test_a_parsed_command_decodes_to_the_same_action_in_a_task_file():
                        "vertices": [{"id": 0, "type": "Do", "children": [None],
                                      "action": command.to_dict()["vertex"]["action"]}]})
     assert loads(text)[0].action == command.action
+
+
+def test_the_wire_format_s_vertex_holds_only_its_type_action_and_until():
+    wire = _wire_action(MOVE)
+    wire["vertex"]["code"] = "__import__('os')"
+    with pytest.raises(ParseError, match=r"command\.vertex: unknown key\(s\) 'code'; allowed "
+                                         r"keys are action, type, until"):
+        Command.from_dict(wire)
+
+
+def test_an_unknown_block_is_refused_with_the_allowed_ones():
+    wire = {"understood": True, "kind": "end", "reply": "", "text": "", "block": "fi"}
+    with pytest.raises(ParseError, match="unknown block 'fi'; allowed are if, else, loop, do"):
+        Command.from_dict(wire)
