@@ -10,7 +10,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.teachbot-installed
 DEB_PACKAGES := libportaudio2 espeak-ng sox graphviz pulseaudio pulseaudio-utils libsndfile1
 
-.PHONY: setup system python model demo test bench clean
+.PHONY: setup system python model demo test unit bench clean
 
 setup: system python model
 
@@ -47,6 +47,10 @@ demo: setup
 
 test: setup
 	$(VENV)/bin/python -m pytest
+
+# The unit tests only (no sim, daemon, model or audio device): under a minute.
+unit: python
+	$(VENV)/bin/python -m pytest -m "not integration"
 
 bench: setup
 	@for b in bench/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done

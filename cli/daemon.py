@@ -36,8 +36,8 @@ STATE/lessons/NAME.json (STATE: --state, else $TEACHBOT_STATE, else
 ${XDG_STATE_HOME:-~/.local/state}/teachbot); a daemon killed mid-lesson resumes it on restart
 and says so.
 
-zenoh API (see the README): instruct, audio (queryables), events (publisher), graph, tasks,
-tasks/TASK (queryables), alive (liveliness token), all under teachbot/assistant/NAME/.
+zenoh API (docs/assistant-api.md): instruct, audio, stop, graph, tasks, tasks/TASK (queryables),
+events (publisher), alive (liveliness token), all under teachbot/assistant/NAME/.
 
 examples:
   teachbot sim --world get_coffee &      # the robot
@@ -85,7 +85,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--state", type=Path, metavar="DIR", default=None,
                         help="where the lesson autosave lives (default: $TEACHBOT_STATE, else "
                              "${XDG_STATE_HOME:-~/.local/state}/teachbot)")
-    parser.add_argument("--budget", type=budget_argument, default=Budget(), metavar="steps=N,time=S",
+    parser.add_argument("--budget", type=budget_argument, default=Budget(),
+                        metavar="steps=N,time=S",
                         help=f"budget of every run (default: steps={DEFAULT_MAX_STEPS},"
                              f"time={DEFAULT_MAX_SIM_TIME_S:g})")
     add_model_argument(parser)
@@ -97,7 +98,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     remote = subparsers.add_parser(
         "remote", help="send text or audio to the daemon, follow its events, drive the e-stop",
-        description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+        description=DESCRIPTION, epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter)
     add_arguments(remote)
     remote.set_defaults(func=remote_command)
 

@@ -70,9 +70,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "demo", help="the paper end to end: speak \"get coffee\", save, draw, run it in the sim",
         description=DEMO_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", metavar="DIR", type=Path, default=DEFAULT_OUT,
-                        help=f"folder for the pictures, speech WAVs and trace (default: ./{DEFAULT_OUT})")
+                        help=f"folder for the pictures, speech WAVs and trace "
+                             f"(default: ./{DEFAULT_OUT})")
     parser.add_argument("--speed", type=float, default=DEFAULT_SPEED, metavar="N",
-                        help=f"run the sim N times faster than real time (default: {DEFAULT_SPEED:g})")
+                        help=f"run the sim N times faster than real time "
+                             f"(default: {DEFAULT_SPEED:g})")
     parser.add_argument("--typed", action="store_true",
                         help="type the conversation instead of replaying the recordings")
     parser.add_argument("--no-speaker", action="store_true",

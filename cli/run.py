@@ -61,7 +61,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "open-loop moves through the robot's move, closed-loop actions on its "
                     "landmark perception, Say through text-to-speech.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("task", metavar="TASK", help="a task name in the library, or a task file path")
+    parser.add_argument("task", metavar="TASK",
+                        help="a task name in the library, or a task file path")
     parser.add_argument("--robot", default="cobot", metavar="NAME",
                         help="robot name: keys teachbot/robot/NAME/... (default: cobot)")
     parser.add_argument("--correct", action="store_true",
@@ -78,7 +79,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--tts", choices=("pyttsx3", "espeak-ng"), default="pyttsx3",
                         help="text-to-speech backend: pyttsx3 with its espeak-ng driver "
                              "(default), or the espeak-ng command line as a fallback")
-    parser.add_argument("--budget", type=budget_argument, default=Budget(), metavar="steps=N,time=S",
+    parser.add_argument("--budget", type=budget_argument, default=Budget(),
+                        metavar="steps=N,time=S",
                         help=f"run budget (default: steps={DEFAULT_MAX_STEPS},"
                              f"time={DEFAULT_MAX_SIM_TIME_S:g})")
     parser.add_argument("--quiet", action="store_true", help="do not print each step")
@@ -91,14 +93,17 @@ def _print_step(result) -> None:
     record = result.record
     if record is not None:
         what = record.action or record.condition or {}
-        summary = ", ".join(f"{k}={v}" for k, v in what.items() if k != "primitive" and v not in (None, 0, 0.0, False))
+        summary = ", ".join(f"{k}={v}" for k, v in what.items()
+                            if k != "primitive" and v not in (None, 0, 0.0, False))
         kind = (what.get("primitive") or what.get("predicate") or "") if what else ""
         if record.until:
             u = record.until
-            summary += f" until landmark {u['landmark']} {'not ' if u['negate'] else ''}{u['predicate']}" + \
+            summary += (f" until landmark {u['landmark']} {'not ' if u['negate'] else ''}"
+                        f"{u['predicate']}") + \
                        (f" {u['value']:g}" if u["value"] is not None else "")
-        print(f"[{record.t_start:8.2f} s] vertex {record.vertex} {record.type} {kind} {summary}".rstrip()
-              + f" -> {record.result}" + (f" ({record.detail})" if record.detail else ""), flush=True)
+        head = f"[{record.t_start:8.2f} s] vertex {record.vertex} {record.type} {kind} {summary}"
+        detail = f" ({record.detail})" if record.detail else ""
+        print(f"{head.rstrip()} -> {record.result}{detail}", flush=True)
     if result.finished:
         print(f"outcome: {result.outcome} ({result.reason})", flush=True)
 

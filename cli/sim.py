@@ -35,12 +35,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--gui", action="store_true",
                         help="open pybullet's GUI window (needs a display); frames still come "
                              "from TinyRenderer")
-    parser.add_argument("--width", type=int, default=320, help="camera width in pixels (default: 320)")
-    parser.add_argument("--height", type=int, default=240, help="camera height in pixels (default: 240)")
+    parser.add_argument("--width", type=int, default=320,
+                        help="camera width in pixels (default: 320)")
+    parser.add_argument("--height", type=int, default=240,
+                        help="camera height in pixels (default: 240)")
     parser.add_argument("--hfov", type=float, default=75.0, metavar="DEG",
                         help="camera horizontal field of view in degrees (default: 75)")
-    parser.add_argument("--list-worlds", action="store_true", help="list the shipped worlds and exit")
-    parser.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"),
+    parser.add_argument("--list-worlds", action="store_true",
+                        help="list the shipped worlds and exit")
+    parser.add_argument("--log-level", default="info",
+                        choices=("debug", "info", "warning", "error"),
                         help="stderr log level (default: info)")
     add_zenoh_arguments(parser, "Where `teachbot run`, `daemon` and `remote` find this robot.")
     parser.set_defaults(func=run_sim)
@@ -58,7 +62,8 @@ def run_sim(args: argparse.Namespace) -> int:
         for name in world_names():
             print(name)
         return 0
-    logging.basicConfig(level=args.log_level.upper(), format="teachbot sim: %(levelname)s: %(message)s")
+    logging.basicConfig(level=args.log_level.upper(),
+                        format="teachbot sim: %(levelname)s: %(message)s")
     if args.width < 16 or args.height < 16 or not 10 <= args.hfov <= 170:
         raise RobotError("camera needs --width/--height >= 16 and 10 <= --hfov <= 170")
     robot_key(args.name, "alive")  # validates the name

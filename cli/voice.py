@@ -30,11 +30,13 @@ def add_vad_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--start-margin-db", type=float, default=d.start_margin_db, metavar="DB",
                        help=f"level above the noise floor that starts speech [{d.start_margin_db}]")
     group.add_argument("--stop-margin-db", type=float, default=d.stop_margin_db, metavar="DB",
-                       help=f"level above the noise floor that keeps speech going [{d.stop_margin_db}]")
+                       help=f"level above the noise floor that keeps speech going "
+                            f"[{d.stop_margin_db}]")
     group.add_argument("--min-level-dbfs", type=float, default=d.min_level_dbfs, metavar="DBFS",
                        help=f"nothing quieter is ever speech [{d.min_level_dbfs}]")
     group.add_argument("--noise-floor-dbfs", type=float, default=None, metavar="DBFS",
-                       help="fix the noise floor (e.g. from `listen --calibrate`) instead of adapting it")
+                       help="fix the noise floor (e.g. from `listen --calibrate`) instead of "
+                            "adapting it")
     group.add_argument("--pre-roll-ms", type=int, default=d.pre_roll_ms, metavar="MS",
                        help=f"audio kept from before the detected start [{d.pre_roll_ms}]")
     group.add_argument("--max-seconds", type=float, default=d.max_utterance_s, metavar="S",
@@ -78,7 +80,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "prints {\"file\", \"error\"} and makes the exit status 2.")
     hear.add_argument("files", nargs="+", metavar="FILE", help="audio files")
     hear.add_argument("--decoder", choices=("both", "grammar", "free"), default="both",
-                      help="recognisers to run: both (default; see README), grammar only, free only")
+                      help="recognisers to run: both (default; see docs/speech.md), grammar "
+                           "only, free only")
     add_model_argument(hear)
     add_vad_arguments(hear)
     hear.set_defaults(func=_hear)
@@ -91,16 +94,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "With --calibrate, measures the room's noise level for 3 s and suggests VAD "
                     "settings instead.")
     listen.add_argument("--device", default=None, metavar="DEV",
-                        help="input device: index or (part of) its name, e.g. pulse [system default]")
+                        help="input device: index or (part of) its name, e.g. pulse "
+                             "[system default]")
     listen.add_argument("--rate", type=int, default=None, metavar="HZ",
                         help="device sample rate [the device's default; resampled to 16 kHz]")
     listen.add_argument("--calibrate", action="store_true",
-                        help="measure the noise floor (stay quiet for 3 s) and print suggested settings")
-    listen.add_argument("--calibrate-seconds", type=float, default=3.0, metavar="S", help=argparse.SUPPRESS)
+                        help="measure the noise floor (stay quiet for 3 s) and print suggested "
+                             "settings")
+    listen.add_argument("--calibrate-seconds", type=float, default=3.0, metavar="S",
+                        help=argparse.SUPPRESS)
     listen.add_argument("--timeout", type=float, default=8.0, metavar="S",
                         help="give up a recording when no speech starts within this time [8]")
     listen.add_argument("--once", action="store_true", help="record one utterance and exit")
-    listen.add_argument("--json", action="store_true", help="print each result as a `hear` JSON line")
+    listen.add_argument("--json", action="store_true",
+                        help="print each result as a `hear` JSON line")
     listen.add_argument("--list-devices", action="store_true", help="list input devices and exit")
     add_model_argument(listen)
     add_vad_arguments(listen)
@@ -134,7 +141,8 @@ def _listen(args: argparse.Namespace) -> int:
 
     if args.list_devices:
         for d in input_devices():
-            print(f"{d['index']:3d}  {d['name']}  ({d['channels']} ch, {d['default_rate_hz']:.0f} Hz)")
+            print(f"{d['index']:3d}  {d['name']}  ({d['channels']} ch, "
+                  f"{d['default_rate_hz']:.0f} Hz)")
         return 0
     if args.calibrate:
         with Microphone(args.device, args.rate) as mic:

@@ -22,7 +22,8 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser,
                         purpose: str = "Where to find the robot.") -> None:
     """Add --connect, --listen and --zenoh-config to a subcommand's parser; `purpose` opens
     the group's help (what the endpoints are for, in this subcommand)."""
-    text = textwrap.fill(f"{purpose} {TOPOLOGY_HELP}", width=78, break_on_hyphens=False)  # kept as is by raw formatters
+    # filled here: the raw formatters of some subcommands print a group's text as it is
+    text = textwrap.fill(f"{purpose} {TOPOLOGY_HELP}", width=78, break_on_hyphens=False)
     group = parser.add_argument_group("zenoh", text)
     group.add_argument("--connect", action="append", metavar="ENDPOINT", default=None,
                        help="zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7450 (repeatable)")
