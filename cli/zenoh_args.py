@@ -30,13 +30,19 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser,
     group.add_argument("--listen", action="append", metavar="ENDPOINT", default=None,
                        help="zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7451 (repeatable)")
     group.add_argument("--zenoh-config", metavar="FILE", default=None,
-                       help="zenoh JSON5 config file for anything else (mode, routers, TLS...)")
+                       help="zenoh JSON5 config file for anything else (mode, routers, TLS...); "
+                            "--connect and --listen replace its endpoint lists")
 
 
 def endpoints_from_args(args: argparse.Namespace) -> tuple[list[str] | None, list[str] | None]:
     """(connect, listen) for `open_session`: None for both when no flag is given (the default
-    topology), a free loopback listener with only --connect, no connection with only --listen."""
+    topology), a free loopback listener with only --connect, no connection with only --listen.
+
+    With --zenoh-config, the flags given replace the file's endpoint lists and None keeps them.
+    """
     connect, listen = args.connect, args.listen
+    if args.zenoh_config is not None:
+        return connect, listen
     if connect is not None and listen is None:
         listen = [ANY_PORT_ENDPOINT]  # gossip gives peers this port, so they can reach us
     if listen is not None and connect is None:
