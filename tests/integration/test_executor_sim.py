@@ -28,7 +28,8 @@ from paper import COFFEE, FOLLOW_THE_SIGN, GET_COFFEE, taught
 
 from executor.answers import ScriptedAnswers
 from executor.correction import Corrector
-from executor.robot import MAX_MOVE_TIMEOUT_S, MOVE_TIMEOUT_MARGIN_S, ZenohRobot, move_timeout_s
+from executor.robot import (MAX_MOVE_TIMEOUT_S, MOVE_TIMEOUT_MARGIN_S, ZenohRobot, move_timeout_s,
+                            reset_robot)
 from executor.runner import Budget, Executor
 from executor.trace import Outcome, StepStatus
 from graph.store import TaskLibrary
@@ -124,6 +125,7 @@ def test_follow_the_sign_keeps_the_sign_between_0_3_and_1_0_m(sim_factory):
     graph = taught(FOLLOW_THE_SIGN)
     sim = sim_factory(world="follow_sign", speed=2)
     with ZenohRobot(sim.session) as robot:
+        reset_robot(sim.session, sim.name)  # the person waits at the start, however late we are
         t0 = robot.latest().state.t
         trace = Executor(graph, robot, budget=Budget(max_sim_time_s=60.0)).run()
         # on a loaded machine the truth stream may lag the run's end: wait for its last minute

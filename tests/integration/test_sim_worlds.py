@@ -10,7 +10,9 @@ from sim.world import load_world
 
 @pytest.mark.sim(world="follow_sign", speed=4)
 def test_follow_sign_the_sign_moves(sim):
-    start = sim.truth.landmark(1)
+    reset_t = sim.reset().state.t  # the world at its start, whenever the test began to look
+    sim.wait_for(lambda: sim.truth.t > reset_t)
+    start = next(s for s in sim.truth_since(reset_t) if s.t > reset_t).landmark(1)
     assert start.in_view and 0.55 < start.distance < 0.65  # 0.6 m ahead, on the person's back
     assert sim.landmarks.get(1) is not None
     sim.wait_sim_time(10.0)
@@ -32,12 +34,13 @@ def test_get_coffee_landmarks_sit_where_the_world_file_says(sim_factory, world):
             abs(abs(2 * math.atan2(true.qz, true.qw) - landmark.facing) - 2 * math.pi) < 1e-6
 
 
-def _drive(sim, until, vx=lambda m: 0.0, wz=0.0, timeout_s=60.0):
-    """A minimal closed loop on perception only (the executor's job; here to check the world)."""
+def _drive(sim, until, vx=lambda m: 0.0, wz=lambda m: 0.0, timeout_s=60.0):
+    """A minimal closed loop on perception only (the executor's job; here to check the world).
+    It slows down near its goal, so a late reaction (a loaded machine) costs little."""
     deadline = time.monotonic() + timeout_s
     while not until(sim.landmarks):
         assert time.monotonic() < deadline, sim.log()
-        sim.cmd_vel(vx=vx(sim.landmarks), wz=wz)
+        sim.cmd_vel(vx=vx(sim.landmarks), wz=wz(sim.landmarks))
         time.sleep(0.01)
     sim.cmd_vel()
     sim.wait_sim_time(0.3)
@@ -53,7 +56,8 @@ def test_figure_5_steps_work_physically(sim_factory, world, cafe_open):
     assert math.hypot(sim.truth.robot.x - start.x, sim.truth.robot.y - start.y) < 5.0
     assert abs(sim.truth.landmark(1).distance - 0.1) < 0.03
     # (2) turn right until |bearing of landmark 2| = 30 deg: now heading down the corridor
-    _drive(sim, lambda m: m.get(2) is not None and abs(m.get(2).bearing) <= math.radians(30), wz=-0.2)
+    right = lambda m: -0.2 if m.get(2) is None else -max(0.02, min(0.2, 0.8 * (abs(m.get(2).bearing) - math.radians(30))))  # noqa: E731
+    _drive(sim, lambda m: m.get(2) is not None and abs(m.get(2).bearing) <= math.radians(30), wz=right)
     assert abs(math.degrees(sim.truth.robot.theta) + 90) < 3
     # (3) forward 5 m, (4) turn left: open loop
     assert sim.move(dx=5.0, vt=0.5, vr=0.5).ok
