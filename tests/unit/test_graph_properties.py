@@ -10,10 +10,10 @@ every loop a way out.
 from __future__ import annotations
 
 import math
-import tempfile
 from collections import Counter, deque
 from dataclasses import dataclass
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -291,14 +291,16 @@ def test_undone_steps_leave_no_trace_in_the_finished_graph(ops, data):
     assert builder.build() == build(ops, "t")
 
 
-LIBRARY = tempfile.TemporaryDirectory(prefix="teachbot-props-")
+@pytest.fixture(scope="module")
+def library(tmp_path_factory) -> TaskLibrary:
+    """One task library for every example of the property below (saving again is the point)."""
+    return TaskLibrary(tmp_path_factory.mktemp("library"))
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(block(1), block(1))
-def test_tasks_saved_in_the_library_compose_by_load(first, second):
+def test_tasks_saved_in_the_library_compose_by_load(library, first, second):
     """§3.3: save a task, load it into another: union plus one edge, and it still validates."""
-    library = TaskLibrary(LIBRARY.name)
     sub = build(flatten(first))
     library.save("sub task", sub)
     loaded = library.load("sub task")
