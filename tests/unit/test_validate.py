@@ -3,7 +3,6 @@ naming the file and the place, and nothing in them is ever executed (§3.3, no `
 
 from __future__ import annotations
 
-
 import pytest
 
 from api.errors import GraphFormatError
@@ -13,6 +12,7 @@ from graph.vertices import (Condition, Conditional, Do, DoUntil, GoTo, Graph, Mo
                             Say, Shutdown)
 
 from paths import BAD_TASKS as BAD
+
 MARKER = "teachbot-pwned-marker"  # the hostile fixtures' code would create this file
 
 # fixture file -> the place and message its error must contain
