@@ -57,8 +57,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     parser = subparsers.add_parser(
         "run", help="run a taught task on the robot (or correct it step by step)",
-        description="Run an instruction graph on the robot over zenoh (Algorithm 3 of the paper): "
-                    "open-loop moves through the robot's move, closed-loop actions on its "
+        description="Run an instruction graph on the robot over zenoh (Algorithm 3 of the paper):\n"
+                    "open-loop moves through the robot's move, closed-loop actions on its\n"
                     "landmark perception, Say through text-to-speech.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("task", metavar="TASK",
