@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import shlex
 import sys
 import textwrap
 
@@ -42,6 +43,15 @@ examples:
   printf 'if landmark 3 is visible\\nsay hello\\n' | teachbot parse
 """
 
+def _figure_5_example() -> str:
+    """`teachbot teach --save "get coffee" --text ...`: the paper's Figure 5 conversation."""
+    from cli.demo import GET_COFFEE, TASK_NAME
+
+    lines = [f"  teachbot teach --save {shlex.quote(TASK_NAME)}"]
+    lines += [f"      --text {shlex.quote(text)}" for text in GET_COFFEE]
+    return " \\\n".join(lines)
+
+
 TEACH_HELP = f"""\
 Teach the robot a task by typing instructions, one per line, as in the paper's Figures 4
 and 5; the robot answers each one ("I will go forward for 5 meters. What should I do next?")
@@ -69,6 +79,8 @@ the same name, when the instruction ends.
 examples:
   teachbot teach
   teachbot teach --save "go ahead" --text "forward 2 meters" --text "turn left" --text stop
+  # Figure 5: the "get coffee" task that `teachbot run "get coffee"` runs in world get_coffee
+{_figure_5_example()}
 """
 
 

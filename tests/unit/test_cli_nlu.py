@@ -3,6 +3,7 @@
 import io
 import json
 import re
+import shlex
 import subprocess
 import sys
 
@@ -72,6 +73,24 @@ def test_typed_demo_teaches_saves_and_draws_figure_5(tmp_path, capsys):
     svg = (tmp_path / "out" / "get-coffee.svg").read_text()
     assert svg.lstrip().startswith("<?xml") and "<svg" in svg and "COND" in svg
     assert "digraph" in (tmp_path / "out" / "get-coffee.dot").read_text()
+
+
+def test_the_teach_help_gives_figure_5_as_a_command_that_teaches_it(tmp_path, capsys):
+    from cli.parse import TEACH_HELP
+    from graph.store import graph_to_dict
+
+    example = TEACH_HELP.split("# Figure 5", 1)[1].split("\n", 1)[1]
+    command = ""
+    for line in example.splitlines():
+        command += line.strip().removesuffix("\\") + " "
+        if not line.rstrip().endswith("\\"):
+            break
+    argv = shlex.split(command)
+    assert argv[:2] == ["teachbot", "teach"]
+    assert main([*argv[1:], "--tasks", str(tmp_path)]) == 0
+    golden = json.loads((GOLDEN / "fig5_get_coffee.graph.json").read_text())
+    assert graph_to_dict(TaskLibrary(tmp_path).load("get coffee")) == golden
+    assert capsys.readouterr().out.splitlines()[-1].endswith("I saved it as get coffee.")
 
 
 def test_typed_demo_counts_the_reply_wavs_that_exist_when_it_reports(tmp_path, capsys):
