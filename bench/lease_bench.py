@@ -8,11 +8,11 @@ starts a commander, has it run a task, waits until the robot moves (> 0.2 m/s), 
 0-0.8 s more, kills the commander with SIGKILL, and measures the wall time from the kill until a
 `state` message arrives that shows the robot at rest (|v| < 0.01 m/s and |wz| < 0.01 rad/s).
 Between trials the bench drives the robot back to its start with its own commander. Kinds:
-- open loop: `python -m executor run TASK --connect ENDPOINT` runs "forward 3 meters" (the
+- open loop: `python -m cli run TASK --connect ENDPOINT` runs "forward 3 meters" (the
   robot's own Move);
 - closed loop: the same with "forward until you are 0.1 meters from landmark 1 max 5 meters"
   (cmd_vel from executor/closed_loop.py at the state rate);
-- daemon, open loop / daemon, closed loop: a fresh `python -m executor daemon --no-voice` per
+- daemon, open loop / daemon, closed loop: a fresh `python -m cli daemon --no-voice` per
   trial (the bench's task library, its own state dir, connected to the sim) is told "run far" /
   "run seek" over its `instruct` API; the first daemon is taught both tasks over `instruct`
   ("forward 3 meters", "stop", "save far"; the closed-loop step above, "stop", "save seek").

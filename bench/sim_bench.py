@@ -1,6 +1,6 @@
 """Benchmark of the simulated robot: real-time factor, perception rate, robots at 30 Hz.
 
-    .venv/bin/python bench/sim_bench.py [--seconds 6] [--max-robots 3]
+    .venv/bin/python bench/sim_bench.py [--seconds 6] [--max-robots 3] [--stops 10]
 
 Prints a table. Measures:
 - perception rate: TinyRenderer frame + ArUco detection + solvePnP, frames per second in this
@@ -11,6 +11,12 @@ Prints a table. Measures:
   camera and detector running at 30 Hz of sim time: sim seconds per wall second;
 - robots at 30 Hz perception: K robot processes at --speed 1 side by side; the largest K for
   which every robot keeps a real-time factor >= 0.95 (so its perception keeps 30 Hz of wall time).
+- stops over zenoh (--stops trials each, speed 1, empty world): the robot cruising at 0.5 m/s
+  under a cmd_vel stream is stopped by the stream's silence (watchdog), a `brake`, the e-stop or
+  its commander's token withdrawn; from the newest `state` the bench had when it stopped the
+  stream or sent the stop, the sim seconds and the centimetres to rest. These depend on the load
+  (zenoh delivery, scheduling), so they are measured here, not asserted in tests; the goals: the
+  watchdog at rest within WATCHDOG_S + 0.1 s, the others within a soft stop's 12.5 cm.
 The machine is shared (2 cores), so numbers vary with what else runs.
 """
 
@@ -18,7 +24,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
+import statistics
 import subprocess
 import sys
 import time
@@ -111,11 +119,68 @@ def run_robots(count: int, speed: float, width: int, height: int, seconds: float
             robot.close()
 
 
+STOP_KINDS = ("watchdog", "brake", "e-stop", "commander lost")
+CRUISE_MPS = 0.5
+
+
+def stop_trials(trials: int) -> list[tuple[str, list[float], list[float]]]:
+    """Per kind of stop: the sim seconds and the centimetres from the stop's sending to rest."""
+    sys.path.insert(0, str(REPO / "tests"))
+    from sim_fixtures import SimProcess, at_rest
+
+    results = {kind: ([], []) for kind in STOP_KINDS}
+    sim = SimProcess(world="empty", speed=1.0)
+    try:
+        for trial in range(trials):
+            for kind in STOP_KINDS:
+                sim.reset()
+                commander = f"bench-{trial}-{kind.replace(' ', '-')}"
+                token = sim.session.liveliness().declare_token(api.commander_key(sim.name, commander))
+                command = api.encode(api.CmdVel(CRUISE_MPS, commander=commander))
+                sim.wait_for(lambda: (sim.put(api.CMD_VEL, command),  # noqa: B023
+                                      math.hypot(sim.state.vel.vx, sim.state.vel.vy) >= CRUISE_MPS)[1],
+                             timeout_s=30.0)
+                sent = sim.state
+                if kind == "brake":
+                    sim.put(api.BRAKE, api.encode(api.Brake()))
+                elif kind == "e-stop":
+                    sim.estop(True)
+                elif kind == "commander lost":
+                    token.undeclare()
+                sim.wait_for(lambda: at_rest(sim.state) and sim.state.t > sent.t, timeout_s=30.0)  # noqa: B023
+                rest = next(s for s in sim.states_since(sent.t) if at_rest(s))
+                seconds, centimetres = results[kind]
+                seconds.append(rest.t - sent.t)
+                centimetres.append(100 * math.hypot(rest.pose.x - sent.pose.x, rest.pose.y - sent.pose.y))
+                if kind == "e-stop":
+                    sim.estop(False)
+                    sim.wait_for(lambda: not sim.state.estop)
+                if kind != "commander lost":
+                    token.undeclare()
+    finally:
+        sim.close()
+    return [(kind, *results[kind]) for kind in STOP_KINDS]
+
+
+def _p95(values: list[float]) -> float:
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, math.ceil(0.95 * len(ordered)) - 1)]
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seconds", type=float, default=6.0, help="measuring window per trial")
     parser.add_argument("--max-robots", type=int, default=3)
+    parser.add_argument("--stops", type=int, default=10, help="trials per kind of stop (0: none)")
     args = parser.parse_args()
+    if args.stops > 0:
+        print("| stop at 0.5 m/s | n | sim s to rest: median / p95 / max | cm to rest: median / p95 / max |")
+        print("|---|---|---|---|")
+        for kind, seconds, centimetres in stop_trials(args.stops):
+            print(f"| {kind} | {len(seconds)} | {statistics.median(seconds):.3f} / {_p95(seconds):.3f} / "
+                  f"{max(seconds):.3f} | {statistics.median(centimetres):.1f} / {_p95(centimetres):.1f} / "
+                  f"{max(centimetres):.1f} |")
+        print()
     rows = []
     for width, height in SIZES:
         rates = perception_rate(width, height)
