@@ -13,15 +13,16 @@ y left, z up, counter-clockwise positive. Landmark `distance` is measured from t
 from landmark 1" means the robot's front is 10 cm from the sign, as a person would measure it.
 
 Numbers: every number in a payload is a JSON number (never a bool or a string), finite, and
-inside its field's range (each message's `RANGES`, built from the `Range` constants below, of
-`api.ranges`); anything else refuses the whole message with a MessageError that names the field,
-the range and the value received (`api.ranges.shown`).
-Negative zero reads as 0. The wire ranges are sanity bounds, wider than the robot's limits:
+inside its field's range (each message's `RANGES`, built from the `Range` constants below);
+anything else refuses the whole message with a MessageError that names the field, the range
+and the value received (`api.ranges`). Negative zero reads as 0. The wire ranges are sanity
+bounds, wider than the robot's limits:
 - speeds (cmd_vel, state vel): |vx|, |vy| <= 10 m/s, |wz| <= 10 rad/s; the robot then clamps
   them to MAX_LINEAR_SPEED_MPS and MAX_ANGULAR_SPEED_RADPS;
 - a move: |dx|, |dy| and |(dx, dy)| <= MAX_MOVE_DISTANCE_M (100 m), |dtheta| <=
   MAX_MOVE_ROTATION_RAD (four turns), 0 <= vt <= 10 m/s, 0 <= vr <= 10 rad/s (clamped likewise);
-- poses: |x|, |y|, |z| <= 100 km, theta and bearing in [-pi, pi], quaternion parts in [-1, 1];
+- poses (odometry, a reset's pose, truth): |x|, |y|, |z| <= 100 km, theta and bearing in
+  [-pi, pi], quaternion parts in [-1, 1];
 - sim time t in [0, 1e9] s; landmark ids are integers 0-999.
 
 Leases: a motion lasts only while its commander lives. A commander (executor.robot.ZenohRobot)
@@ -41,12 +42,13 @@ move ends it, unless it arrives in the brake's own physics step (samples on two 
 order within a step, so the brake wins it). It needs no lease and latches nothing: unlike the
 e-stop (`stop`), which latches until released, it leaves the e-stop exactly as it was.
 
-Resetting: `reset` (a ResetRequest: `{}` for the world's start pose, or `{"pose": {...}}`) puts
-the robot back, so a task can run twice from the same start. Like a brake it needs no lease and
-leaves the e-stop as it is: it cancels the current move (answered "cancelled"), drops any
-cmd_vel, then puts the robot at the pose at rest and the world's walkers back at their starts;
-a pose where the body would overlap a wall or a landmark's board is refused. The reply
-(ResetReply) carries the robot's state after the reset; odometry then reads that pose.
+Resetting: `reset` (a ResetRequest: `{}` or no payload for the world's start pose, or
+`{"pose": {...}}`) puts the robot back, so a task can run twice from the same start. Like a
+brake it needs no lease and leaves the e-stop as it is: it cancels the current move (answered
+"cancelled"), drops any cmd_vel, then puts the robot at the pose at rest and the world's walkers
+back at their starts. A pose where the body would overlap a wall, a landmark's board or a walker
+(at its start) is refused and changes nothing. The reply (ResetReply) carries the robot's state
+after the reset; odometry then reads that pose.
 
 The paper's CoBot (§4) serves the same primitives over ROS: Move(dx, dy, dtheta, vt, vr) run by
 the robot's own controller, and AR tags recognised at 30 Hz, converted to the base frame because

@@ -176,10 +176,16 @@ class Scene:
             state.step(dt)
             self._place_mover(state, body)
 
-    def reset_movers(self) -> None:
-        """Every walker back at the start of its path, as when the world was loaded."""
-        self.movers = [(_MoverState(state.mover), body) for state, body in self.movers]
-        for state, body in self.movers:
+    def reset_movers(self) -> list:
+        """Every walker back at the start of its path, as when the world was loaded; returns
+        where they were (for `place_movers`)."""
+        before = self.movers
+        self.place_movers([(_MoverState(state.mover), body) for state, body in before])
+        return before
+
+    def place_movers(self, movers: list) -> None:
+        self.movers = movers
+        for state, body in movers:
             self._place_mover(state, body)
 
     def set_robot(self, pose: Pose2D) -> None:

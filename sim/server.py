@@ -333,7 +333,9 @@ class RobotServer:
                 payload = b"{}" if query.payload is None else query.payload.to_bytes()
                 request = ResetRequest.from_dict(decode_json(payload, "reset"))
                 pose = self.world.robot if request.pose is None else request.pose
+                walkers = self.scene.reset_movers()  # the pose must be free in the world at its start
                 if self.scene.clearance(pose) < 0:
+                    self.scene.place_movers(walkers)
                     raise MessageError(f"reset: the robot's body at x={pose.x:g} m, y={pose.y:g} m "
                                        "would overlap a wall, a landmark's board or a person; "
                                        "choose a free pose (or send {} for the world's start)")
@@ -345,7 +347,6 @@ class RobotServer:
                      pose.theta, self.t)
             self._end_waiting(MoveStatus.CANCELLED, "cancelled by a reset")
             self._finish(self.base.reset(pose))
-            self.scene.reset_movers()
             self.scene.set_robot(self.base.pose)
             self._perceive_now = True
             query.reply(self.key[api.RESET], encode(ResetReply(self._state())))

@@ -28,9 +28,9 @@ def range_world(tmp_path):
 
 
 def _observed_and_true(sim, landmark_id):
-    sim.wait_sim_time(0.2)  # a few fresh frames at rest
-    truth = sim.truth
-    frame = min(sim.history["landmarks"][-6:], key=lambda m: abs(m.t - truth.t))
+    truth = sim.settled_truth()  # at rest, and the frame taken with it
+    sim.wait_for(lambda: sim.landmarks.t >= truth.t)
+    frame = min(sim.history["landmarks"][-30:], key=lambda m: abs(m.t - truth.t))
     return frame.get(landmark_id), truth.landmark(landmark_id)
 
 

@@ -9,35 +9,31 @@ import time
 import cv2
 import numpy as np
 import pytest
-from sim_fixtures import UNLEASED, at_rest
+from sim_fixtures import UNLEASED, at_rest, speed_mps
 
 from api import robot as api
 from api.robot import MoveStatus
 
-
-def _speed(state) -> float:
-    return math.hypot(state.vel.vx, state.vel.vy)
 
 
 @pytest.mark.sim(speed=4)
 def test_move_ends_at_its_goal(sim):
     reply = sim.move(dx=1.0)
     assert reply.status is MoveStatus.DONE, reply
-    sim.wait_sim_time(0.1)
-    robot = sim.truth.robot
+    robot = sim.settled_truth().robot
     assert math.hypot(robot.x - 1.0, robot.y) < 0.02
     reply = sim.move(dtheta=math.radians(90), vr=0.8)
     assert reply.ok
-    sim.wait_sim_time(0.1)
-    assert abs(math.degrees(api.wrap_angle(sim.truth.robot.theta - math.pi / 2))) < 1.0
-    assert math.hypot(sim.truth.robot.x - 1.0, sim.truth.robot.y) < 0.02  # turned in place
+    robot = sim.settled_truth().robot
+    assert abs(math.degrees(api.wrap_angle(robot.theta - math.pi / 2))) < 1.0
+    assert math.hypot(robot.x - 1.0, robot.y) < 0.02  # turned in place
 
 
 @pytest.mark.sim(speed=2)
 def test_cmd_vel_then_silence_stops_the_robot_at_the_brake_deceleration(sim):
     # a stream of commands until the robot cruises; then silence (the watchdog's time in sim
     # seconds is the controller's, tested in tests/unit/test_sim_units.py)
-    sim.wait_for(lambda: (sim.cmd_vel(vx=0.4), _speed(sim.state) > 0.39)[1], timeout_s=30.0)
+    sim.wait_for(lambda: (sim.cmd_vel(vx=0.4), speed_mps(sim.state) > 0.39)[1], timeout_s=30.0)
     stop = sim.stop_since(sim.state.t)
     assert stop.speed_mps > 0.3, stop  # the robot was moving when the commands stopped
     assert stop.distance_m <= stop.brake_budget_m, stop
@@ -51,13 +47,15 @@ def test_estop_during_a_move_stops_it_and_refuses_motion_until_released(sim):
     replies = []
     mover = threading.Thread(target=lambda: replies.append(sim.move(dx=3.0)))
     mover.start()
-    sim.wait_for(lambda: _speed(sim.state) > 0.3)
+    sim.wait_for(lambda: speed_mps(sim.state) > 0.3)
+    pressed_at = sim.state.t
     sim.estop(True)
     mover.join(30)
     assert replies and replies[0].status is MoveStatus.ESTOPPED, replies
-    sim.wait_sim_time(0.3)
-    assert sim.state.estop and _speed(sim.state) == 0.0
-    held = sim.truth.robot
+    stop = sim.stop_since(pressed_at)
+    assert stop.distance_m <= stop.brake_budget_m, stop
+    sim.wait_for(lambda: sim.state.estop and at_rest(sim.state))
+    held = sim.settled_truth().robot
     assert sim.move(dx=1.0).status is MoveStatus.ESTOPPED
     for _ in range(20):
         sim.cmd_vel(vx=0.5)
@@ -67,7 +65,7 @@ def test_estop_during_a_move_stops_it_and_refuses_motion_until_released(sim):
     sim.estop(False)
     sim.wait_for(lambda: not sim.state.estop)
     sim.wait_sim_time(0.3)
-    assert _speed(sim.state) == 0.0  # releasing restarts nothing
+    assert speed_mps(sim.state) == 0.0  # releasing restarts nothing
     assert sim.move(dx=0.3).ok
 
 
@@ -76,10 +74,9 @@ def test_walls_stop_the_robot(sim):
     # the robot starts in the lab at (-1, 0); the lab's north wall is at y = 2 (0.1 m thick)
     reply = sim.move(dy=3.0)
     assert reply.status is MoveStatus.BLOCKED, reply
-    sim.wait_sim_time(0.1)
-    y = sim.truth.robot.y
+    sim.wait_for(lambda: at_rest(sim.state))
+    y = sim.settled_truth().robot.y
     assert 1.6 < y <= 2.0 - 0.05 - api.ROBOT_RADIUS_M
-    assert _speed(sim.state) == 0.0
 
 
 BAD_CMD_VEL = [b"{", b"null", b'{"vx": NaN}', b'{"vx": Infinity, "wz": 1}', b'{"vx": -1e999}',
@@ -106,7 +103,7 @@ def test_bad_input_is_rejected_or_clamped_and_the_robot_survives(sim):
         time.sleep(0.02)
     sim.wait_sim_time(1.0)
     assert sim.process.poll() is None
-    top_speed = max(_speed(s) for s in sim.history["state"])
+    top_speed = max(speed_mps(s) for s in sim.history["state"])
     top_rate = max(abs(s.vel.wz) for s in sim.history["state"])
     assert 0.5 < top_speed <= api.MAX_LINEAR_SPEED_MPS + 1e-9
     assert top_rate <= api.MAX_ANGULAR_SPEED_RADPS + 1e-9
@@ -155,8 +152,6 @@ def test_a_second_robot_runs_beside_the_first(sim_factory):
                                                   lambda sample: seen.append(sample))
     first.wait_for(lambda: len(seen) > 3)
     assert second.move(dx=0.5).ok
-    second.wait_sim_time(0.1)
-    first.wait_sim_time(0.1)
-    assert abs(second.truth.robot.x - 0.5) < 0.02
-    assert first.truth.robot.x == 0.0
+    assert abs(second.settled_truth().robot.x - 0.5) < 0.02
+    assert first.settled_truth().robot.x == 0.0
     subscriber.undeclare()

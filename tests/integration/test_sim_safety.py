@@ -16,7 +16,7 @@ import time
 
 import pytest
 from paths import REPO
-from sim_fixtures import UNLEASED, at_rest
+from sim_fixtures import UNLEASED, at_rest, speed_mps
 from paper import taught
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -238,17 +238,13 @@ def test_hostile_payloads_on_every_leaf_leave_the_robot_alive_and_obedient(sim):
     assert sim.alive_tokens() and not sim.state.estop
     start = sim.truth.robot
     assert sim.move(dx=0.4).ok
-    sim.wait_sim_time(0.1)
-    assert math.hypot(sim.truth.robot.x - start.x, sim.truth.robot.y - start.y) == \
-        pytest.approx(0.4, abs=0.02)
+    rest = sim.settled_truth().robot
+    assert math.hypot(rest.x - start.x, rest.y - start.y) == pytest.approx(0.4, abs=0.02)
     assert sim.process.poll() is None and "Traceback" not in sim.log()
     assert "rejected brake message" in sim.log()
 
 
 # -- leases: a motion needs a live commander ---------------------------------------------------
-def _speed(state) -> float:
-    return math.hypot(state.vel.vx, state.vel.vy)
-
 
 def _travelled(sim, start) -> float:
     return math.hypot(sim.truth.robot.x - start.x, sim.truth.robot.y - start.y)
@@ -303,7 +299,7 @@ def test_a_velocity_stream_stops_when_its_commander_goes_and_stays_stopped(sim):
     token = sim.session.liveliness().declare_token(api.commander_key(sim.name, "streamer-1"))
     command = api.encode(api.CmdVel(vx=0.5, commander="streamer-1"))
     publisher = sim.session.declare_publisher(sim.key("cmd_vel"))
-    sim.wait_for(lambda: (publisher.put(command), _speed(sim.state) > 0.4)[1], timeout_s=30.0)
+    sim.wait_for(lambda: (publisher.put(command), speed_mps(sim.state) > 0.4)[1], timeout_s=30.0)
     withdrawn_at = sim.state.t
     token.undeclare()
     # the dead commander's stream goes on (e.g. still in flight): refused, so the robot rests

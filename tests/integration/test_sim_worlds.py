@@ -43,7 +43,7 @@ def _drive(sim, until, vx=lambda m: 0.0, wz=lambda m: 0.0, timeout_s=60.0):
         sim.cmd_vel(vx=vx(sim.landmarks), wz=wz(sim.landmarks))
         time.sleep(0.01)
     sim.cmd_vel()
-    sim.wait_sim_time(0.3)
+    sim.settled_truth()
 
 
 @pytest.mark.parametrize("world, cafe_open", [("get_coffee", True), ("get_coffee_closed", False)])
@@ -62,9 +62,8 @@ def test_figure_5_steps_work_physically(sim_factory, world, cafe_open):
     # (3) forward 5 m, (4) turn left: open loop
     assert sim.move(dx=5.0, vt=0.5, vr=0.5).ok
     assert sim.move(dtheta=math.pi / 2, vt=0.2, vr=0.2).ok
-    sim.wait_sim_time(0.3)
     counter = load_world(world).places["counter"]
-    robot = sim.truth.robot
+    robot = sim.settled_truth().robot
     assert math.hypot(robot.x - counter.x, robot.y - counter.y) < 0.3, robot
     assert abs(math.degrees(robot.theta - counter.theta)) < 5
     # (5) landmark 3 is visible exactly when the cafe is open
