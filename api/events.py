@@ -30,6 +30,18 @@ class EventKind(StrEnum):
 
 
 _ENVELOPE = ("kind", "seq", "time")
+_WIRE_TYPES = {"str": (str,), "int": (int,), "float": (int, float), "bool": (bool,),
+               "dict": (dict,), "list[str]": (list,), "State": (str,)}
+
+
+def _accepts(annotation: str, value: Any) -> bool:
+    """True when a JSON value fits a field annotated `annotation` ("str | None", "int", ...)."""
+    names = [name.strip() for name in str(annotation).split("|")]
+    if value is None:
+        return "None" in names
+    if isinstance(value, bool):
+        return "bool" in names
+    return any(isinstance(value, _WIRE_TYPES[name]) for name in names if name != "None")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -94,6 +106,10 @@ class Event:
         if missing:
             raise AssistantError(f"event {cls.KIND}: missing field(s) {', '.join(missing)}")
         values = {name: data[name] for name in names if name in data}
+        for f in fields(cls):
+            if f.name in values and not _accepts(f.type, values[f.name]):
+                raise AssistantError(f"event {cls.KIND}: {f.name!r} must be {f.type}, got "
+                                     f"{values[f.name]!r:.40}")
         if "state" in values and values["state"] is not None:
             try:
                 values["state"] = State(values["state"])

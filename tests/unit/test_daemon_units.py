@@ -5,6 +5,7 @@ tests/test_daemon_mic.py)."""
 from __future__ import annotations
 
 import json
+import re
 import time
 
 import pytest
@@ -175,6 +176,10 @@ def test_events_that_miss_a_field_or_name_an_unknown_one_are_refused():
         Event.from_dict({"kind": "reply", "seq": 1, "time": 0, "text": "hi"})
     with pytest.raises(AssistantError, match="unknown field.*colour; its fields are text"):
         Event.from_dict({"kind": "said", "seq": 1, "time": 0, "text": "hi", "colour": "red"})
+    with pytest.raises(AssistantError, match="'steps' must be int, got '3'"):
+        Event.from_dict({**WIRE_EVENTS[10], "steps": "3"})
+    with pytest.raises(AssistantError, match=re.escape("'speech' must be bool | None, got 0")):
+        Event.from_dict({**WIRE_EVENTS[2], "speech": 0})
     with pytest.raises(AssistantError, match="unknown state"):
         Event.from_dict({"kind": "reply", "seq": 1, "time": 0, "text": "hi", "state": "dancing"})
 
