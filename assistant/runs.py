@@ -1,9 +1,11 @@
 """One run's life: where it is (RunState), the moves allowed (TRANSITIONS), the run object, the
-speaker its Say actions use, and the sentence its outcome is answered with.
+speaker its Say actions use, the sentence its outcome is answered with, and `Runs`, which
+starts, stops and ends the assistant's one current run.
 
 A run is starting (the robot is being reached, the thread not started yet) -> running ->
 stopping -> ended. A stop may come at any moment, from any thread, and wins: `RunLife` changes
-state only along the table, and a run stopped while starting never starts.
+state only along the table, a run stopped while starting never starts, and a run stopped while
+its move is under way ends stopped however the robot answers that move.
 """
 
 from __future__ import annotations
