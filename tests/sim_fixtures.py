@@ -230,16 +230,20 @@ class SimProcess:
         return found()
 
     # -- commands ---------------------------------------------------------------------------
-    def move_raw(self, payload: bytes | None, timeout_s: float = 60.0):
-        """Send a raw `move` query; returns the decoded MoveReply (or raises on no reply)."""
+    def _ask(self, leaf: str, payload: bytes | None, timeout_s: float, decode):
+        """One query on `leaf` with the payload as it is; its reply decoded by `decode`."""
         kwargs = {"timeout": timeout_s}
         if payload is not None:
             kwargs["payload"] = payload
-        for reply in self.session.get(self.key(api.MOVE), **kwargs):
+        for reply in self.session.get(self.key(leaf), **kwargs):
             if reply.ok is None:
-                raise RuntimeError(f"move error reply: {reply.err.payload.to_bytes()!r}")
-            return api.MoveReply.from_dict(json.loads(reply.ok.payload.to_bytes()))
-        raise TimeoutError(f"no move reply within {timeout_s} s; sim log:\n{self.log()}")
+                raise RuntimeError(f"{leaf} error reply: {reply.err.payload.to_bytes()!r}")
+            return decode(json.loads(reply.ok.payload.to_bytes()))
+        raise TimeoutError(f"no {leaf} reply within {timeout_s} s; sim log:\n{self.log()}")
+
+    def move_raw(self, payload: bytes | None, timeout_s: float = 60.0):
+        """Send a raw `move` query; returns the decoded MoveReply (or raises on no reply)."""
+        return self._ask(api.MOVE, payload, timeout_s, api.MoveReply.from_dict)
 
     def move(self, dx: float = 0.0, dy: float = 0.0, dtheta: float = 0.0, vt: float = 0.5,
              vr: float = 0.5, timeout_s: float | None = None):
@@ -247,7 +251,8 @@ class SimProcess:
         robot replies (the motion's end)."""
         request = api.MoveRequest(dx, dy, dtheta, vt, vr, commander=self.commander)
         if timeout_s is None:  # sim-time duration at the capped speeds, in wall time, plus margin
-            duration = math.hypot(dx, dy) / min(vt, 0.75) + abs(dtheta) / min(vr, 1.0) + 3.0
+            duration = (math.hypot(dx, dy) / min(vt, api.MAX_LINEAR_SPEED_MPS)
+                        + abs(dtheta) / min(vr, api.MAX_ANGULAR_SPEED_RADPS) + 3.0)
             timeout_s = 10.0 + 3 * duration / self.speed
         return self.move_raw(api.encode(request), timeout_s)
 
@@ -257,14 +262,7 @@ class SimProcess:
 
     def reset_raw(self, payload: bytes | None, timeout_s: float = 10.0):
         """Send a raw `reset` query; returns the decoded ResetReply (or raises on no reply)."""
-        kwargs = {"timeout": timeout_s}
-        if payload is not None:
-            kwargs["payload"] = payload
-        for reply in self.session.get(self.key(api.RESET), **kwargs):
-            if reply.ok is None:
-                raise RuntimeError(f"reset error reply: {reply.err.payload.to_bytes()!r}")
-            return api.ResetReply.from_dict(json.loads(reply.ok.payload.to_bytes()))
-        raise TimeoutError(f"no reset reply within {timeout_s} s; sim log:\n{self.log()}")
+        return self._ask(api.RESET, payload, timeout_s, api.ResetReply.from_dict)
 
     def cmd_vel(self, vx: float = 0.0, vy: float = 0.0, wz: float = 0.0) -> None:
         self.session.put(self.key(api.CMD_VEL), api.encode(api.Twist(vx, vy, wz)))
