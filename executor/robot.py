@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import json
 import math
 import queue
 import threading
@@ -293,7 +292,7 @@ class ZenohRobot:
 
     def estop(self, latched: bool = True) -> None:
         """Latch (or release) the robot's e-stop: for remote tools and tests, not used by runs."""
-        self._put(self._stop_pub, json.dumps({"estop": latched}).encode())
+        self._put(self._stop_pub, api.encode(api.EStop(latched)))
 
     def wake(self) -> None:
         with self._cv:
