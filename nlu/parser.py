@@ -358,7 +358,8 @@ def _run_it(u: _Pieces, head: Spot) -> Command | None:
     if u.words[head.index] not in keywords.RUN_IT_VERBS:
         return None
     rest = " ".join(w for w in u.words[head.index + head.length:] if w not in keywords.POLITE_WORDS)
-    if rest in keywords.RUN_IT_OBJECTS or (not rest and u.words[head.index] == keywords.RUN_IT_ALONE):
+    alone = not rest and u.words[head.index] == keywords.RUN_IT_ALONE
+    if rest in keywords.RUN_IT_OBJECTS or alone:
         return Command(True, u.text, "I will run the task just taught.", kind=CommandKind.RUN_IT)
     return None
 

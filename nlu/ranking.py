@@ -141,7 +141,8 @@ def open_slots(text: str) -> int:
         before = words[i - 1] if i else ""
         after = words[i + 1] if i + 1 < len(words) else ""
         if w in DISTANCE_UNITS_M or w in ANGLE_UNITS_RAD:
-            open_ += not (before in numbers or before in (HALF, "a") or before.replace(".", "").isdigit())
+            said = before in numbers or before in (HALF, "a") or before.replace(".", "").isdigit()
+            open_ += not said
         elif WORDS.get(w) in (Keyword.LANDMARK, Keyword.MAX) or w == POINT:
             open_ += not (after in numbers or after.replace(".", "").isdigit())
     return open_
@@ -274,7 +275,8 @@ def _choose(grammar: list[Hypothesis], free: list[Hypothesis], parse: _Parses,
     keyword = _payload_head(g.words)
     payload_unknown = keyword is not None and any(
         w.word == UNK for w in g.words if w.start_s >= keyword.start_s)
-    if payload_unknown and (is_payload(command) or _payload_head(g.known_words) == g.known_words[0]):
+    if payload_unknown and (is_payload(command) or
+                            _payload_head(g.known_words) == g.known_words[0]):
         # The grammar heard a say/save/load/run command but not all of its text: the free
         # recogniser supplies the text. A payload made only of grammar words stays as heard.
         spliced = _splice(g, free, parse)
@@ -282,7 +284,8 @@ def _choose(grammar: list[Hypothesis], free: list[Hypothesis], parse: _Parses,
             return parse.choice(spliced, Decoder.GRAMMAR_FREE, round(shares[best], 4),
                                 [{"transcript": spliced,
                                   "confidence": round(posteriors(free)[0], 4)}] + alternatives)
-    if command.understood and free_veto and not _free_agrees(g, free) and _free_fits_better(g, free):
+    if command.understood and free_veto and not _free_agrees(g, free) and \
+            _free_fits_better(g, free):
         return _out_of_vocabulary(free_text, grammar_text, free, parse)
     return parse.choice(truecase(grammar_text), Decoder.GRAMMAR, round(shares[best], 4),
                         alternatives)

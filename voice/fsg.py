@@ -246,9 +246,11 @@ def command_grammar(commands_only: bool = False):
     task_name = Alt(*KNOWN_TASKS, Plus(any_word, 0.6), weights=(1,) * len(KNOWN_TASKS) + (3,))
     name = Seq(Opt(Alt("the task", "this task", "it", "this"), 0.3),
                Opt(Alt("as", "called", "named"), 0.5), task_name)
-    named = Alt(*(kw(k) for k in (Keyword.SAVE, Keyword.LOAD, Keyword.RUN)),
-                Seq(kw(Keyword.CORRECT), Opt(CORRECTION_MODE, 0.1), Opt(words_of(CORRECTION_LINKS), 0.1)))
-    run_it = Alt(Seq(words_of(RUN_IT_VERBS), words_of(RUN_IT_OBJECTS)), RUN_IT_ALONE, weights=(4, 1))
+    correct = Seq(kw(Keyword.CORRECT), Opt(CORRECTION_MODE, 0.1),
+                  Opt(words_of(CORRECTION_LINKS), 0.1))  # "correction mode for NAME"
+    named = Alt(*(kw(k) for k in (Keyword.SAVE, Keyword.LOAD, Keyword.RUN)), correct)
+    run_it = Alt(Seq(words_of(RUN_IT_VERBS), words_of(RUN_IT_OBJECTS)), RUN_IT_ALONE,
+                 weights=(4, 1))
     library = Alt(Seq(kw(Keyword.SAY), payload), Seq(named, name), run_it, weights=(1, 1, 0.2))
     polite = words_of(POLITE_WORDS - {"you"})
     command = Seq(Opt(polite, 0.05), Alt(motion, blocks, control, library, weights=(8, 5, 2, 2)),

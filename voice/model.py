@@ -19,7 +19,6 @@ If none works, `ModelNotFoundError` lists what was tried and how to fix it.
 
 from __future__ import annotations
 
-import argparse
 import functools
 import hashlib
 import os

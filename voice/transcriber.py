@@ -123,7 +123,8 @@ class Transcriber:
             choice = nothing_heard()
         compute = time.perf_counter() - decided
         return Heard(transcript=choice.transcript, confidence=choice.confidence,
-                     alternatives=choice.alternatives, decoder=choice.decoder, command=choice.command,
+                     alternatives=choice.alternatives, decoder=choice.decoder,
+                     command=choice.command,
                      utterance=utterance, grammar=grammar, free=free, compute_s=compute,
                      source=source)
 

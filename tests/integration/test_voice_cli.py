@@ -1,6 +1,7 @@
 """`teachbot hear`: one JSON line per file; `command` is exactly what `teachbot parse` prints for
 the transcript; unreadable files give an error line and exit status 2. Also `teachbot listen
---help`, and the decoders' threads (the choice among their hypotheses: tests/unit/test_ranking.py)."""
+--help`, and the decoders' threads (the choice among their hypotheses is tested in
+tests/unit/test_ranking.py)."""
 
 from __future__ import annotations
 

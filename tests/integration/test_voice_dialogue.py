@@ -32,7 +32,8 @@ def test_figure5_by_voice_builds_the_typed_graph(variant):
     heard = hear_all(files)
     spoken = Dialogue()
     # each transcript parsed once: the dialogue takes the command the voice path parsed
-    spoken_replies = [spoken.hear(heard[f].transcript, command=heard[f].command).reply for f in files]
+    spoken_replies = [spoken.hear(heard[f].transcript, command=heard[f].command).reply
+                      for f in files]
     assert spoken_replies == typed_replies, [heard[f].transcript for f in files]
     assert graph_to_dict(spoken.graph) == graph_to_dict(typed.graph)
     assert all((FIXTURES / f).suffix == ".flac" for f in files)

@@ -8,7 +8,8 @@ from nlu.ranking import Decoder, choose, vote
 
 
 def words(text, start=0.0, step=0.3):
-    return tuple(Word(w, start + i * step, start + (i + 1) * step) for i, w in enumerate(text.split()))
+    return tuple(Word(w, start + i * step, start + (i + 1) * step)
+                 for i, w in enumerate(text.split()))
 
 
 def hyp(text, score=100.0, start=0.0):
@@ -42,8 +43,10 @@ def test_say_payload_with_unknown_words_comes_from_the_free_recogniser():
     c = choose([hyp("say [unk] [unk]")], [Hypothesis(words("so the kitchen", 0.0), 50.0)])
     assert c.transcript == "say the kitchen"
     # every payload word known to the grammar: kept as heard, pronoun I restored
-    c = choose([hyp("say i would like to order a cup of coffee")], [hyp("so you would like to order a cup of coffee")])
-    assert c.decoder == Decoder.GRAMMAR and c.transcript == "say I would like to order a cup of coffee"
+    c = choose([hyp("say i would like to order a cup of coffee")],
+               [hyp("so you would like to order a cup of coffee")])
+    assert c.decoder == Decoder.GRAMMAR
+    assert c.transcript == "say I would like to order a cup of coffee"
 
 
 def test_a_keyword_the_free_recogniser_heard_without_a_name_is_no_command():
@@ -70,7 +73,8 @@ def test_the_payload_keyword_is_the_one_both_recognisers_heard():
     c = choose(grammar, [hyp("say as get coffee", 120.0)])
     assert c.command.kind == CommandKind.SAVE
     # and when they agree nothing changes
-    c = choose([hyp("save as [unk]", 142.4), hyp("say [unk]", 141.0)], [hyp("save as lunch", 120.0)])
+    c = choose([hyp("save as [unk]", 142.4), hyp("say [unk]", 141.0)],
+               [hyp("save as lunch", 120.0)])
     assert c.transcript == "save as lunch"
 
 
@@ -82,10 +86,12 @@ def test_nothing_heard_is_nothing():
 def test_the_grammar_readings_of_the_frame_shifts_vote():
     nine, eight = "turn until landmark nine is ahead", "turn until landmark eight is ahead"
     free = [hyp("don't feel landmark idea of head", 150.0)]
-    choice, index = vote([[hyp(eight, 172.6), hyp(nine, 171.0)], [hyp(nine, 170.0)], [hyp(nine, 171.3)]],
+    choice, index = vote([[hyp(eight, 172.6), hyp(nine, 171.0)], [hyp(nine, 170.0)],
+                          [hyp(nine, 171.3)]],
                          free)
     assert choice.transcript == nine and index == 1  # two of three: the first of them
-    choice, index = vote([[hyp(eight)], [hyp("turn until landmark six is ahead")], [hyp(nine)]], free)
+    choice, index = vote([[hyp(eight)], [hyp("turn until landmark six is ahead")], [hyp(nine)]],
+                         free)
     assert choice.transcript == eight and index == 0  # no majority: the unshifted reading
     choice, index = vote([], [hyp("go forward two meters")])  # no grammar recogniser
     assert choice.decoder == Decoder.FREE and choice.transcript == "go forward two meters"
@@ -112,7 +118,8 @@ def test_a_run_it_or_correction_only_the_free_recogniser_heard_is_taken_from_it(
     for said, kind in [("correction mode for get coffee", CommandKind.CORRECT),
                        ("please start the task now", CommandKind.RUN_IT)]:
         choice, _ = vote([grammar], [hyp(said)])
-        assert (choice.transcript, choice.decoder, choice.command.kind) == (said, Decoder.FREE, kind)
+        assert choice.command.kind == kind
+        assert (choice.transcript, choice.decoder) == (said, Decoder.FREE)
     # only from its first word on: "the correct get coffee" is no request
     choice, _ = vote([grammar], [hyp("i think that is correct get coffee")])
     assert not choice.command.understood
