@@ -121,8 +121,9 @@ import fuzz_payloads as fuzz  # noqa: E402
 from paper import conversation  # noqa: E402  (tests/paper.py: the golden conversations)
 
 from api.assistant import (AUDIO_ENCODING, JSON_ENCODING, Leaf,  # noqa: E402
-                                assistant_key, task_key)
+                           assistant_key, task_key)
 from api.errors import TeachbotError  # noqa: E402
+from api.events import ErrorEvent, Event, OutcomeEvent, ReplyEvent, StateEvent  # noqa: E402
 from graph.store import slug  # noqa: E402
 from api import robot as api  # noqa: E402
 from api.session import free_endpoint, open_session  # noqa: E402
@@ -693,7 +694,7 @@ class Soak:
         self.talk: Talk | None = None
         self.clips = load_clips()
         self._events_sub = None
-        self.events: deque = deque(maxlen=2000)  # appended on zenoh's thread: read snapshot()
+        self.events: deque[Event] = deque(maxlen=2000)  # appended on zenoh's thread: snapshot()
         self._events_lock = threading.Lock()
         self.event_state: str | None = None  # the state in the daemon's newest state or reply event
         self.probes = 0
@@ -896,17 +897,15 @@ class Soak:
 
     def _on_event(self, sample) -> None:
         try:
-            event = json.loads(sample.payload.to_bytes())
-            if not isinstance(event, dict):
-                return
-            if event.get("kind") == "outcome":
-                self.tally.outcomes[str(event.get("outcome"))] += 1
-            if event.get("kind") in ("state", "reply") and isinstance(event.get("state"), str):
-                self.event_state = event["state"]
-            with self._events_lock:
-                self.events.append(event)
+            event = Event.from_dict(json.loads(sample.payload.to_bytes()))
         except Exception:  # noqa: BLE001 - the fuzzer publishes garbage here too
-            pass
+            return
+        if isinstance(event, OutcomeEvent):
+            self.tally.outcomes[event.outcome] += 1
+        if isinstance(event, (StateEvent, ReplyEvent)):
+            self.event_state = str(event.state)
+        with self._events_lock:
+            self.events.append(event)
 
     def run_episode(self, kind: str) -> None:
         self.tally.episodes += 1
@@ -1459,7 +1458,7 @@ class Soak:
     def run_hostile_lesson(self) -> None:
         """Run what the hostile texts taught ("run it"): it must end, with an outcome."""
         self.talk.text("stop")
-        seen = len([e for e in self.snapshot() if e.get("kind") == "outcome"])
+        seen = len([e for e in self.snapshot() if isinstance(e, OutcomeEvent)])
         self.home(TASKS["far"])
         answer = self.talk.text("run it")
         if not self.started_run(answer):
@@ -1472,18 +1471,19 @@ class Soak:
         if self.talk.state(1.0) in RUN_STATES:
             self.stop_typed("stop", "the run of the hostile lesson")
         time.sleep(0.5)
-        if len([e for e in self.snapshot() if e.get("kind") == "outcome"]) == seen:
+        if len([e for e in self.snapshot() if isinstance(e, OutcomeEvent)]) == seen:
             self.tally.runs_without_outcome += 1
             self.find("runs_without_outcome", "the run of the hostile lesson ended without an "
                                               f"outcome event: {self._last_error()}")
 
     def _last_error(self) -> str:
-        error = next((e for e in reversed(self.snapshot()) if e.get("kind") == "error"), None)
-        return str(error.get("error"))[:200] if error else "no error event either"
+        error = next((e for e in reversed(self.snapshot()) if isinstance(e, ErrorEvent)), None)
+        return error.error[:200] if error else "no error event either"
 
     def _last_outcome(self) -> str:
-        outcome = next((e for e in reversed(self.snapshot()) if e.get("kind") == "outcome"), None)
-        return f"{outcome.get('outcome')} ({outcome.get('reason')})" if outcome else "no outcome"
+        outcome = next((e for e in reversed(self.snapshot()) if isinstance(e, OutcomeEvent)),
+                       None)
+        return f"{outcome.outcome} ({outcome.reason})" if outcome else "no outcome"
 
     def wait_moving(self, timeout_s: float) -> Sample | None:
         return self.robot.wait(lambda s: s.in_motion, timeout_s)
