@@ -101,7 +101,8 @@ class Assistant:
         with self._lock:
             self.dialogue = dialogue
             self.resumed_steps = dialogue.builder.steps
-            last = next((s.reply for s in reversed(steps) if s.kind not in ("save", "stop")), "")
+            last = next((s.reply for s in reversed(steps)
+                         if s.kind not in (CommandKind.SAVE, CommandKind.STOP)), "")
             kept = f"{self.resumed_steps} step{'s' if self.resumed_steps != 1 else ''}"
             if dialogue.done:
                 text = (f"I still have the task you finished teaching me, with {kept}. "
