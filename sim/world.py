@@ -22,14 +22,14 @@ waypoint, pausing `pause` seconds there; its sign (a landmark) is on its back, f
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from api.errors import WorldError
+from api import jsonio
+from api.errors import JSONFormatError, WorldError
 from api.ranges import Range, shown
 from api.robot import Pose2D
 
@@ -140,9 +140,11 @@ def load_world(name_or_path: str | Path) -> World:
     """Load and validate a world by name (sim/worlds/NAME.json) or file path."""
     path = world_path(name_or_path)
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as error:
+        data = jsonio.loads(path.read_bytes())
+    except OSError as error:
         raise WorldError(f"{path}: cannot read the world file ({error})") from None
+    except JSONFormatError as error:
+        raise WorldError(f"{path}: not a strict JSON file ({error})") from None
     return world_from_dict(data, str(path))
 
 

@@ -83,6 +83,17 @@ def test_world_errors_name_the_place_and_the_allowed_keys():
         load_world("nowhere")
 
 
+@pytest.mark.parametrize("text, needle", [
+    ('{"format": "teachbot-world", "format": "x"}', "duplicate key 'format'"),
+    ('{"format": "teachbot-world", "robot": {"x": NaN, "y": 0}}', "NaN is not allowed"),
+    ('{"format": "teachbot-world"', "not a strict JSON file")])
+def test_a_world_file_is_read_as_strict_json(tmp_path, text, needle):
+    path = tmp_path / "world.json"
+    path.write_text(text)
+    with pytest.raises(WorldError, match=needle):
+        load_world(path)
+
+
 def _run(base, seconds, dt=1 / 120, clearance=lambda pose: 1.0, t0=0.0):
     t, ended = t0, []
     speeds = []
