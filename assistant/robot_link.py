@@ -3,12 +3,18 @@ brake and e-stop a user's stop and the `stop` leaf use."""
 
 from __future__ import annotations
 
+import time
+
 from api.errors import AssistantError, TeachbotError
 from assistant.estop import set_estop
 from assistant.log import warn
 from executor.robot import RobotLostError
 
 ESTOP_CONFIRM_S = 5.0  # wall s the daemon waits for the robot to show an e-stop change
+# wall s a run waits for the robot's liveliness token: a sim started with the daemon, or a
+# session that has just connected, shows it within a few seconds
+ROBOT_FIND_S = 5.0
+FIND_QUERY_S = 0.5  # wall s one liveliness query of the search waits for its answers
 
 
 class RobotLink:
@@ -24,7 +30,7 @@ class RobotLink:
         self._own = robot is None
 
     def open(self):
-        """The robot, ready; AssistantError in about a second when no robot answers."""
+        """The robot, ready; AssistantError after ROBOT_FIND_S when no robot answers."""
         from executor.robot import ZenohRobot
 
         if not self._own:
@@ -41,12 +47,25 @@ class RobotLink:
         from api import robot as api
 
         key = api.robot_key(self.name, api.ALIVE)
-        if not any(r.ok is not None for r in self.session.liveliness().get(key, timeout=1.0)):
-            # fail in a second rather than hold the conversation for ZenohRobot's ready timeout
+        if not self._robot_answers(key):
+            # fail after a few seconds rather than hold the conversation for ZenohRobot's
+            # ready timeout
             raise AssistantError(f"no robot named {self.name!r} answers on {key} (is "
                                  "`teachbot sim` running, and are --connect/--listen right?)")
         self.robot = ZenohRobot(self.session, self.name).open()
         return self.robot
+
+    def _robot_answers(self, key: str) -> bool:
+        """True once a liveliness query on `key` finds a token, asked again until ROBOT_FIND_S
+        has passed."""
+        deadline = time.monotonic() + ROBOT_FIND_S
+        while True:
+            replies = self.session.liveliness().get(key, timeout=FIND_QUERY_S)
+            if any(r.ok is not None for r in replies):
+                return True
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.1)
 
     def release(self) -> None:
         if self._own and self.robot is not None:

@@ -278,3 +278,30 @@ def test_correction_mode_over_zenoh_with_a_spoken_answer(talk):
     library = TaskLibrary(daemon.tasks)
     assert library.load("get coffee").vertices[0].action.dx == 1.0
     assert len(library.versions("get coffee")) == 1  # the old one is kept
+
+
+def test_the_first_run_right_after_the_sim_and_the_daemon_start_finds_the_robot(tmp_path,
+                                                                                 daemons):
+    """`teachbot sim &`, `teachbot daemon --no-voice &` and at once `remote "run TASK"`: the
+    robot, still starting when the daemon came up, is found by the very first run."""
+    import subprocess
+
+    from api.session import free_endpoint
+    from daemon_fixtures import teachbot
+    from paper import GET_COFFEE, taught
+    from paths import REPO
+
+    TaskLibrary(tmp_path / "d" / "tasks").save("get coffee", taught(GET_COFFEE))
+    endpoint = free_endpoint()
+    sim = subprocess.Popen(teachbot("sim", "--world", "get_coffee", "--speed", "4", "--listen",
+                                    endpoint), cwd=REPO, stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL)
+    try:
+        daemon = daemons(endpoint, extra=("--no-voice",))
+        with connected(daemon) as (client, events):
+            reply = client.instruct("run get coffee")
+            assert reply.reply == "Running get coffee.", (reply, daemon.log())
+            assert events.wait("outcome", timeout_s=180).data["outcome"] == "completed"
+    finally:
+        sim.terminate()
+        sim.wait(15)
