@@ -29,6 +29,7 @@ examples:
   teachbot remote "forward 1 meter"          # -> I will go forward for 1 meter. What should ...
   teachbot remote --audio audio_fixtures/clean/fig5_03__en_180.flac
   teachbot remote "run get coffee"
+  teachbot remote "run get coffee" --until outcome   # and its events, to the run's end
   teachbot remote stop
   teachbot remote --events                   # in another terminal: one JSON event per line
   teachbot remote --tasks
@@ -70,12 +71,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timeout", type=float, default=60.0, metavar="S",
                         help="seconds to wait for a reply (default: 60)")
     parser.add_argument("--count", type=int, default=None, metavar="N",
-                        help="with --events: stop after N events")
+                        help="with --events, TEXT or --audio: stop after N events")
     parser.add_argument("--until", metavar="KIND", default=None,
-                        help="with --events: stop after the first event of this kind "
-                             "(e.g. outcome)")
+                        help="with --events, TEXT or --audio: stop after the first event of "
+                             "this kind (e.g. outcome); with TEXT or --audio the events are "
+                             "followed from before the input is sent")
     parser.add_argument("--for", dest="for_s", type=float, default=None, metavar="S",
-                        help="with --events: stop after S seconds")
+                        help="with --events, TEXT or --audio: stop after S seconds")
     add_zenoh_arguments(parser, "Where to find the daemon (`teachbot daemon`); --estop, "
                                 "--release and --reset reach the robot through them too.")
 
@@ -118,14 +120,22 @@ def remote_command(args: argparse.Namespace) -> int:
         if args.graph:
             print(json.dumps(client.graph(), indent=1))
             return 0
-        reply = client.audio(data) if args.audio is not None else client.instruct(text)
+        # following from before the input is sent, so no event of its answer is missed
+        follows = args.until is not None or args.count is not None or args.for_s is not None
+        subscriber, done = _follower(client, args) if follows else (None, None)
+        try:
+            reply = client.audio(data) if args.audio is not None else client.instruct(text)
+        except BaseException:
+            if subscriber is not None:
+                subscriber.undeclare()
+            raise
         if args.json:
-            print(json.dumps(reply.to_dict()))
+            print(json.dumps(reply.to_dict()), flush=True)
         else:
             if reply.transcript is not None:
                 print(f"heard: {printable(reply.transcript)}")
-            print(printable(reply.reply))
-        return 0
+            print(printable(reply.reply), flush=True)
+        return _wait_followed(subscriber, done, args) if follows else 0
 
 
 def unreachable_hint(args: argparse.Namespace) -> str:
@@ -139,20 +149,33 @@ def unreachable_hint(args: argparse.Namespace) -> str:
 
 
 def _follow(client, args) -> int:
+    subscriber, done = _follower(client, args)
+    print(json.dumps({"following": f"teachbot/assistant/{client.name}/events"}), flush=True)
+    return _wait_followed(subscriber, done, args)
+
+
+def _follower(client, args):
+    """A subscriber printing the daemon's events, one JSON line each, and the Event set once
+    --count events or the first of --until's kind have been printed."""
     done = threading.Event()
     count = [0]
+    lock = threading.Lock()
 
     def on_event(event):
-        if done.is_set():
-            return
-        print(json.dumps(event.to_dict()), flush=True)
-        count[0] += 1
-        if (args.count is not None and count[0] >= args.count) or \
-                (args.until is not None and str(event.kind) == args.until):
-            done.set()
+        with lock:
+            if done.is_set():
+                return
+            print(json.dumps(event.to_dict()), flush=True)
+            count[0] += 1
+            if (args.count is not None and count[0] >= args.count) or \
+                    (args.until is not None and str(event.kind) == args.until):
+                done.set()
 
-    subscriber = client.follow(on_event)
-    print(json.dumps({"following": f"teachbot/assistant/{client.name}/events"}), flush=True)
+    return client.follow(on_event), done
+
+
+def _wait_followed(subscriber, done: threading.Event, args) -> int:
+    """Wait until `done` or --for's seconds (Ctrl-C ends it too), then stop following."""
     try:
         done.wait(args.for_s)
     except KeyboardInterrupt:

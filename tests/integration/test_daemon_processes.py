@@ -305,3 +305,19 @@ def test_the_first_run_right_after_the_sim_and_the_daemon_start_finds_the_robot(
     finally:
         sim.terminate()
         sim.wait(15)
+
+
+def test_remote_text_until_outcome_prints_the_run_to_its_end(tmp_path, talk):
+    """`teachbot remote "run get coffee" --until outcome`: the reply, then every event of the
+    run (followed from before the text was sent) up to its outcome."""
+    from paper import GET_COFFEE, taught
+
+    TaskLibrary(tmp_path / "d" / "tasks").save("get coffee", taught(GET_COFFEE))
+    sim, daemon, client, events = talk(world="get_coffee", speed=4)
+    done = daemon.remote("run get coffee", "--until", "outcome")
+    assert done.returncode == 0, done.stderr
+    assert "Running get coffee." in done.stdout.splitlines()
+    kinds = [line["kind"] for line in json_lines(done.stdout)]
+    assert kinds[-1] == "outcome" and kinds.count("outcome") == 1, kinds
+    assert "run" in kinds or "step" in kinds, kinds
+    assert json_lines(done.stdout)[-1]["outcome"] == "completed"
