@@ -336,6 +336,10 @@ class Executor:
         reply = self.robot.move(request, self._interrupted)
         if reply.status is MoveStatus.DONE:
             return StepStatus.DONE, vertex.children[0], ""
+        if self._stop_reason is not None:
+            # the stop came first and decides: however the robot answered the move after it
+            # (commander_lost when the brake's lease renewal reaches it before the brake)
+            raise _Abort(Outcome.STOPPED, self._stop_reason)
         if reply.status is MoveStatus.CANCELLED:  # we cancelled it (stop, budget), or someone else
             self._raise_abort("another command took over the move")
         if reply.status is MoveStatus.ESTOPPED:

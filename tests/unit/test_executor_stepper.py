@@ -229,3 +229,25 @@ def test_budget_parse():
     for bad in ("steps=x", "speed=3", "time=-1", "steps"):
         with pytest.raises(TeachbotError):
             Budget.parse(bad)
+
+
+def test_a_stop_that_races_the_robots_error_answer_ends_the_run_stopped():
+    """A stop requested while a move is under way decides the outcome: the robot answering the
+    move with an error after it (commander_lost, when the brake's lease renewal reaches it
+    first) ends the run stopped with the stop's reason, not as an error."""
+    from api.robot import MoveStatus
+    from daemon_fixtures import ScriptedRobot
+
+    robot = ScriptedRobot()
+    robot.brake_ends_move_as = MoveStatus.COMMANDER_LOST
+    executor = Executor(taught(["forward 6 meters", "stop"]), robot)
+    result = {}
+    runner = threading.Thread(target=lambda: result.update(trace=executor.run()))
+    runner.start()
+    while "move" not in robot.calls and runner.is_alive():
+        threading.Event().wait(0.01)
+    executor.stop("user said stop")
+    robot.brake()
+    runner.join(30)
+    trace = result["trace"]
+    assert trace.outcome is Outcome.STOPPED and trace.reason == "user said stop", trace.reason
