@@ -13,6 +13,7 @@ import time
 
 import pytest
 from daemon_fixtures import connected, daemons, json_lines, talk  # noqa: F401  (fixtures)
+from sim_fixtures import at_rest
 
 from api.assistant import AUDIO_ENCODING, AssistantError, Leaf, assistant_key, task_key
 from graph.store import TaskLibrary
@@ -112,32 +113,20 @@ def test_a_remote_client_teaches_and_runs_while_another_follows_every_step(sim_f
     assert [e["seq"] for e in events] == sorted(e["seq"] for e in events)
 
 
-# Sim s from the stop's arrival to rest: braking at no less than the base's acceleration limit
-# (zero velocity; the robot's own brake is harder), plus the trip of the stop through zenoh.
-STOP_LATENCY_S = 0.2
-
-
 def test_stop_while_running_brakes_to_rest_and_never_touches_the_estop(talk):
-    from api.robot import MAX_LINEAR_ACCEL_MPS2
-
     sim, daemon, client, events = talk(world="empty", speed=2)
     for line in ("forward 6 meters", "save far", "stop"):
         client.instruct(line)
     assert client.instruct("run far").reply == "Running far."
     sim.wait_for(lambda: sim.state.vel.vx > 0.45, timeout_s=30)  # cruising at 0.5 m/s
-    t_stop, v_stop = sim.state.t, math.hypot(sim.state.vel.vx, sim.state.vel.vy)
+    asked_at = sim.state.t
     assert client.instruct("stop").reply == "Stopping far."
-    def at_rest(state):
-        return math.hypot(state.vel.vx, state.vel.vy) < 0.01 and abs(state.vel.wz) < 0.01
-
-    sim.wait_for(lambda: at_rest(sim.state), timeout_s=10)
-    t_rest = next(s.t for s in list(sim.history["state"]) if s.t >= t_stop and at_rest(s))
-    assert t_rest - t_stop <= v_stop / MAX_LINEAR_ACCEL_MPS2 + STOP_LATENCY_S, (t_stop, t_rest)
+    stop = sim.stop_since(asked_at)  # where braking began, however late the stop arrived
+    assert stop.speed_mps > 0.45 and stop.distance_m <= stop.brake_budget_m, str(stop)
     outcome = events.wait("outcome", timeout_s=20).data
     assert outcome["outcome"] == "stopped"
-    x_rest = sim.truth.robot.x
     sim.wait_sim_time(1.0)
-    assert abs(sim.truth.robot.x - x_rest) < 0.01  # and it stays stopped
+    assert all(at_rest(s) for s in sim.states_since(stop.rest.t))  # and it stays stopped
     assert not any(s.estop for s in list(sim.history["state"]))  # a stop never latches it
     assert client.instruct("run far").reply == "Running far."  # the robot can go on
     sim.wait_for(lambda: sim.state.vel.vx > 0.1, timeout_s=30)

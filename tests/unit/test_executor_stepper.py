@@ -109,13 +109,20 @@ def test_stop_from_another_thread_halts_at_once():
     graph = taught(["forward until you see landmark 4 max 9 meters", "stop"])
     executor = Executor(graph, robot)
 
+    stopped_at = []
+
     def stop_at_one_second(r):
-        if r.t >= 1.0 and executor._stop_reason is None:
-            threading.Thread(target=executor.stop, args=("user said stop",)).start()
+        if r.t >= 1.0 and not stopped_at:
+            # the double's time waits for the other thread, so the check is of ticks, not of
+            # how soon the thread is scheduled
+            stopper = threading.Thread(target=executor.stop, args=("user said stop",))
+            stopper.start()
+            stopper.join()
+            stopped_at.append(r.t)
     robot.on_tick = stop_at_one_second
     trace = executor.run()
     assert trace.outcome is Outcome.STOPPED and trace.reason == "user said stop"
-    assert robot.t < 1.5 and robot.at_rest
+    assert robot.t <= stopped_at[0] + robot.dt and robot.at_rest
 
 
 def test_estop_mid_move_gives_stopped():
