@@ -5,10 +5,9 @@ from __future__ import annotations
 
 import time
 
-from api.errors import AssistantError, TeachbotError
+from api.errors import AssistantError, RobotLostError, TeachbotError
 from assistant.estop import set_estop
 from assistant.log import warn
-from executor.robot import RobotLostError
 
 ESTOP_CONFIRM_S = 5.0  # wall s the daemon waits for the robot to show an e-stop change
 # wall s a run waits for the robot's liveliness token: a sim started with the daemon, or a

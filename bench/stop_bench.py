@@ -32,7 +32,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))
 sys.path.insert(0, str(REPO))
 
-from conftest import SimProcess  # noqa: E402  (tests/conftest.py: the sim as a process)
+from sim_fixtures import SimProcess  # noqa: E402  (tests/sim_fixtures.py: the sim as a process)
 from daemon_fixtures import DaemonProcess, Events  # noqa: E402
 from percentiles import percentile  # noqa: E402  (bench/percentiles.py)
 

@@ -28,12 +28,12 @@ import threading
 from dataclasses import dataclass
 from typing import Callable, Iterable
 
-from api.errors import TeachbotError
-from api.robot import MoveRequest, MoveStatus, RobotError
+from api.errors import RobotError, RobotLostError, TeachbotError
+from api.robot import MoveRequest, MoveStatus
 from executor.closed_loop import LoopStatus, run_until
 from executor.correction import with_vertex
 from executor.perception import VISIBLE_WINDOW_FRAMES, holds
-from executor.robot import Robot, RobotLostError, pose_dict
+from executor.robot import Robot, pose_dict
 from executor.speech import Speaker
 from executor.trace import Outcome, StepRecord, StepStatus, Trace
 from graph import codec, limits

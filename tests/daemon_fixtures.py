@@ -302,7 +302,7 @@ class ScriptedRobot:
         self.perception.add(Landmarks(self.t, ()))
 
     def _check(self) -> None:
-        from executor.robot import RobotLostError
+        from api.errors import RobotLostError
 
         if self.lost:
             raise RobotLostError("robot 'scripted' went away (its liveliness token disappeared)")
