@@ -14,7 +14,7 @@ The model is `vosk-model-small-en-us-0.15`. It is looked for in this order:
 6. vosk's own download by name (needs internet).
 
 If none works, `ModelNotFoundError` lists what was tried and how to fix it.
-`python -m voice.model fetch` runs steps 1-6 once and does nothing on a second run.
+`teachbot model fetch` runs steps 1-6 once and does nothing on a second run.
 """
 
 from __future__ import annotations
@@ -247,7 +247,7 @@ def find_model(explicit: str | os.PathLike | None = None, fetch: bool = True,
     lines = "\n  ".join(str(t) for t in tried)
     raise ModelNotFoundError(
         f"no Vosk model {MODEL_NAME} found. Tried:\n  {lines}\n"
-        f"Fix: run `python -m voice.model fetch` on a machine with Maven or internet, or unpack "
+        f"Fix: run `teachbot model fetch` on a machine with Maven or internet, or unpack "
         f"{MODEL_NAME}.zip (https://alphacephei.com/vosk/models) and pass --model DIR or set "
         f"VOSK_MODEL_PATH=DIR.")
 

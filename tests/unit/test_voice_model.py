@@ -68,7 +68,7 @@ def test_nothing_found_lists_every_place_tried(isolated, monkeypatch):
         model.find_model()
     text = str(error.value)
     for expected in ("VOSK_MODEL_PATH", "project cache", "vosk cache", "maven", "`mvn` is not installed",
-                     "vosk download", "no internet", "python -m voice.model fetch", "--model"):
+                     "vosk download", "no internet", "`teachbot model fetch`", "--model"):
         assert expected in text
 
 
