@@ -7,6 +7,7 @@ from typing import Callable, TextIO
 
 from api.assistant import printable as p
 from api.events import ErrorEvent, Event, HeardEvent, OutcomeEvent, ReplyEvent, SaidEvent, StepEvent
+from executor.trace import step_line
 
 
 def event_line(event: Event) -> str | None:
@@ -20,11 +21,7 @@ def event_line(event: Event) -> str | None:
     if isinstance(event, SaidEvent):
         return f"robot (say): {p(event.text)}"
     if isinstance(event, StepEvent) and event.record:
-        r = event.record
-        what = r.get("action") or r.get("condition") or {}
-        kind = what.get("primitive") or what.get("predicate") or ""
-        return (f"  [{r['t_start']:8.2f} s] vertex {r['vertex']} {r['type']} {kind} -> "
-                f"{p(r['result'])}")
+        return "  " + p(step_line(event.record))
     if isinstance(event, OutcomeEvent):
         return f"  outcome: {event.outcome} ({p(event.reason)})"
     if isinstance(event, ErrorEvent):

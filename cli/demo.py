@@ -28,6 +28,9 @@ import sys
 import time
 from pathlib import Path
 
+from executor.trace import step_line
+from graph.codec import encode_action, encode_condition
+
 TASK_NAME = "get coffee"
 DEFAULT_OUT = Path("out/demo")
 FIXTURES = Path(__file__).resolve().parents[1] / "audio_fixtures"
@@ -178,10 +181,7 @@ class _Printer:
         elif kind == "step" and d.get("record"):
             r = d["record"]
             self.poses.append(r["pose"])
-            what = r.get("action") or r.get("condition") or {}
-            label = what.get("primitive") or what.get("predicate") or ""
-            print(f"  [{r['t_start']:7.2f} s] vertex {r['vertex']} {r['type']} {label} -> "
-                  f"{r['result']}  pose ({r['pose']['x']:.2f}, {r['pose']['y']:.2f}, "
+            print(f"  {step_line(r)}  pose ({r['pose']['x']:.2f}, {r['pose']['y']:.2f}, "
                   f"{r['pose']['theta']:.2f})", flush=True)
         elif kind == "outcome":
             print(f"  outcome: {d['outcome']} ({d['reason']})", flush=True)
@@ -284,11 +284,11 @@ def summary(printer: _Printer, graph, pictures, trace, robot: DemoRobot, out: Pa
     for vertex in graph.vertices:
         body = ""
         if hasattr(vertex, "action"):
-            body = json.dumps(vertex.action.to_dict())
+            body = json.dumps(encode_action(vertex.action))
         if getattr(vertex, "until", None) is not None:
-            body += " UNTIL " + json.dumps(vertex.until.to_dict())
+            body += " UNTIL " + json.dumps(encode_condition(vertex.until))
         if getattr(vertex, "condition", None) is not None:
-            body = json.dumps(vertex.condition.to_dict())
+            body = json.dumps(encode_condition(vertex.condition))
         print(f"  {vertex.id}: {vertex.type} {body} -> {list(vertex.children)}")
     if trace is not None:
         print(f"Run: {trace.outcome} ({trace.reason}), {len(trace.steps)} steps, "

@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 from executor.runner import DEFAULT_MAX_SIM_TIME_S, DEFAULT_MAX_STEPS, Budget
+from executor.trace import step_line
 
 RESET_STATE_TIMEOUT_S = 5.0
 
@@ -90,20 +91,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _print_step(result) -> None:
-    record = result.record
-    if record is not None:
-        what = record.action or record.condition or {}
-        summary = ", ".join(f"{k}={v}" for k, v in what.items()
-                            if k != "primitive" and v not in (None, 0, 0.0, False))
-        kind = (what.get("primitive") or what.get("predicate") or "") if what else ""
-        if record.until:
-            u = record.until
-            summary += (f" until landmark {u['landmark']} {'not ' if u['negate'] else ''}"
-                        f"{u['predicate']}") + \
-                       (f" {u['value']:g}" if u["value"] is not None else "")
-        head = f"[{record.t_start:8.2f} s] vertex {record.vertex} {record.type} {kind} {summary}"
-        detail = f" ({record.detail})" if record.detail else ""
-        print(f"{head.rstrip()} -> {record.result}{detail}", flush=True)
+    if result.record is not None:
+        print(step_line(result.record, values=True), flush=True)
     if result.finished:
         print(f"outcome: {result.outcome} ({result.reason})", flush=True)
 

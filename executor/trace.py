@@ -72,6 +72,27 @@ class StepRecord:
         return d
 
 
+def step_line(record: StepRecord | dict, values: bool = False) -> str:
+    """One line for an executed vertex, from its record or the record's JSON (a step event's):
+    `[   12.00 s] vertex 2 DoUntil move -> condition held`, the word being the action's
+    primitive or the condition's predicate. `values` adds the action's or condition's non-zero
+    values, the until condition and the detail."""
+    r = record.to_dict() if isinstance(record, StepRecord) else record
+    what = r.get("action") or r.get("condition") or {}
+    words = [f"[{r['t_start']:8.2f} s] vertex {r['vertex']} {r['type']}",
+             what.get("primitive") or what.get("predicate") or ""]
+    if values:
+        words.append(", ".join(f"{k}={v}" for k, v in what.items()
+                               if k != "primitive" and v not in (None, 0, 0.0, False)))
+        if r.get("until"):
+            u = r["until"]
+            words.append(f"until landmark {u['landmark']} {'not ' if u['negate'] else ''}"
+                         f"{u['predicate']}" + (f" {u['value']:g}" if u["value"] is not None
+                                                 else ""))
+    line = " ".join(w for w in words if w) + f" -> {r['result']}"
+    return line + (f" ({r['detail']})" if values and r.get("detail") else "")
+
+
 @dataclass
 class Trace:
     task: str | None

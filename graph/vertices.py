@@ -59,9 +59,6 @@ class Move:
     vr: float = 0.5  # rad/s, maximum rotational speed
     primitive: Primitive = field(default=Primitive.MOVE, init=False)
 
-    def to_dict(self) -> dict:
-        return _encoded(self)
-
 
 @dataclass(frozen=True)
 class Say:
@@ -70,9 +67,6 @@ class Say:
     text: str
     primitive: Primitive = field(default=Primitive.SAY, init=False)
 
-    def to_dict(self) -> dict:
-        return _encoded(self)
-
 
 @dataclass(frozen=True)
 class Shutdown:
@@ -80,17 +74,8 @@ class Shutdown:
 
     primitive: Primitive = field(default=Primitive.SHUTDOWN, init=False)
 
-    def to_dict(self) -> dict:
-        return _encoded(self)
-
 
 Action = Move | Say | Shutdown
-
-
-def _encoded(action: Action) -> dict:
-    """An action's JSON, by the task language's one codec (graph/codec.py imports this module)."""
-    from graph.codec import encode_action
-    return encode_action(action)
 
 
 @dataclass(frozen=True)
@@ -101,10 +86,6 @@ class Condition:
     predicate: Predicate
     value: float | None = None  # meters for DISTANCE, radians for ANGLE, None otherwise
     negate: bool = False
-
-    def to_dict(self) -> dict:
-        from graph.codec import encode_condition
-        return encode_condition(self)
 
 
 @dataclass(frozen=True)

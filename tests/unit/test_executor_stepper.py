@@ -258,3 +258,16 @@ def test_a_stop_that_races_the_robots_error_answer_ends_the_run_stopped():
     runner.join(30)
     trace = result["trace"]
     assert trace.outcome is Outcome.STOPPED and trace.reason == "user said stop", trace.reason
+
+
+def test_a_step_is_described_alike_from_its_record_and_from_its_json():
+    from executor.trace import step_line
+
+    graph = taught(["forward until you are 0.5 meters from landmark 1 max 5 meters",
+                    "if landmark 2 is visible", "say hello", "end if", "stop"])
+    trace = Executor(graph, KinematicRobot({1: (2.0, 0.0)}), RecordingSpeaker()).run()
+    lines = [step_line(s) for s in trace.steps]
+    assert lines == [step_line(s.to_dict()) for s in trace.steps]
+    assert " DoUntil move -> " in lines[0] and " Conditional visible -> " in lines[1], lines
+    full = step_line(trace.steps[0], values=True)
+    assert "dx=5.0" in full and "until landmark 1 distance 0.5" in full, full
