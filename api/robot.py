@@ -243,16 +243,12 @@ class CmdVel:
         return Twist(self.vx, self.vy, self.wz)
 
     def to_dict(self) -> dict:
-        data = self.twist.to_dict()
-        if self.commander is not None:
-            data["commander"] = self.commander
-        return data
+        return _with_commander(self.twist.to_dict(), self.commander)
 
     @classmethod
     def from_dict(cls, data: Any, message: str = "cmd_vel") -> CmdVel:
         data = _object(message, data, cls.KEYS)
-        commander = _commander(message, data["commander"]) if "commander" in data else None
-        return cls(**_numbers(message, data, cls.RANGES), commander=commander)
+        return cls(**_numbers(message, data, cls.RANGES), commander=_commander_of(message, data))
 
 
 @dataclass(frozen=True)
@@ -279,16 +275,13 @@ class MoveRequest:
                                           "vr": MOVE_RATE_CAP_RADPS}
 
     def to_dict(self) -> dict:
-        data = {k: getattr(self, k) for k in self.RANGES}
-        if self.commander is not None:
-            data["commander"] = self.commander
-        return data
+        return _with_commander({k: getattr(self, k) for k in self.RANGES}, self.commander)
 
     @classmethod
     def from_dict(cls, data: Any, message: str = "move") -> MoveRequest:
         data = _object(message, data, cls.KEYS)
-        commander = _commander(message, data["commander"]) if "commander" in data else None
-        request = cls(**_numbers(message, data, cls.RANGES), commander=commander)
+        request = cls(**_numbers(message, data, cls.RANGES),
+                      commander=_commander_of(message, data))
         request.check(message)
         return request
 
@@ -655,6 +648,16 @@ def _commander(message: str, value: Any) -> str:
         raise MessageError(f"{message}: 'commander' must be a commander id matching "
                            f"{COMMANDER_ID.pattern}, got {shown(value)}")
     return value
+
+
+def _commander_of(message: str, data: dict) -> str | None:
+    """The payload's commander id (None when it names none)."""
+    return _commander(message, data["commander"]) if "commander" in data else None
+
+
+def _with_commander(data: dict, commander: str | None) -> dict:
+    """`data` with the commander's key when there is a commander."""
+    return data if commander is None else {**data, "commander": commander}
 
 
 def _object(message: str, data: Any, allowed: tuple[str, ...], required: tuple[str, ...] = ()) -> dict:
