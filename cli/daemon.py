@@ -49,8 +49,7 @@ examples:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     from cli.remote import DESCRIPTION, EPILOG, add_arguments, remote_command
-    from executor.runner import DEFAULT_MAX_SIM_TIME_S, DEFAULT_MAX_STEPS, Budget
-    from cli.run import budget_argument
+    from cli.run import add_budget_argument
     from cli.tasks import add_tasks_argument
     from cli.voice import add_model_argument, add_vad_arguments
     from cli.zenoh_args import add_zenoh_arguments
@@ -85,10 +84,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--state", type=Path, metavar="DIR", default=None,
                         help="where the lesson autosave lives (default: $TEACHBOT_STATE, else "
                              "${XDG_STATE_HOME:-~/.local/state}/teachbot)")
-    parser.add_argument("--budget", type=budget_argument, default=Budget(),
-                        metavar="steps=N,time=S",
-                        help=f"budget of every run (default: steps={DEFAULT_MAX_STEPS},"
-                             f"time={DEFAULT_MAX_SIM_TIME_S:g})")
+    add_budget_argument(parser, "budget of every run")
     add_model_argument(parser)
     add_vad_arguments(parser)
     add_tasks_argument(parser)

@@ -52,6 +52,13 @@ def budget_argument(text: str) -> Budget:
         raise argparse.ArgumentTypeError(str(error)) from None
 
 
+def add_budget_argument(parser: argparse.ArgumentParser, what: str = "run budget") -> None:
+    parser.add_argument("--budget", type=budget_argument, default=Budget(),
+                        metavar="steps=N,time=S",
+                        help=f"{what} (default: steps={DEFAULT_MAX_STEPS},"
+                             f"time={DEFAULT_MAX_SIM_TIME_S:g})")
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     from cli.tasks import add_tasks_argument
     from cli.zenoh_args import add_zenoh_arguments
@@ -80,10 +87,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--tts", choices=("pyttsx3", "espeak-ng"), default="pyttsx3",
                         help="text-to-speech backend: pyttsx3 with its espeak-ng driver "
                              "(default), or the espeak-ng command line as a fallback")
-    parser.add_argument("--budget", type=budget_argument, default=Budget(),
-                        metavar="steps=N,time=S",
-                        help=f"run budget (default: steps={DEFAULT_MAX_STEPS},"
-                             f"time={DEFAULT_MAX_SIM_TIME_S:g})")
+    add_budget_argument(parser)
     parser.add_argument("--quiet", action="store_true", help="do not print each step")
     add_tasks_argument(parser)
     add_zenoh_arguments(parser, "Where to find the robot (`teachbot sim`).")
