@@ -120,9 +120,11 @@ def remote_command(args: argparse.Namespace) -> int:
         if args.graph:
             print(json.dumps(client.graph(), indent=1))
             return 0
-        # following from before the input is sent, so no event of its answer is missed
+        # following from before the input is sent, so no event of its answer is missed; the
+        # events that come before the reply are printed after it
         follows = args.until is not None or args.count is not None or args.for_s is not None
-        subscriber, done = _follower(client, args) if follows else (None, None)
+        printer = _EventPrinter(args, held=True)
+        subscriber = client.follow(printer) if follows else None
         try:
             reply = client.audio(data) if args.audio is not None else client.instruct(text)
         except BaseException:
@@ -135,7 +137,8 @@ def remote_command(args: argparse.Namespace) -> int:
             if reply.transcript is not None:
                 print(f"heard: {printable(reply.transcript)}")
             print(printable(reply.reply), flush=True)
-        return _wait_followed(subscriber, done, args) if follows else 0
+        printer.release()
+        return _wait_followed(subscriber, printer.done, args) if follows else 0
 
 
 def unreachable_hint(args: argparse.Namespace) -> str:
@@ -149,29 +152,43 @@ def unreachable_hint(args: argparse.Namespace) -> str:
 
 
 def _follow(client, args) -> int:
-    subscriber, done = _follower(client, args)
+    printer = _EventPrinter(args)
+    subscriber = client.follow(printer)
     print(json.dumps({"following": f"teachbot/assistant/{client.name}/events"}), flush=True)
-    return _wait_followed(subscriber, done, args)
+    return _wait_followed(subscriber, printer.done, args)
 
 
-def _follower(client, args):
-    """A subscriber printing the daemon's events, one JSON line each, and the Event set once
-    --count events or the first of --until's kind have been printed."""
-    done = threading.Event()
-    count = [0]
-    lock = threading.Lock()
+class _EventPrinter:
+    """Prints the daemon's events, one JSON line each; `done` is set once --count events or
+    the first of --until's kind have come. `held`: the lines wait for `release()`."""
 
-    def on_event(event):
-        with lock:
-            if done.is_set():
+    def __init__(self, args, held: bool = False):
+        self.done = threading.Event()
+        self._count, self._until = args.count, args.until
+        self._seen = 0
+        self._held: list[str] | None = [] if held else None
+        self._lock = threading.Lock()
+
+    def __call__(self, event) -> None:
+        with self._lock:
+            if self.done.is_set():
                 return
-            print(json.dumps(event.to_dict()), flush=True)
-            count[0] += 1
-            if (args.count is not None and count[0] >= args.count) or \
-                    (args.until is not None and str(event.kind) == args.until):
-                done.set()
+            line = json.dumps(event.to_dict())
+            if self._held is not None:
+                self._held.append(line)
+            else:
+                print(line, flush=True)
+            self._seen += 1
+            if (self._count is not None and self._seen >= self._count) or \
+                    (self._until is not None and str(event.kind) == self._until):
+                self.done.set()
 
-    return client.follow(on_event), done
+    def release(self) -> None:
+        """Print the held lines, and every later one as it comes."""
+        with self._lock:
+            for line in self._held or ():
+                print(line, flush=True)
+            self._held = None
 
 
 def _wait_followed(subscriber, done: threading.Event, args) -> int:

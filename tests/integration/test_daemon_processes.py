@@ -305,7 +305,7 @@ def test_remote_text_until_outcome_prints_the_run_to_its_end(tmp_path, talk):
     sim, daemon, client, events = talk(world="get_coffee", speed=4)
     done = daemon.remote("run get coffee", "--until", "outcome")
     assert done.returncode == 0, done.stderr
-    assert "Running get coffee." in done.stdout.splitlines()
+    assert done.stdout.splitlines()[0] == "Running get coffee.", done.stdout  # the reply first
     kinds = [line["kind"] for line in json_lines(done.stdout)]
     assert kinds[-1] == "outcome" and kinds.count("outcome") == 1, kinds
     assert "run" in kinds or "step" in kinds, kinds
