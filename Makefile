@@ -48,7 +48,7 @@ demo: setup
 test: setup
 	$(VENV)/bin/python -m pytest
 
-# The unit tests only (no sim, daemon, model or audio device): under a minute.
+# The unit tests only (no sim, daemon, model or audio device).
 unit: python
 	$(VENV)/bin/python -m pytest -m "not integration"
 
