@@ -37,7 +37,10 @@ from api.robot import (CmdVel, MoveReply, MoveRequest, MoveStatus, Pose2D, Reset
                        RobotState)
 from executor.perception import Frame, Perception, snapshot
 
-STATE_TIMEOUT_S = 1.5  # wall seconds without `state` after which the robot counts as gone
+# Wall seconds without `state` after which the robot counts as gone. A dead process loses its
+# token at once; this bound only catches a hung robot, so it is long enough that a healthy sim
+# starved by a machine loaded beyond its cores is not taken for a lost one.
+STATE_TIMEOUT_S = 5.0
 READY_TIMEOUT_S = 10.0  # wall seconds `open()` waits for the robot's token and first messages
 MOVE_TIMEOUT_MARGIN_S = 10.0  # wall seconds added to a move's nominal duration
 MAX_MOVE_TIMEOUT_S = 3600.0  # wall seconds; zenoh's get() refuses huge timeouts ("negative timeout")
