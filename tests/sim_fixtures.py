@@ -268,7 +268,12 @@ class SimProcess:
         self.session.put(self.key(api.CMD_VEL), api.encode(api.Twist(vx, vy, wz)))
 
     def put(self, leaf: str, payload: bytes) -> None:
-        self.session.put(self.key(leaf), payload)
+        """Publish a payload as it is. Blocking congestion control: zenoh drops a put whose
+        queue is full by default, and a test of what the robot does with a payload needs it
+        delivered, however loaded the machine."""
+        import zenoh
+
+        self.session.put(self.key(leaf), payload, congestion_control=zenoh.CongestionControl.BLOCK)
 
     def estop(self, engaged: bool = True) -> None:
         self.session.put(self.key(api.STOP), api.encode(api.EStop(engaged)))
