@@ -1,7 +1,7 @@
 """Benchmark of the teachbot daemon: latency from the end of speech to the reply and to
 the robot moving, and the daemon's memory over 1,000 utterances.
 
-Real processes, as in the tests: `python -m sim` (empty world), `teachbot daemon`, and this
+Real processes, as in the tests: `python -m cli sim` (empty world), `teachbot daemon`, and this
 script as the zenoh client. Recordings are the clean fixtures of audio_fixtures/.
 
 - end of speech -> reply ready: the VAD's hangover (audio time after the last speech chunk) plus

@@ -2,7 +2,7 @@
 configurable time by a seeded, mixed workload, with faults injected, counting what goes wrong.
 
 Processes (loopback only, each on a free port kept for the whole soak, so restarts come back
-on the same endpoint): `python -m sim --world get_coffee` (speed 1), `teachbot daemon` (voice
+on the same endpoint): `python -m cli sim --world get_coffee` (speed 1), `teachbot daemon` (voice
 on, replies rendered with --say-to, task library and autosave in the soak's directory), and
 `teachbot run` commanders; this process is the user: it talks to the assistant API
 (api/assistant.py), publishes the robot's e-stop (api/robot.py `stop`) and watches the

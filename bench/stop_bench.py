@@ -1,7 +1,7 @@
 """Benchmark of "stop always wins" in the teachbot daemon: stops during runs while a flood of
 audio queries fills the audio lane.
 
-Real processes, as in the tests: `python -m sim` (empty world), `teachbot daemon` (with the
+Real processes, as in the tests: `python -m cli sim` (empty world), `teachbot daemon` (with the
 recogniser, so audio queries are really recognised), and this script as the zenoh client. A
 flood thread sends a clean recording on `audio` at --flood-hz for the whole benchmark; the main
 thread runs tasks (a closed-loop and an open-loop one, alternately) and says "stop" or "cancel"

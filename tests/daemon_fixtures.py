@@ -32,13 +32,11 @@ from typing import NamedTuple
 import pytest
 
 from paths import REPO
-# `teachbot` with the daemon's commands, whether or not executor/cli.py lists them yet.
-ENTRY = ("import sys; from cli.main import main, COMMAND_MODULES; "
-         "sys.exit(main(modules=tuple(dict.fromkeys(COMMAND_MODULES + ('cli.daemon',)))))")
 
 
 def teachbot(*args: str) -> list[str]:
-    return [sys.executable, "-c", ENTRY, *map(str, args)]
+    """The command line of `teachbot ARGS...` in this interpreter (`python -m cli`)."""
+    return [sys.executable, "-m", "cli", *map(str, args)]
 
 
 class DaemonProcess:

@@ -1,6 +1,6 @@
 """The daemon end to end: real processes over zenoh, each on its own loopback port.
 
-sim (`python -m sim`, tests/conftest.py's sim_factory) <-> daemon (`teachbot daemon`) <->
+sim (`python -m cli sim`, tests/conftest.py's sim_factory) <-> daemon (`teachbot daemon`) <->
 clients (the test's zenoh session and `teachbot remote` processes). Ground truth is read by the
 tests only.
 """

@@ -1,4 +1,4 @@
-"""Stop always wins and faults are survived, with real processes: a sim (`python -m sim`), the
+"""Stop always wins and faults are survived, with real processes: a sim (`python -m cli sim`), the
 daemon (`teachbot daemon`) and `teachbot remote`, each on its own loopback port.
 
 Many stops during closed-loop runs; the user's e-stop latched just after a stop stays latched;
