@@ -104,7 +104,6 @@ class Run:
     robot: object | None = None
     thread: threading.Thread | None = None
     started: float = field(default_factory=time.time)
-    ended_stopping: bool = False  # the executor's outcome came after the run was stopped
 
 
 class SayVoice:
@@ -218,7 +217,7 @@ class Runs:
         run.robot = robot
         run.executor = Executor(run.graph, robot, SayVoice(self.assistant, run), budget=self.budget,
                                 corrector=corrector,
-                                observers=[lambda result: self._stepped(run, result)])
+                                observers=[lambda result: self.assistant.run_stepped(run, result)])
         run.thread = threading.Thread(target=self._body, args=(run,), daemon=True,
                                       name=f"teachbot-run-{run.name}")
         if not run.life.advance(RunState.RUNNING):  # a stop came while the run was starting
@@ -258,21 +257,12 @@ class Runs:
         brake(run.robot if run.robot is not None else self.link.robot)
         return run
 
-    def _stepped(self, run: Run, result) -> None:
-        if result.finished:  # called the moment the executor decided the outcome
-            run.ended_stopping = not run.life.live
-        self.assistant.run_stepped(run, result)
-
     def _body(self, run: Run) -> None:
         trace = None
         sentence = None
         library = self.assistant.library
         try:
             trace = run.executor.run()
-            if trace.outcome is Outcome.ERROR and run.ended_stopping and not lost(run.robot):
-                # The stop came first and decides: the move's end is its doing (a robot that
-                # sees the brake's lease renewal before the brake answers "commander_lost").
-                trace.outcome, trace.reason = Outcome.STOPPED, run.life.reason
             if trace.revisions and library.exists(run.name):
                 try:
                     trace.saved = str(library.save(run.name, run.executor.graph))
