@@ -35,15 +35,7 @@ ACTION_KEYS: dict[Primitive, tuple[str, ...]] = {
     Primitive.SAY: ("primitive", "text"),
     Primitive.SHUTDOWN: ("primitive",),
 }
-MOVE_RANGES: dict[str, Range] = {
-    "dx": limits.MOVE_DISTANCE_M, "dy": limits.MOVE_DISTANCE_M,
-    "dtheta": limits.MOVE_ROTATION_RAD, "vt": limits.SPEED_CAP_MPS,
-    "vr": limits.TURN_RATE_CAP_RADPS,
-}
 CONDITION_KEYS = ("landmark", "predicate", "value", "negate")
-# Predicates whose condition carries a value (meters for distance, radians for angle).
-VALUED = {Predicate.DISTANCE: limits.LANDMARK_DISTANCE_M,
-          Predicate.ANGLE: limits.LANDMARK_ANGLE_RAD}
 
 
 # --- encoding ---------------------------------------------------------------------------------
@@ -242,7 +234,7 @@ class _Reader:
         if primitive is Primitive.MOVE:
             move = Move(**{key: self.number(self.get(raw, key, allowed, place), f"{place}.{key}",
                                             ranges)
-                           for key, ranges in MOVE_RANGES.items()})
+                           for key, ranges in limits.MOVE_RANGES.items()})
             problem = limits.move_problem(move)
             if problem:
                 self.fail(f"{place}.{problem[0]}", problem[1])
@@ -260,8 +252,8 @@ class _Reader:
         predicate = self.enum(self.get(raw, "predicate", allowed, place), Predicate,
                               f"{place}.predicate", "predicate")
         value = self.get(raw, "value", allowed, place)
-        if predicate in VALUED:
-            value = self.number(value, f"{place}.value", VALUED[predicate])
+        if predicate in limits.VALUE_RANGES:
+            value = self.number(value, f"{place}.value", limits.VALUE_RANGES[predicate])
         elif value is not None:
             self.fail(f"{place}.value", f"a {predicate} condition has no value; use null")
         negate = self.get(raw, "negate", allowed, place)

@@ -53,15 +53,22 @@ RUN_STEPS = Range(1, 1_000_000, integer=True)  # vertices executed
 RUN_TIME_S = Range(0.001, 86_400.0, "s")  # sim seconds spent executing: at most a day
 
 
+# The range of each number of a move, and of a condition's value for the predicates that have one
+# (meters for distance, radians for angle).
+MOVE_RANGES: dict[str, Range] = {"dx": MOVE_DISTANCE_M, "dy": MOVE_DISTANCE_M,
+                                 "dtheta": MOVE_ROTATION_RAD, "vt": SPEED_CAP_MPS,
+                                 "vr": TURN_RATE_CAP_RADPS}
+VALUE_RANGES: dict[Predicate, Range] = {Predicate.DISTANCE: LANDMARK_DISTANCE_M,
+                                        Predicate.ANGLE: LANDMARK_ANGLE_RAD}
+
+
 def move_problem(move: Move) -> tuple[str, str] | None:
     """(key, why) for the first thing `move` may not do, or None if the robot may be sent it.
 
     Each of dx, dy, dtheta, vt, vr in its range; the displacement |(dx, dy)| at most
     MAX_MOVE_DISTANCE_M; a cap above zero for each part of the motion that moves.
     """
-    for key, allowed in (("dx", MOVE_DISTANCE_M), ("dy", MOVE_DISTANCE_M),
-                         ("dtheta", MOVE_ROTATION_RAD), ("vt", SPEED_CAP_MPS),
-                         ("vr", TURN_RATE_CAP_RADPS)):
+    for key, allowed in MOVE_RANGES.items():
         problem = range_problem(getattr(move, key), allowed)
         if problem:
             return key, problem
@@ -81,8 +88,7 @@ def condition_problem(condition: Condition) -> tuple[str, str] | None:
     problem = range_problem(condition.landmark, LANDMARK_ID)
     if problem:
         return "landmark", problem
-    allowed = {Predicate.DISTANCE: LANDMARK_DISTANCE_M,
-               Predicate.ANGLE: LANDMARK_ANGLE_RAD}.get(condition.predicate)
+    allowed = VALUE_RANGES.get(condition.predicate)
     if allowed is not None:
         problem = range_problem(condition.value, allowed)
         if problem:

@@ -49,7 +49,7 @@ from typing import Iterator
 from api import jsonio
 from api.errors import GraphFormatError, TaskExistsError, TaskNameError, TaskNotFoundError, TeachbotError
 from graph import limits
-from graph.codec import MOVE_RANGES, TOP_KEYS, VERSION, kind_of
+from graph.codec import TOP_KEYS, VERSION, kind_of
 from graph.codec import decode_graph as graph_from_dict
 from graph.codec import encode_graph as graph_to_dict
 from graph.vertices import Graph
@@ -68,7 +68,7 @@ STALE_TEMP_S = 3600.0
 
 # The range of each numeric key, for messages about numbers the JSON decoder refuses.
 KEY_RANGES: dict[str, str] = {
-    **{key: str(allowed) for key, allowed in MOVE_RANGES.items()},
+    **{key: str(allowed) for key, allowed in limits.MOVE_RANGES.items()},
     "landmark": str(limits.LANDMARK_ID),
     "value": f"{limits.LANDMARK_DISTANCE_M} for a distance, {limits.LANDMARK_ANGLE_RAD} for an "
              "angle",
