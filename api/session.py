@@ -98,3 +98,14 @@ def open_session(connect: list[str] | None = None, listen: list[str] | None = No
     except zenoh.ZError as error:
         raise RobotError(f"cannot open the zenoh session (connect={connect}, listen={listen}, "
                          f"config={config_file}): {error}") from None
+
+
+def declare_safety_publisher(session: "zenoh.Session", key: str):
+    """A publisher for the messages that make a robot stop (e-stop, brake): zenoh's highest
+    priority, sent at once (express), and never dropped when the link is busy. Zenoh's default
+    drops a put whose queue is full, so a stop sent while a camera stream or a flood fills the
+    link could be lost; this one waits for room instead, on a queue of its own priority."""
+    import zenoh
+
+    return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
+                                     priority=zenoh.Priority.REAL_TIME, express=True)

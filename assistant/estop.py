@@ -11,6 +11,7 @@ def set_estop(session, robot: str, latch: bool, timeout_s: float = 5.0) -> bool:
     """Publish on the robot's `stop` key until its state shows the latch as asked (a put may
     race the link, so it is sent again every 0.25 s); True once it does, False at `timeout_s`."""
     from api import robot as api
+    from api.session import declare_safety_publisher
 
     seen = threading.Event()
 
@@ -23,7 +24,7 @@ def set_estop(session, robot: str, latch: bool, timeout_s: float = 5.0) -> bool:
             seen.set()
 
     subscriber = session.declare_subscriber(api.robot_key(robot, api.STATE), on_state)
-    publisher = session.declare_publisher(api.robot_key(robot, api.STOP))
+    publisher = declare_safety_publisher(session, api.robot_key(robot, api.STOP))
     deadline = time.monotonic() + timeout_s
     try:
         while time.monotonic() < deadline:

@@ -33,6 +33,7 @@ from typing import Callable, Protocol
 
 from api import robot as api
 from api.errors import RobotError, RobotLostError
+from api.session import declare_safety_publisher
 from api.robot import (CmdVel, MoveReply, MoveRequest, MoveStatus, Pose2D, ResetReply, ResetRequest,
                        RobotState)
 from executor.perception import Frame, Perception, snapshot
@@ -130,8 +131,8 @@ class ZenohRobot:
         self.commander = f"{s.zid()}-{next(_serials)}"
         self._token = s.liveliness().declare_token(api.commander_key(self.name, self.commander))
         self._cmd_pub = s.declare_publisher(key(api.CMD_VEL))
-        self._stop_pub = s.declare_publisher(key(api.STOP))
-        self._brake_pub = s.declare_publisher(key(api.BRAKE))
+        self._stop_pub = declare_safety_publisher(s, key(api.STOP))
+        self._brake_pub = declare_safety_publisher(s, key(api.BRAKE))
         self._handles.append(s.declare_subscriber(key(api.STATE), self._on_state))
         self._handles.append(s.declare_subscriber(key(api.LANDMARKS), self._on_landmarks))
         self._handles.append(s.liveliness().declare_subscriber(key(api.ALIVE), self._on_alive,

@@ -359,3 +359,37 @@ def test_a_live_commanders_move_completes_while_other_commanders_come_and_go(sim
         churner.join()
     assert reply.status is api.MoveStatus.DONE, reply
     assert sim.settled_truth().robot.x - start.x == pytest.approx(1.0, abs=0.02)
+
+
+@pytest.mark.integration
+@pytest.mark.sim(speed=2)
+def test_one_estop_put_latches_while_a_flood_of_oversized_payloads_fills_the_link(sim):
+    # Two threads of the commander's own session push 4 MiB payloads at the robot as fast as the
+    # link takes them (zenoh's default drops a put whose queue is full); the e-stop is sent once.
+    flooding = threading.Event()
+    flooding.set()
+    junk = b"x" * (4 << 20)
+
+    def flood():
+        publisher = sim.session.declare_publisher(sim.key(api.CMD_VEL))
+        while flooding.is_set():
+            publisher.put(junk)
+
+    flooders = [threading.Thread(target=flood) for _ in range(2)]
+    for flooder in flooders:
+        flooder.start()
+    try:
+        with ZenohRobot(sim.session) as robot:
+            time.sleep(0.5)  # the link is full by now
+            robot.estop(True)
+            latched = sim.wait_for(lambda: sim.state.estop, timeout_s=20.0, raise_=False)
+            flooding.clear()
+            robot.estop(False)
+            released = sim.wait_for(lambda: not sim.state.estop, timeout_s=20.0, raise_=False)
+    finally:
+        flooding.clear()
+        for flooder in flooders:
+            flooder.join()
+    assert latched, "the e-stop sent during the flood never reached the robot"
+    assert released
+    assert "is larger than" in sim.log()  # the flood did reach the robot, and was refused
