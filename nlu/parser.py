@@ -9,6 +9,10 @@ to its keyword (the nearest number after "forward"; the direction, then the firs
 that asks the user to repeat, and a `reason` naming the missing keyword or parameter. Its
 `to_dict()` is the project's command wire format (`teachbot parse` prints it).
 
+An utterance that is only the tail of a step, cut off from it by a pause, is a `FRAGMENT` (see
+`read_fragment` for the tails): the dialogue adds it to the step before it. A fragment has no
+head keyword, so a whole command is never one.
+
 Numbers are taken as said, within the task language's limits (graph/limits.py): a number out of
 range is refused with the limit in the reply ("I can only go forward up to 100 meters at a
 time."), a negative one with what to say instead, one that cannot be read ("5.5.5") is asked
@@ -53,6 +57,7 @@ class CommandKind(StrEnum):
     CONFIRM = "confirm"
     REVERT = "revert"
     CANCEL = "cancel"
+    FRAGMENT = "fragment"  # only the tail of a step ("max 5 meters"): see `read_fragment`
 
 
 class Block(StrEnum):
@@ -298,6 +303,11 @@ def parse(text: str) -> Command:
     utterance = _Pieces(text, raw, tokens, words, spots, find_numbers(words))
     head = next((s for s in spots if s.keyword in HEADS), None)
     if head is None:
+        fragment = _fragment(utterance)
+        if fragment is not None:
+            return Command(True, text, replies.fragment_alone(fragment.spoken(),
+                                                              fragment.example()),
+                           kind=CommandKind.FRAGMENT)
         return _not_understood(text, "no action keyword (forward, turn, say, if, while, do, "
                                      "end, save, load, run, shutdown, stop, cancel)")
     rule = _RULES[head.keyword]
@@ -648,6 +658,153 @@ def _condition(u: _Pieces, start: int, end: int, stop_at_max: bool = False,
         return _Refusal(f"a {predicate} of {value:g} is out of range; allowed: {allowed}",
                         too_large)
     return Condition(landmark, predicate, value, negate)
+
+
+# --- fragments: the tail of a step said on its own -------------------------------------------
+
+class AmountKind(StrEnum):
+    DISTANCE = "distance"
+    ANGLE = "angle"
+
+
+@dataclass(frozen=True)
+class Amount:
+    """A number with its unit as said in a fragment: `value` is meters or radians (`kind`), or
+    the bare number when no unit was said (`kind` None); `said` is the number as spoken."""
+
+    value: float
+    kind: AmountKind | None
+    said: float
+
+
+@dataclass(frozen=True)
+class Fragment:
+    """The parts of a fragment, in the order they are said:
+    [AMOUNT] ["from" LANDMARK N] [BOUND], at least one of them.
+
+    - `amount`: "60 degrees", "for 60 degrees", "by 2 meters", "0.5 meters" (the unit is needed
+      unless "from landmark N" follows: "0.5 from landmark 1");
+    - `landmark`: "from landmark 2" (the end of "... until you are 0.5 meters from landmark 2");
+    - `bound`: "max 5 meters", "at most 2 meters", "maximum 90 degrees" (unit optional).
+
+    These are the places where a command of the language is commonly cut by a pause: before
+    the bound, before the angle or distance ("turn to your right ... 60 degrees"), and before
+    "from landmark N". A bare number is not a fragment (it answers a did-you-mean question).
+    """
+
+    amount: Amount | None = None
+    landmark: int | None = None
+    bound: Amount | None = None
+
+    def spoken(self) -> str:
+        """The fragment as the robot repeats it: "max 5 meters", "60 degrees", "from Landmark 2"."""
+        parts = []
+        if self.amount is not None:
+            parts.append(_said(self.amount))
+        if self.landmark is not None:
+            parts.append(f"from {replies.landmark(self.landmark)}")
+        text = " ".join(parts)
+        if self.bound is not None:
+            text += (", " if text else "") + f"at most {_said(self.bound)}"
+        return text
+
+    def example(self) -> str:
+        """A whole step this fragment could end, to show the user what to say."""
+        mark = f"landmark {self.landmark if self.landmark is not None else 1}"
+        if self.bound is not None and self.bound.kind is AmountKind.ANGLE:
+            return f"turn until you are facing {mark}, max {_said(self.bound)}"
+        if self.bound is not None or self.landmark is not None:
+            angle = self.amount is not None and self.amount.kind is AmountKind.ANGLE
+            verb = "turn" if angle else "forward"
+            amount = _said(self.amount) if self.amount is not None else "0.5 meters"
+            if self.amount is not None and self.amount.kind is None:
+                amount = replies.meters(self.amount.said)
+            bound = ""
+            if self.bound is not None:
+                bound = ", max " + (replies.meters(self.bound.said) if self.bound.kind is None
+                                    else _said(self.bound))
+            return f"{verb} until you are {amount} from {mark}{bound}"
+        if self.amount is not None and self.amount.kind is AmountKind.ANGLE:
+            return f"turn right {_said(self.amount)}"
+        return f"forward {_said(self.amount)}" if self.amount is not None else "forward 2 meters"
+
+
+def _said(amount: Amount) -> str:
+    if amount.kind is AmountKind.DISTANCE:
+        return replies.meters(amount.value)
+    if amount.kind is AmountKind.ANGLE:
+        return replies.degrees(amount.value)
+    return replies.number(amount.said)
+
+
+# Words a fragment may hold besides its parts ("and max 5 meters please", "um, 60 degrees").
+FRAGMENT_FILLER = frozenset({"and", "then", "um", "uh", "er", "erm", "ok", "okay", "so", "you",
+                             "are", "i", "am"}) | keywords.POLITE_WORDS
+AMOUNT_LINKS = ("for", "by")  # "for 60 degrees", "by 2 meters"
+FROM = "from"
+
+
+def read_fragment(text: str) -> Fragment | None:
+    """The fragment `text` is (see `Fragment`), or None when it is not only a step's tail."""
+    text = limits.printable(text if isinstance(text, str) else str(text))
+    tokens = tokenize(text)
+    words = [t.word for t in tokens]
+    u = _Pieces(text, text, tokens, words, spot_keywords(words), find_numbers(words))
+    if any(s.keyword in HEADS for s in u.spots):
+        return None
+    return _fragment(u)
+
+
+def _fragment(u: _Pieces) -> Fragment | None:
+    numbers = {n.start: n for n in u.numbers if n.problem is None}
+    words, i = u.words, 0
+
+    def skip_filler(i: int) -> int:
+        while i < len(words) and words[i] in FRAGMENT_FILLER:
+            i += 1
+        return i
+
+    def amount_at(i: int, unit_needed: bool) -> tuple[Amount, int] | None:
+        number = numbers.get(i)
+        if number is None:
+            return None
+        unit = u.unit_after(number)
+        if unit in keywords.DISTANCE_UNITS_M:
+            kind, value = AmountKind.DISTANCE, number.value * keywords.DISTANCE_UNITS_M[unit]
+        elif unit in keywords.ANGLE_UNITS_RAD:
+            kind, value = AmountKind.ANGLE, number.value * keywords.ANGLE_UNITS_RAD[unit]
+        elif unit_needed:
+            return None
+        else:
+            kind, value = None, number.value
+        return Amount(value, kind, number.value), number.end + (unit is not None)
+
+    amount = landmark = bound = None
+    i = skip_filler(i)
+    start = i + 1 if i < len(words) and words[i] in AMOUNT_LINKS else i
+    found = amount_at(start, unit_needed=False)
+    if found is not None:
+        amount, i = found
+        i = skip_filler(i)
+    if i + 1 < len(words) and words[i] == FROM and keywords.WORDS.get(words[i + 1]) \
+            == Keyword.LANDMARK:
+        number = numbers.get(i + 2)
+        if number is None or number.value != int(number.value) or \
+                int(number.value) not in limits.LANDMARK_ID:
+            return None
+        landmark, i = int(number.value), skip_filler(number.end)
+    elif amount is not None and amount.kind is None:
+        return None  # a bare number is no fragment
+    spot = next((s for s in u.spots if s.index == i and s.keyword == Keyword.MAX), None)
+    if spot is not None:
+        found = amount_at(skip_filler(spot.index + spot.length), unit_needed=False)
+        if found is None:
+            return None
+        bound, i = found
+        i = skip_filler(i)
+    if i < len(words) or (amount is None and landmark is None and bound is None):
+        return None
+    return Fragment(amount, landmark, bound)
 
 
 _RULES = {

@@ -100,6 +100,26 @@ def unreadable(written: str) -> str:
     return f"I cannot read the number {written}. Could you say it again?"
 
 
+# A fragment: only the tail of a step ("max 5 meters"), said on its own (nlu/parser.py).
+def fragment_alone(spoken: str, example: str) -> str:
+    """ "I heard only the end of a step: at most 5 meters. Say the whole step, for example: ..." """
+    return f"I heard only the end of a step: {spoken}. Say the whole step, for example: {example}."
+
+
+def fragment_unused(spoken: str, why: str, example: str) -> str:
+    """A fragment the dialogue could not add to a step; `why` says what is missing."""
+    return (f"I heard only the end of a step, {spoken}, {why}. Say the whole step, for "
+            f"example: {example}.")
+
+
+FRAGMENT_NO_STEP = "and there is no step before it to add it to"
+FRAGMENT_TOO_LATE = "too long after the last step to add it there"
+
+
+def fragment_does_not_fit(described: str) -> str:
+    return f"and it does not fit the last step ({described})"
+
+
 def condition_state(condition: Condition) -> str:
     """The condition as a state of the world, for "What should I do if ...?" prompts.
 
