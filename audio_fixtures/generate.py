@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import json
 import re
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -150,20 +149,31 @@ def voice_for(index: int, variant: int) -> tuple[str, int]:
     return voice, rate
 
 
-def speak(text: str, voice: str, rate: int) -> np.ndarray:
-    """espeak-ng -> float samples at 16 kHz, normalised to PEAK, padded with silence."""
+def espeak(text: str, voice: str, rate: int, ssml: bool = False) -> np.ndarray:
+    """espeak-ng's rendering of `text` as float samples at 16 kHz (its own level, no padding)."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "s.wav"
-        subprocess.run(["espeak-ng", "-v", voice, "-s", str(rate), "-w", str(out), text],
-                       check=True, capture_output=True)
+        subprocess.run(["espeak-ng", *(["-m"] if ssml else []), "-v", voice, "-s", str(rate),
+                        "-w", str(out), text], check=True, capture_output=True)
         data, rate_hz = soundfile.read(out, dtype="float32", always_2d=True)
     mono = data.mean(axis=1)
     resampler = Resampler(rate_hz)
-    speech = np.concatenate([resampler.process(mono), resampler.flush()])
-    speech = speech / max(1e-6, float(np.max(np.abs(speech)))) * PEAK
+    return np.concatenate([resampler.process(mono), resampler.flush()])
+
+
+def normalised(speech: np.ndarray, peak: float = PEAK) -> np.ndarray:
+    return speech / max(1e-6, float(np.max(np.abs(speech)))) * peak
+
+
+def padded(speech: np.ndarray) -> np.ndarray:
     lead = np.zeros(int(LEAD_S * SAMPLE_RATE_HZ), np.float32)
     tail = np.zeros(int(TAIL_S * SAMPLE_RATE_HZ), np.float32)
     return np.concatenate([lead, speech, tail]).astype(np.float32)
+
+
+def speak(text: str, voice: str, rate: int) -> np.ndarray:
+    """espeak-ng -> float samples at 16 kHz, normalised to PEAK, padded with silence."""
+    return padded(normalised(espeak(text, voice, rate)))
 
 
 def speech_power(x: np.ndarray) -> float:
@@ -191,22 +201,26 @@ def write(path: Path, x: np.ndarray) -> None:
 
 
 def entry(file: Path, set_: str, uid: str, text: str, voice: str | None, rate: int | None,
-          snr_db: float | None) -> dict:
+          snr_db: float | None, family: str = "base", condition: str = "clean", **extra) -> dict:
     transcript = transcript_of(text)
-    return {"file": file.relative_to(ROOT).as_posix(), "id": uid, "set": set_, "text": text,
-            "transcript": transcript, "voice": voice, "rate_wpm": rate, "snr_db": snr_db,
-            "expected": expected_command(transcript)}
+    return {"file": file.relative_to(ROOT).as_posix(), "id": uid, "set": set_, "family": family,
+            "condition": condition, "text": text, "transcript": transcript, "voice": voice,
+            "rate_wpm": rate, "snr_db": snr_db, **extra, "expected": expected_command(transcript)}
 
 
-def generate() -> list[dict]:
-    for folder in ("clean", "noisy", "nonspeech"):
-        shutil.rmtree(ROOT / folder, ignore_errors=True)
+def stem_of(uid: str, voice: str, rate: int) -> str:
+    return f"{uid}__{voice.replace('+', '-')}_{rate}"
+
+
+def base_fixtures() -> list[dict]:
+    """The base family: two clean renderings of every utterance, white-noise copies of the first,
+    and the non-speech files."""
     manifest: list[dict] = []
     for index, (set_, uid, text) in enumerate(UTTERANCES):
         for variant in range(CLEAN_VARIANTS):
             voice, rate = voice_for(index, variant)
             x = speak(text, voice, rate)
-            stem = f"{uid}__{voice.replace('+', '-')}_{rate}"
+            stem = stem_of(uid, voice, rate)
             path = ROOT / "clean" / f"{stem}.flac"
             write(path, x)
             manifest.append(entry(path, set_, uid, text, voice, rate, None))
@@ -214,7 +228,8 @@ def generate() -> list[dict]:
                 for snr in SNRS_DB:
                     noisy_path = ROOT / "noisy" / f"{stem}__snr{snr}.flac"
                     write(noisy_path, add_noise(x, snr, seed_of(noisy_path.name)))
-                    manifest.append(entry(noisy_path, set_, uid, text, voice, rate, snr))
+                    manifest.append(entry(noisy_path, set_, uid, text, voice, rate, snr,
+                                          condition=f"white {snr} dB"))
     # Non-speech: nothing may come out of these but "not understood".
     rng = np.random.default_rng(seed_of("nonspeech"))
     n = 3 * SAMPLE_RATE_HZ
@@ -231,10 +246,143 @@ def generate() -> list[dict]:
         path = ROOT / "nonspeech" / f"{name}.flac"
         write(path, x)
         manifest.append(entry(path, "nonspeech", name, "", None, None, None))
+    return manifest
+
+
+# ---------------------------------------------------------------------------------------------
+# Pauses: a command said in two parts with a pause at a natural phrase boundary. The
+# transcript is the whole command; `pause_s` is where the pause is in the file.
+
+# (id, first part, second part): every kind of boundary where a speaker stops to think.
+PAUSED: list[tuple[str, str, str]] = [
+    ("pause_max_distance", "Move forward until you are 0.1 meters from landmark 1", "max 5 meters"),
+    ("pause_max_short", "Forward until 0.5 meters from landmark 1", "max 2 meters"),
+    ("pause_turn_degrees", "Turn to your right", "60 degrees"),
+    ("pause_max_angle", "turn right until you are 30 degrees from landmark 2", "max 90 degrees"),
+    ("pause_forward_distance", "go forward", "3 meters"),
+    ("pause_say", "say", "I would like to order a cup of coffee"),
+    ("pause_if_landmark", "if landmark", "3 is visible"),
+    ("pause_from_landmark", "forward until you are 30 centimeters", "from landmark 2 max 3 meters"),
+    ("pause_until", "go forward until", "you see landmark 4"),
+    ("pause_turn_until", "turn left until", "landmark 2 is visible"),
+    ("pause_turn_left_degrees", "turn left", "45 degrees"),
+    ("pause_save_as", "save the task as", "get coffee"),
+]
+SPLICED_PAUSES_S = (0.4, 0.7, 1.0)
+COMMA_BREAK_MS = 500  # the comma's pause, lengthened to an ordinary thinking pause (our choice)
+SILENT = 10 ** (-50 / 20)  # below this (relative to the peak) a sample counts as silence
+
+
+def seconds(sample: int) -> float:
+    """A sample index as a time in the file (exact to well below a sample)."""
+    return round(sample / SAMPLE_RATE_HZ, 6)
+
+
+def voiced_span(x: np.ndarray, threshold: float) -> tuple[int, int]:
+    """First and one-past-last sample above `threshold`."""
+    loud = np.flatnonzero(np.abs(x) > threshold)
+    return int(loud[0]), int(loud[-1]) + 1
+
+
+def spliced(first: str, second: str, voice: str, rate: int, pause_s: float) -> tuple[np.ndarray, list[float]]:
+    """The two parts spoken separately (same voice and rate), the silence between them trimmed
+    and replaced by exactly `pause_s` of silence; both parts scaled by one gain."""
+    a, b = espeak(first, voice, rate), espeak(second, voice, rate)
+    threshold = SILENT * max(float(np.max(np.abs(a))), float(np.max(np.abs(b))))
+    a = a[: voiced_span(a, threshold)[1]]
+    b = b[voiced_span(b, threshold)[0]:]
+    gap = np.zeros(int(round(pause_s * SAMPLE_RATE_HZ)), np.float32)
+    x = padded(normalised(np.concatenate([a, gap, b]).astype(np.float32)))
+    start = int(LEAD_S * SAMPLE_RATE_HZ) + len(a)
+    return x, [seconds(start), seconds(start + len(gap))]
+
+
+def longest_gap(x: np.ndarray, threshold: float, frame: int = 80) -> tuple[int, int]:
+    """The longest run of 5 ms frames whose samples all stay below `threshold`, between the
+    first and the last voiced sample (sample indices)."""
+    lo, hi = voiced_span(x, threshold)
+    inner = x[lo: lo + (hi - lo) // frame * frame].reshape(-1, frame)
+    quiet = np.concatenate([[False], np.max(np.abs(inner), axis=1) <= threshold, [False]])
+    edges = np.flatnonzero(np.diff(quiet.astype(np.int8)))
+    starts, ends = edges[0::2], edges[1::2]
+    longest = int(np.argmax(ends - starts))
+    return lo + int(starts[longest]) * frame, lo + int(ends[longest]) * frame
+
+
+def comma_paused(first: str, second: str, voice: str, rate: int) -> tuple[np.ndarray, list[float], str]:
+    """The command spoken in one go with a comma and an SSML break at the boundary; the pause is
+    measured in the rendering (the longest silence inside the speech)."""
+    text = f"{first}, {second}"
+    x = padded(normalised(espeak(f'{first}, <break time="{COMMA_BREAK_MS}ms"/> {second}', voice, rate,
+                                 ssml=True)))
+    start, end = longest_gap(x, SILENT * PEAK)
+    return x, [seconds(start), seconds(end)], text
+
+
+def pause_fixtures() -> list[dict]:
+    manifest: list[dict] = []
+    for index, (uid, first, second) in enumerate(PAUSED):
+        voice, rate = voice_for(index, 0)
+        stem = stem_of(uid, voice, rate)
+        for pause_s in SPLICED_PAUSES_S:
+            x, place = spliced(first, second, voice, rate, pause_s)
+            path = ROOT / "pauses" / f"{stem}__sox{int(pause_s * 1000)}ms.flac"
+            write(path, x)
+            manifest.append(entry(path, "pauses", uid, f"{first} {second}", voice, rate, None,
+                                  "pauses", f"sox {pause_s:.1f} s", pause_s=place))
+        x, place, text = comma_paused(first, second, voice, rate)
+        path = ROOT / "pauses" / f"{stem}__comma.flac"
+        write(path, x)
+        manifest.append(entry(path, "pauses", uid, text, voice, rate, None, "pauses", "espeak comma",
+                              pause_s=place))
+    return manifest
+
+
+# ---------------------------------------------------------------------------------------------
+# Fragments and answers: the short utterances of a continued command and of a did-you-mean answer.
+
+FRAGMENTS: list[tuple[str, str]] = [
+    ("frag_max_five", "max five meters"),
+    ("frag_sixty_degrees", "sixty degrees"),
+    ("frag_from_landmark_two", "from landmark two"),
+    ("frag_at_most_two", "at most two meters"),
+]
+ANSWERS: list[tuple[str, str]] = [
+    ("ans_first", "the first one"),
+    ("ans_second", "the second one"),
+    ("ans_sixty", "sixty"),
+    ("ans_sixteen", "sixteen"),
+    ("ans_yes", "yes"),
+    ("ans_no", "no"),
+]
+
+
+def short_fixtures() -> list[dict]:
+    manifest: list[dict] = []
+    for family, items in (("fragments", FRAGMENTS), ("answers", ANSWERS)):
+        for index, (uid, text) in enumerate(items):
+            voice, rate = voice_for(index, 0)
+            path = ROOT / family / f"{stem_of(uid, voice, rate)}.flac"
+            write(path, speak(text, voice, rate))
+            manifest.append(entry(path, family, uid, text, voice, rate, None, family, "clean"))
+    return manifest
+
+
+FOLDERS = ("clean", "noisy", "nonspeech", "pauses", "fragments", "answers")
+
+
+def generate() -> list[dict]:
+    manifest = base_fixtures() + pause_fixtures() + short_fixtures()
+    # Files of ours that are no longer generated go; every other file was just rewritten.
+    listed = {ROOT / e["file"] for e in manifest}
+    for folder in FOLDERS:
+        for path in (ROOT / folder).glob("*.flac"):
+            if path not in listed:
+                path.unlink()
     (ROOT / "manifest.json").write_text(json.dumps(
-        {"format": "teachbot-audio-fixtures", "version": 1, "sample_rate_hz": SAMPLE_RATE_HZ,
+        {"format": "teachbot-audio-fixtures", "version": 2, "sample_rate_hz": SAMPLE_RATE_HZ,
          "generator": "audio_fixtures/generate.py", "espeak_ng": _espeak_version(),
-         "files": manifest}, indent=1) + "\n")
+         "families": sorted({e["family"] for e in manifest}), "files": manifest}, indent=1) + "\n")
     return manifest
 
 
@@ -248,6 +396,6 @@ if __name__ == "__main__":
     size = sum((ROOT / f["file"]).stat().st_size for f in files)
     print(f"{len(files)} files, {size / 1e6:.1f} MB, manifest {ROOT / 'manifest.json'}")
     not_understood = [f["id"] for f in files if not f["expected"]["understood"] and f["set"] not in
-                      ("negative", "nonspeech")]
+                      ("negative", "nonspeech", "fragments", "answers")]
     if not_understood:
         print("warning: expected commands not understood by the parser:", sorted(set(not_understood)))

@@ -33,9 +33,12 @@ def manifest() -> list[dict]:
 
 
 def entries(snr_db="clean", set_: str | None = None) -> list[dict]:
-    """Manifest entries: clean (snr_db None) by default, or at one SNR, or all with snr_db='all'."""
+    """Entries of the base family: clean (snr_db None) by default, or at one SNR of white noise,
+    or all with snr_db='all'."""
     out = []
     for e in manifest():
+        if e["family"] != "base":
+            continue
         if snr_db == "clean" and e["snr_db"] is not None:
             continue
         if snr_db not in ("clean", "all") and e["snr_db"] != snr_db:
@@ -43,6 +46,16 @@ def entries(snr_db="clean", set_: str | None = None) -> list[dict]:
         if set_ is not None and e["set"] != set_:
             continue
         out.append(e)
+    return out
+
+
+def family_entries(family: str, condition: str | None = None) -> list[dict]:
+    """Entries of one fixture family (manifest "family": "pauses", "far", "reverb", "tempo",
+    "noise", "unseen voices", "fragments", "answers" or "base"), optionally of one condition."""
+    out = [e for e in manifest() if e["family"] == family
+           and (condition is None or e["condition"] == condition)]
+    if not out:
+        raise KeyError(f"no fixtures of family {family!r}" + (f", condition {condition!r}" if condition else ""))
     return out
 
 

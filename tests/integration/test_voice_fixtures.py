@@ -8,10 +8,12 @@ real regression fails without making the test flaky.
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
+import soundfile
 
 from nlu.parser import parse
-from voice_fixtures import FIXTURES, command_key, entries, hear_all, manifest
+from voice_fixtures import FIXTURES, command_key, entries, family_entries, hear_all, manifest
 
 CLEAN = entries()
 # Clean fixtures the recognisers mishear today (measured; bench/voice_bench.py prints the rate):
@@ -30,6 +32,14 @@ def _param(e):
     return pytest.param(e, id=name, marks=marks)
 
 
+# The fixture families and their conditions (audio_fixtures/generate.py; docs/testing.md).
+FAMILIES = {
+    "base": {"clean", "white 20 dB", "white 10 dB", "white 5 dB"},
+    "pauses": {"sox 0.4 s", "sox 0.7 s", "sox 1.0 s", "espeak comma"},
+    "fragments": {"clean"},
+    "answers": {"clean"},
+}
+
 # Floors for the whole-command accuracy (measured values are in the bench table / README).
 NOISY_FLOORS = {20: 0.92, 10: 0.92, 5: 0.70}
 
@@ -44,11 +54,45 @@ def test_manifest_matches_the_files_and_the_parser():
     assert len({e["file"] for e in files}) == len(files)
     for e in files:
         assert (FIXTURES / e["file"]).is_file(), e["file"]
+        assert isinstance(e["family"], str) and isinstance(e["condition"], str), e["file"]
         # the expected command is what the parser says today (regenerate when the parser changes)
         assert command_key(parse(e["transcript"]).to_dict()) == command_key(e["expected"]), e["id"]
-    sets = {e["set"] for e in files}
+    base = [e for e in files if e["family"] == "base"]
+    sets = {e["set"] for e in base}
     assert sets >= {"fig4", "fig5", "fig7", "paraphrase", "keywords", "numbers", "negative", "nonspeech"}
-    assert {e["snr_db"] for e in files} == {None, 20, 10, 5}
+    assert {e["snr_db"] for e in base} == {None, 20, 10, 5}
+    assert {e["condition"] for e in base} == {"clean", "white 20 dB", "white 10 dB", "white 5 dB"}
+    assert entries("all") == base  # the default selection is the base family, as before
+    assert {e["family"] for e in files} == set(FAMILIES)
+    for e in files:  # an SNR is given exactly for the noise conditions ("pink 10 dB")
+        noisy = e["condition"].endswith(" dB")
+        assert (e["snr_db"] is not None) == noisy, e["file"]
+        if noisy:
+            assert e["snr_db"] == float(e["condition"].split()[-2]), e["file"]
+
+
+def test_every_family_has_its_conditions():
+    for family, conditions in FAMILIES.items():
+        assert {e["condition"] for e in family_entries(family)} == conditions, family
+
+
+def test_pause_fixtures_hold_their_pause_inside_the_speech():
+    for e in family_entries("pauses"):
+        start_s, end_s = e["pause_s"]
+        x, rate_hz = soundfile.read(FIXTURES / e["file"], dtype="float32")
+        assert 0.3 < start_s < end_s < len(x) / rate_hz - 0.3, e["file"]
+        if e["condition"].startswith("sox"):
+            assert end_s - start_s == pytest.approx(float(e["condition"].split()[1]), abs=1e-4)
+        else:
+            assert 0.3 <= end_s - start_s <= 1.0, e["file"]
+        pause = x[round(start_s * rate_hz): round(end_s * rate_hz)]
+        before = x[int((start_s - 0.3) * rate_hz): int(start_s * rate_hz)]
+        after = x[int(end_s * rate_hz): int((end_s + 0.3) * rate_hz)]
+        peak = float(np.max(np.abs(x)))
+        assert float(np.max(np.abs(pause))) <= 0.01 * peak, e["file"]  # silent: below -40 dB
+        assert float(np.max(np.abs(before))) > 0.1 * peak and float(np.max(np.abs(after))) > 0.1 * peak
+        # the transcript is the whole command, and it is understood
+        assert e["expected"]["understood"], e["file"]
 
 
 @pytest.mark.parametrize("entry", [_param(e) for e in CLEAN])
