@@ -21,23 +21,74 @@ Closing blocks (the paper only shows "End If" and "End Loop"; the rest is our de
   a task saved under a name is saved again under that name when the instruction ends.
   "load NAME" appends a saved task at the current place (§3.3). "run NAME" is answered here
   (a runner callback can run it; without one the robot says how to). Shutdown is a step.
+
+Continuation (a command cut by a pause): an utterance that is only the tail of a step (a
+fragment: "max five meters", "sixty degrees", "from landmark two"; nlu/parser.py), heard within
+AMEND_WINDOW_S of the utterance before it, is added to it: the previous utterance's text and the
+fragment are parsed again as one. When that is the same kind of step and it takes the fragment's
+numbers, the step is replaced (graph and description; "undo" then removes the amended step) and
+confirmed with the usual prompt. A previous utterance that was not understood (a slot missing:
+"forward until you are 0.5 meters") is completed the same way. Any other fragment is answered with
+what is missing and an example of the whole step, and changes nothing.
+
+Did you mean: when the speech recogniser cannot tell two or three commands apart (`options`,
+which differ only in a number, a landmark, or say/save), the robot asks ("Did you say 60 or 16
+degrees?", "Did you say landmark 3 or landmark 8?", "Should I say hello, or save the task as
+hello?") and changes nothing. The next utterance answers it: the number or landmark that picks
+one ("sixty", "sixty degrees", "landmark three", typed "60"), "the first one" / "first", "the
+second one" / "second", "yes" (the first), "no" (neither: nothing is taught, and the robot asks
+for the step again), or one of the commands in full. Any other command drops the question and is
+handled as usual ("stop" always is); an answer that is none of these asks the question again.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+import math
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TextIO
 
 from graph.builder import BlockKind, GraphBuilder
 from api.errors import TeachbotError
-from graph.vertices import Graph, VertexType
+from graph.vertices import Graph, Move, Predicate, Say, VertexType
 
-from nlu import replies
-from nlu.parser import Block, Command, CommandKind, parse
+from nlu import keywords, replies
+from nlu.keywords import Keyword
+from nlu.numbers import find_numbers
+from nlu.parser import (Amount, AmountKind, Block, Command, CommandKind, Fragment, parse,
+                        read_fragment, tokenize)
 
 NEXT = replies.NEXT
+
+# How long after an utterance its tail may still be said on its own, from the end of one
+# utterance to the end of the next (our choice: long enough to say "max five meters" after the
+# robot has begun its confirmation, short enough not to join a later thought to an old step).
+AMEND_WINDOW_S = 8.0
+
+# Steps a fragment can amend: the ones with numbers or a landmark in them.
+AMENDABLE_KINDS = frozenset({CommandKind.ACTION, CommandKind.IF, CommandKind.WHILE,
+                             CommandKind.DO_WHILE})
+
+# Answers to a did-you-mean question (after polite words and "the ... one" are dropped).
+YES_WORDS = frozenset({"yes", "yeah", "yep", "yes please", "correct", "that one"})
+NO_WORDS = frozenset({"no", "neither", "none", "no neither", "neither of them", "none of them",
+                      "no none of them", "no neither of them", "nope"})
+ORDINALS = {"first": 0, "second": 1, "third": 2, "last": -1}
+ANSWER_FILLER = frozenset({"the", "one", "i", "said", "meant", "mean", "did", "it", "was",
+                           "is", "option", "choice"}) | keywords.POLITE_WORDS
+NEITHER = -100  # the answer "no": none of the options
+
+
+@dataclass(frozen=True)
+class Question:
+    """A did-you-mean question waiting for its answer."""
+
+    options: tuple[Command, ...]
+    text: str  # "Did you say 60 or 16 degrees?"
+    choices: tuple[str, ...]  # the options as short texts: "60 degrees", "16 degrees"
+    values: tuple[float, ...] = ()  # the number that tells each option apart (if one does)
 
 
 @dataclass(frozen=True)
@@ -50,17 +101,28 @@ class Turn:
     changed: bool = False  # the graph changed
     saved: Path | None = None  # the file a save wrote
     run: str | None = None  # a task the user asked to run
+    choices: tuple[str, ...] = ()  # a did-you-mean question's options, as short texts
+    amended: bool = False  # the step replaced the step before it (a continuation)
+    # The utterance that teaches this step when heard alone, when that is not what was said
+    # (a continuation: the whole step's text; an answer: the chosen option's text).
+    taught_text: str | None = None
 
 
 class Dialogue:
     """A teaching dialogue building one task. See the module docstring for the language."""
 
     def __init__(self, library=None, name: str | None = None,
-                 runner: Callable[[str], str] | None = None) -> None:
+                 runner: Callable[[str], str] | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         """`library`: a `graph.store.TaskLibrary` for save/load (None: no library).
         `name`: save the finished task under this name (`teach --save NAME`).
-        `runner`: called with a task name for "run NAME"; returns the robot's reply."""
+        `runner`: called with a task name for "run NAME"; returns the robot's reply.
+        `clock`: seconds, for the continuation window (tests inject their own)."""
         self.library = library
+        self.clock = clock
+        self.question: Question | None = None  # a did-you-mean question being asked
+        self._last_at: float | None = None  # when the last utterance was heard
+        self._amendable = False  # the last utterance taught a step a fragment can amend
         self.name = name
         self.runner = runner
         self.builder = GraphBuilder(name)
@@ -74,17 +136,30 @@ class Dialogue:
         """The task so far (open ends lead to the end of the task); the final task after stop."""
         return self._final if self._final is not None else self.builder.build()
 
-    def hear(self, text: str, command: Command | None = None) -> Turn:
+    def hear(self, text: str, command: Command | None = None, *,
+             options: Sequence[Command] = (), now: float | None = None) -> Turn:
         """Take one utterance and answer it. `command`: the utterance already parsed (the voice
-        path's `Heard.command`), used as it is; None parses `text`."""
+        path's `Heard.command`), used as it is; None parses `text`. `options`: the commands the
+        recogniser could not tell apart (most likely first): the robot asks which one was
+        meant. `now`: when the utterance was heard, in the clock's seconds (None: the clock)."""
+        now = self.clock() if now is None else now
         if command is None:
             command = parse(text)
-        if not command.understood:
-            turn = Turn(command, command.reply, self.done)
-        elif self.done:
-            turn = self._after_stop(command)
-        else:
-            turn = self._HANDLERS[command.kind](self, command)
+        previous = self.turns[-1] if self.turns else None
+        within = self._last_at is not None and now - self._last_at <= AMEND_WINDOW_S
+        turn = None
+        if self.question is not None:
+            turn = self._answer(text, command)  # None: not an answer, the question is dropped
+        if turn is None:
+            if len(options) > 1 and command.understood and command.kind != CommandKind.STOP:
+                turn = self._ask(command, tuple(options))
+            elif command.understood and command.kind == CommandKind.FRAGMENT and not self.done:
+                turn = self._continue(command, previous, within)
+            else:
+                turn = self._handle(command)
+        self._amendable = (turn.changed and turn.command.understood and not turn.done
+                           and turn.command.kind in AMENDABLE_KINDS)
+        self._last_at = now
         self.turns.append(turn)
         return turn
 
@@ -93,6 +168,73 @@ class Dialogue:
         if self.done:
             return Turn(parse("stop"), "The instruction is finished.", True)
         return self.hear("stop")
+
+    def _handle(self, command: Command) -> Turn:
+        if not command.understood:
+            return Turn(command, command.reply, self.done)
+        if self.done:
+            return self._after_stop(command)
+        return self._HANDLERS[command.kind](self, command)
+
+    # --- continuation ------------------------------------------------------------------------
+
+    def _continue(self, command: Command, previous: Turn | None, within: bool) -> Turn:
+        """A fragment: amend the step before it, or complete what was not understood."""
+        fragment = read_fragment(command.text)
+        assert fragment is not None  # the parser said it is one
+        spoken, example = fragment.spoken(), fragment.example()
+        if previous is None or previous.command.kind == CommandKind.FRAGMENT and \
+                not previous.changed:
+            return Turn(command, replies.fragment_unused(spoken, replies.FRAGMENT_NO_STEP,
+                                                         example))
+        if not within:
+            return Turn(command, replies.fragment_unused(spoken, replies.FRAGMENT_TOO_LATE,
+                                                         example))
+        before = previous.command
+        if before.understood and not self._amendable:
+            return Turn(command, replies.fragment_unused(spoken, replies.FRAGMENT_NO_STEP,
+                                                         example))
+        whole = parse(f"{before.text} {command.text}")
+        fits = whole.understood and whole.kind in AMENDABLE_KINDS and takes(whole, fragment)
+        if before.understood:
+            fits = fits and step_kind(whole) == step_kind(before)
+        if not fits:
+            why = replies.fragment_does_not_fit(self._steps[-1]) if before.understood else \
+                replies.fragment_does_not_complete(before.text)
+            return Turn(command, replies.fragment_unused(spoken, why, example))
+        if not before.understood:  # completed: a new step
+            return replace(self._handle(whole), taught_text=whole.text)
+        self.builder.undo()
+        self._steps.pop()
+        turn = self._handle(whole)
+        if not turn.changed:  # cannot happen for a step of the same kind; keep the old one
+            self._handle(before)
+            return Turn(command, replies.fragment_unused(
+                spoken, replies.fragment_does_not_fit(self._steps[-1]), example))
+        return replace(turn, amended=True, taught_text=whole.text)
+
+    # --- did you mean ------------------------------------------------------------------------
+
+    def _ask(self, command: Command, options: tuple[Command, ...]) -> Turn:
+        self.question = question(options)
+        return Turn(command, self.question.text, self.done, choices=self.question.choices)
+
+    def _answer(self, text: str, command: Command) -> Turn | None:
+        """The answer to the pending question, or None when the utterance is another command
+        (the question is then dropped)."""
+        asked = self.question
+        picked = pick(asked, text, command)
+        if picked is None:
+            if command.understood and command.kind != CommandKind.FRAGMENT:
+                self.question = None
+                return None
+            return Turn(command, f"Sorry, I did not catch which one. {asked.text}", self.done,
+                        choices=asked.choices)
+        self.question = None
+        if picked == NEITHER:
+            return Turn(command, "OK, neither. Please say the step again.", self.done)
+        chosen = asked.options[picked]
+        return replace(self._handle(chosen), taught_text=chosen.text)
 
     # --- helpers ---------------------------------------------------------------------------
 
@@ -278,6 +420,161 @@ class Dialogue:
         CommandKind.CONFIRM: _correction, CommandKind.REVERT: _correction,
         CommandKind.CANCEL: _cancel,
     }
+
+
+def step_kind(command: Command) -> tuple:
+    """What kind of step a command teaches, finer than its kind: a say, a straight move, a turn
+    (a continuation may only amend a step into one of the same kind)."""
+    action = command.action
+    if isinstance(action, Move):
+        shape = "turn" if action.dx == 0.0 and action.dy == 0.0 else "move"
+        return command.kind, shape, command.until is not None
+    return command.kind, type(action).__name__ if action is not None else None
+
+
+def _matches(amount: Amount, value: float, kind: AmountKind) -> bool:
+    """Whether a fragment's amount is `value` (meters or radians, of `kind`)."""
+    if amount.kind is None:  # no unit said: meters for a distance, degrees for an angle
+        said = amount.said if kind is AmountKind.DISTANCE else math.radians(amount.said)
+        return math.isclose(said, value, rel_tol=1e-9, abs_tol=1e-9)
+    return amount.kind is kind and math.isclose(amount.value, value, rel_tol=1e-9,
+                                                abs_tol=1e-9)
+
+
+def _move_amount(move: Move) -> tuple[float, AmountKind]:
+    if move.dx == 0.0 and move.dy == 0.0:
+        return abs(move.dtheta), AmountKind.ANGLE
+    return abs(move.dx), AmountKind.DISTANCE
+
+
+def takes(command: Command, fragment: Fragment) -> bool:
+    """Whether the command holds every part of the fragment: its landmark, its bound and its
+    amount each where they belong (so a fragment is never read as some other number)."""
+    move = command.action if isinstance(command.action, Move) else None
+    condition = command.until or command.condition
+    if fragment.landmark is not None and (condition is None
+                                          or condition.landmark != fragment.landmark):
+        return False
+    if fragment.bound is not None:
+        if command.until is None or move is None or not _matches(fragment.bound,
+                                                                 *_move_amount(move)):
+            return False
+    if fragment.amount is not None:
+        places = []
+        if move is not None and command.until is None:
+            places.append(_move_amount(move))
+        if condition is not None and condition.value is not None:
+            places.append((condition.value, AmountKind.ANGLE
+                           if condition.predicate == Predicate.ANGLE else AmountKind.DISTANCE))
+        if not any(_matches(fragment.amount, value, kind) for value, kind in places):
+            return False
+    return True
+
+
+def _meaning(command: Command) -> dict:
+    """A command without the words it was said in."""
+    return {k: v for k, v in command.to_dict().items() if k not in ("text", "reply")}
+
+
+def _said_number(text: str) -> tuple[list, list[str]]:
+    words = [t.word for t in tokenize(text)]
+    return find_numbers(words), words
+
+
+def question(options: tuple[Command, ...]) -> Question:
+    """The did-you-mean question for commands that differ in a number, a landmark or the
+    say/save keyword; the choices are the options as short texts."""
+    kinds = [o.kind for o in options]
+    if CommandKind.SAVE in kinds and any(isinstance(o.action, Say) for o in options):
+        choices = tuple(f"say {o.action.text}" if isinstance(o.action, Say)
+                        else f"save the task as {o.name}" if o.kind == CommandKind.SAVE
+                        else o.text for o in options)
+        return Question(options, f"Should I {_listed(choices, ', or ')}?", choices)
+    spans = [_said_number(o.text) for o in options]
+    if len({len(numbers) for numbers, _ in spans}) == 1:
+        for j in range(len(spans[0][0])):
+            values = [numbers[j].value for numbers, _ in spans]
+            if len(set(values)) < len(values):
+                continue
+            said = [replies.number(v) for v in values]
+            first_numbers, words = spans[0]
+            span = first_numbers[j]
+            before = words[span.start - 1] if span.start > 0 else ""
+            if keywords.WORDS.get(before) == Keyword.LANDMARK or before == "number":
+                choices = tuple(f"landmark {n}" for n in said)
+                return Question(options, f"Did you say {_listed(choices, ' or ')}?", choices,
+                                tuple(values))
+            units = {_unit(w[n[j].end] if n[j].end < len(w) else "") for n, w in spans}
+            unit = units.pop() if len(units) == 1 else None
+            if unit:
+                choices = tuple(replies.quantity(v, unit) for v in values)
+                text = f"Did you say {_listed(said, ' or ')} {unit}s?"
+            else:
+                choices = tuple(said)
+                text = f"Did you say {_listed(said, ' or ')}?"
+            return Question(options, text, choices, tuple(values))
+    choices = tuple(o.text for o in options)
+    return Question(options, f"Did you say {_listed(choices, ', or ')}?", choices)
+
+
+# Each unit word of nlu/keywords.py as the robot names it in a question ("60 or 16 degrees").
+UNIT_NAMES = {"meters": "meter", "meter": "meter", "metres": "meter", "metre": "meter",
+              "m": "meter", "centimeters": "centimeter", "centimeter": "centimeter",
+              "centimetres": "centimeter", "centimetre": "centimeter", "cm": "centimeter",
+              "degrees": "degree", "degree": "degree", "deg": "degree", "radians": "radian",
+              "radian": "radian", "rad": "radian"}
+
+
+def _unit(word: str) -> str | None:
+    """A unit word as the robot names it ("degree", "meter"), or None."""
+    return UNIT_NAMES.get(word)
+
+
+def _listed(items: Sequence[str], last: str) -> str:
+    """ "60 or 16", "60, 16 or 6"."""
+    items = list(items)
+    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + last + items[-1]
+
+
+def pick(asked: Question, text: str, command: Command) -> int | None:
+    """Which option an answer picks (an index, or NEITHER), or None when it picks none."""
+    words = [t.word for t in tokenize(text)]
+    plain = " ".join(w for w in words if w not in keywords.POLITE_WORDS)
+    if plain in YES_WORDS:
+        return 0
+    if plain in NO_WORDS:
+        return NEITHER
+    rest = [w for w in words if w not in ANSWER_FILLER]
+    if len(rest) == 1 and rest[0] in ORDINALS:
+        index = ORDINALS[rest[0]] % len(asked.options)
+        if ORDINALS[rest[0]] < len(asked.options):
+            return index
+    if command.understood and command.kind != CommandKind.FRAGMENT:
+        meaning = _meaning(command)
+        same = [i for i, o in enumerate(asked.options) if _meaning(o) == meaning]
+        if same:
+            return same[0]
+        if command.kind in (CommandKind.SAVE, CommandKind.ACTION) and not asked.values:
+            said = "save" if command.kind == CommandKind.SAVE else "say"
+            if len(rest) <= 1 or command.name in ("it", None) and said == "save":
+                for i, option in enumerate(asked.options):  # "say", "save it", "save"
+                    if asked.choices[i].startswith(said + " "):
+                        return i
+        return None
+    if rest and rest[0] in ("save", "say") and len(rest) == 1:
+        return next((i for i, c in enumerate(asked.choices) if c.startswith(rest[0] + " ")), None)
+    if asked.values:
+        numbers, _ = _said_number(" ".join(rest))
+        if len(numbers) == 1 and numbers[0].problem is None:
+            others = [w for k, w in enumerate(rest)
+                      if not numbers[0].start <= k < numbers[0].end]
+            if all(keywords.WORDS.get(w) == Keyword.LANDMARK or _unit(w) or w == "number"
+                   for w in others):
+                value = numbers[0].value
+                found = [i for i, v in enumerate(asked.values) if math.isclose(v, value)]
+                if found:
+                    return found[0]
+    return None
 
 
 def teach(dialogue: Dialogue, utterances: Iterable[str], out: TextIO, echo: bool = True,

@@ -120,6 +120,10 @@ def fragment_does_not_fit(described: str) -> str:
     return f"and it does not fit the last step ({described})"
 
 
+def fragment_does_not_complete(text: str) -> str:
+    return f"and it does not complete what you said before it (\"{text}\")"
+
+
 def condition_state(condition: Condition) -> str:
     """The condition as a state of the world, for "What should I do if ...?" prompts.
 
