@@ -30,7 +30,8 @@ transcript, so nothing downstream parses it again.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+import re
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 from graph.vertices import Say
@@ -48,6 +49,8 @@ OOV_UNK_FRACTION = 0.5  # more than this share of [unk] in the grammar hypothesi
 # about as well (-14..+10 per s, e.g. "talk hello" heard as "thought the low").
 FREE_VETO_MARGIN_PER_S = 11.0
 MIN_ALTERNATIVE_SHARE = 0.02  # N-best entries below this share are never promoted
+DOUBT_RATIO = 0.5  # a rival with this share of the chosen command's support: ask (measured below)
+MAX_OPTIONS = 3  # the most commands one question offers
 # Commands with open-vocabulary text, by the keyword that opens it (a say action's is SAY).
 PAYLOAD_KEYWORDS = {CommandKind.SAVE: Keyword.SAVE, CommandKind.LOAD: Keyword.LOAD,
                     CommandKind.RUN: Keyword.RUN, CommandKind.CORRECT: Keyword.CORRECT}
@@ -73,6 +76,9 @@ class Choice:
     confidence: float | None  # the chosen hypothesis's share of its N-best (0..1)
     command: Command  # `parse(transcript)`
     alternatives: list[dict] = field(default_factory=list)  # [{"transcript", "confidence"}]
+    # the commands to ask about ("did you mean ...?"), most likely first, `command` among them;
+    # empty when the choice is clear (see `doubt`)
+    options: tuple[Command, ...] = ()
 
 
 class _Parses:
@@ -194,7 +200,8 @@ def vote(readings: list[list[Hypothesis]], free: list[Hypothesis]) -> tuple[Choi
     best = max(range(len(choices)), key=lambda i: (counts[keys[i]], -i))
     if not choices[best].command.understood:
         return _free_task_request(free, parse) or choices[best], best
-    return choices[best], best
+    options = doubt(readings, free, choices[best].command, parse)
+    return (replace(choices[best], options=options) if options else choices[best]), best
 
 
 def _free_task_request(free: list[Hypothesis], parse: _Parses) -> Choice | None:
@@ -367,3 +374,107 @@ def _out_of_vocabulary(free_text: str, grammar_text: str, free: list[Hypothesis]
     if grammar_text and not parse(grammar_text).understood:
         return parse.choice(grammar_text, Decoder.GRAMMAR, None)
     return parse.choice("", Decoder.NONE, None)
+
+
+def doubt(readings: list[list[Hypothesis]], free: list[Hypothesis], chosen: Command,
+          parse: _Parses | None = None) -> tuple[Command, ...]:
+    """The commands to ask about instead of acting on `chosen` (rule 5), most likely first:
+    empty when `chosen` is clearly ahead.
+
+    A rival is a command that differs from `chosen` only in a number or a landmark (same kind,
+    same words otherwise, `_differs_in_numbers`: "left" / "right" or "visible" / "not visible"
+    are never asked about), or, for a say or
+    save command, the other one of the two with the same text. A rival whose support (see
+    `support`) is at least DOUBT_RATIO times `chosen`'s is not clearly behind, and then `chosen`
+    and its rivals (at most MAX_OPTIONS in all, by support) are the options."""
+    parse = parse or _Parses()
+    if not chosen.understood:
+        return ()
+    numbers, kinds = support(readings, free, parse)
+    kind = _payload_keyword(chosen)
+    if kind in (Keyword.SAY, Keyword.SAVE):
+        other = Keyword.SAVE if kind == Keyword.SAY else Keyword.SAY
+        own, rival = kinds.get(kind, 0.0), kinds.get(other, 0.0)
+        counterpart = _other_payload(chosen, parse)
+        if counterpart is not None and rival > 0 and rival >= DOUBT_RATIO * own:
+            return chosen, counterpart
+        return ()
+    own = numbers.get(_command_key(chosen), (0.0, chosen))[0]
+    rivals = sorted(((score, command) for key, (score, command) in numbers.items()
+                     if key != _command_key(chosen) and _differs_in_numbers(chosen, command)),
+                    key=lambda sc: -sc[0])
+    close = [command for score, command in rivals if score > 0 and score >= DOUBT_RATIO * own]
+    return (chosen, *close[:MAX_OPTIONS - 1]) if close else ()
+
+
+def support(readings: list[list[Hypothesis]], free: list[Hypothesis], parse: _Parses
+            ) -> tuple[dict[str, tuple[float, Command]], dict[Keyword, float]]:
+    """How much of the recognisers' probability each understood command holds: by its
+    `_command_key`, the mean over the frame shifts' readings of the shares of the grammar
+    hypotheses that parse to it (each at least MIN_ALTERNATIVE_SHARE, mostly known words), with
+    the first such command. Say and save commands, whose text the grammar does not know, are
+    scored by their keyword (the one that opens the hypothesis) instead, as `_agreed_payload` does: the grammar's mean share of the
+    kind times the free N-best's share of it (floored at MIN_ALTERNATIVE_SHARE)."""
+    numbers: dict[str, tuple[float, Command]] = {}
+    in_grammar: dict[Keyword, float] = {}
+    for g in readings:
+        for h, share in zip(g, posteriors(g)):
+            if share < MIN_ALTERNATIVE_SHARE or h.unk_fraction > OOV_UNK_FRACTION and \
+                    _payload_head(h.known_words) is None:
+                continue
+            kind = head_keyword(h.known_text)
+            if kind in (Keyword.SAY, Keyword.SAVE):  # the text after the keyword is free
+                in_grammar[kind] = in_grammar.get(kind, 0.0) + share / len(readings)
+                continue
+            command = parse(h.known_text)
+            if command.understood and not is_payload(command):
+                key = _command_key(command)
+                total, first = numbers.get(key, (0.0, command))
+                numbers[key] = (total + share / len(readings), first)
+    in_free: dict[Keyword, float] = {}
+    for h, share in zip(free, posteriors(free)):
+        kind = _payload_keyword(parse(truecase(h.text)))
+        if kind in in_grammar:
+            in_free[kind] = in_free.get(kind, 0.0) + share
+    kinds = {k: share * max(in_free.get(k, 0.0), MIN_ALTERNATIVE_SHARE)
+             for k, share in in_grammar.items()}
+    return numbers, kinds
+
+
+def _other_payload(command: Command, parse: _Parses) -> Command | None:
+    """"say hello" for "save the task as hello" and the other way round (None if it does not
+    parse so)."""
+    if command.kind == CommandKind.SAVE:
+        text = f"say {command.name}"
+    elif isinstance(command.action, Say):
+        text = f"save the task as {command.action.text}"
+    else:
+        return None
+    other = parse(text)
+    return other if _payload_keyword(other) in (Keyword.SAY, Keyword.SAVE) else None
+
+
+def _leaves(data, path: str = "") -> dict[str, object]:
+    if isinstance(data, dict):
+        return {k: v for key, value in data.items() if key not in ("text", "reply")
+                for k, v in _leaves(value, f"{path}.{key}").items()}
+    return {path: data}
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _differs_in_numbers(a: Command, b: Command) -> bool:
+    """Whether two understood commands are the same but for numbers (a distance, an angle, a
+    bound, a landmark): every wire-format field that differs is a number in both, and their
+    replies are the same words around the numbers ("turn left" / "turn right", "visible" / "not
+    visible" and "forward" / "turn" are words, and differ)."""
+    la, lb = _leaves(a.to_dict()), _leaves(b.to_dict())
+    if la.keys() != lb.keys() or _NUMBER.sub("#", a.reply) != _NUMBER.sub("#", b.reply):
+        return False
+    differ = [k for k in la if la[k] != lb[k]]
+    return bool(differ) and all(_is_number(la[k]) and _is_number(lb[k]) for k in differ)
+
+
+_NUMBER = re.compile(r"\d+(\.\d+)?")

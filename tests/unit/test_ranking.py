@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import math
+
 from nlu.hypotheses import Hypothesis, Word
 from nlu.parser import CommandKind, parse
-from nlu.ranking import Decoder, choose, vote
+from nlu.ranking import DOUBT_RATIO, MAX_OPTIONS, Decoder, choose, vote
 
 
 def words(text, start=0.0, step=0.3):
@@ -123,3 +125,65 @@ def test_a_run_it_or_correction_only_the_free_recogniser_heard_is_taken_from_it(
     # only from its first word on: "the correct get coffee" is no request
     choice, _ = vote([grammar], [hyp("i think that is correct get coffee")])
     assert not choice.command.understood
+
+
+def shares(*pairs):
+    """A grammar N-best with these shares of its probability mass: [(text, share), ...]."""
+    return [hyp(text, math.log(share)) for text, share in pairs]
+
+
+def test_a_number_the_readings_hold_nearly_as_well_as_the_chosen_one_is_asked_about():
+    sixty, sixteen = "turn right sixty degrees", "turn right sixteen degrees"
+    readings = [shares((sixty, 0.55), (sixteen, 0.45)), shares((sixteen, 0.5), (sixty, 0.5)),
+                shares((sixty, 0.6), (sixteen, 0.4))]
+    choice, _ = vote(readings, [hyp("the right sixty degrees")])
+    assert choice.command == parse(sixty)  # the most likely stays the chosen command
+    assert [o.text for o in choice.options] == [sixty, sixteen]
+    # clearly ahead (the rival holds less than DOUBT_RATIO of its support): no question
+    readings = [shares((sixty, 0.8), (sixteen, 0.2))] * 3
+    choice, _ = vote(readings, [hyp("the right sixty degrees")])
+    assert choice.command == parse(sixty) and choice.options == ()
+    assert 0.2 / 0.8 < DOUBT_RATIO
+
+
+def test_landmarks_and_bounds_are_numbers_too_and_at_most_three_options_are_offered():
+    said = "forward until you are one meter from landmark {} max five meters"
+    readings = [shares((said.format("three"), 0.35), (said.format("eight"), 0.33),
+                       (said.format("two"), 0.32))] * 3
+    choice, _ = vote(readings, [])
+    assert len(choice.options) == MAX_OPTIONS == 3
+    assert [o.until.landmark for o in choice.options] == [3, 8, 2]
+    readings = [shares(("forward five meters max eight meters", 0.5),
+                       ("forward five meters max nine meters", 0.5))]
+    assert len(vote(readings, [])[0].options) in (0, 2)  # whatever parses, never one option
+
+
+def test_commands_that_differ_in_a_word_are_not_asked_about():
+    # a direction is a word, not a number (the wire format's sign); so is "not"
+    for a, b in [("turn right sixty degrees", "turn left sixty degrees"),
+                 ("turn right until landmark three is visible",
+                  "turn right until landmark three is not visible"),
+                 ("forward two meters", "backward two meters"),
+                 ("forward two meters", "turn right two degrees")]:
+        choice, _ = vote([shares((a, 0.5), (b, 0.5))], [])
+        assert choice.command.understood and choice.options == (), (a, b)
+
+
+def test_say_or_save_with_the_same_text_is_asked_about_when_both_recognisers_are_torn():
+    grammar = [shares(("say [unk]", 0.5), ("save as [unk]", 0.5))] * 3
+    free = shares(("say hello", 0.5), ("save as hello", 0.5))
+    choice, _ = vote(grammar, free)
+    assert [o.to_dict()["kind"] for o in choice.options] in (["action", "save"],
+                                                             ["save", "action"])
+    assert choice.options[0] == choice.command
+    said = {o.action.text if o.kind == CommandKind.ACTION else o.name for o in choice.options}
+    assert said == {"hello"}
+    # the free recogniser heard "say" throughout: clearly a say command
+    choice, _ = vote(grammar, shares(("say hello", 0.9), ("so hello", 0.1)))
+    assert choice.command.to_dict()["vertex"]["action"]["text"] == "hello"
+    assert choice.options == ()
+
+
+def test_a_choice_that_is_not_understood_asks_nothing():
+    choice, _ = vote([shares(("[unk] [unk] [unk]", 1.0))], [hyp("what time is it")])
+    assert not choice.command.understood and choice.options == ()
