@@ -193,7 +193,9 @@ class Reply:
     """The answer to `instruct` and `audio`: the robot's reply and what it understood.
 
     `command` is the parser's wire format (`teachbot parse`) for the text; for audio, `transcript`,
-    `decoder`, `confidence` and `alternatives` say what was heard. `timing` holds wall-clock
+    `decoder`, `confidence` and `alternatives` say what was heard. `choices`: when the robot asks
+    which of two or three commands was meant ("Did you say 60 or 16 degrees?"), the options as
+    short texts ("60 degrees", "16 degrees"), for buttons; empty otherwise. `timing` holds wall-clock
     seconds: `decided` (epoch s when the utterance was complete: the VAD's end decision for
     audio, arrival for text), `ready` (epoch s the reply was ready), `hangover_s` (audio only).
     """
@@ -207,12 +209,13 @@ class Reply:
     alternatives: list = field(default_factory=list)
     task: str | None = None  # the task running or being taught
     timing: dict = field(default_factory=dict)
+    choices: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return {"reply": self.reply, "state": str(self.state), "command": self.command,
                 "transcript": self.transcript, "decoder": self.decoder,
                 "confidence": self.confidence, "alternatives": list(self.alternatives),
-                "task": self.task, "timing": dict(self.timing)}
+                "task": self.task, "timing": dict(self.timing), "choices": list(self.choices)}
 
     @classmethod
     def from_dict(cls, data: Any) -> "Reply":
@@ -222,11 +225,14 @@ class Reply:
             state = State(data.get("state"))
         except ValueError:
             raise AssistantError(f"reply: unknown state {data.get('state')!r}") from None
+        choices = data.get("choices") or []  # absent in a reply of an older daemon
+        if not isinstance(choices, list) or not all(isinstance(c, str) for c in choices):
+            raise AssistantError(f"reply: 'choices' must be a list of strings, got {choices!r:.60}")
         return cls(reply=data["reply"], state=state, command=data.get("command"),
                    transcript=data.get("transcript"), decoder=data.get("decoder"),
                    confidence=data.get("confidence"),
                    alternatives=list(data.get("alternatives") or []), task=data.get("task"),
-                   timing=dict(data.get("timing") or {}))
+                   timing=dict(data.get("timing") or {}), choices=list(choices))
 
 
 def encode(message) -> bytes:

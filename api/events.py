@@ -41,6 +41,8 @@ def _accepts(annotation: str, value: Any) -> bool:
         return "None" in names
     if isinstance(value, bool):
         return "bool" in names
+    if isinstance(value, list) and "list[str]" in names:
+        return all(isinstance(item, str) for item in value)
     return any(isinstance(value, _WIRE_TYPES[name]) for name in names if name != "None")
 
 
@@ -50,7 +52,8 @@ class Event:
     daemon; 0 until the daemon numbers it) and `time` (epoch s when it happened)."""
 
     KIND: ClassVar[EventKind]
-    OPTIONAL: ClassVar[tuple[str, ...]] = ()  # fields left out of the JSON while they are None
+    # fields that may be absent from the JSON (left out while they are None)
+    OPTIONAL: ClassVar[tuple[str, ...]] = ()
 
     seq: int = 0
     time: float = field(default_factory=time.time)
@@ -151,12 +154,23 @@ class HeardEvent(Event):
 
 @dataclass(frozen=True, kw_only=True)
 class ReplyEvent(Event):
-    """The robot answered (also spoken): replies, correction questions, e-stop confirmations."""
+    """The robot answered (also spoken): replies, correction questions, e-stop confirmations.
+    `choices`: a did-you-mean question's options as short texts ("60 degrees", "16 degrees");
+    left out of the JSON when there are none."""
 
     KIND = EventKind.REPLY
+    OPTIONAL = ("choices",)
 
     text: str
     state: State
+    choices: list[str] = field(default_factory=list)
+
+    @property
+    def data(self) -> dict:
+        out: dict[str, Any] = {"text": self.text, "state": str(self.state)}
+        if self.choices:
+            out["choices"] = list(self.choices)
+        return out
 
 
 @dataclass(frozen=True, kw_only=True)

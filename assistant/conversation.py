@@ -4,7 +4,9 @@ lines, and text or audio over zenoh (assistant/server.py).
 
 - teaching: utterances go to `nlu.dialogue.Dialogue`; every confirmed step is autosaved
   (assistant/lesson.py), so a daemon killed mid-lesson resumes it on restart. When a lesson
-  has ended ("stop"), the next teaching command starts a new one;
+  has ended ("stop"), the next teaching command starts a new one. A fragment ("max five
+  meters") amends the step before it, from any input; the recogniser's `Heard.options` make the
+  dialogue ask which command was meant, and the Reply and its event carry the `choices`;
 - "run NAME" runs a saved task in a thread of its own (assistant/runs.py: its life); "run it"
   right after "stop" runs the task just taught. "stop" or "cancel" stop a run from any state at
   once, without waiting for the conversation: the executor is stopped and the robot braked. A
@@ -63,16 +65,18 @@ class Assistant:
                  session=None, speaker: Speaker | None = None, ears: Ears | None = None,
                  lesson: Lesson | None = None, budget: Budget = Budget(),
                  listeners: list[Callable[[Event], None]] | None = None, robot=None,
-                 renew_speaker: Callable[[], Speaker] | None = None):
+                 renew_speaker: Callable[[], Speaker] | None = None,
+                 clock: Callable[[], float] = time.monotonic):
         from nlu.dialogue import Dialogue
 
+        self.clock = clock  # the dialogue's, for the continuation window (tests inject theirs)
         self.library = GuardedLibrary(library)
         self.name = name
         self.mouth = Mouth(speaker, renew=renew_speaker)
         self.ears = ears
         self.lesson = lesson
         self.listeners = list(listeners or [])
-        self.dialogue = Dialogue(self.library)
+        self.dialogue = Dialogue(self.library, clock=clock)
         self.resumed_steps = 0
         self.runs = Runs(self, session, robot_name, robot, budget)
         self._lock = threading.RLock()
@@ -99,6 +103,7 @@ class Assistant:
         if dialogue is None:
             return self
         with self._lock:
+            dialogue.clock = self.clock
             self.dialogue = dialogue
             self.resumed_steps = dialogue.builder.steps
             last = next((s.reply for s in reversed(steps)
@@ -175,8 +180,8 @@ class Assistant:
                     warn(f"event listener failed: {error!r}")
         return event
 
-    def say_reply(self, text: str) -> None:
-        self.emit(ReplyEvent(text=text, state=self.state))
+    def say_reply(self, text: str, choices: tuple[str, ...] = ()) -> None:
+        self.emit(ReplyEvent(text=text, state=self.state, choices=list(choices)))
         self.mouth.speak(text)
 
     # -- the inputs -----------------------------------------------------------------------------
@@ -210,7 +215,8 @@ class Assistant:
         heard_as = HeardEvent(text=heard.transcript, source=source, transcript=heard.transcript,
                               decoder=str(heard.decoder), confidence=heard.confidence)
         return self._hear(heard.transcript, heard.command, heard_as, timing,
-                          alternatives=heard.alternatives)
+                          alternatives=heard.alternatives,
+                          options=tuple(getattr(heard, "options", ()) or ()))
 
     def hear(self, text: str, source: str = "text") -> Reply:
         """One typed utterance from any input; returns the robot's reply (also spoken and
@@ -226,12 +232,13 @@ class Assistant:
                           {"decided": time.time()})
 
     def _hear(self, text: str, command: Command | None, heard: HeardEvent, timing: dict,
-              alternatives: list | None = None) -> Reply:
+              alternatives: list | None = None, options: tuple[Command, ...] = ()) -> Reply:
         if self._closed:
             raise AssistantError("the assistant is shutting down")
         self.emit(heard)
         command = command if command is not None else parse(text)
         kind = command.kind if command.understood else None
+        turn = None
         stopped = self.runs.interrupt(f"the user said {text!r}") if kind in STOP_KINDS else None
         if stopped is not None:
             reply, speak = self._stop_reply(stopped, text)
@@ -244,18 +251,21 @@ class Assistant:
                     exchange = run.bridge  # a correction answer: handled below, without the lock
                 else:
                     exchange = None
-                    reply, speak = self._hear_locked(text, command, kind)
+                    reply, speak, turn = self._hear_locked(text, command, kind, options)
             if exchange is not None:
                 said = exchange.exchange(text)  # the corrector speaks (and publishes) its sentences
                 reply = " ".join(said) or ("Confirmed." if kind is CommandKind.CONFIRM else "OK.")
                 speak = False
+        choices = turn.choices if turn is not None else ()
         if speak:
-            self.say_reply(reply)
+            self.say_reply(reply, choices)
         timing["ready"] = time.time()
-        return Reply(reply=reply, state=self.state, command=command.to_dict(),
+        # A continuation's command is the whole amended step; an answer's, the option chosen.
+        understood = turn.command if turn is not None else command
+        return Reply(reply=reply, state=self.state, command=understood.to_dict(),
                      transcript=heard.transcript, decoder=heard.decoder,
                      confidence=heard.confidence, alternatives=alternatives or [],
-                     task=self.task_name(), timing=timing)
+                     task=self.task_name(), timing=timing, choices=list(choices))
 
     def _stop_reply(self, run: Run, text: str) -> tuple[str, bool]:
         """The reply to the stop that stopped `run` (already stopped: nothing waits here but a
@@ -269,36 +279,40 @@ class Assistant:
             return f"I stopped {run.name}.", True
         return f"Stopping {run.name}.", True
 
-    def _hear_locked(self, text: str, command: Command,
-                     kind: CommandKind | None) -> tuple[str, bool]:
-        """The conversation's rules (called with the lock held): (reply, speak it here)."""
+    def _hear_locked(self, text: str, command: Command, kind: CommandKind | None,
+                     options: tuple[Command, ...] = ()) -> tuple[str, bool, object]:
+        """The conversation's rules (called with the lock held): (reply, speak it here, the
+        dialogue's Turn or None)."""
         run = self.runs.current()
         if run is not None:
             if kind in STOP_KINDS:  # a run that started after this stop was first looked at
                 self.runs.interrupt(f"the user said {text!r}")
-                return f"Stopping {run.name}.", True
+                return f"Stopping {run.name}.", True, None
             if not run.life.live:
-                return f"I am stopping {run.name}; say that again in a moment.", True
+                return f"I am stopping {run.name}; say that again in a moment.", True, None
             if run.bridge is not None:
                 return ("I am doing the action now. I will ask about the next one; say stop to "
-                        "stop me."), True
-            return f"I am running {run.name}. Say stop to stop me.", True
+                        "stop me."), True, None
+            return f"I am running {run.name}. Say stop to stop me.", True, None
+        if kind in (CommandKind.RUN_IT, CommandKind.RUN, CommandKind.CORRECT):
+            self.dialogue.question = None  # a full command drops a did-you-mean question
         if kind is CommandKind.RUN_IT:
             # right after "stop": the task just taught, saved or not
             if self.dialogue.done and len(self.dialogue.graph):
-                return self._start_run(self.dialogue.name or "the new task", correct=False,
-                                       graph=self.dialogue.graph)
-            return "Which task should I run? Say run and its name.", True
+                return (*self._start_run(self.dialogue.name or "the new task", correct=False,
+                                         graph=self.dialogue.graph), None)
+            return "Which task should I run? Say run and its name.", True, None
         if kind is CommandKind.RUN:
-            return self._start_run(command.name, correct=False)
+            return (*self._start_run(command.name, correct=False), None)
         if kind is CommandKind.CORRECT:
-            return self._start_run(command.name, correct=True)
+            return (*self._start_run(command.name, correct=True), None)
         if kind is CommandKind.STOP:
             self.runs.brake()  # nothing runs, but "stop" always means the wheels too
-        if self.dialogue.done and kind in TEACHING_KINDS:
-            self._new_lesson()
+        if self.dialogue.done and kind in TEACHING_KINDS and self.dialogue.question is None \
+                and all(o.kind in TEACHING_KINDS for o in options if o.understood):
+            self._new_lesson()  # (a question between a step and a save stays in this lesson)
         was_done = self.dialogue.done
-        turn = self.dialogue.hear(text, command)
+        turn = self.dialogue.hear(text, command, options=options)
         reply = turn.reply
         if self.lesson is not None:
             try:
@@ -306,15 +320,15 @@ class Assistant:
                     self.lesson.clear()  # finished and in the library: nothing left to lose
                 elif turn.changed or turn.saved is not None or (turn.done and not was_done
                                                                      and self.lesson.steps):
-                    loaded = self.library.load(command.name) \
-                        if kind is CommandKind.LOAD and turn.changed else None
+                    loaded = self.library.load(turn.command.name) \
+                        if turn.command.kind is CommandKind.LOAD and turn.changed else None
                     self.lesson.record(text, turn, loaded)
             except StorageError as error:
                 warn(str(error))
                 reply = f"{reply} ({error}; I keep the lesson in memory.)"
         if turn.changed or (turn.done and not was_done):
             self.emit(self._graph_event())
-        return reply, True
+        return reply, True, turn
 
     def _start_run(self, name: str, correct: bool, graph: Graph | None = None) -> tuple[str, bool]:
         """Start a run (with the conversation's lock held, released while correction mode
@@ -331,7 +345,7 @@ class Assistant:
     def _new_lesson(self) -> None:
         from nlu.dialogue import Dialogue
 
-        self.dialogue = Dialogue(self.library)
+        self.dialogue = Dialogue(self.library, clock=self.clock)
         if self.lesson is not None:
             try:
                 self.lesson.clear()

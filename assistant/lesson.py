@@ -2,7 +2,8 @@
 
 The dialogue's builder is event-sourced (graph/builder.py), so the lesson is persisted the same
 way: as the list of utterances that changed it (each confirmed step, an undo, a save that named
-the task, the final stop), written atomically (graph.store.atomic_write) after every one. A
+the task, the final stop; a step amended by a fragment is its whole text, in the place of the
+step it amended), written atomically (graph.store.atomic_write) after every one. A
 `load NAME` step keeps the graph it loaded, so resuming rebuilds exactly what was taught even if
 the library task has changed since. On restart, `resume()` replays the steps into a fresh
 `nlu.dialogue.Dialogue` and the daemon says so.
@@ -121,10 +122,19 @@ class Lesson:
     # -- writing ------------------------------------------------------------------------------
     def record(self, text: str, turn, loaded=None) -> None:
         """Append one step (a Turn that changed the lesson or named it) and save at once.
-        StorageError when the disk refuses: the step is kept in memory all the same."""
+        StorageError when the disk refuses: the step is kept in memory all the same.
+
+        A step taught from other words than `text` (a continuation: the whole step; a
+        did-you-mean answer: the option chosen) is recorded by those words, and an amended
+        step replaces the step it amends, so the lesson replays to the same graph."""
         kind = str(turn.command.kind) if turn.command.kind is not None else "unknown"
-        self.steps.append(LessonStep(valid_unicode(text), kind, valid_unicode(turn.reply),
-                                     graph_to_dict(loaded) if loaded is not None else None))
+        taught = getattr(turn, "taught_text", None) or text
+        step = LessonStep(valid_unicode(taught), kind, valid_unicode(turn.reply),
+                          graph_to_dict(loaded) if loaded is not None else None)
+        if getattr(turn, "amended", False) and self.steps:
+            self.steps[-1] = step
+        else:
+            self.steps.append(step)
         self._write()
 
     def clear(self) -> None:
