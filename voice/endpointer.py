@@ -12,16 +12,31 @@ the same code. Per chunk it measures the RMS level (dBFS) and keeps an adaptive 
   (and above `min_level_dbfs`); the `pre_roll_ms` before that are kept, so the first consonant
   is not clipped;
 * speech goes on while chunks stay `stop_margin_db` above the floor (the lower second threshold
-  bridges soft consonants); after `hangover_ms` below it the utterance ends;
+  bridges soft consonants); a pause ends the utterance by what has been heard (below);
 * `max_utterance_s` bounds it; `no_speech_timeout_s` (microphone only) gives up on silence.
 
-`noise_floor_dbfs` can be fixed (e.g. from `teachbot listen --calibrate`) instead of adapted.
+`noise_floor_dbfs` can be fixed (e.g. from `teachbot listen --calibrate`) instead of adapted. The
+thresholds follow the floor; `min_level_dbfs` is only a guard against digital silence (a floor of
+-120 dBFS would make a single bit of noise "speech"), far below any spoken word.
+
+How long a pause ends the utterance depends on what has been heard so far, asked of two optional
+callables (the transcriber answers them from the grammar recogniser's text and the command grammar,
+`voice.fsg.command_continues`):
+
+* `finished()` at `finished_hangover_ms` into the pause: True = a whole command that nothing can
+  continue ("stop", "forward five meters"): the utterance ends there, sooner than the hangover;
+* `continues()` at `hangover_ms`: True = what has been heard can still go on ("turn to your right"
+  may be followed by "sixty degrees", "say" by its text), so the pause may last up to
+  `continue_hangover_ms` before the utterance ends (`Utterance.held`); speech that resumes within
+  it continues the same utterance, and its next pause is judged again;
+* otherwise the utterance ends at `hangover_ms`.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import StrEnum
 
@@ -45,9 +60,11 @@ class VadConfig:
 
     start_margin_db: float = 9.0  # speech starts this far above the noise floor
     stop_margin_db: float = 4.0  # ...and continues while this far above it
-    min_level_dbfs: float = -55.0  # nothing quieter than this is ever speech
+    min_level_dbfs: float = -80.0  # guard: nothing quieter is ever speech (digital silence)
     start_chunks: int = 2  # consecutive loud chunks needed to start (2 x 30 ms)
     hangover_ms: int = 300  # silence that ends the utterance
+    finished_hangover_ms: int = 150  # ...or this little after a command nothing can continue
+    continue_hangover_ms: int = 1000  # ...or this much after words that can still go on
     pre_roll_ms: int = 300  # audio kept from before the detected start
     min_speech_ms: int = 120  # shorter bursts (clicks, door knocks) are dropped
     max_utterance_s: float = 15.0
@@ -58,8 +75,11 @@ class VadConfig:
     def __post_init__(self) -> None:
         if self.stop_margin_db > self.start_margin_db:
             raise ValueError("stop_margin_db must not exceed start_margin_db")
-        if min(self.hangover_ms, self.pre_roll_ms, self.min_speech_ms) < 0 or self.start_chunks < 1:
+        if min(self.hangover_ms, self.pre_roll_ms, self.min_speech_ms,
+               self.finished_hangover_ms) < 0 or self.start_chunks < 1:
             raise ValueError("VAD times must be >= 0 and start_chunks >= 1")
+        if self.continue_hangover_ms < self.hangover_ms:
+            raise ValueError("continue_hangover_ms must not be shorter than hangover_ms")
         if self.max_utterance_s <= 0:
             raise ValueError("max_utterance_s must be > 0")
 
@@ -77,6 +97,7 @@ class Utterance:
     noise_floor_dbfs: float
     peak_dbfs: float
     speech_dbfs: float | None = None  # mean power of the voiced chunks
+    held: bool = False  # the end waited for `continue_hangover_ms` (the words could go on)
 
     @property
     def snr_db(self) -> float | None:
@@ -104,11 +125,17 @@ class Step:
 
 class Endpointer:
     """Streaming VAD state machine: `push(chunk) -> Step` for each 30 ms chunk, `finish()` at the
-    end of the stream. One utterance per instance (push-to-talk records one at a time)."""
+    end of the stream. One utterance per instance (push-to-talk records one at a time).
+    `continues` and `finished` (each () -> bool) judge a pause by what has been heard (see the
+    module docstring); each is asked at most once per pause."""
 
-    def __init__(self, config: VadConfig | None = None) -> None:
+    def __init__(self, config: VadConfig | None = None,
+                 continues: Callable[[], bool] | None = None,
+                 finished: Callable[[], bool] | None = None) -> None:
         self.config = config or VadConfig()
         c = self.config
+        self.continues, self.finished = continues, finished
+        self.holding = False  # this pause may last up to continue_hangover_ms
         self.floor = c.noise_floor_dbfs
         self.rise = CHUNK_S / c.floor_rise_s
         self.pre_roll: deque[np.ndarray] = deque(maxlen=max(1, c.pre_roll_ms // CHUNK_MS))
@@ -122,6 +149,8 @@ class Endpointer:
         self.peak = -120.0
         self.result: Utterance | None = None
         self.hangover_chunks = max(1, round(c.hangover_ms / CHUNK_MS))
+        self.finished_chunks = max(1, round(c.finished_hangover_ms / CHUNK_MS))
+        self.continue_chunks = max(self.hangover_chunks, round(c.continue_hangover_ms / CHUNK_MS))
 
     @property
     def in_speech(self) -> bool:
@@ -139,7 +168,7 @@ class Endpointer:
         else:
             self.floor += self.rise * (level - self.floor)
 
-    def _end(self, reason: EndReason) -> Utterance:
+    def _end(self, reason: EndReason, held: bool = False) -> Utterance:
         seconds = lambda i: None if i is None else i * CHUNK_S  # noqa: E731
         samples = np.concatenate(self.taken) if self.taken else np.empty(0, np.int16)
         speech_end = None if self.last_voiced is None else (self.last_voiced + 1) * CHUNK_S
@@ -148,7 +177,7 @@ class Endpointer:
         self.result = Utterance(samples=samples, reason=reason, start_s=seconds(self.start_index),
                                 speech_end_s=speech_end if self.in_speech else None,
                                 end_s=self.index * CHUNK_S, noise_floor_dbfs=self.noise_floor_dbfs,
-                                peak_dbfs=self.peak, speech_dbfs=speech)
+                                peak_dbfs=self.peak, speech_dbfs=speech, held=held)
         return self.result
 
     def push(self, chunk: np.ndarray) -> Step:
@@ -190,14 +219,28 @@ class Endpointer:
             self.last_voiced = self.index - 1
             self.voiced_chunks += 1
             self.voiced_power += 10 ** (level / 10)
+            self.holding = False  # speech resumed: its next pause is judged afresh
         ended = None
-        if self.index - 1 - self.last_voiced >= self.hangover_chunks:
-            if self.voiced_chunks * CHUNK_MS < c.min_speech_ms:
-                return self._restart(chunk)
-            ended = self._end(EndReason.SILENCE)
+        pause = self.index - 1 - self.last_voiced  # chunks since the last voiced one
+        if pause and self.voiced_chunks * CHUNK_MS >= c.min_speech_ms and self._pause_ends(pause):
+            ended = self._end(EndReason.SILENCE, held=self.holding)
+        elif pause >= self.hangover_chunks and self.voiced_chunks * CHUNK_MS < c.min_speech_ms:
+            return self._restart(chunk)
         elif (self.index - self.start_index) * CHUNK_S >= c.max_utterance_s:
             ended = self._end(EndReason.MAX_LENGTH)
         return Step(feed=[chunk], ended=ended)
+
+    def _pause_ends(self, pause: int) -> bool:
+        """Does a pause of `pause` chunks end the utterance? (The rule of the module docstring.)"""
+        if self.holding:
+            return pause >= self.continue_chunks
+        if (pause == self.finished_chunks and pause < self.hangover_chunks
+                and self.finished is not None and self.finished()):
+            return True
+        if pause == self.hangover_chunks and self.continues is not None and self.continues():
+            self.holding = True
+            return self.continue_chunks == self.hangover_chunks
+        return pause >= self.hangover_chunks
 
     def _restart(self, chunk: np.ndarray) -> Step:
         """A click too short to be speech: forget it and wait again (the recogniser is told to

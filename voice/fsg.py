@@ -19,10 +19,16 @@ The acceptor is written as an OpenFst `VectorFst` binary (`graph/Gr.fst`) into a
 beside the real one, whose other files are symbolic links to the real model's: Vosk composes it
 with the model's `HCLr.fst` at run time (lookahead composition), exactly as it does the model's own
 `Gr.fst`. Word ids are the model's own (`vosk_model_find_word`), listed in `graph/words.txt`.
+
+The same acceptor, commands only, tells the endpointer whether a pause is the end of a command or
+a pause inside one (`command_continues`): "turn to your right" can go on with "sixty degrees", "say"
+with its text, "from landmark one" with "max five meters"; "stop", "end if" and "forward five
+meters" cannot (only a polite word may follow, which changes nothing).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import struct
@@ -155,6 +161,82 @@ class Acceptor:
 
     def num_arcs(self) -> int:
         return sum(len(a) for a in self.arcs)
+
+
+class Continuations:
+    """Word prefixes of an acceptor: can they still go on with a word that matters?
+
+    A prefix continues when, after reading it, some state is reached from which a word other than
+    a polite one (`ignored`) can still be read. A sequence that leaves the acceptor (a word it has
+    no arc for) continues nothing. The states that can still read a word that matters are found
+    once (backwards from their arcs), so a check is one pass over the prefix."""
+
+    def __init__(self, fsa: Acceptor, ignored: frozenset[str] = frozenset()) -> None:
+        self.fsa = fsa
+        back: list[set[int]] = [set() for _ in fsa.arcs]
+        live: set[int] = set()
+        for state, arcs in enumerate(fsa.arcs):
+            for word, _, nxt in arcs:
+                back[nxt].add(state)
+                if word and word not in ignored:
+                    live.add(state)
+        todo = list(live)
+        while todo:
+            for prev in back[todo.pop()]:
+                if prev not in live:
+                    live.add(prev)
+                    todo.append(prev)
+        self.live = frozenset(live)
+
+    def states(self, words: list[str] | tuple[str, ...]) -> set[int]:
+        """The states reachable by reading `words` (empty: they are no prefix)."""
+        arcs = self.fsa.arcs
+        current = self._closure({0})
+        for word in words:
+            current = self._closure({nxt for s in current for w, _, nxt in arcs[s] if w == word})
+            if not current:
+                break
+        return current
+
+    def _closure(self, states: set[int]) -> set[int]:
+        todo, seen = list(states), set(states)
+        while todo:
+            for w, _, nxt in self.fsa.arcs[todo.pop()]:
+                if not w and nxt not in seen:
+                    seen.add(nxt)
+                    todo.append(nxt)
+        return seen
+
+    def continues(self, text: str) -> bool:
+        """Is `text` (words as the grammar writes them, `[unk]` included) a prefix that a word
+        other than a polite one can still continue? Nothing heard yet continues nothing."""
+        words = text.lower().split()
+        return bool(words) and not self.live.isdisjoint(self.states(words))
+
+    def complete(self, text: str) -> bool:
+        """Is `text` a whole sentence of the acceptor?"""
+        words = text.lower().split()
+        return bool(words) and self.fsa.final_state in self.states(words)
+
+
+@functools.lru_cache(maxsize=1)
+def command_continuations() -> Continuations:
+    """The commands' continuation check (compiled once per process; the out-of-vocabulary
+    branches are left out: "what [unk] is it" is no command to wait for)."""
+    return Continuations(compile_grammar(command_grammar(commands_only=True)),
+                         ignored=frozenset(POLITE_WORDS))
+
+
+def command_continues(text: str) -> bool:
+    """Can the words heard so far still be continued into a different command? ("turn to your
+    right": yes, an angle may follow; "stop", "forward five meters": no.)"""
+    return command_continuations().continues(text)
+
+
+def command_finished(text: str) -> bool:
+    """Are the words heard so far a whole command that nothing but a polite word can follow?"""
+    c = command_continuations()
+    return c.complete(text) and not c.continues(text)
 
 
 def compile_grammar(expr) -> Acceptor:

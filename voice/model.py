@@ -334,6 +334,18 @@ def _write_overlay(root: Path, model_path: Path, files: dict[str, bytes], hide: 
         raise
 
 
+MODEL_CONF = "conf/model.conf"
+# Kaldi's endpoint rules (--endpoint.rule1..5), moved out of reach: our endpointer decides where an
+# utterance ends (voice/endpointer.py). With the model's own rules (0.5-1 s of trailing silence)
+# Vosk cut an utterance at a pause inside a command ("turn to your right ... sixty degrees") and
+# the grammar decoder began the rest again from the grammar's start, where "sixty degrees" is no
+# command.
+NO_ENDPOINT_S = 1000.0
+NO_ENDPOINT_RULES = "".join(f"--endpoint.rule{i}.min-trailing-silence={NO_ENDPOINT_S:g}\n"
+                            for i in range(1, 6)) + \
+    f"--endpoint.rule5.min-utterance-length={NO_ENDPOINT_S:g}\n"
+
+
 def decoding_overrides(model_path: str | os.PathLike) -> tuple[dict[str, bytes], float]:
     """The files our decoders change in a model, and the dither they add themselves.
 
@@ -342,24 +354,29 @@ def decoding_overrides(model_path: str | os.PathLike) -> tuple[dict[str, bytes],
     generator that every recogniser thread shares. So the same audio decoded twice gave different
     scores (by 1-3, enough to flip a near tie). We switch Kaldi's dither off and add the same
     noise ourselves from a generator restarted at each utterance (`VoskDecoder`): one file, one
-    answer. Returns ({"conf/mfcc.conf": text with --dither=0 appended}, the model's dither), or
-    ({}, 0.0) when the model has no mfcc.conf or already decodes without dither."""
+    answer. And Vosk's own endpointing is switched off (NO_ENDPOINT_RULES). Returns
+    ({"conf/mfcc.conf": text with --dither=0 appended, "conf/model.conf": with the endpoint rules
+    appended}, the model's dither); a file the model lacks is not written."""
+    files: dict[str, bytes] = {}
+    dither = 0.0
     conf = Path(model_path) / MFCC_CONF
-    if not conf.is_file():
-        return {}, 0.0
-    text = conf.read_text()
-    dither = KALDI_DEFAULT_DITHER
-    for line in text.splitlines():
-        if line.strip().startswith("--dither="):
-            dither = float(line.strip().split("=", 1)[1])  # the last one counts, as in Kaldi
-    if dither == 0.0:
-        return {}, 0.0
-    return {MFCC_CONF: (text.rstrip("\n") + "\n--dither=0\n").encode()}, dither
+    if conf.is_file():
+        text = conf.read_text()
+        dither = KALDI_DEFAULT_DITHER
+        for line in text.splitlines():
+            if line.strip().startswith("--dither="):
+                dither = float(line.strip().split("=", 1)[1])  # the last one counts, as in Kaldi
+        if dither != 0.0:
+            files[MFCC_CONF] = (text.rstrip("\n") + "\n--dither=0\n").encode()
+    model_conf = Path(model_path) / MODEL_CONF
+    if model_conf.is_file():  # the last setting of an option counts, as for the dither
+        files[MODEL_CONF] = (model_conf.read_text().rstrip("\n") + "\n" + NO_ENDPOINT_RULES).encode()
+    return files, dither
 
 
 def decoding_model_dir(model_path: str | os.PathLike, cache: Path | None = None) -> tuple[Path, float]:
-    """The model folder the free recogniser loads (the model with Kaldi's dither off, see
-    `decoding_overrides`) and the dither the decoder adds itself."""
+    """The model folder the free recogniser loads (the model with Kaldi's dither and Vosk's
+    endpointing off, see `decoding_overrides`) and the dither the decoder adds itself."""
     files, dither = decoding_overrides(model_path)
     if not files:
         return Path(model_path), dither

@@ -11,7 +11,10 @@ value". We decode offline with Vosk's streaming `KaldiRecognizer` at 16 kHz, twi
   after "say" / "talk" and the task name after "save" / "load" / "run" / "correct".
 
 Both get every chunk of the utterance while it is spoken, so after the VAD's hangover only their
-final decode remains. The grammar recogniser reads the utterance three times, at the acoustic
+final decode remains. During a pause the unshifted grammar decoder's words so far
+(`heard_so_far`) tell the endpointer whether the command can still go on (voice/fsg.py). Vosk's
+own endpointing is off (`voice.model.NO_ENDPOINT_RULES`): one utterance is one segment, decoded
+from the grammar's start once. The grammar recogniser reads the utterance three times, at the acoustic
 model's three frame shifts (GRAMMAR_LEADS_MS). `finish()` returns every reading's N-best list
 and the free one's, as `nlu.hypotheses.Hypothesis` lists: `nlu.ranking.vote()` chooses among
 them by what they parse to.
@@ -122,6 +125,11 @@ class VoskDecoder:
         if self.recognizer.AcceptWaveform(np.ascontiguousarray(chunk, dtype=np.int16).tobytes()):
             self.segments.append(_segment_hypotheses(self.recognizer.Result(), -self.lead_ms / 1000))
 
+    def heard_so_far(self) -> str:
+        """The words decoded so far: every segment's best and the partial result."""
+        partial = json.loads(self.recognizer.PartialResult()).get("partial", "")
+        return " ".join([*(s[0].text for s in self.segments if s and s[0].words), partial]).strip()
+
     def finish(self) -> list[Hypothesis]:
         self.segments.append(_segment_hypotheses(self.recognizer.FinalResult(), -self.lead_ms / 1000))
         result = _join_segments(self.segments, self.max_alternatives)
@@ -225,6 +233,15 @@ class CommandRecogniser:
         for future in self._queued:
             future.result()
         self._queued = []
+
+    def heard_so_far(self) -> str | None:
+        """The unshifted grammar decoder's words so far (as the grammar writes them, `[unk]`
+        included), asked on its own thread behind the chunks queued there; None without a grammar
+        recogniser. The endpointer asks it during a pause (is this the end of a command?)."""
+        decoder = self.grammar_decoder
+        if decoder is None:
+            return None
+        return self._workers["grammar"].submit(decoder.heard_so_far).result()
 
     def finish(self) -> tuple[list[list[Hypothesis]], list[Hypothesis]]:
         """([grammar N-best per frame shift], free N-best); an absent recogniser gives [] (no

@@ -7,6 +7,12 @@ feeds the recognisers while the utterance is spoken, hands their hypotheses to `
 which chooses one and parses it, and returns a `Heard` value that carries that command (nothing
 parses the transcript again). Not understood is a value (`heard.command.understood is False`),
 never an exception.
+
+A pause ends the utterance by what the grammar recogniser has heard so far (voice/endpointer.py):
+a whole command that nothing can continue ends soon after its last word, words that can still go
+on ("turn to your right", "say") are waited for up to `VadConfig.continue_hangover_ms`. Microphone,
+file replay and audio received over zenoh all come through `hear_chunks`, so all are endpointed
+alike.
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ from nlu.hypotheses import Hypothesis
 from nlu.parser import Command
 from nlu.ranking import Decoder, nothing_heard, vote
 from voice.endpointer import Endpointer, Utterance, VadConfig
+from voice.fsg import command_continues, command_finished
 from voice.recogniser import GRAMMAR_LEADS_MS, CommandRecogniser
 
 
@@ -40,6 +47,7 @@ class Heard:
     free: list[Hypothesis] = field(default_factory=list, repr=False)
     compute_s: float = 0.0  # wall time from the VAD's end decision to the parsed command
     source: str | None = None
+    options: tuple[Command, ...] = ()  # near-equal readings to ask about (`nlu.ranking.Choice`)
 
     @property
     def hangover_s(self) -> float | None:
@@ -51,7 +59,7 @@ class Heard:
         """The JSON line `teachbot hear` prints: `command` is exactly `teachbot parse`'s output for
         `transcript`; `heard` and `audio` add the raw hypotheses and the VAD's timing."""
         u = self.utterance
-        return {
+        out = {
             "file": self.source,
             "transcript": self.transcript,
             "confidence": self.confidence,
@@ -62,9 +70,12 @@ class Heard:
                       "free": self.free[0].text if self.free else None},
             "audio": {"speech": u.heard_speech, "start_s": _r(u.start_s),
                       "speech_end_s": _r(u.speech_end_s), "end_s": _r(u.end_s),
-                      "end_reason": str(u.reason), "noise_floor_dbfs": _r(u.noise_floor_dbfs, 1),
-                      "snr_db": _r(u.snr_db, 1)},
+                      "end_reason": str(u.reason), "held": u.held,
+                      "noise_floor_dbfs": _r(u.noise_floor_dbfs, 1), "snr_db": _r(u.snr_db, 1)},
         }
+        if self.options:
+            out["options"] = [c.to_dict() for c in self.options]
+        return out
 
 
 def _r(value: float | None, digits: int = 3) -> float | None:
@@ -94,7 +105,7 @@ class Transcriber:
     def hear_chunks(self, chunks: Iterable[np.ndarray], source: str | None = None,
                     vad: VadConfig | None = None, on_start=None) -> Heard:
         """Endpoint and recognise one utterance from `chunks` (stops reading at its end)."""
-        endpointer = Endpointer(vad or self.vad)
+        endpointer = Endpointer(vad or self.vad, continues=self._continues, finished=self._finished)
         utterance: Utterance | None = None
         fed = False
         for chunk in chunks:
@@ -126,7 +137,17 @@ class Transcriber:
                      alternatives=choice.alternatives, decoder=choice.decoder,
                      command=choice.command,
                      utterance=utterance, grammar=grammar, free=free, compute_s=compute,
-                     source=source)
+                     source=source, options=tuple(getattr(choice, "options", ())))
+
+    def _continues(self) -> bool:
+        """Can the words heard so far still go on into a different command?"""
+        text = self.recogniser.heard_so_far()
+        return text is not None and command_continues(text)
+
+    def _finished(self) -> bool:
+        """Are the words heard so far a whole command that nothing can continue?"""
+        text = self.recogniser.heard_so_far()
+        return text is not None and command_finished(text)
 
     def hear_file(self, path: str | os.PathLike, vad: VadConfig | None = None) -> Heard:
         """Replay an audio file through the same VAD and recognisers (the first utterance in it)."""

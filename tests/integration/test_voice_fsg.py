@@ -147,8 +147,8 @@ def test_an_unwritable_cache_falls_back_to_a_temporary_folder(tmp_path):
     assert not root.is_relative_to(cache) and (root / "graph" / "Gr.fst").is_file()
 
 
-def test_the_decoding_folders_switch_kaldis_dither_off_and_link_the_rest(tmp_path):
-    from voice.model import decoding_model_dir, decoding_overrides, find_model, load_model
+def test_the_decoding_folders_switch_kaldis_dither_and_endpointing_off_and_link_the_rest(tmp_path):
+    from voice.model import NO_ENDPOINT_RULES, decoding_model_dir, decoding_overrides, find_model, load_model
 
     path = find_model(None)
     files, dither = decoding_overrides(path)
@@ -157,7 +157,10 @@ def test_the_decoding_folders_switch_kaldis_dither_off_and_link_the_rest(tmp_pat
     mfcc = (free / "conf" / "mfcc.conf").read_text()
     assert mfcc.startswith((path / "conf" / "mfcc.conf").read_text().rstrip("\n"))
     assert mfcc.splitlines()[-1] == "--dither=0" and not (free / "conf" / "mfcc.conf").is_symlink()
-    assert (free / "conf" / "model.conf").is_symlink() and (free / "am").is_symlink()
+    conf = (free / "conf" / "model.conf").read_text()  # Vosk's endpoint rules out of reach
+    assert conf.startswith((path / "conf" / "model.conf").read_text().rstrip("\n"))
+    assert conf.endswith(NO_ENDPOINT_RULES) and "rule4.min-trailing-silence=1000" in conf
+    assert (free / "am").is_symlink()
     assert (free / "graph").is_symlink()  # nothing changed there: the whole folder is linked
     grammar, _ = grammar_model_dir(path, load_model(path), cache=tmp_path)
     assert (grammar / "conf" / "mfcc.conf").read_text() == mfcc
@@ -165,7 +168,7 @@ def test_the_decoding_folders_switch_kaldis_dither_off_and_link_the_rest(tmp_pat
     # a model that already decodes without dither is used as it is
     quiet = tmp_path / "quiet-model"
     (quiet / "conf").mkdir(parents=True)
-    (quiet / "conf" / "mfcc.conf").write_text("--use-energy=false\n--dither=0.0\n")
+    (quiet / "conf" / "mfcc.conf").write_text("--use-energy=false\n--dither=0.0\n")  # no model.conf
     assert decoding_overrides(quiet) == ({}, 0.0) and decoding_model_dir(quiet)[0] == quiet
     (quiet / "conf" / "mfcc.conf").write_text("--dither=0\n--dither=2.5\n")  # the last one counts
     assert decoding_overrides(quiet)[1] == 2.5
