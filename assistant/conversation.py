@@ -247,8 +247,12 @@ class Assistant:
                 if self._closed:
                     raise AssistantError("the assistant is shutting down")
                 run = self.runs.current()
-                if run is not None and run.bridge is not None and run.bridge.asking:
-                    exchange = run.bridge  # a correction answer: handled below, without the lock
+                if run is not None and run.bridge is not None and (
+                        run.bridge.asking or kind is CommandKind.FRAGMENT
+                        and hasattr(run.bridge, "take_if")):
+                    # a correction answer, or a fragment that may continue the replacement the
+                    # corrector is confirming: handled below, without the lock
+                    exchange = run.bridge
                 else:
                     exchange = None
                     reply, speak, turn = self._hear_locked(text, command, kind, options)

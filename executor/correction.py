@@ -16,6 +16,13 @@ may switch open loop <-> closed loop (Do <-> DoUntil, §3.5's second reason). An
 understood is asked again. A direct replacement command at the confirm question ("forward 6
 meters" instead of "revert") is taken as revert-and-replace, which is what a user means.
 "stop" or "cancel", or a source with no more answers, ends the run as `stopped`.
+
+A replacement cut by a pause is continued as in teaching (nlu/dialogue.py): a fragment ("sixty
+degrees", "max five meters") after a replacement that was not understood for a missing slot
+("forward") completes it; one right after a replacement revises it again, when the source already
+holds it as the robot finishes saying the revision (a source may offer `take_if(predicate)`: the
+next utterance if one is waiting and fits, without waiting; scripted answers hold them all). A
+fragment with nothing before it to add to is answered with what is missing and asked again.
 """
 
 from __future__ import annotations
@@ -27,7 +34,8 @@ from executor.answers import UtteranceSource
 from executor.speech import Speaker
 from graph.vertices import Do, DoUntil, Graph, Move, Shutdown, Vertex
 from nlu import replies
-from nlu.parser import Command, CommandKind
+from nlu.dialogue import continued
+from nlu.parser import Command, CommandKind, read_fragment
 from nlu.parser import parse as parse_text
 
 CONFIRM_PROMPT = replies.SHOULD_CONFIRM  # "Should I confirm this action or revert it?"
@@ -36,6 +44,7 @@ NOT_UNDERSTOOD = replies.NOT_UNDERSTOOD
 REVISED = "Action revised. The new action is {}."
 ENDING = "Ending the run."
 ENDS = (CommandKind.STOP, CommandKind.CANCEL)  # what ends the run at either question
+ACTION_KINDS = frozenset({CommandKind.ACTION, CommandKind.SHUTDOWN})
 
 
 @dataclass(frozen=True)
@@ -96,6 +105,7 @@ class Corrector:
 
     def review(self, vertex: Do | DoUntil) -> Review:
         self.speaker.say(_sentence(self.describe(vertex.action, _until(vertex))))
+        before: Command | None = None  # the last answer, for a fragment that continues it
         while True:
             command = self._ask(CONFIRM_PROMPT)
             if command is None or _kind(command) in ENDS:
@@ -104,20 +114,52 @@ class Corrector:
                 return Review(vertex)
             if _kind(command) is CommandKind.REVERT:
                 return self._replace(vertex)
-            new = replacement(vertex, command)
+            new, command = self._understood(vertex, command, before)
             if new is not None:
-                return self._revised(new)
-            self.speaker.say(NOT_UNDERSTOOD)
+                return self._revised(vertex, new, command)
+            before = command
 
     def _replace(self, vertex: Do | DoUntil) -> Review:
+        before: Command | None = None
         while True:
             command = self._ask(REPLACE_PROMPT)
             if command is None or _kind(command) in ENDS:
                 return self._ended(vertex, command)
-            new = replacement(vertex, command)
+            new, command = self._understood(vertex, command, before)
             if new is not None:
-                return self._revised(new)
+                return self._revised(vertex, new, command)
+            before = command
+
+    def _understood(self, vertex: Do | DoUntil, command: Command,
+                    before: Command | None) -> tuple[Do | DoUntil | None, Command]:
+        """The replacement an answer gives (a fragment completes the answer before it, if that
+        was not understood), and the command it was read as; says why when there is none."""
+        if _kind(command) is CommandKind.FRAGMENT:
+            whole = continued(before, command, ACTION_KINDS) \
+                if before is not None and not before.understood else None
+            if whole is None:
+                self.speaker.say(_fragment_unused(command, before))
+                return None, command
+            command = whole
+        new = replacement(vertex, command)
+        if new is None:
             self.speaker.say(NOT_UNDERSTOOD)
+        return new, command
+
+    def _revised(self, vertex: Do | DoUntil, new: Do | DoUntil, command: Command) -> Review:
+        self.speaker.say(REVISED.format(self.describe(new.action, _until(new))))
+        while True:  # a fragment already waiting continues the replacement just given
+            text = _take_if(self.source, lambda said: read_fragment(said) is not None)
+            if text is None:
+                return Review(new, revised=True)
+            fragment = self.parse(text)
+            whole = continued(command, fragment, ACTION_KINDS)
+            amended = replacement(vertex, whole) if whole is not None else None
+            if amended is None:
+                self.speaker.say(_fragment_unused(fragment, command))
+                return Review(new, revised=True)
+            new, command = amended, whole
+            self.speaker.say(REVISED.format(self.describe(new.action, _until(new))))
 
     def _ended(self, vertex: Do | DoUntil, command: Command | None) -> Review:
         """The run ends: the source ran dry (`command` None), or the user said stop or cancel."""
@@ -126,9 +168,27 @@ class Corrector:
         self.speaker.say(ENDING)
         return Review(vertex, stop_reason=f"the user said {command.text!r} in correction mode")
 
-    def _revised(self, new: Do | DoUntil) -> Review:
-        self.speaker.say(REVISED.format(self.describe(new.action, _until(new))))
-        return Review(new, revised=True)
+
+
+def _take_if(source: UtteranceSource, fits: Callable[[str], bool]) -> str | None:
+    """The source's next utterance if one is already waiting and fits, else None (a source
+    without `take_if` never has one waiting)."""
+    take_if = getattr(source, "take_if", None)
+    return take_if(fits) if take_if is not None else None
+
+
+def _fragment_unused(fragment: Command, before: Command | None) -> str:
+    """What the robot says to a fragment it cannot add to the answer before it."""
+    parts = read_fragment(fragment.text)
+    if parts is None:
+        return NOT_UNDERSTOOD
+    if before is None or not before.text.strip():
+        why = "and there is no command before it to add it to"
+    elif before.understood:
+        why = f"and it does not fit the command before it (\"{before.text}\")"
+    else:
+        why = replies.fragment_does_not_complete(before.text)
+    return replies.fragment_unused(parts.spoken(), why, parts.example())
 
 
 def with_vertex(graph: Graph, vertex: Vertex) -> Graph:

@@ -194,11 +194,8 @@ class Dialogue:
         if before.understood and not self._amendable:
             return Turn(command, replies.fragment_unused(spoken, replies.FRAGMENT_NO_STEP,
                                                          example))
-        whole = parse(f"{before.text} {command.text}")
-        fits = whole.understood and whole.kind in AMENDABLE_KINDS and takes(whole, fragment)
-        if before.understood:
-            fits = fits and step_kind(whole) == step_kind(before)
-        if not fits:
+        whole = continued(before, command)
+        if whole is None:
             why = replies.fragment_does_not_fit(self._steps[-1]) if before.understood else \
                 replies.fragment_does_not_complete(before.text)
             return Turn(command, replies.fragment_unused(spoken, why, example))
@@ -420,6 +417,22 @@ class Dialogue:
         CommandKind.CONFIRM: _correction, CommandKind.REVERT: _correction,
         CommandKind.CANCEL: _cancel,
     }
+
+
+def continued(before: Command, fragment: Command,
+              kinds: frozenset[CommandKind] = AMENDABLE_KINDS) -> Command | None:
+    """The utterance `before` with the fragment added, parsed again as one, when that is a step
+    of `kinds` holding the fragment's parts and, if `before` was understood, the same kind of
+    step (`step_kind`); else None."""
+    parts = read_fragment(fragment.text)
+    if parts is None or not before.text.strip():
+        return None
+    whole = parse(f"{before.text} {fragment.text}")
+    if not (whole.understood and whole.kind in kinds and takes(whole, parts)):
+        return None
+    if before.understood and step_kind(whole) != step_kind(before):
+        return None
+    return whole
 
 
 def step_kind(command: Command) -> tuple:
