@@ -1,19 +1,30 @@
-"""Benchmark of the speech input on audio_fixtures/, printed as a table.
+"""Benchmark of the speech input on audio_fixtures/, printed as tables.
 
-    .venv/bin/python bench/voice_bench.py [--workers 2] [--limit N]
+    .venv/bin/python bench/voice_bench.py [--workers 2] [--limit N] [--family F ...]
 
-* command accuracy (whole command right: the wire-format dict without its `text` echo; for
-  not-understood input, that it is not understood) on the clean fixtures and at 20/10/5 dB SNR,
-  for the grammar path alone (the unshifted grammar reading's best hypothesis -> parser), the
-  free path alone (free best hypothesis -> parser), the combination with the grammar's
-  unshifted reading only, and the combination `teachbot hear` uses (three frame shifts voting);
+* one row per fixture family and condition (the manifest's `family` and `condition`; the base
+  files are family "base", condition "clean" or "white N dB"):
+  - whole command right: the command `teachbot hear` chooses equals the expected one (the
+    wire-format dict without its `text` echo and `reply`; for not-understood input, that it is
+    not understood) and no "did you mean" question is asked;
+  - the grammar path alone (the unshifted grammar reading's best hypothesis -> parser) and the
+    free path alone (free best hypothesis -> parser), for comparison;
+  - spurious commands: a command understood from a negative or from non-speech;
+  - asked: the share of utterances heard with options (nlu/ranking.py's doubt, a "did you mean"
+    question), and how many of those held the expected command among the options;
+  - cut at a pause (pauses family): the utterance ended inside the silence the manifest's
+    `pause_s` names, so the command's tail was not heard with it;
 * real-time factor of the grammar recogniser, the free one and both (CPU seconds per second of
   audio fed, each recogniser on its own worker thread);
-* latency from the end of speech to the parsed command: the VAD hangover (end of speech -> end
-  decision, set by --hangover-ms) plus compute (end decision -> parsed command: the four final
-  decodes, the vote and the parse). The recognisers are fed while the utterance is spoken, so
-  compute is what remains after the hangover; this holds on a live microphone as long as the
-  real-time factor of both is below 1, which the table shows.
+* latency from the end of speech to the parsed command, for the short kind (an utterance whose
+  end was not held) and the held kind (`Utterance.held`: the words heard could go on, so the
+  pause was waited out up to the long bound), on the base clean fixtures and the pauses family:
+  the VAD hangover (end of speech -> end decision) plus compute (end decision -> parsed command:
+  the final decodes, the vote and the parse). The recognisers are fed while the utterance is
+  spoken, so compute is what remains after the hangover; this holds on a live microphone as long
+  as the real-time factor of both is below 1, which the table shows. Compute is measured again on
+  one thread, so it is not shared with another decode;
+* a last line with the targets, PASS or FAIL each.
 """
 
 from __future__ import annotations
@@ -24,7 +35,9 @@ import statistics
 import sys
 import threading
 import time
+from collections import defaultdict
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -32,16 +45,22 @@ sys.path.insert(0, str(ROOT))
 
 from nlu.parser import parse  # noqa: E402
 from voice.chunks import CHUNK_S  # noqa: E402
-from voice.replay import file_chunks  # noqa: E402
 from voice.recogniser import GRAMMAR_LEADS_MS  # noqa: E402
-from voice.transcriber import Transcriber  # noqa: E402
+from voice.replay import file_chunks  # noqa: E402
+from voice.transcriber import Heard, Transcriber  # noqa: E402
 
 FIXTURES = ROOT / "audio_fixtures"
+CLEAN_FAMILIES = ("pauses", "far", "reverb", "tempo")  # the ">= 98 %" target, each as a whole
+CLEAN_TARGET, NOISE_TARGET, NOISE_TARGET_DB = 0.98, 0.95, 10
+SHORT_P50_TARGET_MS = 350
+LATENCY_FILES = 40  # per latency group, heard again on one thread
 
 
 def key(d: dict) -> dict:
+    """A command's meaning: the wire format without the words it was said in."""
     d = dict(d)
     d.pop("text", None)
+    d.pop("reply", None)
     return d if d.get("understood") else {"understood": False}
 
 
@@ -50,20 +69,64 @@ def percentile(values, q):
     return values[min(len(values) - 1, int(round(q * (len(values) - 1))))]
 
 
-def accuracy_table(entries, workers):
+def family(e: dict) -> str:
+    return e.get("family") or "base"
+
+
+def condition(e: dict) -> str:
+    if e.get("condition"):
+        return e["condition"]
+    return "clean" if e.get("snr_db") is None else f"white {e['snr_db']} dB"
+
+
+@dataclass(frozen=True)
+class Row:
+    """One fixture heard: what was chosen, and how it compares with the manifest."""
+
+    entry: dict
+    heard: Heard
+    right: bool  # whole command right, no question
+    grammar_right: bool
+    free_right: bool
+    asked: bool
+    right_among_options: bool
+    spurious: bool
+    cut: bool | None  # None: no pause in the file
+
+    @property
+    def held(self) -> bool:
+        return bool(getattr(self.heard.utterance, "held", False))
+
+
+def hear_all(entries: list[dict], workers: int) -> list[Row]:
     local = threading.local()
 
-    def hear(e):
+    def hear(e: dict) -> Row:
         if not hasattr(local, "t"):
             local.t = Transcriber().open()
-            local.one = Transcriber(leads_ms=(0,)).open()  # the grammar's unshifted reading only
+            finish = local.t.recogniser.finish
+
+            def keep(*args, **kwargs):  # the unshifted reading, for the grammar-path column
+                local.readings, free = finish(*args, **kwargs)
+                return local.readings, free
+
+            local.t.recogniser.finish = keep
+        local.readings = []
         h = local.t.hear_file(FIXTURES / e["file"])
-        one = local.one.hear_file(FIXTURES / e["file"])
         expected = key(e["expected"])
-        grammar = " ".join(w.word for w in one.grammar[0].known_words) if one.grammar else ""
+        unshifted = local.readings[0] if local.readings else []
+        grammar = unshifted[0].known_text if unshifted else ""
         free = h.free[0].text if h.free else ""
-        return (e, key(h.command.to_dict()) == expected, key(parse(grammar).to_dict()) == expected,
-                key(parse(free).to_dict()) == expected, h, key(one.command.to_dict()) == expected)
+        options = tuple(getattr(h, "options", ()))
+        pause = e.get("pause_s")
+        return Row(entry=e, heard=h,
+                   right=key(h.command.to_dict()) == expected and not options,
+                   grammar_right=key(parse(grammar).to_dict()) == expected,
+                   free_right=key(parse(free).to_dict()) == expected,
+                   asked=bool(options),
+                   right_among_options=any(key(o.to_dict()) == expected for o in options),
+                   spurious=h.command.understood and not e["expected"]["understood"],
+                   cut=None if not pause else pause[0] <= h.utterance.end_s < pause[1])
 
     with ThreadPoolExecutor(workers) as pool:
         return list(pool.map(hear, entries))
@@ -85,53 +148,122 @@ def rtf(entries, grammar: bool, free: bool) -> float:
     return cpu_s / audio_s
 
 
+def share(part: int, n: int) -> str:
+    return f"{part / n:.1%}" if n else "-"
+
+
+def accuracy_table(groups: dict[tuple[str, str], list[Row]]) -> None:
+    print("| family | condition | n | whole command right | grammar path | free path "
+          "| spurious commands | asked \"did you mean\" (right among options) | cut at a pause |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
+    for (fam, cond), rows in groups.items():
+        n = len(rows)
+        asked = [r for r in rows if r.asked]
+        paused = [r for r in rows if r.cut is not None]
+        cut = f"{sum(r.cut for r in paused)} of {len(paused)}" if paused else ""
+        print(f"| {fam} | {cond} | {n} | {share(sum(r.right for r in rows), n)} "
+              f"| {share(sum(r.grammar_right for r in rows), n)} "
+              f"| {share(sum(r.free_right for r in rows), n)} | {sum(r.spurious for r in rows)} "
+              f"| {share(len(asked), n)} ({sum(r.right_among_options for r in asked)} of "
+              f"{len(asked)}) | {cut} |")
+
+
+def latency_table(groups: dict[tuple[str, str], list[Row]]) -> dict[str, list[float]]:
+    """Totals in ms by latency group ("base clean, short", ...), hearing again on one thread."""
+    chosen: dict[str, list[Row]] = defaultdict(list)
+    for (fam, cond), rows in groups.items():
+        if (fam, cond) == ("base", "clean") or fam == "pauses":
+            where = "base clean" if fam == "base" else "pauses"
+            for r in rows:
+                if r.heard.utterance.reason == "silence" and r.heard.utterance.heard_speech:
+                    chosen[f"{where}, {'held' if r.held else 'short'}"].append(r)
+    t = Transcriber().open()
+    totals: dict[str, list[float]] = {}
+    print("\n| end of speech -> parsed command (ms) | n | VAD hangover median / p95 "
+          "| compute median / p95 | total median / p95 |")
+    print("|---|---:|---:|---:|---:|")
+    for name in ("base clean, short", "base clean, held", "pauses, short", "pauses, held"):
+        rows = chosen.get(name, [])[:LATENCY_FILES]
+        hangover, compute = [], []
+        for r in rows:
+            again = t.hear_file(r.heard.source)
+            compute.append(again.compute_s * 1000)
+            hangover.append((again.hangover_s or 0.0) * 1000)
+        total = totals[name] = [a + b for a, b in zip(compute, hangover)]
+        if not rows:
+            print(f"| {name} | 0 | - | - | - |")
+            continue
+        print(f"| {name} | {len(rows)} | {statistics.median(hangover):.0f} / "
+              f"{percentile(hangover, 0.95):.0f} | {statistics.median(compute):.0f} / "
+              f"{percentile(compute, 0.95):.0f} | {statistics.median(total):.0f} / "
+              f"{percentile(total, 0.95):.0f} |")
+    return totals
+
+
+def targets(groups: dict[tuple[str, str], list[Row]], totals: dict[str, list[float]]) -> None:
+    """The summary line: PASS/FAIL for each target the data of this run covers."""
+    verdicts = []
+    for fam in CLEAN_FAMILIES:
+        rows = [r for (f, _), rs in groups.items() if f == fam for r in rs]
+        if rows:
+            right = sum(r.right for r in rows) / len(rows)
+            verdicts.append(f"{fam} {right:.1%} (>= {CLEAN_TARGET:.0%}) "
+                            f"{'PASS' if right >= CLEAN_TARGET else 'FAIL'}")
+    for (fam, cond), rows in groups.items():
+        if fam in ("base", "noise") and cond.endswith(f" {NOISE_TARGET_DB} dB"):
+            right = sum(r.right for r in rows) / len(rows)
+            verdicts.append(f"{cond} {right:.1%} (>= {NOISE_TARGET:.0%}) "
+                            f"{'PASS' if right >= NOISE_TARGET else 'FAIL'}")
+    paused = [r for (f, _), rs in groups.items() if f == "pauses" for r in rs]
+    if paused:
+        cut = sum(bool(r.cut) for r in paused)
+        verdicts.append(f"cut at a pause {cut} (0) {'PASS' if cut == 0 else 'FAIL'}")
+    short = totals.get("base clean, short", [])
+    if short:
+        p50 = statistics.median(short)
+        verdicts.append(f"short-kind p50 {p50:.0f} ms (<= {SHORT_P50_TARGET_MS} ms) "
+                        f"{'PASS' if p50 <= SHORT_P50_TARGET_MS else 'FAIL'}")
+    print("\ntargets: " + "; ".join(verdicts))
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--limit", type=int, default=None, help="use only the first N entries per group")
+    parser.add_argument("--limit", type=int, default=None,
+                        help="use only the first N entries per family and condition")
+    parser.add_argument("--family", action="append", default=None,
+                        help="only this family (repeat for more); default: all")
+    parser.add_argument("--no-rtf", action="store_true", help="skip the real-time-factor table")
     args = parser.parse_args()
     files = json.loads((FIXTURES / "manifest.json").read_text())["files"]
-    groups = [("clean", [e for e in files if e["snr_db"] is None and e["set"] != "nonspeech"])]
-    groups += [(f"{snr} dB", [e for e in files if e["snr_db"] == snr]) for snr in (20, 10, 5)]
-    groups.append(("non-speech", [e for e in files if e["set"] == "nonspeech"]))
+    groups_e: dict[tuple[str, str], list[dict]] = defaultdict(list)
+    for e in files:
+        if args.family is None or family(e) in args.family:
+            groups_e[(family(e), condition(e))].append(e)
     if args.limit:
-        groups = [(name, g[: args.limit]) for name, g in groups]
-    print(f"teachbot voice benchmark: {sum(len(g) for _, g in groups)} fixture files, "
-          f"{args.workers} worker threads\n")
-    print("| fixtures | n | grammar path | free path | combination, 1 frame shift | combination (hear) "
-          "| spurious commands |")
-    print("|---|---:|---:|---:|---:|---:|---:|")
-    latencies = []
-    for name, group in groups:
-        rows = accuracy_table(group, args.workers)
-        n = len(rows)
-        comb, gram, free, one = (sum(r[i] for r in rows) / n for i in (1, 2, 3, 5))
-        spurious = sum(r[4].command.understood and not r[0]["expected"]["understood"] for r in rows)
-        print(f"| {name} | {n} | {gram:.1%} | {free:.1%} | {one:.1%} | {comb:.1%} | {spurious} |")
-        if name == "clean":
-            latencies = [r[4] for r in rows if r[4].utterance.reason == "silence"]
-    sample = groups[0][1][:40]
-    rtf_g, rtf_f, rtf_b = rtf(sample, True, False), rtf(sample, False, True), rtf(sample, True, True)
-    print("\n| real-time factor (CPU s per audio s; each recogniser on its own thread) | value |")
-    print("|---|---:|")
-    print(f"| grammar recogniser (3 frame shifts) | {rtf_g:.3f} |")
-    print(f"| free recogniser | {rtf_f:.3f} |")
-    print(f"| both (as used) | {rtf_b:.3f} |")
-    print(f"| free / one grammar reading cost ratio | {rtf_f / (rtf_g / len(GRAMMAR_LEADS_MS)):.1f}x |")
-    # latency: serial, one thread, so compute is not shared with another decode
-    t = Transcriber().open()
-    compute, hangover = [], []
-    for h in latencies[:60]:
-        again = t.hear_file(h.source)
-        compute.append(again.compute_s * 1000)
-        hangover.append(again.hangover_s * 1000)
-    total = [a + b for a, b in zip(compute, hangover)]
-    print("\n| end of speech -> parsed command (clean, ms) | median | p95 |")
-    print("|---|---:|---:|")
-    print(f"| VAD hangover | {statistics.median(hangover):.0f} | {percentile(hangover, 0.95):.0f} |")
-    print(f"| compute (final decodes + choice + parse) | {statistics.median(compute):.0f} | "
-          f"{percentile(compute, 0.95):.0f} |")
-    print(f"| total | {statistics.median(total):.0f} | {percentile(total, 0.95):.0f} |")
+        groups_e = {g: es[: args.limit] for g, es in groups_e.items()}
+    entries = [e for es in groups_e.values() for e in es]
+    print(f"teachbot voice benchmark: {len(entries)} fixture files, {args.workers} worker "
+          f"threads\n")
+    started = time.perf_counter()
+    heard = {id(r.entry): r for r in hear_all(entries, args.workers)}
+    groups = {g: [heard[id(e)] for e in es] for g, es in groups_e.items()}
+    accuracy_table(groups)
+    if not args.no_rtf:
+        sample = [e for e in groups_e.get(("base", "clean"), entries)][:40]
+        rtf_g, rtf_f, rtf_b = (rtf(sample, True, False), rtf(sample, False, True),
+                               rtf(sample, True, True))
+        print("\n| real-time factor (CPU s per audio s; each recogniser on its own thread) "
+              "| value |")
+        print("|---|---:|")
+        print(f"| grammar recogniser ({len(GRAMMAR_LEADS_MS)} frame shifts) | {rtf_g:.3f} |")
+        print(f"| free recogniser | {rtf_f:.3f} |")
+        print(f"| both (as used) | {rtf_b:.3f} |")
+        print(f"| free / one grammar reading cost ratio | "
+              f"{rtf_f / (rtf_g / len(GRAMMAR_LEADS_MS)):.1f}x |")
+    totals = latency_table(groups)
+    targets(groups, totals)
+    print(f"\n({time.perf_counter() - started:.0f} s)")
     return 0
 
 
