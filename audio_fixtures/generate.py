@@ -16,6 +16,7 @@ write: lower case, no punctuation) and the expected command: `nlu.parser.parse(t
 
 from __future__ import annotations
 
+import functools
 import json
 import re
 import subprocess
@@ -368,11 +369,196 @@ def short_fixtures() -> list[dict]:
     return manifest
 
 
-FOLDERS = ("clean", "noisy", "nonspeech", "pauses", "fragments", "answers")
+# ---------------------------------------------------------------------------------------------
+# Everyday commands in rooms: one rendering of each utterance of EVERYDAY (the first clean
+# rendering of the base family: same voice, rate and samples) heard far away, in reverberation,
+# said slower and faster, over coloured noise and babble; and the same commands in voices the
+# base family does not use.
+
+EVERYDAY = (
+    "fig4_01", "fig4_02", "fig4_03", "fig4_04", "fig4_05",
+    "fig5_01", "fig5_02", "fig5_03", "fig5_04", "fig5_05", "fig5_06", "fig5_07", "fig5_08",
+    "fig7_01", "fig7_02", "fig7_03",
+    "para_01", "para_02", "para_03",
+    "kw_backward", "kw_rotate", "kw_until_visible", "kw_facing", "kw_distance_cm",
+    "kw_save", "kw_run", "kw_cancel", "kw_undo",
+    "num_forty_five", "num_120_words",
+    "neg_more_away", "neg_time", "neg_weather",
+)
+ROOM_TONE_DBFS = -75.0  # RMS of the quiet room under the far talker
+FAR_PEAKS_DBFS = (-30.0, -40.0)
+CLIP_DBFS = -0.3  # the near-clipping condition: the converter's ceiling
+CLIPPED_FRACTION = 5e-4  # of the samples, flattened at the ceiling
+# sox reverb: reverberance %, HF damping %, room scale %, stereo depth %, pre-delay ms, wet gain dB
+# (our choice of two rooms: an office and a hall).
+ROOMS = {"small room": ("40", "60", "30", "0", "5", "0"),
+         "large room": ("80", "40", "100", "0", "30", "0")}
+TEMPOS = (0.85, 1.15)
+NOISE_SNRS_DB = (10, 5)
+NOISES = ("pink", "brown", "fan", "babble")
+UNSEEN_VOICES = ("en-gb-scotland", "en-029", "en-gb-x-rp", "en-us+m5", "en+f5", "en-gb-x-gbcwmd",
+                 "en-us-nyc")
+# Babble: these voices each read BABBLE_TEXT (no command words), mixed at equal level with a
+# random offset each (so the talkers never line up).
+BABBLE_VOICES = ("en-gb-x-gbclan", "en+f2", "en-us+f3", "en+m7", "en-gb+m2")
+BABBLE_TALKERS = 4
+BABBLE_TEXT = (
+    "I think the meeting was moved to Thursday, but nobody told the people upstairs. "
+    "Did you already have lunch? The new place near the station is quite good, and cheap. "
+    "My sister called yesterday about the holidays; we still have not decided anything. "
+    "Honestly the printer on the third floor has been broken for a week. "
+    "Could you send me the slides after the talk? I would like to read them again. "
+    "The weather was lovely this morning, although it will probably rain tonight."
+)
+
+
+def everyday() -> list[tuple[str, str, str, str, int]]:
+    """(set, id, text, voice, rate) of every EVERYDAY utterance, voiced as its first base rendering."""
+    index = {uid: i for i, (_, uid, _) in enumerate(UTTERANCES)}
+    out = []
+    for uid in EVERYDAY:
+        set_, _, text = UTTERANCES[index[uid]]
+        voice, rate = voice_for(index[uid], 0)
+        out.append((set_, uid, text, voice, rate))
+    return out
+
+
+def coloured_noise(n: int, exponent: float, rng: np.random.Generator) -> np.ndarray:
+    """Unit-RMS noise whose power falls as 1/f**exponent (1 pink, 2 brown) above 20 Hz, nothing
+    below (a microphone's high-pass)."""
+    spectrum = np.fft.rfft(rng.normal(0.0, 1.0, n))
+    f = np.fft.rfftfreq(n, 1 / SAMPLE_RATE_HZ)
+    spectrum *= np.where(f >= 20.0, np.maximum(f, 20.0) ** (-exponent / 2), 0.0)
+    x = np.fft.irfft(spectrum, n)
+    return (x / np.sqrt(np.mean(x ** 2))).astype(np.float32)
+
+
+def fan_noise(n: int, rng: np.random.Generator) -> np.ndarray:
+    """A fan: blade-pass hum at about 120 Hz with decaying harmonics and a slow wobble, plus
+    low-passed broadband air noise, at equal power; unit RMS."""
+    t = np.arange(n) / SAMPLE_RATE_HZ
+    f0 = 120.0 * (1 + 0.01 * rng.uniform(-1, 1))
+    wobble = 1 + 0.1 * np.sin(2 * np.pi * 0.7 * t + rng.uniform(0, 2 * np.pi))
+    hum = sum(np.sin(2 * np.pi * k * f0 * t + rng.uniform(0, 2 * np.pi)) / k for k in range(1, 7))
+    hum = hum * wobble
+    spectrum = np.fft.rfft(rng.normal(0.0, 1.0, n))
+    f = np.fft.rfftfreq(n, 1 / SAMPLE_RATE_HZ)
+    spectrum *= np.where(f >= 20.0, 1 / (1 + (f / 800.0) ** 2), 0.0)
+    air = np.fft.irfft(spectrum, n)
+    x = hum / np.sqrt(np.mean(hum ** 2)) + air / np.sqrt(np.mean(air ** 2))
+    return (x / np.sqrt(np.mean(x ** 2))).astype(np.float32)
+
+
+@functools.lru_cache(maxsize=None)
+def babble_track(voice: str) -> np.ndarray:
+    return normalised(espeak(BABBLE_TEXT, voice, 160))
+
+
+def babble_noise(n: int, rng: np.random.Generator) -> np.ndarray:
+    """BABBLE_TALKERS of BABBLE_VOICES (chosen by `rng`) talking at once, each from a random
+    point of its reading, at equal RMS; unit RMS."""
+    talkers = rng.choice(len(BABBLE_VOICES), BABBLE_TALKERS, replace=False)
+    x = np.zeros(n, np.float64)
+    for talker in talkers:
+        track = babble_track(BABBLE_VOICES[int(talker)])
+        start = int(rng.integers(0, len(track)))
+        part = np.resize(np.roll(track, -start), n).astype(np.float64)
+        x += part / np.sqrt(np.mean(part ** 2))
+    return (x / np.sqrt(np.mean(x ** 2))).astype(np.float32)
+
+
+def noise_of(kind: str, n: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    if kind == "pink":
+        return coloured_noise(n, 1.0, rng)
+    if kind == "brown":
+        return coloured_noise(n, 2.0, rng)
+    if kind == "fan":
+        return fan_noise(n, rng)
+    if kind == "babble":
+        return babble_noise(n, rng)
+    raise ValueError(f"unknown noise {kind!r}")
+
+
+def mixed(x: np.ndarray, noise: np.ndarray, snr_db: float) -> np.ndarray:
+    """`x` plus `noise` scaled to `snr_db` (speech power over the voiced part / noise power)."""
+    gain = np.sqrt(speech_power(x) / 10 ** (snr_db / 10) / np.mean(noise.astype(np.float64) ** 2))
+    return np.clip(x + gain * noise, -1.0, 1.0).astype(np.float32)
+
+
+def far(x: np.ndarray, peak_dbfs: float, seed: int) -> np.ndarray:
+    """`x` at `peak_dbfs` peak over the room tone."""
+    tone = coloured_noise(len(x), 1.0, np.random.default_rng(seed)) * 10 ** (ROOM_TONE_DBFS / 20)
+    return (normalised(x, 10 ** (peak_dbfs / 20)) + tone).astype(np.float32)
+
+
+def near_clipping(x: np.ndarray, seed: int) -> np.ndarray:
+    """`x` so loud that CLIPPED_FRACTION of its samples flatten at CLIP_DBFS, over the room tone."""
+    ceiling = 10 ** (CLIP_DBFS / 20)
+    level = float(np.quantile(np.abs(x), 1 - CLIPPED_FRACTION))
+    tone = coloured_noise(len(x), 1.0, np.random.default_rng(seed)) * 10 ** (ROOM_TONE_DBFS / 20)
+    return np.clip(x * (ceiling / level) + tone, -ceiling, ceiling).astype(np.float32)
+
+
+def sox(x: np.ndarray, *effect: str) -> np.ndarray:
+    """`x` through one sox effect, as 32-bit float (no dither: -D; repeatable: -R)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        src, dst = Path(tmp) / "in.wav", Path(tmp) / "out.wav"
+        soundfile.write(src, x, SAMPLE_RATE_HZ, subtype="FLOAT")
+        subprocess.run(["sox", "-D", "-R", "-V1", str(src), "-e", "floating-point", "-b", "32",
+                        str(dst), *effect], check=True, capture_output=True)
+        y, rate_hz = soundfile.read(dst, dtype="float32", always_2d=True)
+    assert rate_hz == SAMPLE_RATE_HZ, rate_hz
+    return y.mean(axis=1)
+
+
+def slug(condition: str) -> str:
+    return re.sub(r"[^a-z0-9]+", "_", condition.lower().replace("-", "m").replace(".", "")).strip("_")
+
+
+def room_fixtures() -> list[dict]:
+    manifest: list[dict] = []
+
+    def add(family: str, condition: str, set_: str, uid: str, text: str, voice: str, rate: int,
+            snr_db: float | None, make) -> None:
+        path = ROOT / FAMILY_FOLDERS[family] / f"{stem_of(uid, voice, rate)}__{slug(condition)}.flac"
+        write(path, make(seed_of(path.name)))
+        manifest.append(entry(path, set_, uid, text, voice, rate, snr_db, family, condition))
+
+    for set_, uid, text, voice, rate in everyday():
+        speech = normalised(espeak(text, voice, rate))
+        x = padded(speech)  # the same samples as the base family's first clean rendering
+        for peak in FAR_PEAKS_DBFS:
+            add("far", f"{peak:.0f} dBFS", set_, uid, text, voice, rate, None,
+                lambda seed, peak=peak: far(x, peak, seed))
+        add("far", "near clipping", set_, uid, text, voice, rate, None,
+            lambda seed: near_clipping(x, seed))
+        for room, params in ROOMS.items():
+            add("reverb", room, set_, uid, text, voice, rate, None,
+                lambda seed, params=params: normalised(sox(x, "reverb", *params)))
+        for tempo in TEMPOS:
+            add("tempo", f"{tempo:.2f}x", set_, uid, text, voice, rate, None,
+                lambda seed, tempo=tempo: padded(normalised(sox(speech, "tempo", "-s", str(tempo)))))
+        for kind in NOISES:
+            for snr in NOISE_SNRS_DB:
+                add("noise", f"{kind} {snr} dB", set_, uid, text, voice, rate, snr,
+                    lambda seed, kind=kind, snr=snr: mixed(x, noise_of(kind, len(x), seed), snr))
+    for index, (set_, uid, text, _, _) in enumerate(everyday()):
+        voice, rate = UNSEEN_VOICES[index % len(UNSEEN_VOICES)], RATES_WPM[index % len(RATES_WPM)]
+        x = speak(text, voice, rate)
+        add("unseen voices", "clean", set_, uid, text, voice, rate, None, lambda seed: x)
+        add("unseen voices", "pink 10 dB", set_, uid, text, voice, rate, 10,
+            lambda seed: mixed(x, noise_of("pink", len(x), seed), 10))
+    return manifest
+
+
+FAMILY_FOLDERS = {"far": "far", "reverb": "reverb", "tempo": "tempo", "noise": "noise",
+                  "unseen voices": "unseen_voices"}
+FOLDERS = ("clean", "noisy", "nonspeech", "pauses", "fragments", "answers", *FAMILY_FOLDERS.values())
 
 
 def generate() -> list[dict]:
-    manifest = base_fixtures() + pause_fixtures() + short_fixtures()
+    manifest = base_fixtures() + pause_fixtures() + short_fixtures() + room_fixtures()
     # Files of ours that are no longer generated go; every other file was just rewritten.
     listed = {ROOT / e["file"] for e in manifest}
     for folder in FOLDERS:

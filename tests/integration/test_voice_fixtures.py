@@ -36,6 +36,11 @@ def _param(e):
 FAMILIES = {
     "base": {"clean", "white 20 dB", "white 10 dB", "white 5 dB"},
     "pauses": {"sox 0.4 s", "sox 0.7 s", "sox 1.0 s", "espeak comma"},
+    "far": {"-30 dBFS", "-40 dBFS", "near clipping"},
+    "reverb": {"small room", "large room"},
+    "tempo": {"0.85x", "1.15x"},
+    "noise": {f"{kind} {snr} dB" for kind in ("pink", "brown", "fan", "babble") for snr in (10, 5)},
+    "unseen voices": {"clean", "pink 10 dB"},
     "fragments": {"clean"},
     "answers": {"clean"},
 }
