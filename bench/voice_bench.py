@@ -12,6 +12,9 @@
   - spurious commands: a command understood from a negative or from non-speech;
   - asked: the share of utterances heard with options (nlu/ranking.py's doubt, a "did you mean"
     question), and how many of those held the expected command among the options;
+  - wrong numbers asked about: of the utterances whose chosen command is the expected one but
+    for a number, a landmark or say/save (wrong if acted on), how many asked with the expected
+    command among the options;
   - cut at a pause (pauses family): the utterance ended inside the silence the manifest's
     `pause_s` names, so the command's tail was not heard with it;
 * real-time factor of the grammar recogniser, the free one and both (CPU seconds per second of
@@ -43,7 +46,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from nlu.parser import parse  # noqa: E402
+from nlu.parser import Command, parse  # noqa: E402
+from nlu.ranking import askable  # noqa: E402
 from voice.chunks import CHUNK_S  # noqa: E402
 from voice.recogniser import GRAMMAR_LEADS_MS  # noqa: E402
 from voice.replay import file_chunks  # noqa: E402
@@ -53,7 +57,8 @@ FIXTURES = ROOT / "audio_fixtures"
 CLEAN_FAMILIES = ("pauses", "far", "reverb", "tempo")  # the ">= 98 %" target, each as a whole
 CLEAN_TARGET, NOISE_TARGET, NOISE_TARGET_DB = 0.98, 0.95, 10
 SHORT_P50_TARGET_MS = 350
-LATENCY_FILES = 40  # per latency group, heard again on one thread
+LATENCY_FILES = 30  # per latency group, heard again on one thread
+RTF_FILES = 20  # base clean files fed to each recogniser set for the real-time factor
 
 
 def key(d: dict) -> dict:
@@ -91,6 +96,7 @@ class Row:
     asked: bool
     right_among_options: bool
     spurious: bool
+    wrong_number: bool  # the chosen command is the expected one but for a number or say/save
     cut: bool | None  # None: no pause in the file
 
     @property
@@ -126,6 +132,9 @@ def hear_all(entries: list[dict], workers: int) -> list[Row]:
                    asked=bool(options),
                    right_among_options=any(key(o.to_dict()) == expected for o in options),
                    spurious=h.command.understood and not e["expected"]["understood"],
+                   wrong_number=(key(h.command.to_dict()) != expected and
+                                 e["expected"]["understood"] and
+                                 askable(h.command, Command.from_dict(e["expected"]))),
                    cut=None if not pause else pause[0] <= h.utterance.end_s < pause[1])
 
     with ThreadPoolExecutor(workers) as pool:
@@ -154,18 +163,21 @@ def share(part: int, n: int) -> str:
 
 def accuracy_table(groups: dict[tuple[str, str], list[Row]]) -> None:
     print("| family | condition | n | whole command right | grammar path | free path "
-          "| spurious commands | asked \"did you mean\" (right among options) | cut at a pause |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
+          "| spurious commands | asked \"did you mean\" (right among options) "
+          "| wrong numbers asked about | cut at a pause |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for (fam, cond), rows in groups.items():
         n = len(rows)
         asked = [r for r in rows if r.asked]
         paused = [r for r in rows if r.cut is not None]
         cut = f"{sum(r.cut for r in paused)} of {len(paused)}" if paused else ""
+        numbers = [r for r in rows if r.wrong_number]
         print(f"| {fam} | {cond} | {n} | {share(sum(r.right for r in rows), n)} "
               f"| {share(sum(r.grammar_right for r in rows), n)} "
               f"| {share(sum(r.free_right for r in rows), n)} | {sum(r.spurious for r in rows)} "
               f"| {share(len(asked), n)} ({sum(r.right_among_options for r in asked)} of "
-              f"{len(asked)}) | {cut} |")
+              f"{len(asked)}) | {sum(r.right_among_options for r in numbers)} of {len(numbers)} "
+              f"| {cut} |")
 
 
 def latency_table(groups: dict[tuple[str, str], list[Row]]) -> dict[str, list[float]]:
@@ -250,7 +262,7 @@ def main() -> int:
     groups = {g: [heard[id(e)] for e in es] for g, es in groups_e.items()}
     accuracy_table(groups)
     if not args.no_rtf:
-        sample = [e for e in groups_e.get(("base", "clean"), entries)][:40]
+        sample = groups_e.get(("base", "clean"), entries)[:RTF_FILES]
         rtf_g, rtf_f, rtf_b = (rtf(sample, True, False), rtf(sample, False, True),
                                rtf(sample, True, True))
         print("\n| real-time factor (CPU s per audio s; each recogniser on its own thread) "

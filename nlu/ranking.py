@@ -49,7 +49,7 @@ OOV_UNK_FRACTION = 0.5  # more than this share of [unk] in the grammar hypothesi
 # about as well (-14..+10 per s, e.g. "talk hello" heard as "thought the low").
 FREE_VETO_MARGIN_PER_S = 11.0
 MIN_ALTERNATIVE_SHARE = 0.02  # N-best entries below this share are never promoted
-DOUBT_RATIO = 0.5  # a rival with this share of the chosen command's support: ask (measured below)
+DOUBT_RATIO = 0.4  # a rival with this share of the chosen command's support: ask (rule 5)
 MAX_OPTIONS = 3  # the most commands one question offers
 # Commands with open-vocabulary text, by the keyword that opens it (a say action's is SAY).
 PAYLOAD_KEYWORDS = {CommandKind.SAVE: Keyword.SAVE, CommandKind.LOAD: Keyword.LOAD,
@@ -452,6 +452,18 @@ def _other_payload(command: Command, parse: _Parses) -> Command | None:
         return None
     other = parse(text)
     return other if _payload_keyword(other) in (Keyword.SAY, Keyword.SAVE) else None
+
+
+def askable(a: Command, b: Command) -> bool:
+    """Whether `b` is a rival `doubt` may ask about against `a`: the same command but for numbers
+    or landmarks, or the other one of say/save with the same text."""
+    if not (a.understood and b.understood):
+        return False
+    other = _other_payload(a, _Parses()) if _payload_keyword(a) in (Keyword.SAY, Keyword.SAVE) \
+        else None
+    if other is not None:
+        return _command_key(other) == _command_key(b)
+    return _differs_in_numbers(a, b)
 
 
 def _leaves(data, path: str = "") -> dict[str, object]:
