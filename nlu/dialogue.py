@@ -71,13 +71,11 @@ AMEND_WINDOW_S = 8.0
 AMENDABLE_KINDS = frozenset({CommandKind.ACTION, CommandKind.IF, CommandKind.WHILE,
                              CommandKind.DO_WHILE})
 
-# Answers to a did-you-mean question (after polite words and "the ... one" are dropped).
-YES_WORDS = frozenset({"yes", "yeah", "yep", "yes please", "correct", "that one"})
-NO_WORDS = frozenset({"no", "neither", "none", "no neither", "neither of them", "none of them",
-                      "no none of them", "no neither of them", "nope"})
-ORDINALS = {"first": 0, "second": 1, "third": 2, "last": -1}
-ANSWER_FILLER = frozenset({"the", "one", "i", "said", "meant", "mean", "did", "it", "was",
-                           "is", "option", "choice"}) | keywords.POLITE_WORDS
+# Answers to a did-you-mean question: the keyword table's (nlu/keywords.py).
+YES_WORDS = frozenset(keywords.ANSWER_YES)
+NO_WORDS = frozenset(keywords.ANSWER_NO)
+ORDINALS = keywords.ANSWER_ORDINALS
+ANSWER_FILLER = keywords.ANSWER_FILLER | keywords.POLITE_WORDS
 NEITHER = -100  # the answer "no": none of the options
 
 

@@ -125,6 +125,17 @@ CORRECTION_LINKS = ("for", "of")
 POINTING_WORDS = frozenset({"their", "there", "these", "those", "them", "here", "its", "his", "her",
                             "our", "your", "a", "an"})
 
+# Answers to a did-you-mean question (nlu/dialogue.py), after polite words are dropped; besides
+# these, the number or landmark that picks an option, "say" / "save", or an option in full.
+# (Not in grammar_phrases(): the speech grammar offers them as answers of their own.)
+ANSWER_YES = ("yes", "yeah", "yep", "yes please", "correct", "that one")  # the first option
+ANSWER_NO = ("no", "nope", "neither", "none", "no neither", "neither of them", "none of them",
+             "no none of them", "no neither of them")  # none of them
+ANSWER_ORDINALS = {"first": 0, "second": 1, "third": 2, "last": -1}  # "the first one", "second"
+# Words around an answer that do not change it ("the second one", "i said sixty").
+ANSWER_FILLER = frozenset({"the", "one", "i", "said", "meant", "mean", "did", "it", "was", "is",
+                           "option", "choice"})
+
 # Defaults from the paper's figures (Figure 4b, 5b).
 FORWARD_VT_MPS = 0.5  # m/s, translational speed of forward/backward moves
 FORWARD_VR_RADPS = 0.5  # rad/s, rotational speed of forward/backward moves

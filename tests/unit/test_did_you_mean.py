@@ -179,7 +179,7 @@ def test_reply_and_reply_event_carry_choices_strictly_and_read_older_messages():
         Reply.from_dict({**reply.to_dict(), "choices": "60 degrees"})
     with pytest.raises(AssistantError, match="'choices' must be a list of strings"):
         Reply.from_dict({**reply.to_dict(), "choices": [60]})
-    event = ReplyEvent(text="Did you say 60 or 16 degrees?", state=State.TEACHING,
+    event = ReplyEvent(text="Did you say 60 or 16 degrees?", state=State.TEACHING, time=1.5,
                        choices=["60 degrees", "16 degrees"])
     assert Event.from_dict(json.loads(json.dumps(event.to_dict()))) == event
     plain = {"kind": "reply", "seq": 3, "time": 1.0, "text": "OK.", "state": "idle"}
