@@ -195,9 +195,10 @@ class Reply:
     `command` is the parser's wire format (`teachbot parse`) for the text; for audio, `transcript`,
     `decoder`, `confidence` and `alternatives` say what was heard. `choices`: when the robot asks
     which of two or three commands was meant ("Did you say 60 or 16 degrees?"), the options as
-    short texts ("60 degrees", "16 degrees"), for buttons; empty otherwise. `timing` holds wall-clock
-    seconds: `decided` (epoch s when the utterance was complete: the VAD's end decision for
-    audio, arrival for text), `ready` (epoch s the reply was ready), `hangover_s` (audio only).
+    short texts ("60 degrees", "16 degrees"), for buttons; empty otherwise. `timing` holds
+    wall-clock seconds: `decided` (epoch s when the utterance was complete: the VAD's end
+    decision for audio, arrival for text), `ready` (epoch s the reply was ready), `hangover_s`
+    (audio only).
     """
 
     reply: str
