@@ -179,7 +179,8 @@ class Dialogue:
     def _continue(self, command: Command, previous: Turn | None, within: bool) -> Turn:
         """A fragment: amend the step before it, or complete what was not understood."""
         fragment = read_fragment(command.text)
-        assert fragment is not None  # the parser said it is one
+        if fragment is None:  # a command of kind fragment whose text is none (from elsewhere)
+            return Turn(command, replies.NOT_UNDERSTOOD)
         spoken, example = fragment.spoken(), fragment.example()
         if previous is None or previous.command.kind == CommandKind.FRAGMENT and \
                 not previous.changed:
@@ -223,11 +224,11 @@ class Dialogue:
             if command.understood and command.kind != CommandKind.FRAGMENT:
                 self.question = None
                 return None
-            return Turn(command, f"Sorry, I did not catch which one. {asked.text}", self.done,
+            return Turn(command, f"{replies.WHICH_ONE} {asked.text}", self.done,
                         choices=asked.choices)
         self.question = None
         if picked == NEITHER:
-            return Turn(command, "OK, neither. Please say the step again.", self.done)
+            return Turn(command, replies.NEITHER, self.done)
         chosen = asked.options[picked]
         return replace(self._handle(chosen), taught_text=chosen.text)
 

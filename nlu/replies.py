@@ -100,6 +100,11 @@ def unreadable(written: str) -> str:
     return f"I cannot read the number {written}. Could you say it again?"
 
 
+# Did you mean (nlu/dialogue.py): an answer that picks nothing, and the answer "no".
+WHICH_ONE = "Sorry, I did not catch which one."
+NEITHER = "OK, neither. Please say the step again."
+
+
 # A fragment: only the tail of a step ("max 5 meters"), said on its own (nlu/parser.py).
 def fragment_alone(spoken: str, example: str) -> str:
     """ "I heard only the end of a step: at most 5 meters. Say the whole step, for example: ..." """
