@@ -335,3 +335,21 @@ def test_correction_mode_a_fragment_with_nothing_before_it_is_answered_and_asked
     executor, _ = correct(["forward 2 meters", "say done"],
                           ScriptedAnswers(["revert", "turn to your right", "confirm"]))
     assert executor.graph[0].action.dtheta == pytest.approx(-90 * DEG)
+
+
+def test_the_daemons_correction_mode_completes_a_replacement_with_a_fragment(tmp_path):
+    from api.assistant import State
+
+    library = TaskLibrary(tmp_path / "tasks")
+    library.save("fetch", taught(["forward 2 meters"]))
+    robot = KinematicRobot()
+    a, _ = open_assistant(library, tmp_path / "state", robot=robot)
+    assert a.hear("correct fetch").state is State.CORRECTING
+    assert a.hear("revert").reply == "Please give me a new command to replace this with."
+    assert a.hear("forward").reply == ("Sorry, I did not understand. Could you repeat that? "
+                                       "Please give me a new command to replace this with.")
+    revised = a.hear("five meters")
+    assert revised.reply.startswith("Action revised. The new action is go forward for 5 meters.")
+    assert a.wait_idle(30)
+    assert library.load("fetch").vertices[0].action.dx == 5.0
+    a.close()
