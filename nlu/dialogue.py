@@ -62,10 +62,12 @@ from nlu.parser import (Amount, AmountKind, Block, Command, CommandKind, Fragmen
 
 NEXT = replies.NEXT
 
-# How long after an utterance its tail may still be said on its own, from the end of one
-# utterance to the end of the next (our choice: long enough to say "max five meters" after the
-# robot has begun its confirmation, short enough not to join a later thought to an old step).
-AMEND_WINDOW_S = 8.0
+# How long after an utterance its tail may still be said on its own, from the moment one was
+# heard to the moment the next was (our choice: the robot's longest confirmation, "I will go
+# forward until I am 0.1 meters from Landmark 1, at most 10 meters. What should I do next?",
+# takes about 7 s to say, and a user may wait for its end before saying "max five meters"; a
+# step's tail said later than this is taken as said without its step).
+AMEND_WINDOW_S = 12.0
 
 # Steps a fragment can amend: the ones with numbers or a landmark in them.
 AMENDABLE_KINDS = frozenset({CommandKind.ACTION, CommandKind.IF, CommandKind.WHILE,
