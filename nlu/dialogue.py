@@ -462,12 +462,14 @@ def _move_amount(move: Move) -> tuple[float, AmountKind]:
 
 
 def takes(command: Command, fragment: Fragment) -> bool:
-    """Whether the command holds every part of the fragment: its landmark, its bound and its
-    amount each where they belong (so a fragment is never read as some other number)."""
+    """Whether the command holds every part of the fragment: its landmark or condition, its
+    bound and its amount each where they belong (so a fragment is never read as some other number)."""
     move = command.action if isinstance(command.action, Move) else None
     condition = command.until or command.condition
     if fragment.landmark is not None and (condition is None
                                           or condition.landmark != fragment.landmark):
+        return False
+    if fragment.condition is not None and condition != fragment.condition:
         return False
     if fragment.bound is not None:
         if command.until is None or move is None or not _matches(fragment.bound,

@@ -680,21 +680,27 @@ class Amount:
 @dataclass(frozen=True)
 class Fragment:
     """The parts of a fragment, in the order they are said:
-    [AMOUNT] ["from" LANDMARK N] [BOUND], at least one of them.
+    [AMOUNT] ["from" LANDMARK N] [BOUND], or CONDITION [BOUND]; at least one part.
 
     - `amount`: "60 degrees", "for 60 degrees", "by 2 meters", "0.5 meters" (the unit is needed
       unless "from landmark N" follows: "0.5 from landmark 1");
     - `landmark`: "from landmark 2" (the end of "... until you are 0.5 meters from landmark 2");
-    - `bound`: "max 5 meters", "at most 2 meters", "maximum 90 degrees" (unit optional).
+    - `bound`: "max 5 meters", "at most 2 meters", "maximum 90 degrees" (unit optional);
+    - `condition`: a landmark condition with its predicate word, the end of "... until", "if
+      ..." or "while ...": "you see landmark 2", "landmark 3 is visible", "you are facing
+      landmark 1", "landmark 4 is not visible" (a distance or an angle from a landmark is
+      AMOUNT "from" LANDMARK N).
 
     These are the places where a command of the language is commonly cut by a pause: before
-    the bound, before the angle or distance ("turn to your right ... 60 degrees"), and before
-    "from landmark N". A bare number is not a fragment (it answers a did-you-mean question).
+    the bound, before the angle or distance ("turn to your right ... 60 degrees"), before
+    "from landmark N", and after "until", "if" or "while". A bare number is not a fragment (it
+    answers a did-you-mean question), nor is "landmark 3" alone.
     """
 
     amount: Amount | None = None
     landmark: int | None = None
     bound: Amount | None = None
+    condition: Condition | None = None  # a whole condition: "you see landmark 2"
 
     def spoken(self) -> str:
         """The fragment as the robot repeats it: "max 5 meters", "60 degrees", "from Landmark 2"."""
@@ -703,6 +709,8 @@ class Fragment:
             parts.append(_said(self.amount))
         if self.landmark is not None:
             parts.append(f"from {replies.landmark(self.landmark)}")
+        if self.condition is not None:
+            parts.append(replies.condition_state(self.condition))
         text = " ".join(parts)
         if self.bound is not None:
             text += (", " if text else "") + f"at most {_said(self.bound)}"
@@ -711,6 +719,8 @@ class Fragment:
     def example(self) -> str:
         """A whole step this fragment could end, to show the user what to say."""
         mark = f"landmark {self.landmark if self.landmark is not None else 1}"
+        if self.condition is not None:
+            return _condition_example(self.condition, self.bound)
         if self.bound is not None and self.bound.kind is AmountKind.ANGLE:
             return f"turn until you are facing {mark}, max {_said(self.bound)}"
         if self.bound is not None or self.landmark is not None:
@@ -729,6 +739,24 @@ class Fragment:
         return f"forward {_said(self.amount)}" if self.amount is not None else "forward 2 meters"
 
 
+def _condition_example(condition: Condition, bound: Amount | None) -> str:
+    """A whole step that ends with this condition (and bound)."""
+    mark = f"landmark {condition.landmark}"
+    facing = condition.predicate == Predicate.FACING
+    if bound is None and not facing:
+        return f"if {mark} is {'not ' if condition.negate else ''}visible"
+    angle = facing or bound is not None and bound.kind is AmountKind.ANGLE
+    goal = ("you are facing " if facing else "you see " if not condition.negate
+            else "you no longer see ") + mark
+    step = f"{'turn' if angle else 'forward'} until {goal}"
+    if bound is None:
+        return step
+    unit = replies.degrees if angle else replies.meters
+    said = unit(math.radians(bound.said) if angle else bound.said) if bound.kind is None \
+        else _said(bound)
+    return f"{step}, max {said}"
+
+
 def _said(amount: Amount) -> str:
     if amount.kind is AmountKind.DISTANCE:
         return replies.meters(amount.value)
@@ -740,6 +768,9 @@ def _said(amount: Amount) -> str:
 # Words a fragment may hold besides its parts ("and max 5 meters please", "um, 60 degrees").
 FRAGMENT_FILLER = frozenset({"and", "then", "um", "uh", "er", "erm", "ok", "okay", "so", "you",
                              "are", "i", "am"}) | keywords.POLITE_WORDS
+# ... and a condition besides: "landmark 3 is visible", "you can see landmark 2".
+CONDITION_FILLER = FRAGMENT_FILLER | {"is", "the", "can", "number"}
+CONDITION_WORDS = (Keyword.LANDMARK, Keyword.VISIBLE, Keyword.NOT, Keyword.FACING)
 AMOUNT_LINKS = ("for", "by")  # "for 60 degrees", "by 2 meters"
 FROM = "from"
 
@@ -795,6 +826,9 @@ def _fragment(u: _Pieces) -> Fragment | None:
         landmark, i = int(number.value), skip_filler(number.end)
     elif amount is not None and amount.kind is None:
         return None  # a bare number is no fragment
+    condition = None
+    if amount is None and landmark is None:
+        condition, i = _condition_tail(u, i)
     spot = next((s for s in u.spots if s.index == i and s.keyword == Keyword.MAX), None)
     if spot is not None:
         found = amount_at(skip_filler(spot.index + spot.length), unit_needed=False)
@@ -802,9 +836,30 @@ def _fragment(u: _Pieces) -> Fragment | None:
             return None
         bound, i = found
         i = skip_filler(i)
-    if i < len(words) or (amount is None and landmark is None and bound is None):
+    if i < len(words) or (amount is None and landmark is None and bound is None
+                          and condition is None):
         return None
-    return Fragment(amount, landmark, bound)
+    return Fragment(amount, landmark, bound, condition)
+
+
+def _condition_tail(u: _Pieces, start: int) -> tuple[Condition | None, int]:
+    """A condition said alone from words[start:] up to a bound, and where it ends; (None,
+    start) unless those words are only a landmark, its number, the predicate words (a
+    "visible" or "facing" one is needed) and CONDITION_FILLER."""
+    bound = u.first(Keyword.MAX, start)
+    end = bound.index if bound is not None else len(u.words)
+    region = [s for s in u.spots_between(start, end) if s.keyword in CONDITION_WORDS]
+    if not any(s.keyword in (Keyword.VISIBLE, Keyword.FACING) for s in region):
+        return None, start
+    covered = {k for s in region for k in range(s.index, s.index + s.length)}
+    mark = u.first(Keyword.LANDMARK, start, end)
+    number = u.number_after(mark.index + 1, end) if mark is not None else None
+    if number is not None:
+        covered.update(range(number.start, number.end))
+    if any(k not in covered and u.words[k] not in CONDITION_FILLER for k in range(start, end)):
+        return None, start
+    condition = _condition(u, start, end)
+    return (None, start) if isinstance(condition, _Refusal) else (condition, end)
 
 
 _RULES = {

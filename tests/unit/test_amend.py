@@ -48,6 +48,12 @@ DEG = math.pi / 180.0
     ("zero point five from landmark 3", Fragment(amount=Amount(0.5, None, 0.5), landmark=3)),
     ("and from landmark 2, max 3 meters", Fragment(landmark=2,
                                                    bound=Amount(3.0, AmountKind.DISTANCE, 3.0))),
+    ("you see landmark 2", Fragment(condition=Condition(2, Predicate.VISIBLE))),
+    ("landmark three is not visible", Fragment(condition=Condition(3, Predicate.VISIBLE,
+                                                                   negate=True))),
+    ("you are facing landmark 1, max 90 degrees",
+     Fragment(condition=Condition(1, Predicate.FACING),
+              bound=Amount(90 * DEG, AmountKind.ANGLE, 90.0))),
 ])
 def test_a_steps_tail_alone_is_a_fragment_with_its_parts(text, parts):
     command = parse(text)
@@ -59,7 +65,7 @@ def test_a_steps_tail_alone_is_a_fragment_with_its_parts(text, parts):
 @pytest.mark.parametrize("text", [
     "five", "sixty", "landmark 3", "it is 5 more meters away", "max", "from landmark",
     "from landmark 1.5", "5 meters 6 meters", "max five meters and then some", "meters",
-    "from the landmark 2", "",
+    "from the landmark 2", "", "3 is visible", "landmark 3 is", "you see the robot",
 ])
 def test_what_is_no_steps_tail_is_not_a_fragment(text):
     assert parse(text).kind is not CommandKind.FRAGMENT
@@ -121,6 +127,7 @@ def talk(*lines: str, clock: Clock | None = None, gap_s: float = 1.0) -> tuple[D
     ("turn left", "for 45 degrees", "turn left 45 degrees"),
     ("turn until you are facing landmark 2", "max 180 degrees",
      "turn until you are facing landmark 2 max 180 degrees"),
+    ("forward until you see landmark 2", "max 3 meters", "forward until you see landmark 2 max 3"),
 ])
 def test_a_fragment_amends_the_step_before_it_and_the_robot_confirms_the_amended_step(
         cut, tail, whole):
@@ -159,6 +166,19 @@ def test_an_utterance_not_understood_for_a_missing_slot_is_completed_by_the_frag
     assert turns[1].reply == "What should I do if I am 0.5 meters from Landmark 2?"
     _, turns = talk("forward", "five meters")
     assert turns[1].reply == "I will go forward for 5 meters. What should I do next?"
+
+
+@pytest.mark.parametrize("cut, tail, whole", [
+    ("forward until", "you see landmark 2", "forward until you see landmark 2"),
+    ("if", "landmark 3 is visible", "if landmark 3 is visible"),
+    ("while", "landmark 4 is not visible", "while landmark 4 is not visible"),
+    ("turn until", "you are facing landmark 1", "turn until you are facing landmark 1"),
+])
+def test_a_condition_said_after_a_pause_completes_its_until_if_or_while(cut, tail, whole):
+    dialogue, turns = talk(cut, tail)
+    assert not turns[0].command.understood and turns[1].changed
+    assert turns[1].reply == talk(whole)[1][0].reply
+    assert dialogue.graph == taught([whole])
 
 
 def test_a_conditionals_landmark_and_a_loops_bound_are_amended_only_where_they_were_missing():
