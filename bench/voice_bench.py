@@ -1,6 +1,7 @@
 """Benchmark of the speech input on audio_fixtures/, printed as tables.
 
     .venv/bin/python bench/voice_bench.py [--workers 2] [--limit N] [--family F ...]
+        [--no-rtf] [--doubt-ratio R]
 
 * one row per fixture family and condition (the manifest's `family` and `condition`; the base
   files are family "base", condition "clean" or "white N dB"):
@@ -14,7 +15,8 @@
     question), and how many of those held the expected command among the options;
   - wrong numbers asked about: of the utterances whose chosen command is the expected one but
     for a number, a landmark or say/save (wrong if acted on), how many asked with the expected
-    command among the options;
+    command among the options, and (in brackets) how many had the expected command in the
+    grammar's N-best at all (nlu.ranking.support; the others cannot be asked about);
   - cut at a pause (pauses family): the utterance ended inside the silence the manifest's
     `pause_s` names, so the command's tail was not heard with it;
 * real-time factor of the grammar recogniser, the free one and both (CPU seconds per second of
@@ -47,7 +49,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from nlu.parser import Command, parse  # noqa: E402
-from nlu.ranking import askable  # noqa: E402
+from nlu import ranking  # noqa: E402
+from nlu.ranking import askable, support  # noqa: E402
 from voice.chunks import CHUNK_S  # noqa: E402
 from voice.recogniser import GRAMMAR_LEADS_MS  # noqa: E402
 from voice.replay import file_chunks  # noqa: E402
@@ -97,6 +100,7 @@ class Row:
     right_among_options: bool
     spurious: bool
     wrong_number: bool  # the chosen command is the expected one but for a number or say/save
+    in_n_best: bool  # the expected command is among the grammar readings' hypotheses
     cut: bool | None  # None: no pause in the file
 
     @property
@@ -120,7 +124,8 @@ def hear_all(entries: list[dict], workers: int) -> list[Row]:
         local.readings = []
         h = local.t.hear_file(FIXTURES / e["file"])
         expected = key(e["expected"])
-        unshifted = local.readings[0] if local.readings else []
+        readings = local.readings
+        unshifted = readings[0] if readings else []
         grammar = unshifted[0].known_text if unshifted else ""
         free = h.free[0].text if h.free else ""
         options = tuple(getattr(h, "options", ()))
@@ -135,6 +140,8 @@ def hear_all(entries: list[dict], workers: int) -> list[Row]:
                    wrong_number=(key(h.command.to_dict()) != expected and
                                  e["expected"]["understood"] and
                                  askable(h.command, Command.from_dict(e["expected"]))),
+                   in_n_best=any(key(c.to_dict()) == expected
+                                 for _, c in support(readings, h.free)[0].values()),
                    cut=None if not pause else pause[0] <= h.utterance.end_s < pause[1])
 
     with ThreadPoolExecutor(workers) as pool:
@@ -164,7 +171,7 @@ def share(part: int, n: int) -> str:
 def accuracy_table(groups: dict[tuple[str, str], list[Row]]) -> None:
     print("| family | condition | n | whole command right | grammar path | free path "
           "| spurious commands | asked \"did you mean\" (right among options) "
-          "| wrong numbers asked about | cut at a pause |")
+          "| wrong numbers asked about (of those in the N-best) | cut at a pause |")
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for (fam, cond), rows in groups.items():
         n = len(rows)
@@ -177,7 +184,7 @@ def accuracy_table(groups: dict[tuple[str, str], list[Row]]) -> None:
               f"| {share(sum(r.free_right for r in rows), n)} | {sum(r.spurious for r in rows)} "
               f"| {share(len(asked), n)} ({sum(r.right_among_options for r in asked)} of "
               f"{len(asked)}) | {sum(r.right_among_options for r in numbers)} of {len(numbers)} "
-              f"| {cut} |")
+              f"({sum(r.in_n_best for r in numbers)}) | {cut} |")
 
 
 def latency_table(groups: dict[tuple[str, str], list[Row]]) -> dict[str, list[float]]:
@@ -246,7 +253,12 @@ def main() -> int:
     parser.add_argument("--family", action="append", default=None,
                         help="only this family (repeat for more); default: all")
     parser.add_argument("--no-rtf", action="store_true", help="skip the real-time-factor table")
+    parser.add_argument("--doubt-ratio", type=float, default=None,
+                        help=f"nlu.ranking.DOUBT_RATIO for this run (default "
+                             f"{ranking.DOUBT_RATIO})")
     args = parser.parse_args()
+    if args.doubt_ratio is not None:
+        ranking.DOUBT_RATIO = args.doubt_ratio
     files = json.loads((FIXTURES / "manifest.json").read_text())["files"]
     groups_e: dict[tuple[str, str], list[dict]] = defaultdict(list)
     for e in files:
@@ -256,7 +268,7 @@ def main() -> int:
         groups_e = {g: es[: args.limit] for g, es in groups_e.items()}
     entries = [e for es in groups_e.values() for e in es]
     print(f"teachbot voice benchmark: {len(entries)} fixture files, {args.workers} worker "
-          f"threads\n")
+          f"threads, DOUBT_RATIO {ranking.DOUBT_RATIO}\n")
     started = time.perf_counter()
     heard = {id(r.entry): r for r in hear_all(entries, args.workers)}
     groups = {g: [heard[id(e)] for e in es] for g, es in groups_e.items()}

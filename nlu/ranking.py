@@ -407,7 +407,8 @@ def doubt(readings: list[list[Hypothesis]], free: list[Hypothesis], chosen: Comm
     return (chosen, *close[:MAX_OPTIONS - 1]) if close else ()
 
 
-def support(readings: list[list[Hypothesis]], free: list[Hypothesis], parse: _Parses
+def support(readings: list[list[Hypothesis]], free: list[Hypothesis],
+            parse: _Parses | None = None
             ) -> tuple[dict[str, tuple[float, Command]], dict[Keyword, float]]:
     """How much of the recognisers' probability each understood command holds: by its
     `_command_key`, the mean over the frame shifts' readings of the shares of the grammar
@@ -415,6 +416,7 @@ def support(readings: list[list[Hypothesis]], free: list[Hypothesis], parse: _Pa
     the first such command. Say and save commands, whose text the grammar does not know, are
     scored by their keyword (the one that opens the hypothesis) instead, as `_agreed_payload` does: the grammar's mean share of the
     kind times the free N-best's share of it (floored at MIN_ALTERNATIVE_SHARE)."""
+    parse = parse or _Parses()
     numbers: dict[str, tuple[float, Command]] = {}
     in_grammar: dict[Keyword, float] = {}
     for g in readings:
