@@ -477,7 +477,7 @@ def takes(command: Command, fragment: Fragment) -> bool:
             return False
     if fragment.amount is not None:
         places = []
-        if move is not None and command.until is None:
+        if move is not None:  # a closed-loop one's is its bound ("... max" cut before "5 meters")
             places.append(_move_amount(move))
         if condition is not None and condition.value is not None:
             places.append((condition.value, AmountKind.ANGLE

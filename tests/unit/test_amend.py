@@ -90,6 +90,35 @@ def test_no_whole_command_of_the_parser_tests_or_the_fixtures_is_a_fragment():
     assert spoken and all(parse(t).kind is CommandKind.FRAGMENT for t in spoken)
 
 
+def test_a_command_cut_anywhere_before_a_fragment_is_continued_to_itself_or_refused():
+    """Every fixture command cut at every word where the rest is a fragment: heard as the two
+    parts, the lesson is the whole command's, or the fragment is refused (a cut inside a number,
+    "forty | five degrees"), never another step."""
+    texts = sorted({e["transcript"] for e in manifest()
+                    if e["family"] not in ("fragments", "answers")})
+    continued, refused = [], []
+    for text in texts:
+        whole = parse(text)
+        if not whole.understood or whole.kind is CommandKind.FRAGMENT:
+            continue
+        words = text.split()
+        for cut in range(1, len(words)):
+            head, tail = " ".join(words[:cut]), " ".join(words[cut:])
+            if read_fragment(tail) is None:
+                continue
+            dialogue, turns = talk(head, tail)
+            if dialogue.graph == talk(text)[0].graph:
+                continued.append((head, tail))
+            else:
+                assert not turns[1].changed, (head, tail)
+                refused.append((head, tail))
+    assert ("move forward until you are 0.1 meters from landmark 1", "max 5 meters") in continued
+    assert ("move forward until you are 0.1 meters from landmark 1 max", "5 meters") in continued
+    assert len(continued) > 50
+    assert all(any(n in head.split()[-1:] for n in ("one", "point", "forty", "hundred", "and",
+                                                      "a")) for head, _ in refused), refused
+
+
 def test_the_wire_format_of_a_fragment_is_its_kind_and_its_text():
     command = parse("max five meters")
     wire = command.to_dict()
