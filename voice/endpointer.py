@@ -6,6 +6,7 @@ It works on the 30 ms chunks of `voice/chunks.py`, so microphone and file replay
 the same code. Per chunk it measures the RMS level (dBFS) and keeps an adaptive noise floor:
 
 * the first chunk sets the floor (push-to-talk: the user speaks after pressing, not during);
+  digital silence (a dropout of zeros) does not lower a floor measured on real sound;
 * before speech, the floor follows the level down at once and up slowly (time constant
   `floor_rise_s`), so a steady fan or hiss raises the floor and never starts an utterance;
 * speech starts when `start_chunks` consecutive chunks are `start_margin_db` above the floor
@@ -43,6 +44,9 @@ from enum import StrEnum
 import numpy as np
 
 from voice.chunks import CHUNK_MS, CHUNK_S, chunk_energy_dbfs
+
+
+DIGITAL_SILENCE_DBFS = -100.0  # quieter than the int16 floor: zeros, not a room
 
 
 class EndReason(StrEnum):
@@ -163,6 +167,8 @@ class Endpointer:
     def _update_floor(self, level: float) -> None:
         if self.config.noise_floor_dbfs is not None:
             return
+        if level < DIGITAL_SILENCE_DBFS < (self.floor or -math.inf):
+            return  # a dropout in a room that has a floor: the room is as loud as before
         if self.floor is None or level < self.floor:
             self.floor = level
         else:

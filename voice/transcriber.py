@@ -30,6 +30,7 @@ from nlu.parser import Command
 from nlu.ranking import Decoder, nothing_heard, vote
 from voice.endpointer import Endpointer, Utterance, VadConfig
 from voice.fsg import command_continues, command_finished
+from voice.level import Leveller, LevelConfig
 from voice.recogniser import GRAMMAR_LEADS_MS, CommandRecogniser
 
 
@@ -88,8 +89,10 @@ class Transcriber:
 
     def __init__(self, model_path: str | os.PathLike | None = None, vad: VadConfig | None = None,
                  grammar: bool = True, free: bool = True,
-                 leads_ms: tuple[int, ...] = GRAMMAR_LEADS_MS) -> None:
+                 leads_ms: tuple[int, ...] = GRAMMAR_LEADS_MS,
+                 level: LevelConfig | None = LevelConfig()) -> None:
         self.vad = vad or VadConfig()
+        self.level = level  # None: the recognisers get the input as it is
         self.recogniser = CommandRecogniser(model_path, grammar=grammar, free=free, leads_ms=leads_ms)
 
     def open(self) -> "Transcriber":
@@ -105,23 +108,29 @@ class Transcriber:
     def hear_chunks(self, chunks: Iterable[np.ndarray], source: str | None = None,
                     vad: VadConfig | None = None, on_start=None) -> Heard:
         """Endpoint and recognise one utterance from `chunks` (stops reading at its end)."""
-        endpointer = Endpointer(vad or self.vad, continues=self._continues, finished=self._finished)
+        vad = vad or self.vad
+        endpointer = Endpointer(vad, continues=self._continues, finished=self._finished)
         utterance: Utterance | None = None
         fed = False
+        leveller = None
         for chunk in chunks:
             step = endpointer.push(chunk)
             if step.started:
                 self.recogniser.reset()  # a click dropped earlier may have been fed
                 fed = True
+                leveller = None if self.level is None else Leveller(self.level, vad.pre_roll_ms)
                 if on_start is not None:
                     on_start()
             for piece in step.feed:
-                self.recogniser.accept(piece)
+                for levelled in ([piece] if leveller is None else leveller.push(piece)):
+                    self.recogniser.accept(levelled)
             if step.ended is not None:
                 utterance = step.ended
                 break
         if utterance is None:
             utterance = endpointer.finish()
+        for levelled in ([] if leveller is None else leveller.flush()):
+            self.recogniser.accept(levelled)
         self.recogniser.sync()  # replay feeds faster than real time; live audio is decoded by now
         decided = time.perf_counter()
         grammar, free = [], []
