@@ -23,6 +23,16 @@ command, and `vote()` takes the command most readings agree on:
    now"), wordier than the grammar's sentences, the free transcript is the command (decoder
    "free").
 
+5. the doubt (`doubt`): the voted command is asked about ("Did you say landmark 9 or landmark
+   8?", nlu/dialogue.py) when a rival is not clearly behind it. A rival is a command the
+   readings also hold that is the same but for its numbers (a distance, an angle, a bound, a
+   landmark), or the other one of say/save with the same text. Each command's support is the
+   mean over the readings of the shares of the hypotheses that parse to it (say/save: of the
+   keyword, times the free N-best's share of it, as in `_agreed_payload`); a rival with at least
+   DOUBT_RATIO of the chosen command's support makes `Choice.options` (the chosen command first,
+   the rivals by support, at most MAX_OPTIONS). The chosen command stays `command`, so code that
+   ignores the options acts on the most likely reading.
+
 Every text is parsed once per utterance (`_Parses`), and the `Choice` carries the command of its
 transcript, so nothing downstream parses it again.
 """

@@ -6,7 +6,7 @@ import math
 
 from nlu.hypotheses import Hypothesis, Word
 from nlu.parser import CommandKind, parse
-from nlu.ranking import DOUBT_RATIO, MAX_OPTIONS, Decoder, choose, vote
+from nlu.ranking import DOUBT_RATIO, MAX_OPTIONS, Decoder, askable, choose, vote
 
 
 def words(text, start=0.0, step=0.3):
@@ -187,3 +187,15 @@ def test_say_or_save_with_the_same_text_is_asked_about_when_both_recognisers_are
 def test_a_choice_that_is_not_understood_asks_nothing():
     choice, _ = vote([shares(("[unk] [unk] [unk]", 1.0))], [hyp("what time is it")])
     assert not choice.command.understood and choice.options == ()
+
+
+def test_askable_is_the_same_command_but_for_numbers_or_say_and_save():
+    assert askable(parse("turn right 60 degrees"), parse("turn right 16 degrees"))
+    assert askable(parse("while landmark 3 is visible"), parse("while landmark 8 is visible"))
+    assert askable(parse("say hello"), parse("save the task as hello"))
+    assert askable(parse("save as hello"), parse("say hello"))
+    assert not askable(parse("say hello"), parse("save as goodbye"))
+    assert not askable(parse("turn right 60 degrees"), parse("turn right 60 degrees"))
+    assert not askable(parse("turn right 60 degrees"), parse("turn left 16 degrees"))
+    assert not askable(parse("if landmark 3 is visible"), parse("while landmark 3 is visible"))
+    assert not askable(parse("turn right 60 degrees"), parse("what time is it"))
