@@ -247,16 +247,24 @@ class Assistant:
                 if self._closed:
                     raise AssistantError("the assistant is shutting down")
                 run = self.runs.current()
-                if run is not None and run.bridge is not None and (
-                        run.bridge.asking or kind is CommandKind.FRAGMENT
-                        and hasattr(run.bridge, "take_if")):
-                    # a correction answer, or a fragment that may continue the replacement the
-                    # corrector is confirming: handled below, without the lock
-                    exchange = run.bridge
+                exchange = late = None
+                if run is not None and run.bridge is not None and run.bridge.asking:
+                    exchange = run.bridge  # a correction answer: handled below, without the lock
+                elif run is not None and run.bridge is not None and kind is CommandKind.FRAGMENT:
+                    late = run  # it may continue the replacement being said: below
                 else:
-                    exchange = None
                     reply, speak, turn = self._hear_locked(text, command, kind, options)
-            if exchange is not None:
+            if late is not None:
+                said = self._continue_revision(late, text)
+                if said is not None:
+                    reply, speak = said, False
+                elif late.bridge.asking:  # too late for the revision: the next question's answer
+                    said = late.bridge.exchange(text)
+                    reply, speak = " ".join(said) or "OK.", False
+                else:
+                    with self._lock:
+                        reply, speak, turn = self._hear_locked(text, command, kind, options)
+            elif exchange is not None:
                 said = exchange.exchange(text)  # the corrector speaks (and publishes) its sentences
                 reply = " ".join(said) or ("Confirmed." if kind is CommandKind.CONFIRM else "OK.")
                 speak = False
@@ -270,6 +278,23 @@ class Assistant:
                      transcript=heard.transcript, decoder=heard.decoder,
                      confidence=heard.confidence, alternatives=alternatives or [],
                      task=self.task_name(), timing=timing, choices=list(choices))
+
+    def _continue_revision(self, run: Run, text: str) -> str | None:
+        """A fragment heard in correction mode while the robot says "Action revised. ...": the
+        corrector continues the replacement with it before the action runs; what the robot
+        said then, or None when it came too late (the action runs) or there is no corrector."""
+        corrector = getattr(run.executor, "corrector", None)
+        corrector = getattr(corrector, "inner", corrector)  # the ReviewingCorrector's Corrector
+        if not hasattr(corrector, "offer"):
+            return None
+        mark = run.bridge.mark()  # before `revising` is read: its review's end comes after
+        if not corrector.revising:
+            return None
+        corrector.offer(text)
+        said = run.bridge.exchange(None, timeout_s=30.0, since=mark)
+        if corrector.withdraw(text):
+            return None
+        return said[-1] if said else None
 
     def _stop_reply(self, run: Run, text: str) -> tuple[str, bool]:
         """The reply to the stop that stopped `run` (already stopped: nothing waits here but a

@@ -20,13 +20,17 @@ meters" instead of "revert") is taken as revert-and-replace, which is what a use
 A replacement cut by a pause is continued as in teaching (nlu/dialogue.py): a fragment ("sixty
 degrees", "max five meters") after a replacement that was not understood for a missing slot
 ("forward") completes it; one right after a replacement revises it again, when the source already
-holds it as the robot finishes saying the revision (a source may offer `take_if(predicate)`: the
-next utterance if one is waiting and fits, without waiting; scripted answers hold them all). A
-fragment with nothing before it to add to is answered with what is missing and asked again.
+holds it as the robot finishes saying the revision: a source may have `take_if(predicate)` (the
+next utterance if one is waiting and fits, without waiting; scripted answers hold them all), and
+whoever hears the user while no question waits may `offer()` what was said while `revising` (the
+daemon does, for a fragment heard while the robot says "Action revised. ..."). A fragment with
+nothing before it to add to is answered with what is missing and asked again.
 """
 
 from __future__ import annotations
 
+import threading
+from collections import deque
 from dataclasses import dataclass
 from typing import Callable
 
@@ -96,6 +100,38 @@ class Corrector:
         self.speaker = speaker
         self.parse = parse or parse_text
         self.describe = describe or replies.describe
+        self.revising = False  # saying a revision: an utterance offered now may continue it
+        self._offered: deque[str] = deque()
+        self._lock = threading.Lock()
+
+    def offer(self, text: str) -> None:
+        """An utterance heard while no question waits; a revision being said looks at it before
+        its action runs (see the module docstring)."""
+        with self._lock:
+            self._offered.append(text)
+
+    @property
+    def offered(self) -> tuple[str, ...]:
+        """The utterances offered and not looked at yet."""
+        with self._lock:
+            return tuple(self._offered)
+
+    def withdraw(self, text: str) -> bool:
+        """Take back an offered utterance; True when it was still there (never looked at)."""
+        with self._lock:
+            try:
+                self._offered.remove(text)
+            except ValueError:
+                return False
+            return True
+
+    def _waiting(self, fits: Callable[[str], bool]) -> str | None:
+        """An utterance already said that fits: the source's, else one offered."""
+        text = _take_if(self.source, fits)
+        if text is not None:
+            return text
+        with self._lock:
+            return self._offered.popleft() if self._offered and fits(self._offered[0]) else None
 
     def _ask(self, prompt: str) -> Command | None:
         """Say the prompt, hear one answer and parse it; None when the source has run dry."""
@@ -147,19 +183,23 @@ class Corrector:
         return new, command
 
     def _revised(self, vertex: Do | DoUntil, new: Do | DoUntil, command: Command) -> Review:
-        self.speaker.say(REVISED.format(self.describe(new.action, _until(new))))
-        while True:  # a fragment already waiting continues the replacement just given
-            text = _take_if(self.source, lambda said: read_fragment(said) is not None)
-            if text is None:
-                return Review(new, revised=True)
-            fragment = self.parse(text)
-            whole = continued(command, fragment, ACTION_KINDS)
-            amended = replacement(vertex, whole) if whole is not None else None
-            if amended is None:
-                self.speaker.say(_fragment_unused(fragment, command))
-                return Review(new, revised=True)
-            new, command = amended, whole
+        self.revising = True
+        try:
             self.speaker.say(REVISED.format(self.describe(new.action, _until(new))))
+            while True:  # a fragment already said continues the replacement just given
+                text = self._waiting(lambda said: read_fragment(said) is not None)
+                if text is None:
+                    return Review(new, revised=True)
+                fragment = self.parse(text)
+                whole = continued(command, fragment, ACTION_KINDS)
+                amended = replacement(vertex, whole) if whole is not None else None
+                if amended is None:
+                    self.speaker.say(_fragment_unused(fragment, command))
+                    return Review(new, revised=True)
+                new, command = amended, whole
+                self.speaker.say(REVISED.format(self.describe(new.action, _until(new))))
+        finally:
+            self.revising = False
 
     def _ended(self, vertex: Do | DoUntil, command: Command | None) -> Review:
         """The run ends: the source ran dry (`command` None), or the user said stop or cancel."""

@@ -402,3 +402,45 @@ def test_the_daemons_correction_mode_completes_a_replacement_with_a_fragment(tmp
     assert a.wait_idle(30)
     assert library.load("fetch").vertices[0].action.dx == 5.0
     a.close()
+
+
+def test_the_daemons_correction_mode_continues_a_replacement_while_the_robot_says_it(tmp_path):
+    """'revert', 'turn to your right' (the robot says "Action revised. ... 90 degrees." and is
+    held there), 'sixty degrees' heard meanwhile: the replacement is revised before it runs."""
+    import threading
+    import time
+
+    from daemon_fixtures import GatedSpeaker
+
+    library = TaskLibrary(tmp_path / "tasks")
+    library.save("fetch", taught(["forward 2 meters"]))
+    speaker = GatedSpeaker()
+    a, _ = open_assistant(library, tmp_path / "state", robot=KinematicRobot(), speaker=speaker)
+    a.hear("correct fetch")
+    a.hear("revert")
+    assert speaker.wait_for("Please give me a new command to replace this with.")
+    speaker.gate.clear()  # the next sentence, the revision, is being said until the gate opens
+    replies: dict = {}
+    first = threading.Thread(target=lambda: replies.update(cut=a.hear("turn to your right")))
+    first.start()
+    corrector = a.runs.current().executor.corrector.inner
+
+    def until(condition) -> None:
+        deadline = time.monotonic() + 30
+        while not condition():
+            assert time.monotonic() < deadline
+            time.sleep(0.01)
+
+    until(lambda: corrector.revising and speaker.speaking.is_set())
+    tail = threading.Thread(target=lambda: replies.update(tail=a.hear("sixty degrees")))
+    tail.start()
+    until(lambda: corrector.offered == ("sixty degrees",))
+    speaker.gate.set()
+    first.join(30)
+    tail.join(30)
+    assert replies["tail"].reply == "Action revised. The new action is turn right for 60 degrees."
+    assert replies["cut"].reply.startswith(
+        "Action revised. The new action is turn right for 90 degrees.")
+    assert a.wait_idle(30)
+    assert library.load("fetch").vertices[0].action.dtheta == pytest.approx(-60 * DEG)
+    a.close()
