@@ -8,6 +8,8 @@
   - whole command right: the command `teachbot hear` chooses equals the expected one (the
     wire-format dict without its `text` echo and `reply`; for not-understood input, that it is
     not understood) and no "did you mean" question is asked;
+  - right or asked with it: whole command right, or a question whose options hold the expected
+    command (the answer then settles it);
   - the grammar path alone (the unshifted grammar reading's best hypothesis -> parser) and the
     free path alone (free best hypothesis -> parser), for comparison;
   - spurious commands: a command understood from a negative or from non-speech;
@@ -144,8 +146,17 @@ def hear_all(entries: list[dict], workers: int) -> list[Row]:
                                  for _, c in support(readings, h.free)[0].values()),
                    cut=None if not pause else pause[0] <= h.utterance.end_s < pause[1])
 
+    done = []
+
+    def counted(e: dict) -> Row:
+        row = hear(e)
+        done.append(row)
+        if len(done) % 50 == 0:
+            print(f"  {len(done)} of {len(entries)} heard", file=sys.stderr, flush=True)
+        return row
+
     with ThreadPoolExecutor(workers) as pool:
-        return list(pool.map(hear, entries))
+        return list(pool.map(counted, entries))
 
 
 def rtf(entries, grammar: bool, free: bool) -> float:
@@ -169,10 +180,11 @@ def share(part: int, n: int) -> str:
 
 
 def accuracy_table(groups: dict[tuple[str, str], list[Row]]) -> None:
-    print("| family | condition | n | whole command right | grammar path | free path "
+    print("| family | condition | n | whole command right | right or asked with it | grammar path "
+          "| free path "
           "| spurious commands | asked \"did you mean\" (right among options) "
           "| wrong numbers asked about (of those in the N-best) | cut at a pause |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for (fam, cond), rows in groups.items():
         n = len(rows)
         asked = [r for r in rows if r.asked]
@@ -180,6 +192,7 @@ def accuracy_table(groups: dict[tuple[str, str], list[Row]]) -> None:
         cut = f"{sum(r.cut for r in paused)} of {len(paused)}" if paused else ""
         numbers = [r for r in rows if r.wrong_number]
         print(f"| {fam} | {cond} | {n} | {share(sum(r.right for r in rows), n)} "
+              f"| {share(sum(r.right or r.right_among_options for r in rows), n)} "
               f"| {share(sum(r.grammar_right for r in rows), n)} "
               f"| {share(sum(r.free_right for r in rows), n)} | {sum(r.spurious for r in rows)} "
               f"| {share(len(asked), n)} ({sum(r.right_among_options for r in asked)} of "
