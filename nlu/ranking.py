@@ -393,10 +393,10 @@ def doubt(readings: list[list[Hypothesis]], free: list[Hypothesis], chosen: Comm
 
     A rival is a command that differs from `chosen` only in a number or a landmark (same kind,
     same words otherwise, `_differs_in_numbers`: "left" / "right" or "visible" / "not visible"
-    are never asked about), or, for a say or
-    save command, the other one of the two with the same text. A rival whose support (see
-    `support`) is at least DOUBT_RATIO times `chosen`'s is not clearly behind, and then `chosen`
-    and its rivals (at most MAX_OPTIONS in all, by support) are the options."""
+    are never asked about), or, for a say or save command, the other one of the two with the
+    same text. A rival whose support (see `support`) is at least DOUBT_RATIO times `chosen`'s is
+    not clearly behind, and then `chosen` and its rivals (at most MAX_OPTIONS in all, by
+    support) are the options."""
     parse = parse or _Parses()
     if not chosen.understood:
         return ()
@@ -424,8 +424,9 @@ def support(readings: list[list[Hypothesis]], free: list[Hypothesis],
     `_command_key`, the mean over the frame shifts' readings of the shares of the grammar
     hypotheses that parse to it (each at least MIN_ALTERNATIVE_SHARE, mostly known words), with
     the first such command. Say and save commands, whose text the grammar does not know, are
-    scored by their keyword (the one that opens the hypothesis) instead, as `_agreed_payload` does: the grammar's mean share of the
-    kind times the free N-best's share of it (floored at MIN_ALTERNATIVE_SHARE)."""
+    scored by their keyword (the one that opens the hypothesis) instead, as `_agreed_payload`
+    does: the grammar's mean share of the kind times the free N-best's share of it (floored at
+    MIN_ALTERNATIVE_SHARE)."""
     parse = parse or _Parses()
     numbers: dict[str, tuple[float, Command]] = {}
     in_grammar: dict[Keyword, float] = {}
