@@ -561,24 +561,16 @@ def pick(asked: Question, text: str, command: Command) -> int | None:
     if plain in NO_WORDS:
         return NEITHER
     rest = [w for w in words if w not in ANSWER_FILLER]
-    if len(rest) == 1 and rest[0] in ORDINALS:
-        index = ORDINALS[rest[0]] % len(asked.options)
-        if ORDINALS[rest[0]] < len(asked.options):
-            return index
-    if command.understood and command.kind != CommandKind.FRAGMENT:
+    if len(rest) == 1 and rest[0] in ORDINALS:  # "the first one", "second"
+        index = ORDINALS[rest[0]]
+        return index % len(asked.options) if -len(asked.options) <= index < len(asked.options) \
+            else None
+    if len(rest) == 1 and keywords.WORDS.get(rest[0]) in (Keyword.SAY, Keyword.SAVE):
+        verb = "say" if keywords.WORDS[rest[0]] == Keyword.SAY else "save"  # "say it", "save"
+        return next((i for i, c in enumerate(asked.choices) if c.startswith(verb + " ")), None)
+    if command.understood and command.kind != CommandKind.FRAGMENT:  # an option in full
         meaning = _meaning(command)
-        same = [i for i, o in enumerate(asked.options) if _meaning(o) == meaning]
-        if same:
-            return same[0]
-        if command.kind in (CommandKind.SAVE, CommandKind.ACTION) and not asked.values:
-            said = "save" if command.kind == CommandKind.SAVE else "say"
-            if len(rest) <= 1 or command.name in ("it", None) and said == "save":
-                for i, option in enumerate(asked.options):  # "say", "save it", "save"
-                    if asked.choices[i].startswith(said + " "):
-                        return i
-        return None
-    if rest and rest[0] in ("save", "say") and len(rest) == 1:
-        return next((i for i, c in enumerate(asked.choices) if c.startswith(rest[0] + " ")), None)
+        return next((i for i, o in enumerate(asked.options) if _meaning(o) == meaning), None)
     if asked.values:
         numbers, _ = _said_number(" ".join(rest))
         if len(numbers) == 1 and numbers[0].problem is None:

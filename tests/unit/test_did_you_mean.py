@@ -109,6 +109,13 @@ def test_another_full_command_drops_the_question_and_is_handled_as_usual():
     assert dialogue.graph == taught(["forward 2 meters"])
 
 
+def test_a_one_word_command_is_no_say_or_save_answer():
+    dialogue, _ = asked("say hello", "save hello")
+    turn = dialogue.hear("turn")
+    assert turn.reply == "I will turn left for 90 degrees. What should I do next?"
+    assert dialogue.question is None
+
+
 def test_stop_always_works_while_a_question_waits():
     dialogue, _ = asked(*SIXTY, dialogue=Dialogue())
     turn = dialogue.hear("stop")
