@@ -33,6 +33,12 @@ class ScriptedAnswers:
         self.heard.append(answer)
         return answer
 
+    def take_if(self, fits) -> str | None:
+        """The next answer if `fits` it (scripted answers are all said already), taken; else None."""
+        if self._answers and fits(self._answers[0]):
+            return self.next_utterance("")
+        return None
+
     @property
     def remaining(self) -> int:
         return len(self._answers)

@@ -333,16 +333,6 @@ def test_the_daemon_amends_typed_steps_and_its_reply_names_the_whole_command(tmp
 
 # --- correction mode -----------------------------------------------------------------------
 
-class HeldAnswers(ScriptedAnswers):
-    """Scripted answers that are all already said: `take_if` hands the next one over when it
-    fits (as a source does whose user spoke while the robot was talking)."""
-
-    def take_if(self, fits):
-        if self._answers and fits(self._answers[0]):
-            return self.next_utterance("")
-        return None
-
-
 def correct(lines: list[str], answers) -> tuple[Executor, RecordingSpeaker]:
     speaker = RecordingSpeaker()
     executor = Executor(taught(lines), KinematicRobot({1: (3.0, 0.0)}), speaker,
@@ -353,14 +343,14 @@ def correct(lines: list[str], answers) -> tuple[Executor, RecordingSpeaker]:
 
 def test_correction_mode_a_fragment_right_after_a_replacement_revises_it_again():
     executor, speaker = correct(["forward 2 meters", "say done"],
-                                HeldAnswers(["revert", "turn to your right", "sixty degrees",
+                                ScriptedAnswers(["revert", "turn to your right", "sixty degrees",
                                              "confirm"]))
     assert executor.graph[0].action.dtheta == pytest.approx(-60 * DEG)
     assert speaker.sentences[speaker.sentences.index(
         "Action revised. The new action is turn right for 90 degrees.") + 1] == \
         "Action revised. The new action is turn right for 60 degrees."
     executor, _ = correct(["forward 2 meters", "say done"],
-                          HeldAnswers(["revert", "forward until you are 0.5 meters from landmark 1",
+                          ScriptedAnswers(["revert", "forward until you are 0.5 meters from landmark 1",
                                        "max 2 meters", "confirm"]))
     assert executor.graph[0] == DoUntil(0, Move(2.0, 0.0, 0.0, 0.5, 0.5),
                                         Condition(1, Predicate.DISTANCE, 0.5), (1,))
