@@ -16,8 +16,12 @@ from voice.push_to_talk import wait_for_key
 VAD_HELP = """\
 VAD (energy endpointer) settings; defaults in brackets. Levels are dBFS (0 = int16 full scale).
 A recording starts when the level is --start-margin-db above the adaptive noise floor (and above
---min-level-dbfs) for 2 chunks of 30 ms, keeps --pre-roll-ms of audio from before that, and ends
-after --hangover-ms below --stop-margin-db above the floor, or after --max-seconds."""
+--min-level-dbfs, a guard against digital silence) for 2 chunks of 30 ms, keeps --pre-roll-ms of
+audio from before that, and ends after a pause below --stop-margin-db above the floor: a command
+that nothing can continue ends after --finished-hangover-ms, words that can still go on ("turn to
+your right", "say") are waited for up to --continue-hangover-ms, anything else ends after
+--hangover-ms; or after --max-seconds. --no-level feeds the recognisers the input level as it is
+(otherwise a streaming gain brings speech to one level)."""
 
 
 def add_vad_arguments(parser: argparse.ArgumentParser) -> None:
@@ -27,13 +31,20 @@ def add_vad_arguments(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("voice activity detection", VAD_HELP)
     group.add_argument("--hangover-ms", type=int, default=d.hangover_ms, metavar="MS",
                        help=f"silence that ends an utterance [{d.hangover_ms}]")
+    group.add_argument("--finished-hangover-ms", type=int, default=d.finished_hangover_ms,
+                       metavar="MS", help=f"silence that ends a command nothing can continue "
+                                          f"[{d.finished_hangover_ms}]")
+    group.add_argument("--continue-hangover-ms", type=int, default=d.continue_hangover_ms,
+                       metavar="MS", help=f"longest pause inside a command that can still go on "
+                                          f"[{d.continue_hangover_ms}]")
     group.add_argument("--start-margin-db", type=float, default=d.start_margin_db, metavar="DB",
                        help=f"level above the noise floor that starts speech [{d.start_margin_db}]")
     group.add_argument("--stop-margin-db", type=float, default=d.stop_margin_db, metavar="DB",
                        help=f"level above the noise floor that keeps speech going "
                             f"[{d.stop_margin_db}]")
     group.add_argument("--min-level-dbfs", type=float, default=d.min_level_dbfs, metavar="DBFS",
-                       help=f"nothing quieter is ever speech [{d.min_level_dbfs}]")
+                       help=f"nothing quieter is ever speech (the thresholds follow the noise "
+                            f"floor; this guards against digital silence) [{d.min_level_dbfs}]")
     group.add_argument("--noise-floor-dbfs", type=float, default=None, metavar="DBFS",
                        help="fix the noise floor (e.g. from `listen --calibrate`) instead of "
                             "adapting it")
@@ -41,6 +52,8 @@ def add_vad_arguments(parser: argparse.ArgumentParser) -> None:
                        help=f"audio kept from before the detected start [{d.pre_roll_ms}]")
     group.add_argument("--max-seconds", type=float, default=d.max_utterance_s, metavar="S",
                        help=f"longest utterance [{d.max_utterance_s}]")
+    group.add_argument("--no-level", action="store_true",
+                       help="feed the recognisers the input as it is (no streaming gain)")
 
 
 def vad_from_args(args: argparse.Namespace, timeout_s: float | None = None):
@@ -51,10 +64,17 @@ def vad_from_args(args: argparse.Namespace, timeout_s: float | None = None):
     try:
         return VadConfig(start_margin_db=args.start_margin_db, stop_margin_db=args.stop_margin_db,
                          min_level_dbfs=args.min_level_dbfs, hangover_ms=args.hangover_ms,
+                         finished_hangover_ms=args.finished_hangover_ms,
+                         continue_hangover_ms=args.continue_hangover_ms,
                          pre_roll_ms=args.pre_roll_ms, max_utterance_s=args.max_seconds,
                          noise_floor_dbfs=args.noise_floor_dbfs, no_speech_timeout_s=timeout_s)
     except ValueError as error:
         raise AudioError(f"invalid VAD settings: {error}") from error
+
+
+def level_from_args(args: argparse.Namespace) -> dict:
+    """The Transcriber's `level` keyword: {} (the default gain) or {"level": None} (--no-level)."""
+    return {"level": None} if getattr(args, "no_level", False) else {}
 
 
 MODEL_HELP = (f"Vosk model folder (default: $VOSK_MODEL_PATH, else "
@@ -121,7 +141,7 @@ def _hear(args: argparse.Namespace) -> int:
     vad = vad_from_args(args)
     status = 0
     with Transcriber(args.model, vad=vad, grammar=args.decoder != "free",
-                     free=args.decoder != "grammar") as transcriber:
+                     free=args.decoder != "grammar", **level_from_args(args)) as transcriber:
         for path in args.files:
             try:
                 heard = transcriber.hear_file(path)
@@ -158,7 +178,7 @@ def _listen(args: argparse.Namespace) -> int:
     from voice.transcriber import Transcriber
 
     vad = vad_from_args(args, timeout_s=args.timeout)
-    with Transcriber(args.model, vad=vad) as transcriber, Microphone(args.device, args.rate) as mic:
+    with Transcriber(args.model, vad=vad, **level_from_args(args)) as transcriber, Microphone(args.device, args.rate) as mic:
         print(f"listening on {mic.device_name!r} ({mic.rate_hz} Hz -> 16 kHz)", file=sys.stderr)
         while wait_for_key("press Enter or Space and speak (q to quit) > "):
             mic.drain()

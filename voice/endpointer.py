@@ -68,7 +68,8 @@ class VadConfig:
     start_chunks: int = 2  # consecutive loud chunks needed to start (2 x 30 ms)
     hangover_ms: int = 300  # silence that ends the utterance
     finished_hangover_ms: int = 150  # ...or this little after a command nothing can continue
-    continue_hangover_ms: int = 1000  # ...or this much after words that can still go on
+    continue_hangover_ms: int = 1200  # ...or this much after words that can still go on (tuned:
+    # the pauses fixtures, 0.4-1.0 s, are all bridged from 1.1 s; 1.2 leaves a margin)
     pre_roll_ms: int = 300  # audio kept from before the detected start
     min_speech_ms: int = 120  # shorter bursts (clicks, door knocks) are dropped
     max_utterance_s: float = 15.0

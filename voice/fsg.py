@@ -276,10 +276,20 @@ def landmark_number_grammar():
     return Alt(words_of(w for w in UNITS if w != "oh"), words_of(TEENS), weights=(20, 1))
 
 
+# The short utterances that are no command on their own, each branch at a low prior (our choice:
+# rarer than commands, likelier than out-of-vocabulary speech): a fragment that completes the
+# previous step ("max five meters", "sixty degrees", "from landmark two") and the answer to a
+# did-you-mean question ("yes", "no", "the first one", "sixty").
+FRAGMENT_PRIOR = 0.01
+ANSWER_PRIOR = 0.01
+ANSWERS = ("yes", "no", "the first one", "the second one", "the first", "the second",
+           "the third one")
+
+
 def command_grammar(commands_only: bool = False):
     """The command language as one grammar expression (see the module docstring): the commands,
-    the out-of-vocabulary branch and the unlikely any-word fallback; `commands_only`: the
-    commands alone."""
+    the fragments and answers, the out-of-vocabulary branch and the unlikely any-word fallback;
+    `commands_only`: the commands alone."""
     kw = lambda k: words_of(_synonyms(k))  # noqa: E731
     number = number_grammar()
     # units as they are said: not the written "m", "cm", "deg", "rad"
@@ -339,10 +349,16 @@ def command_grammar(commands_only: bool = False):
                   Opt(polite, 0.05))
     if commands_only:
         return command
+    fragment = Alt(bound, Alt(distance, angle, weights=(2, 1)), Seq("from", landmark, Opt(bound, 0.3)),
+                   weights=(2, 2, 1))
+    answer = Alt(words_of(ANSWERS), Seq(number, Opt(Alt(d_unit, a_unit), 0.3)), weights=(3, 2))
     # unknown words, and known ones among them ("what time is it": "what [unk] is it")
     out_of_vocabulary = Plus(Alt(UNK, words_of(vocabulary), weights=(1, 1)), 0.7)
     anything = Plus(words_of(vocabulary), 0.8)  # every word stays reachable, in any order
-    return Alt(command, out_of_vocabulary, anything, weights=(0.975, 0.02, 0.005))
+    return Alt(command, Seq(Opt(polite, 0.05), fragment, Opt(polite, 0.05)), answer,
+               out_of_vocabulary, anything,
+               weights=(0.975 - FRAGMENT_PRIOR - ANSWER_PRIOR, FRAGMENT_PRIOR, ANSWER_PRIOR,
+                        0.02, 0.005))
 
 
 # -- OpenFst binary and the grammar model directory ----------------------------------------

@@ -10,8 +10,8 @@ import pytest
 
 from nlu.keywords import WORDS, grammar_phrases
 from nlu.parser import parse
-from voice.fsg import (Acceptor, Alt, Opt, Plus, Seq, command_grammar, compile_grammar,
-                       grammar_model_dir, openfst_bytes)
+from voice.fsg import (ANSWER_PRIOR, FRAGMENT_PRIOR, Acceptor, Alt, Opt, Plus, Seq,
+                       command_grammar, compile_grammar, grammar_model_dir, openfst_bytes)
 
 PAPER_SENTENCES = [  # Figures 4, 5 and 7, as a recogniser writes them
     "while landmark one is visible", "turn until landmark one is ahead",
@@ -41,12 +41,24 @@ def test_the_papers_sentences_are_commands_of_the_grammar(strict, sentence):
 
 @pytest.mark.parametrize("sentence", [
     "while landmark while is visible", "landmark one", "forward meters", "turn left until",
-    "if landmark is visible", "max five meters", "point",
+    "if landmark is visible", "point",
 ])
 def test_word_salad_is_not_a_command(strict, full, sentence):
     assert strict.accepts(sentence) is None
     # still reachable, through the out-of-vocabulary branch (p = 0.02) or the fallback (0.005)
     assert full.accepts(sentence) > -math.log(0.02)
+
+
+@pytest.mark.parametrize("sentence", [
+    "max five meters", "at most two meters", "sixty degrees", "from landmark two",
+    "from landmark two max three meters", "yes", "no", "the first one", "the second one",
+    "sixty", "sixteen", "zero point five meters",
+])
+def test_fragments_and_answers_are_in_the_grammar_at_a_low_prior(strict, full, sentence):
+    assert strict.accepts(sentence) is None  # no command: the endpointer does not wait for them
+    assert full.accepts(sentence) > -math.log(FRAGMENT_PRIOR + ANSWER_PRIOR)
+    # a command of the same length is likelier than a fragment
+    assert full.accepts("max five meters") > full.accepts("forward five meters")
 
 
 def test_numbers_and_open_vocabulary(strict):
