@@ -2,16 +2,31 @@
 
     .venv/bin/python audio_fixtures/generate.py
 
-Every utterance of the paper's conversations (Figures 4, 5, 7), its §4 paraphrases, every keyword
-and number form of the command language, the negatives, plus silence and noise, spoken by
-espeak-ng with several voices and rates, resampled to 16 kHz mono 16-bit and padded with
-silence (0.4 s before, 0.6 s after, as a push-to-talk recording has). Noisy copies at 20, 10 and
-5 dB SNR add white Gaussian noise from a fixed seed per file (SNR = speech power over the voiced
-part / noise power). Files are FLAC (soundfile reads it; half the size of WAV).
+The base family: every utterance of the paper's conversations (Figures 4, 5, 7), its §4
+paraphrases, every keyword and number form of the command language, the negatives, plus silence
+and noise, spoken by espeak-ng with several voices and rates, resampled to 16 kHz mono 16-bit and
+padded with silence (0.4 s before, 0.6 s after, as a push-to-talk recording has). Noisy copies at
+20, 10 and 5 dB SNR add white Gaussian noise from a fixed seed per file (SNR = speech power over
+the voiced part / noise power). Files are FLAC (soundfile reads it; half the size of WAV).
 
-`manifest.json` lists for each file its spoken text, its transcript (the words a recogniser should
-write: lower case, no punctuation) and the expected command: `nlu.parser.parse(transcript)
-.to_dict()` computed here, at generation time. Deterministic: same espeak-ng, same files.
+The other families sound like people in rooms (docs/testing.md has the table):
+- pauses: commands said in two parts with a pause at a phrase boundary (the parts spoken
+  separately and spliced with 0.4, 0.7 or 1.0 s of silence, or one rendering with a comma and an
+  SSML break); the manifest's `pause_s` is where the pause is in the file;
+- far, reverb, tempo, noise: the everyday commands (EVERYDAY, their first base rendering) at -30
+  and -40 dBFS peak over a quiet room tone and near clipping; through sox `reverb` in two rooms;
+  through sox `tempo` at 0.85x and 1.15x; over pink, brown, fan and babble noise at 10 and 5 dB;
+- unseen voices: the everyday commands in espeak-ng voices the base family does not use, clean
+  and over pink noise;
+- fragments and answers: the tail of a step said on its own ("max five meters") and the answers to
+  a did-you-mean question ("the first one", "sixty", "yes").
+Noise is numpy's, from a seed made of the file name; sox runs without dither, so the same
+espeak-ng and sox give the same files, byte for byte.
+
+`manifest.json` lists for each file its family and condition, its spoken text, its transcript (the
+words a recogniser should write: lower case, no punctuation) and the expected command:
+`nlu.parser.parse(transcript).to_dict()` computed here, at generation time (regenerate when the
+parser changes).
 """
 
 from __future__ import annotations
@@ -285,7 +300,8 @@ def voiced_span(x: np.ndarray, threshold: float) -> tuple[int, int]:
     return int(loud[0]), int(loud[-1]) + 1
 
 
-def spliced(first: str, second: str, voice: str, rate: int, pause_s: float) -> tuple[np.ndarray, list[float]]:
+def spliced(first: str, second: str, voice: str, rate: int,
+            pause_s: float) -> tuple[np.ndarray, list[float]]:
     """The two parts spoken separately (same voice and rate), the silence between them trimmed
     and replaced by exactly `pause_s` of silence; both parts scaled by one gain."""
     a, b = espeak(first, voice, rate), espeak(second, voice, rate)
@@ -310,12 +326,13 @@ def longest_gap(x: np.ndarray, threshold: float, frame: int = 80) -> tuple[int, 
     return lo + int(starts[longest]) * frame, lo + int(ends[longest]) * frame
 
 
-def comma_paused(first: str, second: str, voice: str, rate: int) -> tuple[np.ndarray, list[float], str]:
+def comma_paused(first: str, second: str, voice: str,
+                 rate: int) -> tuple[np.ndarray, list[float], str]:
     """The command spoken in one go with a comma and an SSML break at the boundary; the pause is
     measured in the rendering (the longest silence inside the speech)."""
     text = f"{first}, {second}"
-    x = padded(normalised(espeak(f'{first}, <break time="{COMMA_BREAK_MS}ms"/> {second}', voice, rate,
-                                 ssml=True)))
+    ssml = f'{first}, <break time="{COMMA_BREAK_MS}ms"/> {second}'
+    x = padded(normalised(espeak(ssml, voice, rate, ssml=True)))
     start, end = longest_gap(x, SILENT * PEAK)
     return x, [seconds(start), seconds(end)], text
 
@@ -334,8 +351,8 @@ def pause_fixtures() -> list[dict]:
         x, place, text = comma_paused(first, second, voice, rate)
         path = ROOT / "pauses" / f"{stem}__comma.flac"
         write(path, x)
-        manifest.append(entry(path, "pauses", uid, text, voice, rate, None, "pauses", "espeak comma",
-                              pause_s=place))
+        manifest.append(entry(path, "pauses", uid, text, voice, rate, None, "pauses",
+                              "espeak comma", pause_s=place))
     return manifest
 
 
@@ -413,7 +430,8 @@ BABBLE_TEXT = (
 
 
 def everyday() -> list[tuple[str, str, str, str, int]]:
-    """(set, id, text, voice, rate) of every EVERYDAY utterance, voiced as its first base rendering."""
+    """(set, id, text, voice, rate) of every EVERYDAY utterance, in the voice and rate of its first
+    base rendering."""
     index = {uid: i for i, (_, uid, _) in enumerate(UTTERANCES)}
     out = []
     for uid in EVERYDAY:
@@ -513,7 +531,9 @@ def sox(x: np.ndarray, *effect: str) -> np.ndarray:
 
 
 def slug(condition: str) -> str:
-    return re.sub(r"[^a-z0-9]+", "_", condition.lower().replace("-", "m").replace(".", "")).strip("_")
+    """A condition as a file-name part: "-30 dBFS" -> "m30_dbfs", "0.85x" -> "085x"."""
+    name = condition.lower().replace("-", "m").replace(".", "")
+    return re.sub(r"[^a-z0-9]+", "_", name).strip("_")
 
 
 def room_fixtures() -> list[dict]:
@@ -521,7 +541,8 @@ def room_fixtures() -> list[dict]:
 
     def add(family: str, condition: str, set_: str, uid: str, text: str, voice: str, rate: int,
             snr_db: float | None, make) -> None:
-        path = ROOT / FAMILY_FOLDERS[family] / f"{stem_of(uid, voice, rate)}__{slug(condition)}.flac"
+        stem = f"{stem_of(uid, voice, rate)}__{slug(condition)}"
+        path = ROOT / FAMILY_FOLDERS[family] / f"{stem}.flac"
         write(path, make(seed_of(path.name)))
         manifest.append(entry(path, set_, uid, text, voice, rate, snr_db, family, condition))
 
@@ -538,7 +559,8 @@ def room_fixtures() -> list[dict]:
                 lambda seed, params=params: normalised(sox(x, "reverb", *params)))
         for tempo in TEMPOS:
             add("tempo", f"{tempo:.2f}x", set_, uid, text, voice, rate, None,
-                lambda seed, tempo=tempo: padded(normalised(sox(speech, "tempo", "-s", str(tempo)))))
+                lambda seed, tempo=tempo: padded(normalised(sox(speech, "tempo", "-s",
+                                                                 str(tempo)))))
         for kind in NOISES:
             for snr in NOISE_SNRS_DB:
                 add("noise", f"{kind} {snr} dB", set_, uid, text, voice, rate, snr,
@@ -554,7 +576,8 @@ def room_fixtures() -> list[dict]:
 
 FAMILY_FOLDERS = {"far": "far", "reverb": "reverb", "tempo": "tempo", "noise": "noise",
                   "unseen voices": "unseen_voices"}
-FOLDERS = ("clean", "noisy", "nonspeech", "pauses", "fragments", "answers", *FAMILY_FOLDERS.values())
+FOLDERS = ("clean", "noisy", "nonspeech", "pauses", "fragments", "answers",
+           *FAMILY_FOLDERS.values())
 
 
 def generate() -> list[dict]:
@@ -584,4 +607,5 @@ if __name__ == "__main__":
     not_understood = [f["id"] for f in files if not f["expected"]["understood"] and f["set"] not in
                       ("negative", "nonspeech", "fragments", "answers")]
     if not_understood:
-        print("warning: expected commands not understood by the parser:", sorted(set(not_understood)))
+        print("warning: expected commands not understood by the parser:",
+              sorted(set(not_understood)))

@@ -55,7 +55,8 @@ def family_entries(family: str, condition: str | None = None) -> list[dict]:
     out = [e for e in manifest() if e["family"] == family
            and (condition is None or e["condition"] == condition)]
     if not out:
-        raise KeyError(f"no fixtures of family {family!r}" + (f", condition {condition!r}" if condition else ""))
+        of = f"family {family!r}" + (f", condition {condition!r}" if condition else "")
+        raise KeyError(f"no fixtures of {of}")
     return out
 
 

@@ -95,9 +95,38 @@ def test_pause_fixtures_hold_their_pause_inside_the_speech():
         after = x[int(end_s * rate_hz): int((end_s + 0.3) * rate_hz)]
         peak = float(np.max(np.abs(x)))
         assert float(np.max(np.abs(pause))) <= 0.01 * peak, e["file"]  # silent: below -40 dB
-        assert float(np.max(np.abs(before))) > 0.1 * peak and float(np.max(np.abs(after))) > 0.1 * peak
+        assert float(np.max(np.abs(before))) > 0.1 * peak, e["file"]  # speech on both sides
+        assert float(np.max(np.abs(after))) > 0.1 * peak, e["file"]
         # the transcript is the whole command, and it is understood
         assert e["expected"]["understood"], e["file"]
+
+
+def test_room_families_are_the_everyday_commands_at_their_level():
+    everyday = [(e["id"], e["text"]) for e in family_entries("far", "-30 dBFS")]
+    assert len(everyday) >= 30 and sum(not e["expected"]["understood"]
+                                       for e in family_entries("far", "-30 dBFS")) == 3
+    for family in ("far", "reverb", "tempo", "noise", "unseen voices"):
+        for condition in FAMILIES[family]:
+            assert [(e["id"], e["text"]) for e in family_entries(family, condition)] == everyday
+    first_rendering: dict[str, tuple] = {}  # the room families reuse the first clean rendering
+    for e in entries():
+        first_rendering.setdefault(e["id"], (e["voice"], e["rate_wpm"]))
+    for family in ("far", "reverb", "tempo", "noise"):
+        for e in family_entries(family):
+            assert (e["voice"], e["rate_wpm"]) == first_rendering[e["id"]], e["file"]
+    for e in family_entries("far"):
+        x, rate_hz = soundfile.read(FIXTURES / e["file"], dtype="float32")
+        peak_dbfs = 20 * np.log10(float(np.max(np.abs(x))))
+        if e["condition"] == "near clipping":
+            assert peak_dbfs == pytest.approx(-0.3, abs=0.05)
+            assert np.sum(np.abs(x) >= np.max(np.abs(x)) - 1e-4) >= 5, e["file"]  # flattened tops
+        else:
+            assert peak_dbfs == pytest.approx(float(e["condition"].split()[0]), abs=0.5), e["file"]
+        lead = x[: int(0.3 * rate_hz)].astype(np.float64)
+        room_tone_dbfs = 10 * np.log10(float(np.mean(lead ** 2)))
+        assert -80 < room_tone_dbfs < -70, e["file"]  # the quiet room is there, not digital silence
+    base_voices = {e["voice"] for e in entries()}
+    assert not {e["voice"] for e in family_entries("unseen voices")} & base_voices
 
 
 @pytest.mark.parametrize("entry", [_param(e) for e in CLEAN])
