@@ -146,7 +146,7 @@ class Transcriber:
                      alternatives=choice.alternatives, decoder=choice.decoder,
                      command=choice.command,
                      utterance=utterance, grammar=grammar, free=free, compute_s=compute,
-                     source=source, options=tuple(getattr(choice, "options", ())))
+                     source=source, options=choice.options)
 
     def _continues(self) -> bool:
         """Can the words heard so far still go on into a different command?"""

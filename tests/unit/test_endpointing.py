@@ -294,3 +294,23 @@ def test_invalid_level_settings_are_refused():
         LevelConfig(low_dbfs=-10.0, high_dbfs=-20.0)
     with pytest.raises(ValueError):
         LevelConfig(max_gain_db=-1.0)
+
+
+# -- Heard: held and the options passed through ---------------------------------------------
+
+def test_heard_reports_held_and_adds_options_only_when_there_are_some():
+    from nlu.parser import parse
+    from nlu.ranking import Decoder
+    from voice.endpointer import Utterance
+    from voice.transcriber import Heard
+
+    u = Utterance(samples=np.zeros(480, np.int16), reason=EndReason.SILENCE, start_s=0.3,
+                  speech_end_s=1.2, end_s=2.4, noise_floor_dbfs=-70.0, peak_dbfs=-20.0,
+                  speech_dbfs=-30.0, held=True)
+    sixty, sixteen = parse("turn left sixty degrees"), parse("turn left sixteen degrees")
+    plain = Heard(transcript=sixty.text, confidence=0.6, alternatives=[], decoder=Decoder.GRAMMAR,
+                  command=sixty, utterance=u)
+    assert plain.to_dict()["audio"]["held"] is True and "options" not in plain.to_dict()
+    doubtful = Heard(transcript=sixty.text, confidence=0.6, alternatives=[], decoder=Decoder.GRAMMAR,
+                     command=sixty, utterance=u, options=(sixty, sixteen))
+    assert doubtful.to_dict()["options"] == [sixty.to_dict(), sixteen.to_dict()]
