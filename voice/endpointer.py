@@ -24,8 +24,11 @@ How long a pause ends the utterance depends on what has been heard so far, asked
 callables (the transcriber answers them from the grammar recogniser's text and the command grammar,
 `voice.fsg.command_continues`):
 
-* `finished()` at `finished_hangover_ms` into the pause: True = a whole command that nothing can
-  continue ("stop", "forward five meters"): the utterance ends there, sooner than the hangover;
+* `finished()` at each chunk from `finished_hangover_ms` into the pause until the hangover: True =
+  a whole command that nothing can continue ("stop", "forward five meters"): the utterance ends
+  there, sooner than the hangover. It is asked again at each chunk because the recogniser's words
+  lag the audio (a word is written 100-200 ms after its sound ends): the end comes as soon as
+  the last word is;
 * `continues()` at `hangover_ms`: True = what has been heard can still go on ("turn to your right"
   may be followed by "sixty degrees", "say" by its text), so the pause may last up to
   `continue_hangover_ms` before the utterance ends (`Utterance.held`); speech that resumes within
@@ -67,7 +70,7 @@ class VadConfig:
     min_level_dbfs: float = -80.0  # guard: nothing quieter is ever speech (digital silence)
     start_chunks: int = 2  # consecutive loud chunks needed to start (2 x 30 ms)
     hangover_ms: int = 300  # silence that ends the utterance
-    finished_hangover_ms: int = 150  # ...or this little after a command nothing can continue
+    finished_hangover_ms: int = 90  # ...or from this little on, after a command nothing can continue
     continue_hangover_ms: int = 1200  # ...or this much after words that can still go on (tuned:
     # the pauses fixtures, 0.4-1.0 s, are all bridged from 1.1 s; 1.2 leaves a margin)
     pre_roll_ms: int = 300  # audio kept from before the detected start
@@ -132,7 +135,7 @@ class Endpointer:
     """Streaming VAD state machine: `push(chunk) -> Step` for each 30 ms chunk, `finish()` at the
     end of the stream. One utterance per instance (push-to-talk records one at a time).
     `continues` and `finished` (each () -> bool) judge a pause by what has been heard (see the
-    module docstring); each is asked at most once per pause."""
+    module docstring): `continues` at most once per pause, `finished` at each chunk of its window."""
 
     def __init__(self, config: VadConfig | None = None,
                  continues: Callable[[], bool] | None = None,
@@ -241,7 +244,7 @@ class Endpointer:
         """Does a pause of `pause` chunks end the utterance? (The rule of the module docstring.)"""
         if self.holding:
             return pause >= self.continue_chunks
-        if (pause == self.finished_chunks and pause < self.hangover_chunks
+        if (self.finished_chunks <= pause < self.hangover_chunks
                 and self.finished is not None and self.finished()):
             return True
         if pause == self.hangover_chunks and self.continues is not None and self.continues():

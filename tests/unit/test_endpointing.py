@@ -114,11 +114,23 @@ def test_a_finished_command_ends_sooner_than_the_hangover():
     assert not u.held and len(finished.asked) == 1
 
 
+def test_finished_is_asked_at_each_chunk_until_the_words_catch_up():
+    config = VadConfig(finished_hangover_ms=90, hangover_ms=300)
+    finished = Script([False, False, True])  # the recogniser writes the last word two chunks late
+    u, _ = endpoint(signal(("pause", 0.5), ("speech", 0.6), ("pause", 2.0)), config,
+                    finished=finished)
+    assert finished.asked == [finished.asked[0], finished.asked[0] + 1, finished.asked[0] + 2]
+    assert u.end_s - u.speech_end_s == pytest.approx(0.09 + 2 * CHUNK_S, abs=CHUNK_S)
+
+
 def test_a_command_not_finished_waits_for_the_hangover():
     config = VadConfig()
+    finished = Script([])  # always False
     u, _ = endpoint(signal(("pause", 0.5), ("speech", 0.6), ("pause", 2.0)), config,
-                    continues=Script([False]), finished=Script([False]))
+                    continues=Script([False]), finished=finished)
     assert u.end_s - u.speech_end_s == pytest.approx(config.hangover_ms / 1000, abs=CHUNK_S)
+    window = (config.hangover_ms - config.finished_hangover_ms) // CHUNK_MS
+    assert len(finished.asked) == pytest.approx(window, abs=1)  # only inside its window
 
 
 def test_a_click_is_still_no_speech_whatever_the_grammar_says():
