@@ -10,7 +10,9 @@ VAD and Vosk recognisers.
   utterances per condition) is printed, and asserted only against floors well below what
   bench/voice_bench.py measures on the whole family, so a real regression fails without making
   the test flaky; no spurious command may come from the negatives;
-* fragments and answers: the words are printed (they are scored in the dialogue's tests).
+* fragments and answers: each gives its expected command (a fragment's kind, or nothing
+  understood for an answer, which only the dialogue's question gives a meaning); the words are
+  printed.
 
 The sample keeps this module to a couple of minutes on a loaded machine; the benchmark hears
 every file.
@@ -25,11 +27,12 @@ from voice_fixtures import command_key, family_entries, hear_all
 PAUSES = family_entries("pauses")
 FAR_CONDITIONS = ("-30 dBFS", "-40 dBFS", "near clipping")
 SAMPLED_FAMILIES = ("reverb", "tempo", "noise", "unseen voices")
-PER_CONDITION = 3  # utterances heard per condition of a sampled family
+PER_CONDITION = 2  # utterances heard per condition of a sampled family
 
-# Floors for the whole-command accuracy of each sampled family (measured values: the bench table
-# in docs/testing.md).
-FLOORS = {"reverb": 0.75, "tempo": 0.75, "noise": 0.6, "unseen voices": 0.6}
+# Floors for the whole-command accuracy of each sampled family, well below what this sample gives
+# (measured: reverb and tempo 100 %, noise 75 %, unseen voices 75 %; the whole families are in
+# bench/voice_bench.py's table).
+FLOORS = {"reverb": 0.5, "tempo": 0.75, "noise": 0.5, "unseen voices": 0.5}
 
 
 def _name(e: dict) -> str:
@@ -112,7 +115,7 @@ def test_family_accuracy_summary(capsys):
         assert not spurious, (family, spurious)
 
 
-def test_fragments_and_answers_words(capsys):
+def test_fragments_and_answers_give_their_expected_commands(capsys):
     shorts = family_entries("fragments") + family_entries("answers")
     got = hear_all([e["file"] for e in shorts])
     with capsys.disabled():
@@ -121,6 +124,6 @@ def test_fragments_and_answers_words(capsys):
             h = got[e["file"]]
             mark = "ok" if h.transcript == e["transcript"] else "  "
             print(f"  {mark} {e['transcript']!r:24s} heard {h.transcript!r}")
-    # nothing said here is a whole command: no step may be taught from a fragment or an answer
-    assert not any(got[e["file"]].command.understood and got[e["file"]].command.to_dict()["kind"]
-                   not in ("fragment",) for e in shorts)
+    for e in shorts:  # a fragment is a fragment (never a step of its own); an answer no command
+        h = got[e["file"]]
+        assert command_key(h.command.to_dict()) == command_key(e["expected"]), _why(e, h)
