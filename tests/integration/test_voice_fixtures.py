@@ -1,6 +1,8 @@
 """Recorded instructions (audio_fixtures/) through the real VAD and Vosk recognisers.
 
-Every clean fixture must give its expected command (the manifest's, computed by the parser from
+The manifest is checked for every family (files, family and condition, the expected command is
+the parser's, the pauses' `pause_s`, the room families' levels); the other families are heard in
+test_voice_families.py. Every clean fixture of the base family must give its expected command (the manifest's, computed by the parser from
 the transcript when the fixtures were generated). For the noisy copies the suite prints an
 accuracy summary; it asserts only floors well below what bench/voice_bench.py measures, so a
 real regression fails without making the test flaky.
