@@ -34,12 +34,12 @@ command, and `vote()` takes the command most readings agree on:
    ignores the options acts on the most likely reading.
    Measured with bench/voice_bench.py on audio_fixtures/ (1004 files): near-equal readings of a
    number are as often right as wrong-but-close, so no ratio separates them; at DOUBT_RATIO
-   0.4 it asks about 29 files (2.9 %), 23 of them with the expected command among the options:
-   1 of the 157 base clean files (landmark 9 or 8), none of the far, tempo, small-room and
-   0.4-0.7 s pause ones, 6.6 % at white 10 dB, 9.2 % at 5 dB. Of the 30 files whose command
-   is wrong only in a number, 17 hold the expected command in the readings at all (the others
-   cannot be asked about), and 7 of those are asked about; the others' rival holds less than
-   0.4 of the chosen one's support, where asking more would mostly ask about right commands.
+   0.4 it asks about 28 files (2.8 %), 23 of them with the expected command among the options:
+   1 of the 157 base clean files (landmark 9 or 8), none of the far, tempo, small-room and pause
+   ones, 6.6 % at white 10 dB, 9.2 % at 5 dB. Of the 28 files whose command is wrong only in a
+   number, 17 hold the expected command in the readings at all (the others cannot be asked
+   about), and 7 of those are asked about; the others' rival holds less than 0.4 of the chosen
+   one's support, where asking more would mostly ask about right commands.
 
 Every text is parsed once per utterance (`_Parses`), and the `Choice` carries the command of its
 transcript, so nothing downstream parses it again.
