@@ -50,7 +50,7 @@ LESSON = ["forward 1 meter", "turn left", "if landmark 3 is visible", "say hello
 def clean_recordings(exclude=("kw_run", "kw_load", "kw_correct")) -> list[Path]:
     manifest = json.loads((REPO / "audio_fixtures" / "manifest.json").read_text())["files"]
     return [REPO / "audio_fixtures" / f["file"] for f in manifest
-            if f["snr_db"] is None and f["set"] not in ("nonspeech",) and f["id"] not in exclude
+            if f["snr_db"] is None and f.get("family", "base") == "base" and f["set"] not in ("nonspeech",) and f["id"] not in exclude
             and f["expected"].get("understood")]
 
 

@@ -647,7 +647,7 @@ def load_clips() -> dict[str, list[Clip]]:
     manifest = json.loads((REPO / "audio_fixtures" / "manifest.json").read_text())["files"]
     clips: dict[str, list[Clip]] = {}
     for entry in manifest:
-        if entry["snr_db"] is not None:
+        if entry["snr_db"] is not None or entry.get("family", "base") != "base":
             continue
         samples, rate = soundfile.read(REPO / "audio_fixtures" / entry["file"], dtype="int16")
         out = io.BytesIO()

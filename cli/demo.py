@@ -154,7 +154,8 @@ def recorded_conversation() -> list[Path] | None:
     files = json.loads(manifest_path.read_text())["files"]
     chosen = []
     for wanted in (*SPOKEN, SAVE_ID, RUN_ID):
-        entry = next((f for f in files if f["id"] == wanted and f["snr_db"] is None), None)
+        entry = next((f for f in files if f["id"] == wanted and f["snr_db"] is None
+                      and f.get("family", "base") == "base"), None)
         if entry is None or not (FIXTURES / entry["file"]).is_file():
             return None
         chosen.append(FIXTURES / entry["file"])

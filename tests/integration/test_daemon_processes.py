@@ -30,7 +30,8 @@ def fixture_files(*ids: str) -> list:
     manifest = json.loads((REPO_FIXTURES / "manifest.json").read_text())["files"]
     chosen = []
     for wanted in ids:
-        entry = next(f for f in manifest if f["id"] == wanted and f["snr_db"] is None)
+        entry = next(f for f in manifest if f["id"] == wanted and f["snr_db"] is None
+                     and f["family"] == "base")
         chosen.append(entry)
     return chosen
 
