@@ -70,7 +70,9 @@ class VadConfig:
     min_level_dbfs: float = -80.0  # guard: nothing quieter is ever speech (digital silence)
     start_chunks: int = 2  # consecutive loud chunks needed to start (2 x 30 ms)
     hangover_ms: int = 300  # silence that ends the utterance
-    finished_hangover_ms: int = 90  # ...or from this little on, after a command nothing can continue
+    finished_hangover_ms: int = 210  # ...or from this on, after a command nothing can continue
+    # (our choice: gaps inside speech are mostly shorter; from 90-150 ms a wrong partial read in
+    # a gap of a noisy "save the task as ..." ended it as "thank nothing")
     continue_hangover_ms: int = 1200  # ...or this much after words that can still go on (tuned:
     # the pauses fixtures, 0.4-1.0 s, are all bridged from 1.1 s; 1.2 leaves a margin)
     pre_roll_ms: int = 300  # audio kept from before the detected start
