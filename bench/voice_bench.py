@@ -12,7 +12,8 @@
     command (the answer then settles it);
   - the grammar path alone (the unshifted grammar reading's best hypothesis -> parser) and the
     free path alone (free best hypothesis -> parser), for comparison;
-  - spurious commands: a command understood from a negative or from non-speech;
+  - spurious commands: a command understood from a negative or from non-speech (a fragment
+    such as "max five meters" counts: it is an understood command, which would amend a step);
   - asked: the share of utterances heard with options (nlu/ranking.py's doubt, a "did you mean"
     question), and how many of those held the expected command among the options;
   - wrong numbers asked about: of the utterances whose chosen command is the expected one but
@@ -31,7 +32,10 @@
   spoken, so compute is what remains after the hangover; this holds on a live microphone as long
   as the real-time factor of both is below 1, which the table shows. Compute is measured again on
   one thread, so it is not shared with another decode;
-* a last line with the targets, PASS or FAIL each.
+* the targets, PASS or FAIL each, judged on whole command right with a question counted as not
+  right (the share right or settled by the question follows each, in brackets);
+* the wall time and the CPU time of the run (all threads).
+The whole run (1004 files) costs about 1000 CPU s: under 15 min on 2 unshared cores.
 """
 
 from __future__ import annotations
@@ -110,6 +114,13 @@ class Row:
         return bool(getattr(self.heard.utterance, "held", False))
 
 
+def spurious(command: Command, expected: dict) -> bool:
+    """A command heard where none was said: anything understood on a negative or non-speech
+    file, a fragment (kind "fragment") included."""
+    return not expected["understood"] and (command.understood or
+                                            command.to_dict().get("kind") == "fragment")
+
+
 def hear_all(entries: list[dict], workers: int) -> list[Row]:
     local = threading.local()
 
@@ -138,7 +149,7 @@ def hear_all(entries: list[dict], workers: int) -> list[Row]:
                    free_right=key(parse(free).to_dict()) == expected,
                    asked=bool(options),
                    right_among_options=any(key(o.to_dict()) == expected for o in options),
-                   spurious=h.command.understood and not e["expected"]["understood"],
+                   spurious=spurious(h.command, e["expected"]),
                    wrong_number=(key(h.command.to_dict()) != expected and
                                  e["expected"]["understood"] and
                                  askable(h.command, Command.from_dict(e["expected"]))),
@@ -232,20 +243,25 @@ def latency_table(groups: dict[tuple[str, str], list[Row]]) -> dict[str, list[fl
     return totals
 
 
+def verdict(name: str, rows: list[Row], target: float) -> str:
+    """One target: whole command right, a question counted as not right, then (not judged) the
+    share right or settled by the question's answer."""
+    right = sum(r.right for r in rows) / len(rows)
+    settled = sum(r.right or r.right_among_options for r in rows) / len(rows)
+    return (f"{name} {right:.1%} (>= {target:.0%}) {'PASS' if right >= target else 'FAIL'} "
+            f"[right or settled by the question {settled:.1%}]")
+
+
 def targets(groups: dict[tuple[str, str], list[Row]], totals: dict[str, list[float]]) -> None:
-    """The summary line: PASS/FAIL for each target the data of this run covers."""
+    """The summary lines: PASS/FAIL for each target the data of this run covers."""
     verdicts = []
     for fam in CLEAN_FAMILIES:
         rows = [r for (f, _), rs in groups.items() if f == fam for r in rs]
         if rows:
-            right = sum(r.right for r in rows) / len(rows)
-            verdicts.append(f"{fam} {right:.1%} (>= {CLEAN_TARGET:.0%}) "
-                            f"{'PASS' if right >= CLEAN_TARGET else 'FAIL'}")
+            verdicts.append(verdict(fam, rows, CLEAN_TARGET))
     for (fam, cond), rows in groups.items():
         if fam in ("base", "noise") and cond.endswith(f" {NOISE_TARGET_DB} dB"):
-            right = sum(r.right for r in rows) / len(rows)
-            verdicts.append(f"{cond} {right:.1%} (>= {NOISE_TARGET:.0%}) "
-                            f"{'PASS' if right >= NOISE_TARGET else 'FAIL'}")
+            verdicts.append(verdict(cond, rows, NOISE_TARGET))
     paused = [r for (f, _), rs in groups.items() if f == "pauses" for r in rs]
     if paused:
         cut = sum(bool(r.cut) for r in paused)
@@ -255,7 +271,8 @@ def targets(groups: dict[tuple[str, str], list[Row]], totals: dict[str, list[flo
         p50 = statistics.median(short)
         verdicts.append(f"short-kind p50 {p50:.0f} ms (<= {SHORT_P50_TARGET_MS} ms) "
                         f"{'PASS' if p50 <= SHORT_P50_TARGET_MS else 'FAIL'}")
-    print("\ntargets: " + "; ".join(verdicts))
+    print("\ntargets (whole command right; a \"did you mean\" question counts as not right):\n  "
+          + "\n  ".join(verdicts))
 
 
 def main() -> int:
@@ -282,7 +299,7 @@ def main() -> int:
     entries = [e for es in groups_e.values() for e in es]
     print(f"teachbot voice benchmark: {len(entries)} fixture files, {args.workers} worker "
           f"threads, DOUBT_RATIO {ranking.DOUBT_RATIO}\n")
-    started = time.perf_counter()
+    started, started_cpu = time.perf_counter(), time.process_time()
     heard = {id(r.entry): r for r in hear_all(entries, args.workers)}
     groups = {g: [heard[id(e)] for e in es] for g, es in groups_e.items()}
     accuracy_table(groups)
@@ -300,7 +317,8 @@ def main() -> int:
               f"{rtf_f / (rtf_g / len(GRAMMAR_LEADS_MS)):.1f}x |")
     totals = latency_table(groups)
     targets(groups, totals)
-    print(f"\n({time.perf_counter() - started:.0f} s)")
+    print(f"\n({time.perf_counter() - started:.0f} s wall, "
+          f"{time.process_time() - started_cpu:.0f} CPU s in all threads)")
     return 0
 
 

@@ -24,22 +24,28 @@ command, and `vote()` takes the command most readings agree on:
    "free").
 
 5. the doubt (`doubt`): the voted command is asked about ("Did you say landmark 9 or landmark
-   8?", nlu/dialogue.py) when a rival is not clearly behind it. A rival is a command the
-   readings also hold that is the same but for its numbers (a distance, an angle, a bound, a
-   landmark), or the other one of say/save with the same text. Each command's support is the
-   mean over the readings of the shares of the hypotheses that parse to it (say/save: of the
-   keyword, times the free N-best's share of it, as in `_agreed_payload`); a rival with at least
-   DOUBT_RATIO of the chosen command's support makes `Choice.options` (the chosen command first,
-   the rivals by support, at most MAX_OPTIONS). The chosen command stays `command`, so code that
-   ignores the options acts on the most likely reading.
-   Measured with bench/voice_bench.py on audio_fixtures/ (1004 files): near-equal readings of a
-   number are as often right as wrong-but-close, so no ratio separates them; at DOUBT_RATIO
-   0.4 it asks about 28 files (2.8 %), 23 of them with the expected command among the options:
-   1 of the 157 base clean files (landmark 9 or 8), none of the far, tempo, small-room and pause
-   ones, 6.6 % at white 10 dB, 9.2 % at 5 dB. Of the 28 files whose command is wrong only in a
-   number, 17 hold the expected command in the readings at all (the others cannot be asked
-   about), and 7 of those are asked about; the others' rival holds less than 0.4 of the chosen
-   one's support, where asking more would mostly ask about right commands.
+   8?", nlu/dialogue.py) when a rival is not clearly behind it and no less likely to be meant.
+   A rival is a command the readings also hold that is the same but for its numbers (a
+   distance, an angle, a bound, a landmark), or the other one of say/save with the same text.
+   Each command's support is the mean over the readings of the shares of the hypotheses that
+   parse to it (say/save: of the keyword, times the free N-best's share of it, as in
+   `_agreed_payload`). A number rival is asked about when it holds at least DOUBT_RATIO of the
+   chosen command's support and its numbers are at least as round as the chosen one's
+   (`roundness`: people teaching a robot say "fifteen", "half a meter", "sixty", seldom
+   "fifty-eight" or "0.08"; our choice, the paper has no doubt); a say/save rival needs only
+   the ratio. The options are the chosen command first, then the rivals by support, at most
+   MAX_OPTIONS. The chosen command stays `command`, so code that ignores the options acts on
+   the most likely reading.
+   Measured on audio_fixtures/ (bench/voice_bench.py, and the cached readings of 510 files:
+   the base family and 125 others): among the askable pairs, neither the ratio, nor how many
+   frame-shift readings pick each command (mostly 3 of 3 or 2 of 1 for both), nor the free
+   recogniser (it parses to neither in noise) separates a right chosen command from a wrong
+   one; at DOUBT_RATIO 0.4 without the roundness test, 11 of the 16 files asked about had the
+   right command. The rival's roundness does: the right commands asked about were "45 or 48", "1.5
+   or 1.8", "0.5 or 0.08", "15 or 50", "60 or 16", the wrong ones "0.5 degrees or 30 degrees",
+   "0 or 0.5 meters", "landmark 8 or 9". With it, on the cached readings, 9 of 510 files are
+   asked about: 1 of 93 at 10 dB (a wrong landmark, its right one among the options), 1 of
+   249 clean (landmark 9 or 8, right). FRESH_RUN_NUMBERS
 
 Every text is parsed once per utterance (`_Parses`), and the `Choice` carries the command of its
 transcript, so nothing downstream parses it again.
@@ -421,8 +427,23 @@ def doubt(readings: list[list[Hypothesis]], free: list[Hypothesis], chosen: Comm
     rivals = sorted(((score, command) for key, (score, command) in numbers.items()
                      if key != _command_key(chosen) and _differs_in_numbers(chosen, command)),
                     key=lambda sc: -sc[0])
-    close = [command for score, command in rivals if score > 0 and score >= DOUBT_RATIO * own]
+    close = [command for score, command in rivals if score > 0 and score >= DOUBT_RATIO * own
+             and roundness(command) >= roundness(chosen)]
     return (chosen, *close[:MAX_OPTIONS - 1]) if close else ()
+
+
+def _number_roundness(value: float) -> int:
+    """How round a spoken number is: one point each for not zero, whole or a half, a multiple
+    of 5, a multiple of 15 ("0.08" 1, "0.5" 2, "8" 2, "50" 3, "45" 4; "0" 1)."""
+    nonzero = value != 0
+    return (nonzero + (value * 2 == int(value * 2)) + (nonzero and value % 5 == 0) +
+            (nonzero and value % 15 == 0))
+
+
+def roundness(command: Command) -> int:
+    """The summed `_number_roundness` of the numbers in a command's reply, as spoken (degrees,
+    meters, landmark numbers)."""
+    return sum(_number_roundness(float(m.group())) for m in _NUMBER.finditer(command.reply))
 
 
 def support(readings: list[list[Hypothesis]], free: list[Hypothesis],

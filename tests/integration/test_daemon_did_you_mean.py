@@ -10,6 +10,7 @@ first that asks in the daemon; it fails if none does.
 
 from __future__ import annotations
 
+import re
 import time
 
 import pytest
@@ -18,9 +19,10 @@ from voice_fixtures import family_entries
 
 from paths import AUDIO_FIXTURES
 
+NUMBER = re.compile(r"\d+(?:\.\d+)?")
 # near-equal readings of a landmark or a distance in the fixtures (bench: "asked")
-DOUBTFUL = ("clean/num_landmark_9__en-us_180.flac", "noisy/fig4_03__en-m3_180__snr20.flac",
-            "noisy/fig4_03__en-m3_180__snr10.flac", "noisy/kw_backwards_cm__en_140__snr10.flac")
+DOUBTFUL = ("clean/num_landmark_9__en-us_180.flac", "noisy/num_landmark_9__en-us_180__snr10.flac",
+            "noisy/fig5_02__en-m3_140__snr5.flac", "noisy/fig4_03__en-m3_180__snr5.flac")
 
 
 def answer(transcript: str) -> bytes:
@@ -58,7 +60,12 @@ def test_a_spoken_doubt_is_asked_and_the_spoken_answer_settles_it(daemons):
         audio, asked = ask(client)
         assert 2 <= len(asked.choices) <= 3
         assert asked.reply.startswith(("Did you say", "Should I"))
-        assert all(choice in asked.reply for choice in asked.choices)
+        # each choice's numbers are in the question ("Did you say 60 or 16 degrees?" offers
+        # "60 degrees" and "16 degrees"); a choice without numbers (say / save) is in it whole
+        for choice in asked.choices:
+            numbers = NUMBER.findall(choice)
+            assert set(numbers) <= set(NUMBER.findall(asked.reply)) if numbers else \
+                choice in asked.reply
         assert client.graph()["graph"]["vertices"] == []  # a question changes nothing
         assert question_event(events)["choices"] == asked.choices  # and so does the event
         # "the first one": the most likely option, which is the command the reply carries

@@ -6,7 +6,7 @@ import math
 
 from nlu.hypotheses import Hypothesis, Word
 from nlu.parser import CommandKind, parse
-from nlu.ranking import DOUBT_RATIO, MAX_OPTIONS, Decoder, askable, choose, vote
+from nlu.ranking import DOUBT_RATIO, MAX_OPTIONS, Decoder, askable, choose, roundness, vote
 
 
 def words(text, start=0.0, step=0.3):
@@ -134,16 +134,32 @@ def shares(*pairs):
 
 def test_a_number_the_readings_hold_nearly_as_well_as_the_chosen_one_is_asked_about():
     sixty, sixteen = "turn right sixty degrees", "turn right sixteen degrees"
+    readings = [shares((sixteen, 0.55), (sixty, 0.45)), shares((sixty, 0.5), (sixteen, 0.5)),
+                shares((sixteen, 0.6), (sixty, 0.4))]
+    choice, _ = vote(readings, [hyp("the right sixteen degrees")])
+    assert choice.command == parse(sixteen)  # the most likely stays the chosen command
+    assert [o.text for o in choice.options] == [sixteen, sixty]
+    # clearly ahead (the rival holds less than DOUBT_RATIO of its support): no question
+    readings = [shares((sixteen, 0.8), (sixty, 0.2))] * 3
+    choice, _ = vote(readings, [hyp("the right sixteen degrees")])
+    assert choice.command == parse(sixteen) and choice.options == ()
+    assert 0.2 / 0.8 < DOUBT_RATIO
+
+
+def test_a_rival_less_round_than_the_chosen_number_is_not_asked_about():
+    sixty, sixteen = "turn right sixty degrees", "turn right sixteen degrees"
+    assert roundness(parse(sixty)) > roundness(parse(sixteen))
     readings = [shares((sixty, 0.55), (sixteen, 0.45)), shares((sixteen, 0.5), (sixty, 0.5)),
                 shares((sixty, 0.6), (sixteen, 0.4))]
     choice, _ = vote(readings, [hyp("the right sixty degrees")])
-    assert choice.command == parse(sixty)  # the most likely stays the chosen command
-    assert [o.text for o in choice.options] == [sixty, sixteen]
-    # clearly ahead (the rival holds less than DOUBT_RATIO of its support): no question
-    readings = [shares((sixty, 0.8), (sixteen, 0.2))] * 3
-    choice, _ = vote(readings, [hyp("the right sixty degrees")])
     assert choice.command == parse(sixty) and choice.options == ()
-    assert 0.2 / 0.8 < DOUBT_RATIO
+    # as round as each other (landmarks, "five" / "eight" meters is not): asked
+    nine, eight = "turn until you are facing landmark nine", "turn until you are facing landmark eight"
+    readings = [shares((nine, 0.55), (eight, 0.45))] * 3
+    choice, _ = vote(readings, [])
+    assert [o.until.landmark for o in choice.options] == [9, 8]
+    assert roundness(parse("forward five meters")) > roundness(parse("forward eight meters"))
+    assert roundness(parse("forward half a meter")) > roundness(parse("forward zero point eight meters"))
 
 
 def test_landmarks_and_bounds_are_numbers_too_and_at_most_three_options_are_offered():
