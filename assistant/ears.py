@@ -10,9 +10,11 @@ class Ears:
     inputs. Every utterance is recognised on one worker thread of its own: a Transcriber is one
     stream at a time (its decoders then run on their own threads, voice/recogniser.py)."""
 
-    def __init__(self, model: str | None = None, vad=None):
+    def __init__(self, model: str | None = None, vad=None, **options):
+        """`options`: the Transcriber's other settings (e.g. `level=None`: no streaming gain)."""
         self.model = model
         self.vad = vad
+        self.options = options
         self._transcriber = None
         self._worker = ThreadPoolExecutor(1, thread_name_prefix="teachbot-ears")
 
@@ -20,7 +22,7 @@ class Ears:
         if self._transcriber is None:
             from voice.transcriber import Transcriber
 
-            self._transcriber = Transcriber(self.model, vad=self.vad).open()
+            self._transcriber = Transcriber(self.model, vad=self.vad, **self.options).open()
         return self._transcriber
 
     def _call(self, method: str, *args, **kwargs):

@@ -211,3 +211,30 @@ def test_a_users_stop_ends_the_run_stopped_whatever_the_robot_answers_the_move_a
         assert [e.text for e in events if e.kind is EventKind.REPLY][-1] == "I stopped."
     finally:
         a.close()
+
+
+def test_the_ears_build_their_transcriber_with_the_daemons_voice_settings(monkeypatch):
+    import voice.transcriber
+    from assistant.ears import Ears
+    from cli.main import build_parser
+    from cli.voice import level_from_args, vad_from_args
+
+    built = []
+
+    class Recorded:
+        def __init__(self, model, **settings):
+            built.append((model, settings))
+
+        def open(self):
+            return self
+
+        def __exit__(self, *exc):
+            pass
+
+    monkeypatch.setattr(voice.transcriber, "Transcriber", Recorded)
+    args = build_parser().parse_args(["daemon", "--no-level", "--continue-hangover-ms", "900"])
+    ears = Ears("some-model", vad_from_args(args), **level_from_args(args)).open()
+    ears.close()
+    (model, settings), = built
+    assert model == "some-model" and settings["level"] is None
+    assert settings["vad"].continue_hangover_ms == 900
