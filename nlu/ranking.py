@@ -30,22 +30,25 @@ command, and `vote()` takes the command most readings agree on:
    Each command's support is the mean over the readings of the shares of the hypotheses that
    parse to it (say/save: of the keyword, times the free N-best's share of it, as in
    `_agreed_payload`). A number rival is asked about when it holds at least DOUBT_RATIO of the
-   chosen command's support and its numbers are at least as round as the chosen one's
+   chosen command's support and its amounts are at least as round as the chosen one's
    (`roundness`: people teaching a robot say "fifteen", "half a meter", "sixty", seldom
-   "fifty-eight" or "0.08"; our choice, the paper has no doubt); a say/save rival needs only
-   the ratio. The options are the chosen command first, then the rivals by support, at most
-   MAX_OPTIONS. The chosen command stays `command`, so code that ignores the options acts on
-   the most likely reading.
-   Measured on audio_fixtures/ (bench/voice_bench.py, and the cached readings of 510 files:
-   the base family and 125 others): among the askable pairs, neither the ratio, nor how many
-   frame-shift readings pick each command (mostly 3 of 3 or 2 of 1 for both), nor the free
-   recogniser (it parses to neither in noise) separates a right chosen command from a wrong
-   one; at DOUBT_RATIO 0.4 without the roundness test, 11 of the 16 files asked about had the
-   right command. The rival's roundness does: the right commands asked about were "45 or 48", "1.5
-   or 1.8", "0.5 or 0.08", "15 or 50", "60 or 16", the wrong ones "0.5 degrees or 30 degrees",
-   "0 or 0.5 meters", "landmark 8 or 9". With it, on the cached readings, 9 of 510 files are
-   asked about: 1 of 93 at 10 dB (a wrong landmark, its right one among the options), 1 of
-   249 clean (landmark 9 or 8, right). FRESH_RUN_NUMBERS
+   "fifty-eight" or "0.08"; our choice, the paper has no doubt; landmark numbers are names and
+   always tie); a say/save rival needs only the ratio. The options are the chosen command
+   first, then the rivals by support, at most MAX_OPTIONS. The chosen command stays `command`,
+   so code that ignores the options acts on the most likely reading.
+   Chosen on the recognisers' readings of 510 fixture files (the base family and 125 files of
+   the others): among the askable pairs neither the ratio, nor how many frame-shift readings
+   pick each command (3 of 3 or 2 of 3 for right and wrong alike), nor the free recogniser (in
+   noise it parses to neither) separates a right chosen command from a wrong one; by the ratio
+   alone (0.4), 11 of the 16 files asked about had the right command ("45 or 48", "1.5 or 1.8",
+   "0.5 or 0.08 meters", "15 or 50", "60 or 16"), while the wrong ones were "0.5 or 30
+   degrees", "0 or 0.5 meters", "landmark 8 or 9": the rival's roundness separates them.
+   Measured with bench/voice_bench.py (--family base, --family noise): 14 of 649 files asked
+   about (2.2 %); at 10 dB 2 of 208 (one wrong landmark, its right one among the options, and
+   one right command: 0.5 %), on base clean 1 of 157 (landmark 9 or 8, right); 6 of the 14
+   settle a wrong command, 6 ask about a right one (4 of them at 5 dB), 2 offer neither. Of
+   the 20 files whose command is wrong only in a number, 11 hold the expected command in the
+   readings at all (the others cannot be asked about), and 6 of those are asked about.
 
 Every text is parsed once per utterance (`_Parses`), and the `Choice` carries the command of its
 transcript, so nothing downstream parses it again.
@@ -441,9 +444,10 @@ def _number_roundness(value: float) -> int:
 
 
 def roundness(command: Command) -> int:
-    """The summed `_number_roundness` of the numbers in a command's reply, as spoken (degrees,
-    meters, landmark numbers)."""
-    return sum(_number_roundness(float(m.group())) for m in _NUMBER.finditer(command.reply))
+    """The summed `_number_roundness` of the amounts in a command's reply, as spoken (degrees,
+    meters); landmark numbers are names, none rounder than another, and do not count."""
+    amounts = _LANDMARK.sub("", command.reply)
+    return sum(_number_roundness(float(m.group())) for m in _NUMBER.finditer(amounts))
 
 
 def support(readings: list[list[Hypothesis]], free: list[Hypothesis],
@@ -532,3 +536,4 @@ def _differs_in_numbers(a: Command, b: Command) -> bool:
 
 
 _NUMBER = re.compile(r"\d+(\.\d+)?")
+_LANDMARK = re.compile(r"\blandmark \d+", re.IGNORECASE)
