@@ -47,7 +47,7 @@ command, and `vote()` takes the command most readings agree on:
    about (2.2 %); at 10 dB 2 of 208 (one wrong landmark, its right one among the options, and
    one right command: 0.5 %), on base clean 1 of 157 (landmark 9 or 8, right); 6 of the 14
    settle a wrong command, 6 ask about a right one (4 of them at 5 dB), 2 offer neither. Of
-   the 20 files whose command is wrong only in a number, 11 hold the expected command in the
+   the 20 files whose command is wrong only in a number, 12 hold the expected command in the
    readings at all (the others cannot be asked about), and 6 of those are asked about.
 
 Every text is parsed once per utterance (`_Parses`), and the `Choice` carries the command of its
