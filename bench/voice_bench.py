@@ -35,7 +35,9 @@
 * the targets, PASS or FAIL each, judged on whole command right with a question counted as not
   right (the share right or settled by the question follows each, in brackets);
 * the wall time and the CPU time of the run (all threads).
-The whole run (1004 files) costs about 1000 CPU s: under 15 min on 2 unshared cores.
+The base and noise families (649 files) take 521 CPU s (269 + 252, without the real-time-factor
+table), reverb and unseen voices (132) 114 CPU s: the whole run fits in 15 min on 2 unshared
+cores.
 """
 
 from __future__ import annotations
