@@ -49,9 +49,9 @@ command, and `vote()` takes the command most readings agree on:
    settle a wrong command, 6 ask about a right one (4 of them at 5 dB), 2 offer neither. Of
    the 20 files whose command is wrong only in a number, 12 hold the expected command in the
    readings at all (the others cannot be asked about), and 6 of those are asked about.
-   Checked on families the rule was not chosen on (--family reverb --family "unseen voices",
-   132 files): 4 asked about (3.0 %), 1 settles a wrong command, 2 ask about a right one,
-   1 offers neither.
+   Checked on families the rule was mostly not chosen on (--family reverb --family "unseen
+   voices", 132 files, 10 of them among the 510): 4 asked about (3.0 %), 1 settles a wrong
+   command, 2 ask about a right one, 1 offers neither.
 
 Every text is parsed once per utterance (`_Parses`), and the `Choice` carries the command of its
 transcript, so nothing downstream parses it again.

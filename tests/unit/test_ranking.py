@@ -154,12 +154,14 @@ def test_a_rival_less_round_than_the_chosen_number_is_not_asked_about():
     choice, _ = vote(readings, [hyp("the right sixty degrees")])
     assert choice.command == parse(sixty) and choice.options == ()
     # as round as each other (landmarks, "five" / "eight" meters is not): asked
-    nine, eight = "turn until you are facing landmark nine", "turn until you are facing landmark eight"
+    facing = "turn until you are facing landmark {}"
+    nine, eight = facing.format("nine"), facing.format("eight")
     readings = [shares((nine, 0.55), (eight, 0.45))] * 3
     choice, _ = vote(readings, [])
     assert [o.until.landmark for o in choice.options] == [9, 8]
     assert roundness(parse("forward five meters")) > roundness(parse("forward eight meters"))
-    assert roundness(parse("forward half a meter")) > roundness(parse("forward zero point eight meters"))
+    assert roundness(parse("forward half a meter")) > \
+        roundness(parse("forward zero point eight meters"))
 
 
 def test_landmarks_and_bounds_are_numbers_too_and_at_most_three_options_are_offered():
