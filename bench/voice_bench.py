@@ -26,8 +26,9 @@
   audio fed, each recogniser on its own worker thread);
 * latency from the end of speech to the parsed command, for the short kind (an utterance whose
   end was not held) and the held kind (`Utterance.held`: the words heard could go on, so the
-  pause was waited out up to the long bound), on the base clean fixtures and the pauses family:
-  the VAD hangover (end of speech -> end decision) plus compute (end decision -> parsed command:
+  pause was waited out up to the long bound), on the base clean fixtures and the pauses family,
+  each file heard again with 2 s of silence after it (a fixture's own 0.6 s tail would end the
+  stream before the long bound): the VAD hangover (end of speech -> end decision) plus compute (end decision -> parsed command:
   the final decodes, the vote and the parse). The recognisers are fed while the utterance is
   spoken, so compute is what remains after the hangover; this holds on a live microphone as long
   as the real-time factor of both is below 1, which the table shows. Compute is measured again on
@@ -43,6 +44,7 @@ cores.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import statistics
 import sys
@@ -53,13 +55,15 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from nlu.parser import Command, parse  # noqa: E402
 from nlu import ranking  # noqa: E402
 from nlu.ranking import askable, support  # noqa: E402
-from voice.chunks import CHUNK_S  # noqa: E402
+from voice.chunks import CHUNK_S, CHUNK_SAMPLES  # noqa: E402
 from voice.recogniser import GRAMMAR_LEADS_MS  # noqa: E402
 from voice.replay import file_chunks  # noqa: E402
 from voice.transcriber import Heard, Transcriber  # noqa: E402
@@ -69,6 +73,7 @@ CLEAN_FAMILIES = ("pauses", "far", "reverb", "tempo")  # the ">= 98 %" target, e
 CLEAN_TARGET, NOISE_TARGET, NOISE_TARGET_DB = 0.98, 0.95, 10
 SHORT_P50_TARGET_MS = 350
 LATENCY_FILES = 30  # per latency group, heard again on one thread
+TRAILING_SILENCE_S = 2.0  # silence after each file heard for latency (more than the long bound)
 RTF_FILES = 20  # base clean files fed to each recogniser set for the real-time factor
 
 
@@ -214,31 +219,43 @@ def accuracy_table(groups: dict[tuple[str, str], list[Row]]) -> None:
 
 
 def latency_table(groups: dict[tuple[str, str], list[Row]]) -> dict[str, list[float]]:
-    """Totals in ms by latency group ("base clean, short", ...), hearing again on one thread."""
-    chosen: dict[str, list[Row]] = defaultdict(list)
+    """Totals in ms by latency group ("base clean, short", ...), hearing again on one thread.
+
+    Each file is heard again with TRAILING_SILENCE_S of silence after it: a fixture ends 0.6 s
+    after its speech, before the long bound, so without it a held end would be the file's end."""
+    candidates: dict[str, list[Row]] = defaultdict(list)
     for (fam, cond), rows in groups.items():
         if (fam, cond) == ("base", "clean") or fam == "pauses":
             where = "base clean" if fam == "base" else "pauses"
-            for r in rows:
-                if r.heard.utterance.reason == "silence" and r.heard.utterance.heard_speech:
-                    chosen[f"{where}, {'held' if r.held else 'short'}"].append(r)
+            candidates[where] += [r for r in rows if r.heard.utterance.heard_speech]
     t = Transcriber().open()
+    heard: dict[str, list[Heard]] = defaultdict(list)
+    silence = [np.zeros(CHUNK_SAMPLES, np.int16)] * round(TRAILING_SILENCE_S / CHUNK_S)
+    for where, rows in candidates.items():
+        for r in rows:
+            groups_full = all(len(heard[f"{where}, {kind}"]) >= LATENCY_FILES
+                              for kind in ("short", "held"))
+            if groups_full:
+                break
+            again = t.hear_chunks(itertools.chain(file_chunks(r.heard.source), silence),
+                                  source=r.heard.source)
+            if again.utterance.reason != "silence":
+                continue
+            name = f"{where}, {'held' if again.utterance.held else 'short'}"
+            if len(heard[name]) < LATENCY_FILES:
+                heard[name].append(again)
     totals: dict[str, list[float]] = {}
     print("\n| end of speech -> parsed command (ms) | n | VAD hangover median / p95 "
           "| compute median / p95 | total median / p95 |")
     print("|---|---:|---:|---:|---:|")
     for name in ("base clean, short", "base clean, held", "pauses, short", "pauses, held"):
-        rows = chosen.get(name, [])[:LATENCY_FILES]
-        hangover, compute = [], []
-        for r in rows:
-            again = t.hear_file(r.heard.source)
-            compute.append(again.compute_s * 1000)
-            hangover.append((again.hangover_s or 0.0) * 1000)
+        hangover = [h.hangover_s * 1000 for h in heard[name]]
+        compute = [h.compute_s * 1000 for h in heard[name]]
         total = totals[name] = [a + b for a, b in zip(compute, hangover)]
-        if not rows:
+        if not total:
             print(f"| {name} | 0 | - | - | - |")
             continue
-        print(f"| {name} | {len(rows)} | {statistics.median(hangover):.0f} / "
+        print(f"| {name} | {len(total)} | {statistics.median(hangover):.0f} / "
               f"{percentile(hangover, 0.95):.0f} | {statistics.median(compute):.0f} / "
               f"{percentile(compute, 0.95):.0f} | {statistics.median(total):.0f} / "
               f"{percentile(total, 0.95):.0f} |")
