@@ -68,3 +68,20 @@ def test_listen_once_through_the_cli(vmic):
     result = json.loads(out.strip().splitlines()[-1])
     assert command_key(result["command"]) == command_key(e["expected"]), result["transcript"]
     assert result["file"].startswith("mic:")
+
+
+def test_a_command_with_a_one_second_pause_is_heard_whole_through_the_virtual_mic(vmic):
+    from voice.endpointer import EndReason, VadConfig
+    from voice.recorder import Microphone
+    from voice_fixtures import family_entries, transcriber
+
+    e = next(f for f in family_entries("pauses", "sox 1.0 s") if f["id"] == "pause_turn_degrees")
+    with Microphone("pulse") as mic:
+        player = subprocess.Popen(["paplay", "--device=vmic", str(FIXTURES / e["file"])], env=vmic)
+        try:
+            heard = transcriber().hear_chunks(mic.chunks(), vad=VadConfig(no_speech_timeout_s=10))
+        finally:
+            player.wait(timeout=30)
+    assert heard.utterance.reason == EndReason.SILENCE
+    assert command_key(heard.command.to_dict()) == command_key(e["expected"]), heard.transcript
+    assert heard.utterance.speech_end_s - heard.utterance.start_s > e["pause_s"][1] - e["pause_s"][0]
