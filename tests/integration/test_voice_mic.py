@@ -25,13 +25,12 @@ def vmic():
         yield env
 
 
-@pytest.mark.parametrize("uid", ["fig5_02", "fig5_06", "fig7_02"])
-def test_recorder_vad_and_vosk_hear_a_fixture_played_into_the_virtual_mic(vmic, uid):
+def played_and_heard(vmic, e: dict):
+    """Play fixture `e` into the virtual mic while the recorder, VAD and Vosk hear it."""
     from voice.endpointer import EndReason, VadConfig
     from voice.recorder import Microphone
     from voice_fixtures import transcriber
 
-    e = fixture(uid)
     with Microphone("pulse") as mic:
         player = subprocess.Popen(["paplay", "--device=vmic", str(FIXTURES / e["file"])], env=vmic)
         try:
@@ -40,6 +39,12 @@ def test_recorder_vad_and_vosk_hear_a_fixture_played_into_the_virtual_mic(vmic, 
             player.wait(timeout=30)
     assert heard.utterance.reason == EndReason.SILENCE  # the VAD ended it, not the timeout
     assert command_key(heard.command.to_dict()) == command_key(e["expected"]), heard.transcript
+    return heard
+
+
+@pytest.mark.parametrize("uid", ["fig5_02", "fig5_06", "fig7_02"])
+def test_recorder_vad_and_vosk_hear_a_fixture_played_into_the_virtual_mic(vmic, uid):
+    played_and_heard(vmic, fixture(uid))
 
 
 def test_listen_once_through_the_cli(vmic):
@@ -71,17 +76,8 @@ def test_listen_once_through_the_cli(vmic):
 
 
 def test_a_command_with_a_one_second_pause_is_heard_whole_through_the_virtual_mic(vmic):
-    from voice.endpointer import EndReason, VadConfig
-    from voice.recorder import Microphone
-    from voice_fixtures import family_entries, transcriber
+    from voice_fixtures import family_entries
 
     e = next(f for f in family_entries("pauses", "sox 1.0 s") if f["id"] == "pause_turn_degrees")
-    with Microphone("pulse") as mic:
-        player = subprocess.Popen(["paplay", "--device=vmic", str(FIXTURES / e["file"])], env=vmic)
-        try:
-            heard = transcriber().hear_chunks(mic.chunks(), vad=VadConfig(no_speech_timeout_s=10))
-        finally:
-            player.wait(timeout=30)
-    assert heard.utterance.reason == EndReason.SILENCE
-    assert command_key(heard.command.to_dict()) == command_key(e["expected"]), heard.transcript
+    heard = played_and_heard(vmic, e)
     assert heard.utterance.speech_end_s - heard.utterance.start_s > e["pause_s"][1] - e["pause_s"][0]
