@@ -216,7 +216,7 @@ class Assistant:
                               decoder=str(heard.decoder), confidence=heard.confidence)
         return self._hear(heard.transcript, heard.command, heard_as, timing,
                           alternatives=heard.alternatives,
-                          options=tuple(getattr(heard, "options", ()) or ()))
+                          options=heard.options)
 
     def hear(self, text: str, source: str = "text") -> Reply:
         """One typed utterance from any input; returns the robot's reply (also spoken and

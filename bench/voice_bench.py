@@ -118,7 +118,7 @@ class Row:
 
     @property
     def held(self) -> bool:
-        return bool(getattr(self.heard.utterance, "held", False))
+        return self.heard.utterance.held
 
 
 def spurious(command: Command, expected: dict) -> bool:

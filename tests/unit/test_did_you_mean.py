@@ -170,8 +170,7 @@ def test_the_daemon_asks_with_choices_and_a_typed_answer_settles_it(tmp_path):
 
 def test_a_heard_without_options_is_taught_at_once(tmp_path):
     a, _ = open_assistant(TaskLibrary(tmp_path / "tasks"), tmp_path / "state")
-    plain = heard("turn left")
-    del plain.options  # a voice path that does not give options
+    plain = heard("turn left")  # the recognisers were sure: no options
     assert a.hear_heard(plain, source="audio").reply.startswith("I will turn left")
     a.close()
 
