@@ -8,7 +8,8 @@ VENV ?= .venv
 PYTHON ?= python3
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.teachbot-installed
-DEB_PACKAGES := libportaudio2 espeak-ng sox graphviz pulseaudio pulseaudio-utils libsndfile1
+DEB_PACKAGES := libportaudio2 espeak-ng sox graphviz pulseaudio pulseaudio-utils libsndfile1 \
+  chromium chromium-driver libegl1 libegl-mesa0
 
 .PHONY: setup system python model demo test unit bench clean
 

@@ -12,7 +12,7 @@ import pytest
 from paths import REPO
 
 # Lowest first: a package imports only packages to its left (and third-party code).
-LAYERS = ("api", "graph", "nlu", "voice", "sim", "executor", "assistant", "cli")
+LAYERS = ("api", "graph", "nlu", "voice", "sim", "executor", "assistant", "ui", "cli")
 MAX_SHARE = 0.20  # of all product lines, for any one package
 
 
