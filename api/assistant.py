@@ -16,6 +16,8 @@ remote control; this module is the remote-control part. Everything lives under
 |             |                   | outcome, state change                                          |
 | graph       | queryable         | the task being taught or run: task JSON + current vertex id    |
 | tasks       | queryable         | `{"tasks": [names]}`; `tasks/<task>` -> `{"name", "task"}`     |
+| rename      | queryable         | `{"task": NAME, "to": NEW}` -> `{"name": NEW, "tasks": [...]}`  |
+| delete      | queryable         | `{"task": NAME}` -> `{"deleted": NAME, "tasks": [...]}`        |
 | alive       | liveliness token  | present while the daemon runs                                  |
 
 Bad input is answered with a zenoh error reply whose payload is `{"error": "..."}`, and changes
@@ -35,7 +37,7 @@ Queries are answered in lanes, each with threads of its own, so that no flood of
 delays another: the stop lane (an `instruct` whose text is "stop" or "cancel", and the `stop`
 leaf) is never refused; the release lane holds at most MAX_RELEASE_QUERIES releases, the audio
 lane at most MAX_AUDIO_QUERIES recordings (being recognised or waiting), the text lane (other
-`instruct`s, `graph`, `tasks`) at most MAX_TEXT_QUERIES; beyond that a query is refused as busy.
+`instruct`s, `graph`, `tasks`, `rename`, `delete`) at most MAX_TEXT_QUERIES; beyond that a query is refused as busy.
 
 The robot's own API (`teachbot/robot/<name>/...`) is `api/robot.py`'s; this module only adds the
 assistant's. Like api/robot.py it imports no zenoh, so clients and tests can use it.
@@ -72,6 +74,8 @@ class Leaf(StrEnum):
     EVENTS = "events"
     GRAPH = "graph"
     TASKS = "tasks"
+    RENAME = "rename"  # outside tasks/**, so a role that reads tasks need not change them
+    DELETE = "delete"
     ALIVE = "alive"
 
 
@@ -175,6 +179,72 @@ class Instruct:
             raise AssistantError(f"instruct: 'text' is not valid Unicode: character {bad} is a "
                                  f"lone surrogate ({text[bad]!r}); send UTF-8 text")
         return cls(text)
+
+
+def _task_name(what: str, data: dict, key: str) -> str:
+    """A task name field of a `rename` or `delete` request: a non-empty string."""
+    value = data.get(key)
+    if not isinstance(value, str) or not value.strip():
+        raise AssistantError(f"{what}: {key!r} must be a task name (a non-empty string), got "
+                             f"{printable(json.dumps(value))!s:.60}")
+    if len(value) > MAX_TEXT_CHARS:
+        raise AssistantError(f"{what}: {key!r} is {len(value)} characters long; at most "
+                             f"{MAX_TEXT_CHARS} are allowed")
+    bad = lone_surrogate(value)
+    if bad is not None:
+        raise AssistantError(f"{what}: {key!r} is not valid Unicode: character {bad} is a lone "
+                             "surrogate; send UTF-8 text")
+    return value
+
+
+def _only_keys(what: str, data: Any, allowed: tuple[str, ...]) -> dict:
+    if not isinstance(data, dict):
+        raise AssistantError(f"{what}: expected a JSON object, got {type(data).__name__}")
+    unknown = sorted(set(data) - set(allowed))
+    missing = [key for key in allowed if key not in data]
+    if unknown or missing:
+        said = "; ".join(filter(None, [
+            f"unknown key(s) {', '.join(map(printable, unknown))}" if unknown else "",
+            f"missing {', '.join(missing)}" if missing else ""]))
+        raise AssistantError(f"{what}: {said}; the keys are {', '.join(allowed)}")
+    return data
+
+
+@dataclass(frozen=True)
+class RenameRequest:
+    """The `rename` query: rename the saved task `task` to `to` (its kept versions move with
+    it). Both are task names, looked up in the library only; an unknown `task` is an error
+    that lists the saved tasks, and so is a `to` that another task already has."""
+
+    task: str
+    to: str
+
+    ALLOWED = ("task", "to")
+
+    def to_dict(self) -> dict:
+        return {"task": self.task, "to": self.to}
+
+    @classmethod
+    def from_dict(cls, data: Any) -> "RenameRequest":
+        data = _only_keys("rename", data, cls.ALLOWED)
+        return cls(_task_name("rename", data, "task"), _task_name("rename", data, "to"))
+
+
+@dataclass(frozen=True)
+class DeleteRequest:
+    """The `delete` query: remove the saved task `task` and its kept versions."""
+
+    task: str
+
+    ALLOWED = ("task",)
+
+    def to_dict(self) -> dict:
+        return {"task": self.task}
+
+    @classmethod
+    def from_dict(cls, data: Any) -> "DeleteRequest":
+        data = _only_keys("delete", data, cls.ALLOWED)
+        return cls(_task_name("delete", data, "task"))
 
 
 def _estop_flag(leaf: str, data: Any, wanted: bool) -> None:

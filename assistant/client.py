@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import time
 
-from api.assistant import (AUDIO_ENCODING, DEFAULT_ASSISTANT, JSON_ENCODING, EStopRequest, Instruct,
-                           Leaf, ReleaseRequest, Reply, assistant_key, encode, task_key)
+from api.assistant import (AUDIO_ENCODING, DEFAULT_ASSISTANT, JSON_ENCODING, DeleteRequest,
+                           EStopRequest, Instruct, Leaf, ReleaseRequest, RenameRequest, Reply,
+                           assistant_key, encode, task_key)
 from api import jsonio
 from api.errors import AssistantError
 from api.events import Event
@@ -90,6 +91,16 @@ class AssistantClient:
 
     def task(self, task: str) -> dict:
         return self.query(task_key(self.name, slug(task)))
+
+    def rename(self, task: str, to: str) -> dict:
+        """Rename the saved task `task` to `to`: `{"name": the new name, "tasks": [...]}`."""
+        return self.query(assistant_key(self.name, Leaf.RENAME), encode(RenameRequest(task, to)),
+                          JSON_ENCODING)
+
+    def delete(self, task: str) -> dict:
+        """Delete the saved task `task` and its kept versions: `{"deleted", "tasks": [...]}`."""
+        return self.query(assistant_key(self.name, Leaf.DELETE), encode(DeleteRequest(task)),
+                          JSON_ENCODING)
 
     def follow(self, callback) -> object:
         """Subscribe to `events`: callback(Event) for each; returns the subscriber (undeclare it)."""

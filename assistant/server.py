@@ -1,7 +1,9 @@
 """The daemon's side of the assistant API over zenoh: queryables in lanes, events, alive.
 
 Who sent a query is the server's to say (`source_of`): the `source` of the events it causes is
-never read from the payload.
+never read from the payload. Renaming and deleting a saved task (`rename`, `delete`) go to a
+graph.store.TaskLibrary on the conversation's library folder, by name only, like every lookup
+of the daemon; the library's file lock serialises them with the conversation's saves.
 """
 
 from __future__ import annotations
@@ -9,9 +11,9 @@ from __future__ import annotations
 import json
 from enum import StrEnum
 
-from api.assistant import (DEFAULT_ASSISTANT, JSON_ENCODING, MAX_AUDIO_BYTES, EStopRequest, Instruct,
-                           Leaf, ReleaseRequest, assistant_key, decode_object, encode, error_payload,
-                           tasks_selector)
+from api.assistant import (DEFAULT_ASSISTANT, JSON_ENCODING, MAX_AUDIO_BYTES, DeleteRequest,
+                           EStopRequest, Instruct, Leaf, ReleaseRequest, RenameRequest, State,
+                           assistant_key, decode_object, encode, error_payload, tasks_selector)
 from api.errors import AssistantError, TeachbotError
 from api.events import ErrorEvent, Event
 
@@ -143,6 +145,8 @@ class AssistantServer:
                           (self.key[Leaf.STOP], self._sort_stop),
                           (self.key[Leaf.RELEASE], self._sort_release),
                           (self.key[Leaf.GRAPH], lambda q: (LaneName.TEXT, self._graph)),
+                          (self.key[Leaf.RENAME], self._sort_rename),
+                          (self.key[Leaf.DELETE], self._sort_delete),
                           (tasks_selector(self.name), lambda q: (LaneName.TEXT, self._tasks))):
             self._entities.append(self.session.declare_queryable(
                 key, lambda query, sort=sort: self._dispatch(query, sort)))
@@ -240,6 +244,42 @@ class AssistantServer:
         """A `stop` or `release` payload; none reads as `{}` (a stop needs no words)."""
         payload = self._payload(query)
         return decode_object(payload, what) if len(payload) else {}
+
+    def _sort_rename(self, query):
+        message = RenameRequest.from_dict(decode_object(self._payload(query), "rename"))
+        return LaneName.TEXT, lambda q: self._rename(message)
+
+    def _sort_delete(self, query):
+        message = DeleteRequest.from_dict(decode_object(self._payload(query), "delete"))
+        return LaneName.TEXT, lambda q: self._delete(message)
+
+    def _library(self, task: str, what: str):
+        """The library, for changing the saved task `task`; AssistantError while it runs."""
+        from graph.store import TaskLibrary, normalise_name
+
+        library = TaskLibrary(self.assistant.library.root)
+        path = library.find(task)  # an unknown task: the error lists the saved ones
+        running = self.assistant.state in (State.RUNNING, State.CORRECTING)
+        name = self.assistant.task_name()
+        if running and name is not None and library.path(normalise_name(name)) == path:
+            raise AssistantError(f"{what}: the task {name!r} is running; stop it first")
+        return library
+
+    def _rename(self, message: RenameRequest):
+        from graph.store import normalise_name
+
+        library = self._library(message.task, "rename")
+        library.rename(message.task, message.to)
+        return self.key[Leaf.RENAME], {"name": normalise_name(message.to),
+                                       "tasks": library.names()}
+
+    def _delete(self, message: DeleteRequest):
+        from graph.store import normalise_name
+
+        library = self._library(message.task, "delete")
+        library.delete(message.task)
+        return self.key[Leaf.DELETE], {"deleted": normalise_name(message.task),
+                                       "tasks": library.names()}
 
     def _instruct(self, message: Instruct, source: str):
         reply = self.assistant.hear(message.text, source=source)
