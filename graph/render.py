@@ -1,7 +1,12 @@
 """Pictures of instruction graphs, drawn like the paper's Figures 4b and 5b.
 
 `to_dot(graph)` gives Graphviz DOT source; `render(graph, out)` writes `.dot` source or runs the
-Graphviz `dot` program for `.svg` / `.png`. Each vertex shows its id and a label in the paper's
+Graphviz `dot` program for `.svg` / `.png`; `to_svg(graph)` returns the SVG text (what the web
+page shows). In SVG every vertex node is the group `id="v<N>"` (N its vertex id); with
+`current` (the vertex about to run, or the last one taught) and `visited` (the path taken so
+far, in order) the current node has the class `current` and is filled amber, the visited ones
+the class `visited` and a green fill, and each edge taken between two of them the class
+`visited`, drawn thick. Each vertex shows its id and a label in the paper's
 notation: `ACT: move(5, 0, 0, 0.5, 0.5)` with `STOP landmark[1].distance <= 0.1` for a DoUntil,
 `ACT: say("...")`, `ACT: shutdown`, `COND: landmark[3].visible`, `GOTO 4`. A Conditional's edges
 are labelled true / false, null children lead to one END node, and START points at v0.
@@ -13,6 +18,7 @@ import math
 import shutil
 import subprocess
 import textwrap
+from collections.abc import Iterable
 from pathlib import Path
 
 from api.errors import RenderError
@@ -22,6 +28,10 @@ from graph.vertices import (Action, Condition, Conditional, Do, DoUntil, GoTo, G
 
 FORMATS = (".svg", ".png", ".dot")
 SAY_WRAP_CHARS = 32  # wrap long say texts so a node stays about as wide as a move
+CURRENT_FILL = "#ffd24d"
+VISITED_FILL = "#cdebc5"
+TAKEN_EDGE = "#2e7d32"
+DOT_TIMEOUT_S = 120.0
 
 
 def number(value: float) -> str:
@@ -67,9 +77,14 @@ def label(vertex: Vertex) -> str:
     return f"GOTO {vertex.target}"
 
 
-def to_dot(graph: Graph) -> str:
-    """Graphviz DOT source for `graph` (validated first)."""
+def to_dot(graph: Graph, current: int | None = None, visited: Iterable[int] = ()) -> str:
+    """Graphviz DOT source for `graph` (validated first); `current` and `visited` (the path
+    taken, in order) are marked as the module docstring says. Ids not in the graph are
+    ignored."""
     validate(graph, graph.name or "graph")
+    path = [v for v in visited if 0 <= v < len(graph.vertices)]
+    seen = set(path)
+    taken = set(zip(path, path[1:]))
     lines = ["digraph instruction_graph {",
              '  graph [rankdir=TB, ordering=out, nodesep=0.4, ranksep=0.35, fontname="Helvetica"];',
              '  node [fontname="Helvetica", fontsize=11, shape=box, style="rounded,filled", '
@@ -77,13 +92,16 @@ def to_dot(graph: Graph) -> str:
              '  edge [fontname="Helvetica", fontsize=10, color="#4a5a7a"];']
     if graph.name:
         lines.append(f'  label={_quote(graph.name)}; labelloc=t; fontsize=14;')
-    lines.append('  start [label="START", shape=oval, style=filled, fillcolor="#d8ecd8"];')
+    lines.append('  start [id="start", label="START", shape=oval, style=filled, '
+                 'fillcolor="#d8ecd8"];')
     for vertex in graph.vertices:
-        lines.append(f"  v{vertex.id} [{_node_style(vertex)}label="
+        lines.append(f'  v{vertex.id} [id="v{vertex.id}", {_node_style(vertex)}'
+                     f'{_mark(vertex.id, current, seen)}label='
                      f"{_quote(f'{vertex.id}' + chr(10) + label(vertex))}];")
     ends = any(child is None for vertex in graph.vertices for child in vertex.children)
     if ends or not graph.vertices:  # declared last so a true branch is drawn left of END
-        lines.append('  end [label="END", shape=oval, style=filled, fillcolor="#f0d8d8"];')
+        lines.append('  end [id="end", label="END", shape=oval, style=filled, '
+                     'fillcolor="#f0d8d8"];')
     lines.append(f"  start -> {'end' if graph.start is None else f'v{graph.start}'};")
     for vertex in graph.vertices:
         for slot, child in enumerate(vertex.children):
@@ -93,17 +111,28 @@ def to_dot(graph: Graph) -> str:
                 attributes.append(f'label="{"true" if slot == 0 else "false"}"')
             if isinstance(vertex, GoTo):
                 attributes.append("style=dashed, constraint=false")
+            if (vertex.id, child) in taken:
+                attributes.append(f'class="visited", color="{TAKEN_EDGE}", penwidth=2.5')
             suffix = f" [{', '.join(attributes)}]" if attributes else ""
             lines.append(f"  v{vertex.id} -> {target}{suffix};")
     lines.append("}")
     return "\n".join(lines) + "\n"
 
 
+def _mark(vertex_id: int, current: int | None, visited: set[int]) -> str:
+    """The attributes that mark the current and the visited vertices."""
+    if vertex_id == current:
+        return f'class="current", fillcolor="{CURRENT_FILL}", penwidth=3, '
+    if vertex_id in visited:
+        return f'class="visited", fillcolor="{VISITED_FILL}", '
+    return ""
+
+
 def _node_style(vertex: Vertex) -> str:
     if isinstance(vertex, Conditional):
         return 'shape=diamond, style=filled, fillcolor="#fdf3d6", '
     if isinstance(vertex, GoTo):
-        return 'shape=box, style="dashed,rounded", fillcolor=white, '
+        return 'shape=box, style="dashed,rounded,filled", fillcolor=white, '
     return ""
 
 
@@ -125,17 +154,32 @@ def render(graph: Graph, out: str | Path, dot_program: str = "dot") -> Path:
     if suffix == ".dot":
         out.write_text(source, encoding="utf-8")
         return out
+    _run_dot(source, suffix[1:], dot_program, out)
+    return out
+
+
+def to_svg(graph: Graph, current: int | None = None, visited: Iterable[int] = (),
+           dot_program: str = "dot") -> str:
+    """The SVG picture of `graph`, with `current` and `visited` marked (see `to_dot`)."""
+    return _run_dot(to_dot(graph, current, visited), "svg", dot_program).decode("utf-8")
+
+
+def _run_dot(source: str, form: str, dot_program: str, out: Path | None = None) -> bytes:
+    """Run Graphviz on `source`: into the file `out`, or its output (`form`) returned."""
+    what = out if out is not None else "the picture"
     program = shutil.which(dot_program)
     if program is None:
         raise RenderError(f"the Graphviz program {dot_program!r} is not installed (or not on "
                           "PATH); install Graphviz (Debian: apt-get install graphviz), or write "
                           "DOT source with --out FILE.dot")
+    argv = [program, f"-T{form}"] + (["-o", str(out)] if out is not None else [])
     try:
-        result = subprocess.run([program, f"-T{suffix[1:]}", "-o", str(out)],
-                                input=source.encode("utf-8"), capture_output=True, timeout=120)
+        result = subprocess.run(argv, input=source.encode("utf-8"), capture_output=True,
+                                timeout=DOT_TIMEOUT_S)
     except subprocess.TimeoutExpired:
-        raise RenderError(f"{out}: Graphviz took more than 120 s; try --out FILE.dot") from None
+        raise RenderError(f"{what}: Graphviz took more than {DOT_TIMEOUT_S:g} s; try --out "
+                          "FILE.dot") from None
     if result.returncode != 0:
-        raise RenderError(f"{out}: Graphviz failed: "
+        raise RenderError(f"{what}: Graphviz failed: "
                           f"{result.stderr.decode('utf-8', 'replace').strip()}")
-    return out
+    return result.stdout
