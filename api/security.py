@@ -9,7 +9,7 @@ access control (`access_control`). This module holds what they share:
   The same table is written out as the ACL every process enforces on its ingress
   (`acl_config`), and checked locally by `SecureSession` before a message leaves.
 - identities: every process shows a certificate whose common name is its identity. For the
-  assistant, operator and viewer the identity is the role; each robot has its own,
+  assistant, operator, viewer and router the identity is the role; each robot has its own,
   `robot.<name>` (`robot_identity`), whose grants name its own keys only
   (`teachbot/robot/<name>/state`, ...), so one robot of a fleet cannot publish as another.
 - `SecureSetup`: the files `teachbot secure init` writes, and where an identity's config lives.
@@ -57,6 +57,7 @@ class Role(StrEnum):
     ASSISTANT = "assistant"  # the daemon: runs tasks on the robot, serves its own keys
     OPERATOR = "operator"  # remote, run and the other clients that drive and teach
     VIEWER = "viewer"  # a client that only watches, and may latch the e-stop
+    ROUTER = "router"  # `teachbot router`: forwards what the others send, originates nothing
 
 
 class Action(StrEnum):
@@ -123,6 +124,10 @@ GRANTS: dict[Role, tuple[Grant, ...]] = {
     Role.VIEWER: EVERY_ROLE + (
         _grant([Action.QUERY], *READ_TASKS),
     ),
+    # A router's links carry every peer's messages, so what arrives from it may be anything
+    # some role may send: the router's own ACL has checked each one against its sender's
+    # certificate on the sender's link (ingress), before forwarding it.
+    Role.ROUTER: (_grant(tuple(Action), EVERYTHING),),
 }
 
 
@@ -172,11 +177,11 @@ def parse_identity(identity: str) -> tuple[Role, str | None]:
     try:
         role = Role(role)
     except ValueError:
-        raise RobotError(f"unknown identity {identity!r}: assistant, operator, viewer or "
-                         "robot.NAME") from None
+        raise RobotError(f"unknown identity {identity!r}: assistant, operator, viewer, "
+                         "router or robot.NAME") from None
     if (role is Role.ROBOT) != bool(dot) or (dot and not robot):
-        raise RobotError(f"unknown identity {identity!r}: assistant, operator, viewer or "
-                         "robot.NAME")
+        raise RobotError(f"unknown identity {identity!r}: assistant, operator, viewer, "
+                         "router or robot.NAME")
     if robot:
         robot_identity(robot)  # validates the name
     return role, robot or None

@@ -2,7 +2,7 @@
 it, renew its keys or passwords, and say what a set-up exposes.
 
 `init DIR` writes a small CA, one certificate and key per identity (common name = the
-identity: `assistant`, `operator`, `viewer`, and `robot.<name>` for each robot), a zenoh usrpwd
+identity: `assistant`, `operator`, `viewer`, `router`, and `robot.<name>` for each robot), a zenoh usrpwd
 dictionary with a random password per identity, the ACL (`api.security.acl_config`) and one
 zenoh config file per identity that uses all of them, with the safe defaults (peer mode, no
 multicast scouting, loopback endpoints). `add-robot` adds a robot's identity from the same CA
@@ -24,6 +24,7 @@ from api.robot import DEFAULT_ROBOT
 from api.security import (ACL_FILE, CA_CERT, CA_KEY, CREDENTIALS, Role, acl_config, cert_file,
                           config_file, dumps, identities, key_file, parse_identity,
                           policy_summary, robot_identity, robots_of)
+from api.router import DEFAULT_ROUTER_PORT as ROUTER_PORT
 from api.session import DEFAULT_HOST, DEFAULT_PORT, parse_tcp_endpoint
 
 CA_DAYS = 3650
@@ -193,6 +194,12 @@ def add_robots(root: Path, robots: list[str], hosts: list[str] = ()) -> list[str
         passwords[identity] = secrets.token_urlsafe(24)
     _write_credentials(root, passwords)
     _write(root / ACL_FILE, dumps({"access_control": acl}).encode())
+    missing = [i for i in identities(known) if not (root / config_file(i)).is_file()]
+    for identity in missing:  # a set-up from before an identity existed (the router) gets it
+        _new_leaf(root, ca_key, ca, identity, names)
+        passwords[identity] = secrets.token_urlsafe(24)
+    new += missing
+    _write_credentials(root, passwords)
     for identity in identities(everyone):
         if identity in new:
             config = role_config(root, identity, passwords[identity], acl, port)
@@ -323,11 +330,14 @@ def role_config(root: Path, identity: str, password: str, acl: dict, port: int) 
     connects there instead: `api.session.build_config`); the others connect to it and listen
     on a free loopback port for their peers. The clients (operator, viewer) fail at once when
     they cannot reach or authenticate to it; the assistant, a server, keeps trying, as zenoh's
-    peers do."""
+    peers do. The router listens on zenoh's router port on loopback (`teachbot router
+    --listen` moves it) and connects nowhere."""
     role = parse_identity(identity)[0]
     robot = f"tls/{DEFAULT_HOST}:{port}"
     listen = [robot] if role is Role.ROBOT else [f"tls/{DEFAULT_HOST}:0"]
     connect = {"endpoints": [] if role is Role.ROBOT else [robot]}
+    if role is Role.ROUTER:  # `teachbot router --listen` says where; nobody it connects to
+        listen, connect = [f"tls/{DEFAULT_HOST}:{ROUTER_PORT}"], {"endpoints": []}
     if role in (Role.OPERATOR, Role.VIEWER):
         connect.update(exit_on_failure=True, timeout_ms=0)
     files = {name: str(root / name) for name in (CA_CERT, cert_file(identity),

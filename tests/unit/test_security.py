@@ -19,7 +19,7 @@ from api.session import build_config, free_endpoint, is_loopback, refusal, user_
 from cli.main import main
 from cli.secure import add_robots, init
 
-EVERYONE = ["robot.cobot", "assistant", "operator", "viewer"]  # a default set-up's identities
+EVERYONE = ["robot.cobot", "assistant", "operator", "viewer", "router"]  # a default set-up's identities
 
 E = "tls/127.0.0.1:7461"
 
@@ -380,7 +380,7 @@ def test_the_credentials_give_each_role_its_own_random_password(setup_dir):
     lines = (setup_dir / CREDENTIALS).read_text().splitlines()
     users = dict(line.split(":", 1) for line in lines)
     assert set(users) == set(EVERYONE)
-    assert len(set(users.values())) == 4 and all(len(p) >= 24 for p in users.values())
+    assert len(set(users.values())) == len(EVERYONE) and all(len(p) >= 24 for p in users.values())
 
 
 def test_each_role_file_uses_mutual_tls_its_password_and_the_acl(setup_dir):
