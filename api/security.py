@@ -108,18 +108,19 @@ EVERY_ROLE = (
     _grant([Action.QUERY], f"{ASSISTANT}/stop"),
 )
 READ_TASKS = (f"{ASSISTANT}/graph", f"{ASSISTANT}/tasks", f"{ASSISTANT}/tasks/**")
+EDIT_TASKS = (f"{ASSISTANT}/rename", f"{ASSISTANT}/delete")  # renaming and deleting saved tasks
 # What each role may do whatever its name. A robot may do more on its own keys (`grants`).
 GRANTS: dict[Role, tuple[Grant, ...]] = {
     Role.ROBOT: EVERY_ROLE,
     Role.ASSISTANT: EVERY_ROLE + ROBOT_CONTROL + (
         _grant(SERVE, f"{ASSISTANT}/instruct", f"{ASSISTANT}/audio", f"{ASSISTANT}/stop",
-               f"{ASSISTANT}/release", *READ_TASKS),
+               f"{ASSISTANT}/release", *READ_TASKS, *EDIT_TASKS),
         _grant([Action.PUT], f"{ASSISTANT}/events"),
         _grant([Action.LIVELINESS_TOKEN], f"{ASSISTANT}/alive"),
     ),
     Role.OPERATOR: EVERY_ROLE + ROBOT_CONTROL + (
         _grant([Action.QUERY], f"{ASSISTANT}/instruct", f"{ASSISTANT}/audio",
-               f"{ASSISTANT}/release", *READ_TASKS),
+               f"{ASSISTANT}/release", *READ_TASKS, *EDIT_TASKS),
     ),
     Role.VIEWER: EVERY_ROLE + (
         _grant([Action.QUERY], *READ_TASKS),
