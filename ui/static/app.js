@@ -6,10 +6,11 @@
 //
 // `window.teachbot` holds what the page measured (for the browser tests and bench/ui_bench.py):
 // `pushes` (one {release, speechEnd, replyShown, reply} per push-to-talk, page clock in ms),
-// `events` (one {seq, kind, time, shown} per event shown, epoch s), `frames` (camera frames
-// shown) and `fps`.
+// `events` (one {seq, kind, time, shown} per event shown, epoch s), `currents` (one {id, source,
+// shown} each time the graph's highlighted vertex changes), `frames` (camera frames shown) and
+// `fps`; `sendRecording(wav)` sends a WAV as a push-to-talk recording does.
 
-import {MAX_UPLOAD_BYTES, Recorder, microphoneError} from "./audio.js";
+import {Recorder, microphoneError} from "./audio.js";
 import {Link, RequestError, request} from "./connection.js";
 import {GraphView} from "./graph.js";
 
@@ -17,7 +18,7 @@ const $ = (id) => document.getElementById(id);
 const REPLY_WAIT_MS = 15000;  // how long a reply may take to come as an event before it is shown from the answer
 const FPS_WINDOW_MS = 2000;
 
-const measured = {pushes: [], events: [], frames: 0, fps: 0, spoken: 0, postAudio};
+const measured = {pushes: [], events: [], currents: [], frames: 0, fps: 0, spoken: 0, sendRecording};
 window.teachbot = measured;
 
 // -- errors -------------------------------------------------------------------------------------
@@ -275,11 +276,12 @@ async function instruct(text) {
   return reply;
 }
 
-async function postAudio(wav) {
-  if (wav.size > MAX_UPLOAD_BYTES) {
-    throw new RequestError(`the recording is too big: ${(wav.size / 1048576).toFixed(1)} MiB, the limit is 16 MiB`, 413);
-  }
-  return request("POST", "/api/audio", wav);
+/** Sends a recording to the assistant and shows what it heard; its Reply, or null. */
+async function sendRecording(wav) {
+  const reply = await act("audio", () => request("POST", "/api/audio", wav));
+  if (reply) showHeard(reply.transcript, reply.decoder, reply.confidence);
+  else $("heard").textContent = "";
+  return reply;
 }
 
 const recorder = new Recorder({
@@ -328,12 +330,8 @@ async function releaseTalk() {
   $("heard").textContent = `sending ${recording.seconds.toFixed(1)} s at ${recording.rateHz} Hz…`;
   const push = {release, speechEnd: recording.speechEnd, seconds: recording.seconds, rateHz: recording.rateHz,
     replyShown: null, reply: null, transcript: null};
-  const reply = await act("audio", () => postAudio(recording.wav));
-  if (!reply) {
-    $("heard").textContent = "";
-    return;
-  }
-  showHeard(reply.transcript, reply.decoder, reply.confidence);
+  const reply = await sendRecording(recording.wav);
+  if (!reply) return;
   push.reply = reply.reply;
   push.transcript = reply.transcript;
   push.replyShown = await replyShown(reply.reply, release);
@@ -411,6 +409,9 @@ function showGraph(message) {
   $("graph-caption").textContent = caption ? `— ${caption}` : "";
   try {
     const current = graphView.show(message.svg);
+    if ((current || "") !== $("graph").dataset.current) {
+      measured.currents.push({id: current, source: reply.source || null, shown: Date.now() / 1000});
+    }
     $("graph").dataset.current = current || "";
     $("graph").dataset.source = reply.source || "";
     setError("graph", null);
