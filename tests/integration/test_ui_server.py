@@ -1,0 +1,256 @@
+"""`teachbot ui`'s server against a real sim and a real daemon: the bridge (ui/bridge.py) with
+its own zenoh session, and the Starlette app on it (Starlette's TestClient speaks HTTP and
+WebSocket to it in-process); one test runs `teachbot ui` as its own process.
+
+What the page relies on: the targets come from the `alive` tokens, instructions and tasks go
+through the daemon, events reach a /ws client, the graph's SVG highlights the vertex after a
+step, the camera WebSocket gives JPEG frames that change while the robot turns, rename and
+delete, the e-stop latches and releases, and the errors (no daemon, unknown task, bad JSON,
+a recording over the limit) are JSON with the right status.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import socket
+import subprocess
+import time
+import urllib.request
+
+import pytest
+
+from api.session import open_session
+from daemon_fixtures import DaemonProcess, daemons, teachbot  # noqa: F401 (fixture)
+from paths import REPO
+from sim_fixtures import SimProcess
+from ui.app import create_app
+from ui.bridge import Bridge
+from ui_http import Served, free_port, receive_json, receive_until
+
+pytestmark = pytest.mark.integration
+
+TIMEOUT_S = 60.0  # generous: the machine is shared
+
+
+def wait_until(predicate, timeout_s: float = TIMEOUT_S, what: str = "the condition"):
+    deadline = time.monotonic() + timeout_s
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{what} did not happen within {timeout_s:g} s")
+        time.sleep(0.1)
+
+
+@pytest.fixture
+def sim():
+    sim = SimProcess(world="empty")
+    yield sim
+    sim.close()
+
+
+@pytest.fixture
+def server(sim, daemons):  # noqa: F811 (fixture)
+    daemon = daemons(sim.endpoint, extra=("--no-voice",))
+    session = open_session(connect=[daemon.endpoint, sim.endpoint], listen=[])
+    bridge = Bridge(session, daemon.name, sim.name).open()
+    client = Served(create_app(bridge))
+    wait_until(lambda: bridge.assistant_alive() and bridge.robot_alive(), what="both alive")
+    yield client, bridge, daemon, sim
+    client.close()
+    bridge.close()
+    session.close()
+
+
+def test_targets_come_from_the_alive_tokens(server):
+    client, bridge, daemon, sim = server
+    targets = client.get("/api/targets").json()
+    assert targets == {"assistants": ["teachbot"], "robots": ["cobot"],
+                       "assistant": "teachbot", "robot": "cobot"}
+    assert client.post("/api/select", {"robot": "nobody"}).json()["robot"] == "nobody"
+    with client.websocket("/ws") as ws:
+        status = receive_json(ws)
+        assert status["type"] == "status"
+        assert (status["assistant"], status["robot"]) == ("up", "down")
+    assert client.post("/api/select", {"robot": "no/slash"}).status == 400
+    assert client.post("/api/select", {"robot": "cobot"}).json()["robot"] == "cobot"
+
+
+def test_teach_and_run_through_the_server(server):
+    client, bridge, daemon, sim = server
+    with client.websocket("/ws") as ws:
+        assert receive_json(ws)["type"] == "status"
+        reply = client.post("/api/instruct", {"text": "turn left 90 degrees"})
+        assert reply.status == 200, reply.body
+        assert reply.json()["state"] == "teaching"
+        assert "turn left" in reply.json()["reply"].lower()
+        heard = receive_until(ws, lambda m: m["type"] == "event"
+                              and m["event"]["kind"] == "heard", "heard event")
+        assert heard["event"]["text"] == "turn left 90 degrees"
+        picture = receive_until(ws, lambda m: m["type"] == "graph"
+                                and len(m["graph"]["graph"]["vertices"]) == 1, "graph")
+        assert re.search(r'<g id="v0" class="node current"', picture["svg"])
+        for text in ("forward 0.2 meters", "stop", "save spin"):
+            assert client.post("/api/instruct", {"text": text}).status == 200
+        assert client.get("/api/tasks").json()["tasks"] == ["spin"]
+        shown = client.get("/api/tasks/spin").json()
+        assert shown["name"] == "spin" and len(shown["task"]["vertices"]) == 2
+        assert 'id="v1"' in shown["svg"]
+        assert client.post("/api/tasks/spin/run").json()["reply"].startswith("Running")
+        # after the first step, vertex 1 is about to run and vertex 0 was visited
+        stepped = receive_until(ws, lambda m: m["type"] == "graph"
+                                and m["graph"].get("source") == "run"
+                                and m["graph"].get("current") == 1, "graph after a step")
+        assert re.search(r'<g id="v1" class="node current"', stepped["svg"])
+        assert re.search(r'<g id="v0" class="node visited"', stepped["svg"])
+        receive_until(ws, lambda m: m["type"] == "event"
+                      and m["event"]["kind"] == "outcome", "outcome")
+        robot = receive_until(ws, lambda m: m["type"] == "robot", "robot")
+        assert set(robot["state"]["pose"]) == {"x", "y", "theta"}
+        assert isinstance(robot["landmarks"], list)
+    graph = client.get("/api/graph").json()
+    assert graph["graph"]["graph"]["vertices"] and 'id="v0"' in graph["svg"]
+
+
+def test_rename_and_delete(server):
+    client, bridge, daemon, sim = server
+    for text in ("forward 0.1 meters", "stop", "save little"):
+        assert client.post("/api/instruct", {"text": text}).status == 200
+    renamed = client.post("/api/tasks/little/rename", {"to": "Tiny Step"})
+    assert renamed.status == 200, renamed.body
+    assert renamed.json() == {"name": "tiny step", "tasks": ["tiny step"]}
+    missing = client.get("/api/tasks/little")
+    assert missing.status == 404
+    assert missing.json()["error"].startswith("no task named 'little'; saved tasks: 'tiny step'")
+    assert client.post("/api/tasks/nothing/rename", {"to": "x"}).status == 404
+    deleted = client.delete("/api/tasks/tiny step")
+    assert deleted.json() == {"deleted": "tiny step", "tasks": []}
+    assert client.delete("/api/tasks/tiny step").status == 404
+
+
+def test_the_estop_latches_and_releases(server):
+    client, bridge, daemon, sim = server
+    latched = client.post("/api/stop")
+    assert latched.status == 200, latched.body
+    assert latched.json()["estop"] is True
+    sim.wait_for(lambda: sim.state() is not None and sim.state().estop, TIMEOUT_S)
+    released = client.post("/api/release")
+    assert released.json()["estop"] is False
+    sim.wait_for(lambda: not sim.state().estop, TIMEOUT_S)
+
+
+def test_errors_are_json_with_a_status(server):
+    client, bridge, daemon, sim = server
+    bad = client.request("POST", "/api/instruct", b"{nope", "application/json")
+    assert bad.status == 400 and "not JSON" in bad.json()["error"]
+    plain = client.request("POST", "/api/instruct", b'{"text": "x"}', "text/plain")
+    assert plain.status == 415
+    assert client.post("/api/instruct", {"text": 3}).status == 400
+    long = client.post("/api/instruct", {"text": "x" * 1001})
+    assert long.status == 400 and "at most 1000" in long.json()["error"]
+    big = client.request("POST", "/api/audio", b"\0" * (16 * 1024 * 1024 + 1), "audio/wav")
+    assert big.status == 413 and "at most" in big.json()["error"]
+    refused = client.request("POST", "/api/audio", b"RIFF....", "audio/wav")
+    assert refused.status == 400 and refused.json()["error"]
+    assert client.get("/api/tasks/nope").status == 404
+    assert client.get("/api/speech?text=" + "x" * 1001).status == 400
+    wav = client.get("/api/speech?text=I%20will%20turn%20left.")
+    assert wav.status == 200 and wav.headers.get("content-type") == "audio/wav"
+    assert wav.body[:4] == b"RIFF" and len(wav.body) > 10_000
+
+
+def test_daemon_gone_and_back(server):
+    client, bridge, daemon, sim = server
+    with client.websocket("/ws") as ws:
+        assert receive_json(ws)["assistant"] == "up"
+        daemon.close()
+        down = receive_until(ws, lambda m: m["type"] == "status" and m["assistant"] == "down",
+                             "status down")
+        assert down["assistants"] == []
+        gone = client.post("/api/instruct", {"text": "forward 1 meter"})
+        assert gone.status == 503 and "no teachbot daemon named 'teachbot'" in \
+            gone.json()["error"]
+        assert client.get("/api/tasks").status == 503
+        # with no daemon the e-stop goes to the robot itself
+        latched = client.post("/api/stop")
+        assert latched.status == 200 and latched.json()["estop"] is True
+        assert "directly" in latched.json()["reply"]
+        assert client.post("/api/release").json()["estop"] is False
+        daemon.start()
+        receive_until(ws, lambda m: m["type"] == "status" and m["assistant"] == "up",
+                      "status up again")
+    assert client.post("/api/instruct", {"text": "forward 1 meter"}).status == 200
+
+
+def test_camera_frames_change_while_the_robot_turns(server):
+    import cv2
+    import numpy as np
+
+    client, bridge, daemon, sim = server
+    with client.websocket("/ws/camera") as ws:
+        first = ws.recv(timeout=TIMEOUT_S)
+        assert first[:2] == b"\xff\xd8"  # JPEG
+        sim.cmd_vel(wz=0.8)
+        frames = []
+        deadline = time.monotonic() + TIMEOUT_S
+        while len(frames) < 10 and time.monotonic() < deadline:
+            sim.cmd_vel(wz=0.8)  # the watchdog stops a velocity not sent again
+            frames.append(ws.recv(timeout=TIMEOUT_S))
+        sim.cmd_vel()
+    images = [cv2.imdecode(np.frombuffer(f, np.uint8), cv2.IMREAD_GRAYSCALE)
+              for f in [first] + frames]
+    assert all(image is not None for image in images)
+    change = max(float(np.mean(cv2.absdiff(images[0], image))) for image in images[1:])
+    assert change > 2.0, f"the frames hardly changed while the robot turned ({change:.2f})"
+
+
+def test_landmarks_are_boxed_and_numbered_on_the_frame():
+    """The annotator on a real sim frame facing landmark 1 (2 m ahead in the empty world)."""
+    from ui.camera import Annotator
+
+    sim = SimProcess(world="empty", endpoint=None)
+    try:
+        jpeg = sim.camera_jpeg()
+    finally:
+        sim.close()
+    annotated, ids = Annotator().annotate(jpeg)
+    assert ids == [1]
+    assert annotated[:2] == b"\xff\xd8" and annotated != jpeg
+
+
+def test_teachbot_ui_serves_the_page_and_the_targets(sim):
+    port = free_port()
+    process = subprocess.Popen(teachbot("ui", "--port", port, "--connect", sim.endpoint),
+                               cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        url = f"http://127.0.0.1:{port}"
+
+        def targets():
+            try:
+                with urllib.request.urlopen(f"{url}/api/targets", timeout=5) as answer:
+                    data = json.loads(answer.read())
+            except OSError:
+                return None
+            return data if data["robots"] == ["cobot"] else None
+
+        assert wait_until(targets, what="the targets")["assistant"] == "teachbot"
+        with urllib.request.urlopen(f"{url}/", timeout=5) as page:
+            assert b"<html" in page.read().lower()
+        request = urllib.request.Request(f"{url}/api/tasks")
+        with pytest.raises(urllib.error.HTTPError) as refused:
+            urllib.request.urlopen(request, timeout=10)
+        assert refused.value.code == 503
+        assert "no teachbot daemon" in json.loads(refused.value.read())["error"]
+    finally:
+        process.terminate()
+        process.wait(15)
+        process.stderr.close()
+
+
+def test_a_remote_bind_needs_allow_remote_and_secure():
+    for extra, said in ((), "not a loopback address"), (("--allow-remote",), "needs --secure"):
+        result = subprocess.run(teachbot("ui", "--host", "0.0.0.0", *extra), cwd=REPO,
+                                capture_output=True, text=True, timeout=60)
+        assert result.returncode == 2 and said in result.stderr
