@@ -31,6 +31,20 @@ confirmed with the usual prompt. A previous utterance that was not understood (a
 "forward until you are 0.5 meters") is completed the same way. Any other fragment is answered with
 what is missing and an example of the whole step, and changes nothing.
 
+Several steps in one utterance (a `SEQUENCE`, nlu/parser.py) are taught in order, as if said
+one by one, and confirmed in one reply ("I will go forward for 2 meters, then turn left for 90
+degrees. What should I do next?"); a block opened last is asked about by its prompt ("What
+should I do if Landmark 3 is seen?"). A step the dialogue refuses ("end if" with no if open)
+takes back the steps before it: nothing of the utterance is taught. "undo" after a sequence
+removes all of its steps.
+
+Saved tasks: "what does NAME do" is answered with the task's description (graph/describe.py);
+"in NAME, after step 3, add turn left" (and delete / change / before) edits the saved task by the
+description's step numbers (graph/edit.py), saves it as a new version (the library keeps the old
+one) and confirms with the edited step's description; the task being taught is edited only once
+it is finished and saved. "try NAME" (a dry run) and "run NAME on ROBOT" go to callbacks the
+assistant passes in; without them the robot says how to do it. These work after "stop" too.
+
 Did you mean: when the speech recogniser cannot tell two or three commands apart (`options`,
 which differ only in a number, a landmark, or say/save), the robot asks ("Did you say 60 or 16
 degrees?", "Did you say landmark 3 or landmark 8?", "Should I say hello, or save the task as
@@ -52,13 +66,15 @@ from typing import TextIO
 
 from graph.builder import BlockKind, GraphBuilder
 from api.errors import TeachbotError
+from graph import edit as task_edit
+from graph.describe import describe as describe_task
 from graph.vertices import Graph, Move, Predicate, Say, VertexType
 
 from nlu import keywords, replies
 from nlu.keywords import Keyword
 from nlu.numbers import find_numbers
-from nlu.parser import (Amount, AmountKind, Block, Command, CommandKind, Fragment, parse,
-                        read_fragment, tokenize)
+from nlu.parser import (Amount, AmountKind, Block, Command, CommandKind, EditOp, Fragment,
+                        parse, phrase, read_fragment, tokenize)
 
 NEXT = replies.NEXT
 
@@ -113,12 +129,21 @@ class Dialogue:
 
     def __init__(self, library=None, name: str | None = None,
                  runner: Callable[[str], str] | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, *,
+                 dry_runner: Callable[[str, str | None], str] | None = None,
+                 robot_runner: Callable[[str, str], str] | None = None,
+                 robots: Sequence[str] = ()) -> None:
         """`library`: a `graph.store.TaskLibrary` for save/load (None: no library).
         `name`: save the finished task under this name (`teach --save NAME`).
         `runner`: called with a task name for "run NAME"; returns the robot's reply.
-        `clock`: seconds, for the continuation window (tests inject their own)."""
+        `clock`: seconds, for the continuation window (tests inject their own).
+        `dry_runner`: called with a task name and a robot name (or None: the default robot) for
+        "try NAME"; returns the spoken summary. `robot_runner`: called with a task name and a
+        robot name for "run NAME on ROBOT". `robots`: the robot names the parser knows."""
         self.library = library
+        self.dry_runner = dry_runner
+        self.robot_runner = robot_runner
+        self.robots = tuple(robots)
         self.clock = clock
         self.question: Question | None = None  # a did-you-mean question being asked
         self._last_at: float | None = None  # when the last utterance was heard
@@ -129,6 +154,7 @@ class Dialogue:
         self.done = False
         self.turns: list[Turn] = []
         self._steps: list[str] = []  # a description per builder step, for "I removed ..."
+        self._groups: list[int] = []  # builder steps per utterance: "undo" takes back one group
         self._final: Graph | None = None
 
     @property
@@ -144,7 +170,7 @@ class Dialogue:
         meant. `now`: when the utterance was heard, in the clock's seconds (None: the clock)."""
         now = self.clock() if now is None else now
         if command is None:
-            command = parse(text)
+            command = parse(text, robots=self.robots)
         previous = self.turns[-1] if self.turns else None
         within = self._last_at is not None and now - self._last_at <= AMEND_WINDOW_S
         turn = None
@@ -172,7 +198,7 @@ class Dialogue:
     def _handle(self, command: Command) -> Turn:
         if not command.understood:
             return Turn(command, command.reply, self.done)
-        if self.done:
+        if self.done and command.kind not in AFTER_STOP_KINDS:
             return self._after_stop(command)
         return self._HANDLERS[command.kind](self, command)
 
@@ -204,6 +230,7 @@ class Dialogue:
             return replace(self._handle(whole), taught_text=whole.text)
         self.builder.undo()
         self._steps.pop()
+        self._groups.pop()
         turn = self._handle(whole)
         if not turn.changed:  # cannot happen for a step of the same kind; keep the old one
             self._handle(before)
@@ -238,7 +265,17 @@ class Dialogue:
 
     def _step(self, command: Command, description: str, reply: str) -> Turn:
         self._steps.append(description)
+        self._groups.append(1)
         return Turn(command, reply, changed=True)
+
+    def _take_back(self, count: int) -> list[str]:
+        """Undo the last `count` builder steps; their descriptions, in the order taught."""
+        removed = []
+        for _ in range(count):
+            if not self.builder.undo():
+                break
+            removed.append(self._steps.pop())
+        return removed[::-1]
 
     def _save(self, name: str, graph: Graph) -> Path:
         if self.library is None:
@@ -363,6 +400,12 @@ class Dialogue:
                           f"{NEXT}")
 
     def _run(self, command: Command) -> Turn:
+        if command.robot is not None:
+            if self.robot_runner is not None:
+                return Turn(command, self.robot_runner(command.name, command.robot),
+                            self.done, run=command.name)
+            return Turn(command, self._with_prompt(
+                replies.cannot_run_on(command.name, command.robot)), self.done, run=command.name)
         if self.runner is not None:
             return Turn(command, self.runner(command.name), run=command.name)
         return Turn(command, f"I cannot run a task while I am being taught. When we are done, "
@@ -382,11 +425,140 @@ class Dialogue:
                              f"(teachbot run --correct). {NEXT}")
 
     def _cancel(self, command: Command) -> Turn:
-        if not self.builder.undo():
+        count = self._groups.pop() if self._groups else 1
+        removed = self._take_back(count)
+        if not removed:
             return Turn(command, f"There is no step to remove. {NEXT}")
-        removed = self._steps.pop()
-        return Turn(command, f"I removed the last step: {removed}. {self._prompt()}",
-                    changed=True)
+        if len(removed) == 1:
+            return Turn(command, f"I removed the last step: {removed[0]}. {self._prompt()}",
+                        changed=True)
+        return Turn(command, f"I removed the last {len(removed)} steps: {', '.join(removed)}. "
+                             f"{self._prompt()}", changed=True)
+
+    # --- several steps in one utterance ----------------------------------------------------
+
+    def _sequence(self, command: Command) -> Turn:
+        """Teach the steps in order; one refused takes back the ones before it."""
+        groups = len(self._groups)
+        phrases: list[str] = []
+        notes: list[str] = []
+        saved = None
+        last: Turn | None = None
+        for step in command.steps:
+            turn = self._handle(step)
+            last = turn
+            if step.kind in (CommandKind.SAVE, CommandKind.STOP):
+                saved = turn.saved or saved
+                if step.kind == CommandKind.SAVE:
+                    notes.append(turn.reply.replace(NEXT, "").strip())
+                continue
+            if not turn.changed:
+                self._take_back(sum(self._groups[groups:]))
+                del self._groups[groups:]
+                return Turn(command, f"{replies.SEQUENCE_REFUSED} {turn.reply}", self.done)
+            phrases.append(self._phrase(step))
+        taught = sum(self._groups[groups:])
+        del self._groups[groups:]
+        if taught:
+            self._groups.append(taught)
+        while phrases and replies.is_opener(phrases[-1]):
+            phrases.pop()  # the prompt asks about a block opened last
+        for k in range(len(phrases) - 1, 0, -1):  # "end if, end if": an empty other case
+            if phrases[k - 1] == "otherwise" and phrases[k] == "end the if":
+                del phrases[k - 1]
+        said = [f"{replies.steps_sentence(phrases)}."] if phrases else []
+        if command.steps[-1].kind == CommandKind.STOP:
+            tail = last.reply
+        else:
+            tail = self._prompt()
+        reply = " ".join([*said, *notes, tail])
+        return Turn(command, reply, self.done, changed=taught > 0, saved=saved)
+
+    def _phrase(self, step: Command) -> str:
+        """A step just taught, as a part of the confirming sentence."""
+        if step.kind == CommandKind.END:
+            return {"the start of the other case": "otherwise", "the end of the if": "end the if",
+                    "the end of the loop": "end the loop"}.get(self._steps[-1], "end the block")
+        if step.kind == CommandKind.LOAD:
+            return f"do {step.name}"
+        return phrase(step)
+
+    # --- saved tasks: describe, edit, dry run, run on a robot ------------------------------
+
+    def _with_prompt(self, text: str) -> str:
+        return text if self.done else f"{text} {self._prompt()}"
+
+    def _saved(self, name: str):
+        """The saved task `name`, or the reply saying why there is none."""
+        if self.library is None:
+            return None, "I have no task library to look in."
+        try:
+            return self.library.load(name), None
+        except TeachbotError as error:
+            return None, _ended(f"I could not find the task {name}: {error}")
+
+    def _saved_tasks(self):
+        """(name, graph) of every readable saved task, for a description's subtasks."""
+        for name in self.library.names():
+            try:
+                yield name, self.library.load(name)
+            except TeachbotError:
+                continue
+
+    def _describe(self, command: Command) -> Turn:
+        graph, problem = self._saved(command.name)
+        if graph is None:
+            return Turn(command, self._with_prompt(problem), self.done)
+        description = describe_task(graph, name=command.name, load=self._saved_tasks)
+        return Turn(command, self._with_prompt(description.text), self.done)
+
+    def _edit(self, command: Command) -> Turn:
+        name = command.name
+        if name is None:
+            return Turn(command, self._with_prompt(replies.EDIT_WHICH_TASK), self.done)
+        if not self.done and self.name is not None and name == self.name:
+            return Turn(command, self._with_prompt(replies.edit_while_teaching(name)), self.done)
+        graph, problem = self._saved(name)
+        if graph is None:
+            return Turn(command, self._with_prompt(problem), self.done)
+        edit = command.edit
+        before = describe_task(graph, name=name)
+        try:
+            if edit.op == EditOp.DELETE:
+                changed = task_edit.delete(graph, edit.step)
+            else:
+                fragment = _fragment_graph(edit.command)
+                how = {EditOp.INSERT_AFTER: task_edit.insert_after,
+                       EditOp.INSERT_BEFORE: task_edit.insert_before,
+                       EditOp.REPLACE: task_edit.replace}[edit.op]
+                changed = how(graph, edit.step, fragment)
+            path = self.library.save(name, Graph(changed.vertices, changed.start, name))
+        except TeachbotError as error:
+            return Turn(command, self._with_prompt(_ended(f"I could not change {name}: {error}")),
+                        self.done)
+        after = describe_task(changed, name=name)
+        if edit.op == EditOp.DELETE:
+            old = before.step(edit.step)
+            text = f"I deleted step {edit.step} of {name}" + (f": {old.text}." if old else ".")
+        else:
+            first = edit.step + 1 if edit.op == EditOp.INSERT_AFTER else edit.step
+            count = len(edit.command.steps) if edit.command.kind == CommandKind.SEQUENCE else 1
+            if edit.op == EditOp.REPLACE:
+                count = 1
+            new = [after.step(n) for n in range(first, first + count)]
+            said = "; ".join(f"step {s.number} is {s.text}" for s in new if s is not None)
+            verb = "changed" if edit.op == EditOp.REPLACE else "added to"
+            text = f"I {verb} {name}: now {said}." if said else f"I {verb} {name}."
+        return Turn(command, self._with_prompt(f"{text} {replies.EDIT_SAVED}"), self.done,
+                    saved=path)
+
+    def _dry_run(self, command: Command) -> Turn:
+        if self.dry_runner is not None:
+            return Turn(command, self.dry_runner(command.name, command.robot), self.done)
+        return Turn(command, self._with_prompt(replies.cannot_dry_run(command.name)), self.done)
+
+    def _goto_step(self, command: Command) -> Turn:
+        return Turn(command, self._with_prompt(replies.GOTO_ONLY_CORRECTING), self.done)
 
     def _after_stop(self, command: Command) -> Turn:
         if command.kind == CommandKind.SAVE:
@@ -416,8 +588,34 @@ class Dialogue:
         CommandKind.SAVE: _save_command, CommandKind.LOAD: _load, CommandKind.RUN: _run,
         CommandKind.CORRECT: _correct, CommandKind.RUN_IT: _run_it,
         CommandKind.CONFIRM: _correction, CommandKind.REVERT: _correction,
-        CommandKind.CANCEL: _cancel,
+        CommandKind.CANCEL: _cancel, CommandKind.SEQUENCE: _sequence,
+        CommandKind.DESCRIBE: _describe, CommandKind.EDIT: _edit, CommandKind.DRY_RUN: _dry_run,
+        CommandKind.GOTO_STEP: _goto_step,
     }
+
+
+# Commands about saved tasks, answered after "stop" too (they do not change the task taught).
+AFTER_STOP_KINDS = frozenset({CommandKind.DESCRIBE, CommandKind.EDIT, CommandKind.DRY_RUN})
+
+
+def _ended(text: str) -> str:
+    """The text as a sentence that ends with a period (an error's message may have none)."""
+    text = text.rstrip()
+    return text if text.endswith((".", "?", "!")) else text + "."
+
+
+def _fragment_graph(command: Command) -> Graph:
+    """The graph the builder makes from the new step(s) of an edit (graph/edit.py's fragment):
+    one action, several actions in order, or the empty block a check opens."""
+    builder = GraphBuilder()
+    for step in command.steps if command.kind == CommandKind.SEQUENCE else (command,):
+        if step.kind == CommandKind.IF:
+            builder.begin_if(step.condition)
+        elif step.kind == CommandKind.WHILE:
+            builder.begin_while(step.condition)
+        else:
+            builder.add_action(step.action, step.until)
+    return builder.build(close=True)
 
 
 def continued(before: Command, fragment: Command,

@@ -4,6 +4,15 @@ The parser (`nlu/parser.py`) spots these words in an utterance, in order, and dr
 that is not here, as the paper does. The speech grammar (`voice/`) is built from
 `grammar_phrases()`, so a keyword added to the table below is heard as soon as it is parsed.
 
+Beyond the paper's keywords, the table holds the words users say for the same things (direction
+words like "clockwise", motion verbs like "spin", "head", "back up"; units like feet and inches,
+converted), collected from robot-control intent sets (Rhasspy and hassil sentence templates, and
+the robot skills written with them: "move 10 feet forward", "turn 45 degrees to your right", "go
+back 3 meters"). Words the parser cannot take but that would change a command (a negation, a
+unit of time or steps, two directions at once) are listed too, so it asks instead of dropping
+them; and the words of several steps in one utterance ("then", "and then", "after that") and of
+the task questions and edits ("what does NAME do", "try NAME", "in NAME, after step 3, add ...").
+
 Defaults follow the paper's figures (Figure 4b, 5b): forward moves at vt = 0.5 m/s, vr = 0.5 rad/s,
 turns at 0.2 / 0.2; a turn without an angle is 90 degrees; a closed-loop turn is bounded by two
 full turns (Figure 5b's -12.5 rad); a closed-loop move without "max" is bounded by 10 meters.
@@ -61,8 +70,17 @@ WORDS: dict[str, Keyword] = {
     "reverse": Keyword.BACKWARD,
     "go": Keyword.GO, "move": Keyword.GO, "drive": Keyword.GO, "going": Keyword.GO,
     "moving": Keyword.GO,
+    "drives": Keyword.GO, "driving": Keyword.GO, "head": Keyword.GO, "proceed": Keyword.GO,
+    "travel": Keyword.GO, "roll": Keyword.GO, "walk": Keyword.GO,
+    "advance": Keyword.FORWARD, "onward": Keyword.FORWARD, "onwards": Keyword.FORWARD,
+    "retreat": Keyword.BACKWARD, "backup": Keyword.BACKWARD,
     "turn": Keyword.TURN, "rotate": Keyword.TURN, "turning": Keyword.TURN,
+    "rotating": Keyword.TURN, "spin": Keyword.TURN, "spinning": Keyword.TURN,
+    "pivot": Keyword.TURN,
     "left": Keyword.LEFT, "right": Keyword.RIGHT, "around": Keyword.AROUND,
+    # a turn seen from above: clockwise is to the right (the robot's dtheta < 0)
+    "clockwise": Keyword.RIGHT, "counterclockwise": Keyword.LEFT,
+    "anticlockwise": Keyword.LEFT,
     "say": Keyword.SAY, "talk": Keyword.SAY,
     "until": Keyword.UNTIL, "till": Keyword.UNTIL,
     "max": Keyword.MAX, "maximum": Keyword.MAX,
@@ -95,18 +113,62 @@ PHRASES: dict[tuple[str, ...], Keyword] = {
     ("no", "longer"): Keyword.NOT,
     ("in", "front"): Keyword.FACING,
     ("straight", "ahead"): Keyword.FACING,
+    ("counter", "clockwise"): Keyword.LEFT,  # "counter-clockwise": the hyphen splits words
+    ("anti", "clockwise"): Keyword.LEFT,
+    ("back", "up"): Keyword.BACKWARD,
 }
 
 # Units. Every number inside the project is meters or radians (§3.4).
 DISTANCE_UNITS_M: dict[str, float] = {
     "meters": 1.0, "meter": 1.0, "metres": 1.0, "metre": 1.0, "m": 1.0,
     "centimeters": 0.01, "centimeter": 0.01, "centimetres": 0.01, "centimetre": 0.01, "cm": 0.01,
+    "millimeters": 0.001, "millimeter": 0.001, "millimetres": 0.001, "millimetre": 0.001,
+    "mm": 0.001,
+    # imperial units, converted (the robot confirms in meters); "in" is no unit: it is a word
+    "feet": 0.3048, "foot": 0.3048, "ft": 0.3048, "inches": 0.0254, "inch": 0.0254,
+    "yards": 0.9144, "yard": 0.9144,
 }
 ANGLE_UNITS_RAD: dict[str, float] = {
     "degrees": math.pi / 180.0, "degree": math.pi / 180.0, "deg": math.pi / 180.0,
     "radians": 1.0, "radian": 1.0, "rad": 1.0,
+    "revolutions": 2.0 * math.pi, "revolution": 2.0 * math.pi,
 }
+# Words after a number that are units the robot cannot go by: it asks for meters or degrees.
+UNSUPPORTED_UNITS = frozenset({"second", "seconds", "sec", "secs", "minute", "minutes", "min",
+                               "mins", "hour", "hours", "steps", "paces", "pace", "percent",
+                               "times", "miles", "mile", "kilometers", "kilometres",
+                               "kilometer", "kilometre", "km"})
+# Words that say what not to do ("don't turn left", "never stop"): the robot asks what to do
+# instead rather than drop them ("don't" is tokenized "don not"). Before a command's keyword;
+# after it, "not" belongs to a condition ("if landmark 3 is not visible").
+NEGATIONS = frozenset({"don", "dont", "never", "not", "cannot", "mustn", "shouldn"})
 DEGREE_SIGN = "°"  # the tokenizer reads "30°" as "30 degrees"
+
+# Several steps in one utterance (nlu/parser.py): the utterance is split at these words, and at
+# "and" between two whole commands ("go forward 2 meters and turn right 30 degrees").
+SEQUENCE_SEPARATORS = ("and then", "and after that", "after that", "then", "afterwards",
+                       "and afterwards")
+SEQUENCE_AND = "and"
+
+# The task questions and edits (nlu/parser.py): "what does NAME do", "describe NAME", "try NAME",
+# "dry run NAME", "what would NAME do", "go to step 5", "in NAME, after step 3, add turn left",
+# "in NAME, delete step 2", "in NAME, change step 3 to forward 6 meters", "run NAME on ROBOT".
+DESCRIBE_OPENERS = (("what", "does"), ("what", "is"), ("describe",), ("explain",),
+                    ("tell", "me", "about"))
+DESCRIBE_CLOSER = "do"  # "what does NAME do"
+DRY_RUN_OPENERS = (("dry", "run"), ("try",), ("test",), ("simulate",), ("rehearse",),
+                   ("what", "would"))
+DRY_RUN_CLOSER = "do"  # "what would NAME do"
+GOTO_VERBS = ("go", "jump", "skip", "move")
+GOTO_WORDS = ("back", "to", "on")  # "go back to step 2", "skip on to step 4"
+STEP_WORD = "step"
+EDIT_IN = ("in", "for")  # "in get coffee, ...": the task an edit changes
+EDIT_PLACES = {"after": "insert_after", "before": "insert_before"}
+EDIT_ADD = ("add", "insert", "put", "do")
+EDIT_DELETE = ("delete", "remove", "drop")
+EDIT_REPLACE = ("change", "replace")
+EDIT_REPLACE_LINKS = ("to", "with", "by", "into")
+ROBOT_LINK = "on"  # "run get coffee on cobot 2"
 
 # Words that introduce a task name after save / load / run ("save the task as get coffee").
 NAME_FILLER = frozenset({"as", "the", "this", "that", "it", "task", "called", "named", "my"})
@@ -154,6 +216,7 @@ FILLER_WORDS = (
     "on", "it", "as", "task", "called", "named", "following", "more", "away", "no", "longer",
     "at", "most", "front", "shut", "down", "half", "would", "like", "order", "cup", "coffee",
     "hello", "get", "sign", "follow", "what", "should", "could", "have",
+    "after", "that", "afterwards", "does", "would", "step", "me", "about",
 )
 
 # Phrases of the command language, as a user says them (for the speech grammar).
@@ -163,6 +226,8 @@ COMMAND_PHRASES = (
     "is visible", "is not visible", "is seen", "is ahead", "you are facing", "do while",
     "repeat while", "end if", "end else", "end while", "end loop", "do the following",
     "save as", "shut down", "at most",
+    "and then", "after that", "what does", "what would", "dry run", "go to step", "tell me about",
+    "after step", "before step", "delete step", "remove step", "change step", "replace step",
 )
 
 
@@ -184,4 +249,10 @@ def grammar_phrases() -> list[str]:
     items.update((CORRECTION_MODE, *CORRECTION_LINKS))
     items.update(FILLER_WORDS)
     items.update(COMMAND_PHRASES)
+    items.update(SEQUENCE_SEPARATORS)
+    for opener in (*DESCRIBE_OPENERS, *DRY_RUN_OPENERS):
+        items.add(" ".join(opener))
+    items.update((DESCRIBE_CLOSER, DRY_RUN_CLOSER, STEP_WORD, ROBOT_LINK, *GOTO_VERBS,
+                  *GOTO_WORDS, *EDIT_IN, *EDIT_PLACES, *EDIT_ADD, *EDIT_DELETE, *EDIT_REPLACE,
+                  *EDIT_REPLACE_LINKS))
     return sorted(items)

@@ -19,13 +19,40 @@ time."), a negative one with what to say instead, one that cannot be read ("5.5.
 again. A say text must be printable: a lone surrogate or a control character is refused. In
 every command's `text`, such characters are replaced by U+FFFD (and elsewhere they separate
 words), so a stray one never keeps "stop" from being understood.
+
+Several steps in one utterance (our design; the paper takes one command per utterance): the text
+is split at "then", "and then", "after that" (keywords.SEQUENCE_SEPARATORS), and at "and" where
+the words on each side are whole commands ("go forward 2 meters and turn right 30 degrees", but
+not "if landmark 1 is visible and landmark 2 ..." nor "one hundred and twenty degrees"). Each
+part is parsed alone; two or more make one `SEQUENCE` command whose `steps` are the parts, in
+order. The steps are the ones a user teaches (moves, say, blocks, load, shutdown) and save and
+stop, which end it; "run", "undo", the questions and edits are said on their own. A block opener
+is a step like any other ("if landmark 3 is visible then say hello" opens the if and teaches its
+first step; "end if" closes it, in the same utterance or a later one). A say text ends only at
+"then" / "and then" / "after that" followed by a whole command ("say hello and then stop": say
+hello, then stop); a plain "and" never ends it ("say salt and pepper"). A plain "and stop" ends
+no step ("go until you see landmark 1 and stop" is one move). A part that is not understood makes
+the whole utterance not understood: the robot says which part, and nothing is taught.
+
+Words that would change a command and that the parser cannot take are never dropped: a negation
+before the command ("don't turn left"), a unit it cannot go by ("forward 5 seconds"), two
+directions at once ("turn left 90 degrees clockwise", "forward 2 meters to the left"): the reply
+asks what was meant. Units it can convert (feet, inches, yards, millimeters) are converted, and
+the confirmation says the meters.
+
+The task questions and edits are read before the keywords (`_task_command`): "what does NAME
+do" (DESCRIBE), "try NAME" (DRY_RUN), "go to step 5" (GOTO_STEP), "in NAME, after step 3, add
+turn left" (EDIT, an `Edit`). "run NAME on ROBOT" and "try NAME on ROBOT" name a robot when the
+caller passes the known robot names (`parse(text, robots=...)`): the spoken name is matched with
+number words as digits ("cobot two" is cobot2).
 """
 
 from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from enum import StrEnum
 
 from graph import codec, limits
@@ -58,6 +85,29 @@ class CommandKind(StrEnum):
     REVERT = "revert"
     CANCEL = "cancel"
     FRAGMENT = "fragment"  # only the tail of a step ("max 5 meters"): see `read_fragment`
+    SEQUENCE = "sequence"  # several steps in one utterance: `steps`
+    DESCRIBE = "describe"  # "what does get coffee do": `name`
+    DRY_RUN = "dry_run"  # "try get coffee": `name`, `robot`
+    EDIT = "edit"  # "in get coffee, delete step 2": `name`, `edit`
+    GOTO_STEP = "goto_step"  # "go to step 5" (correction mode): `step`
+
+
+class EditOp(StrEnum):
+    """What an edit does to a saved task's numbered step (graph/edit.py)."""
+
+    INSERT_AFTER = "insert_after"
+    INSERT_BEFORE = "insert_before"
+    DELETE = "delete"
+    REPLACE = "replace"
+
+
+# The kinds a sequence may hold: the steps a user teaches, and save and stop, which end it.
+SEQUENCE_KINDS = frozenset({"action", "if", "while", "do", "do_while", "else", "end",
+                            "shutdown", "load", "save", "stop"})
+# The kinds an edit may add: an action, or the check that opens a block (graph/edit.py puts in
+# its empty block, or changes a check's condition); several actions said as a sequence.
+EDIT_ACTIONS = frozenset({"action", "shutdown"})
+EDIT_KINDS = frozenset({"action", "shutdown", "if", "while"})
 
 
 class Block(StrEnum):
@@ -86,6 +136,10 @@ class Command:
     name: str | None = None  # kind save / load / run: the task name, lower-case words
     block: Block | None = None  # kind end: which block the user named, None for plain "end"
     reason: str | None = None  # why it was not understood
+    steps: tuple[Command, ...] = ()  # kind sequence: the steps, in the order said
+    edit: Edit | None = None  # kind edit
+    step: int | None = None  # kind goto_step: the step number (1-based, as described)
+    robot: str | None = None  # kind run / dry_run: the robot named ("on cobot 2"), or None
 
     def to_dict(self) -> dict:
         """The command wire format (`teachbot parse`)."""
@@ -93,6 +147,8 @@ class Command:
             return {"understood": False, "reply": self.reply, "reason": self.reason,
                     "text": self.text}
         out: dict = {"understood": True, "kind": str(self.kind)}
+        if self.kind == CommandKind.SEQUENCE:
+            out["commands"] = [step.to_dict() for step in self.steps]
         if self.kind in (CommandKind.ACTION, CommandKind.SHUTDOWN) and self.action is not None:
             vertex: dict = {"type": str(VertexType.DO_UNTIL if self.until else VertexType.DO),
                             "action": codec.encode_action(self.action)}
@@ -105,6 +161,12 @@ class Command:
             out["name"] = self.name
         if self.block is not None:
             out["block"] = str(self.block)
+        if self.robot is not None:
+            out["robot"] = self.robot
+        if self.edit is not None:
+            out["edit"] = self.edit.to_dict()
+        if self.step is not None:
+            out["step"] = self.step
         out["reply"] = self.reply
         out["text"] = self.text
         return out
@@ -127,6 +189,16 @@ class Command:
             raise ParseError(f"command: unknown kind {data.get('kind')!r}; allowed kinds are "
                              + ", ".join(k.value for k in CommandKind)) from None
         action = until = condition = None
+        if kind == CommandKind.SEQUENCE:
+            steps = data.get("commands")
+            if not isinstance(steps, list) or len(steps) < 2:
+                raise ParseError("command: kind 'sequence' needs 'commands', a list of two or more")
+            commands = tuple(cls.from_dict(step) for step in steps)
+            for step in commands:
+                if not step.understood or step.kind not in SEQUENCE_KINDS:
+                    raise ParseError(f"command.commands: a sequence holds only the kinds "
+                                     f"{', '.join(sorted(SEQUENCE_KINDS))}")
+            return cls(True, text, reply, kind=kind, steps=commands)
         if kind == CommandKind.ACTION:
             vertex = data.get("vertex")
             if not isinstance(vertex, dict):
@@ -155,6 +227,15 @@ class Command:
         if kind in (CommandKind.SAVE, CommandKind.LOAD, CommandKind.RUN, CommandKind.CORRECT) \
                 and not name:
             raise ParseError(f"command: kind {kind.value!r} needs a 'name'")
+        robot = _str_field(data, "robot", default=None)
+        edit = Edit.from_dict(data["edit"]) if data.get("edit") is not None else None
+        if kind == CommandKind.EDIT and edit is None:
+            raise ParseError("command: kind 'edit' needs an 'edit'")
+        step = data.get("step")
+        if kind == CommandKind.GOTO_STEP and not _is_step_number(step):
+            raise ParseError("command: kind 'goto_step' needs a 'step', a whole number from 1")
+        if kind in (CommandKind.DESCRIBE, CommandKind.DRY_RUN) and not name:
+            raise ParseError(f"command: kind {kind.value!r} needs a 'name'")
         block = data.get("block")
         try:
             block = Block(block) if block is not None else None
@@ -162,7 +243,46 @@ class Command:
             raise ParseError(f"command: unknown block {codec.short(block)}; allowed are "
                              + ", ".join(b.value for b in Block)) from None
         return cls(True, text, reply, kind=kind, action=action, until=until,
-                   condition=condition, name=name, block=block)
+                   condition=condition, name=name, block=block, edit=edit,
+                   step=step if kind == CommandKind.GOTO_STEP else None, robot=robot)
+
+
+def _is_step_number(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 1
+
+
+@dataclass(frozen=True)
+class Edit:
+    """An edit of a saved task: `op` on step number `step` (1-based, the numbering of the task's
+    description, graph/describe.py); `command` is the new step (None for a delete)."""
+
+    op: EditOp
+    step: int
+    command: Command | None = None
+
+    def to_dict(self) -> dict:
+        out: dict = {"op": str(self.op), "step": self.step}
+        if self.command is not None:
+            out["command"] = self.command.to_dict()
+        return out
+
+    @classmethod
+    def from_dict(cls, data: object) -> Edit:
+        if not isinstance(data, dict):
+            raise ParseError("command.edit must be a JSON object")
+        try:
+            op = EditOp(data.get("op"))
+        except ValueError:
+            raise ParseError(f"command.edit: unknown op {codec.short(data.get('op'))}; allowed "
+                             "are " + ", ".join(o.value for o in EditOp)) from None
+        if not _is_step_number(data.get("step")):
+            raise ParseError("command.edit: 'step' must be a whole number from 1")
+        command = None
+        if data.get("command") is not None:
+            command = Command.from_dict(data["command"])
+        if (command is None) != (op == EditOp.DELETE):
+            raise ParseError("command.edit: a delete has no 'command', every other op has one")
+        return cls(op, data["step"], command)
 
 
 def _str_field(data: dict, key: str, default: str | None) -> str | None:
@@ -266,6 +386,7 @@ class _Pieces:
     words: list[str]
     spots: list[Spot]
     numbers: list[NumberSpan]
+    robots: tuple[str, ...] = field(default=())  # the known robot names ("run X on ROBOT")
 
     def spots_between(self, start: int, end: int) -> list[Spot]:
         return [s for s in self.spots if start <= s.index < end]
@@ -292,26 +413,403 @@ class _Pieces:
         return None
 
 
-def parse(text: str) -> Command:
-    """Parse one utterance. Never raises; see the module docstring."""
-    if not isinstance(text, str):
-        text = str(text)
+def parse(text: str, robots: Sequence[str] = ()) -> Command:
+    """Parse one utterance. Never raises; see the module docstring. `robots`: the robot names
+    the caller knows, for "run NAME on ROBOT" (none: "on ..." is part of the task name)."""
+    u = _pieces(text if isinstance(text, str) else str(text), robots)
+    return _task_command(u) or _sequence(u) or _one(u)
+
+
+def _pieces(text: str, robots: Sequence[str] = ()) -> _Pieces:
     raw, text = text, limits.printable(text)  # same length: token offsets hold in both
     tokens = tokenize(text)
     words = [t.word for t in tokens]
-    spots = spot_keywords(words)
-    utterance = _Pieces(text, raw, tokens, words, spots, find_numbers(words))
-    head = next((s for s in spots if s.keyword in HEADS), None)
+    return _Pieces(text, raw, tokens, words, spot_keywords(words), find_numbers(words),
+                   tuple(robots))
+
+
+def _one(utterance: _Pieces) -> Command:
+    """The utterance as one command (the paper's parse: the first head keyword decides)."""
+    head = next((s for s in utterance.spots if s.keyword in HEADS), None)
     if head is None:
         fragment = _fragment(utterance)
         if fragment is not None:
-            return Command(True, text, replies.fragment_alone(fragment.spoken(),
-                                                              fragment.example()),
+            return Command(True, utterance.text, replies.fragment_alone(fragment.spoken(),
+                                                                        fragment.example()),
                            kind=CommandKind.FRAGMENT)
-        return _not_understood(text, "no action keyword (forward, turn, say, if, while, do, "
-                                     "end, save, load, run, shutdown, stop, cancel)")
+        return _not_understood(utterance.text, "no action keyword (forward, turn, say, if, "
+                                               "while, do, end, save, load, run, shutdown, "
+                                               "stop, cancel)")
+    negation = _negation(utterance, head)
+    if negation is not None:
+        return negation
     rule = _RULES[head.keyword]
     return rule(utterance, head)
+
+
+def _negation(u: _Pieces, head: Spot) -> Command | None:
+    """A negation before the command ("don't turn left", "do not stop", "never say that"): the
+    robot asks what to do instead rather than drop it."""
+    before = u.words[:head.index]
+    if head.keyword == Keyword.DO and u.words[head.index + 1:head.index + 2] == ["not"]:
+        before = ["do not"]
+    said = next((w for w in before if w in keywords.NEGATIONS or w == "do not"), None)
+    if said is None:
+        return None
+    word = {"don": "don't", "dont": "don't", "mustn": "mustn't", "shouldn": "shouldn't"}.get(
+        said, said)
+    return _not_understood(u.text, f"a negation ({word}) before the command",
+                           replies.negation(word))
+
+
+# --- several steps in one utterance ------------------------------------------------------
+
+# Words that may come before a step's keyword without changing it ("and then please turn left",
+# "can you go forward"): a step after a separator starts with these and then its keyword.
+LEAD_IN = keywords.POLITE_WORDS | {"also", "you", "can", "could", "would", "will", "i", "want",
+                                   "need", "to", "should", "um", "uh", "er", "ok", "okay", "so",
+                                   "next", "finally", "then", "and", "robot"}
+_SEPARATORS = sorted((tuple(s.split()) for s in keywords.SEQUENCE_SEPARATORS), key=len,
+                     reverse=True)
+
+
+def _part(u: _Pieces, start: int, end: int) -> _Pieces:
+    """The words [start, end) as an utterance of their own (the last part keeps the text's end:
+    a say text's final punctuation)."""
+    first = u.tokens[start].start
+    last = u.tokens[end - 1].end if end < len(u.tokens) else len(u.raw)
+    return _pieces(u.raw[first:last], u.robots)
+
+
+def _starts_command(u: _Pieces, start: int, end: int) -> bool:
+    """Do words [start, end) begin with a head keyword, after lead-in words only?"""
+    head = next((s for s in u.spots if start <= s.index < end and s.keyword in HEADS), None)
+    return head is not None and all(w in LEAD_IN for w in u.words[start:head.index])
+
+
+def _step(command: Command) -> bool:
+    """Can the command be one step of a sequence?"""
+    return command.understood and command.kind in SEQUENCE_KINDS
+
+
+def _says(command: Command) -> bool:
+    return command.understood and isinstance(command.action, Say)
+
+
+def _read(u: _Pieces, start: int, end: int) -> list[Command]:
+    """Words [start, end) as commands: split at the first "and" between a whole step and words
+    that start with a command's keyword, else one command. A say takes the rest (a plain "and"
+    never ends its text); "and stop" ends no step."""
+    whole = _parse_part(_part(u, start, end))
+    if _says(whole):
+        return [whole]
+    for cut in range(start + 1, end - 1):
+        if u.words[cut] != keywords.SEQUENCE_AND or not _starts_command(u, cut + 1, end):
+            continue
+        left = _parse_part(_part(u, start, cut))
+        if not _step(left):
+            continue
+        right = _part(u, cut + 1, end)
+        if _one(right).kind == CommandKind.STOP:
+            continue  # "go until you see landmark 1 and stop": one step
+        return [left, *_read(u, cut + 1, end)]  # a part not understood is said so
+    return [whole]
+
+
+def _parse_part(u: _Pieces) -> Command:
+    return _task_command(u) or _one(u)
+
+
+def _sequence(u: _Pieces) -> Command | None:
+    """Several steps said in one utterance (see the module docstring), or None for one."""
+    words = u.words
+    cuts: list[tuple[int, int]] = []
+    i = 0
+    while i < len(words):
+        sep = next((s for s in _SEPARATORS if tuple(words[i:i + len(s)]) == s), None)
+        if sep is None:
+            i += 1
+        else:
+            cuts.append((i, i + len(sep)))
+            i += len(sep)
+    if not cuts and keywords.SEQUENCE_AND not in words:
+        return None
+    starts = [0] + [e for _, e in cuts]
+    ends = [s for s, _ in cuts] + [len(words)]
+    parts: list[tuple[int, int, list[Command]]] = []
+    for start, end in zip(starts, ends):
+        if parts and _says(parts[-1][2][-1]):
+            read = _read(u, start, end) if start < end and _starts_command(u, start, end) \
+                else None
+            if read is None or not all(_step(c) for c in read):  # the say text goes on
+                first = parts[-1][0]
+                parts[-1] = (first, end, _read(u, first, end))
+                continue
+        if start == end:
+            continue  # "forward 2 meters then": nothing more
+        if parts and not _starts_command(u, start, end):
+            said = _part(u, start, end).text
+            return _not_understood(u.text, f"{said!r} after a step is no command",
+                                   replies.part_not_understood(said))
+        parts.append((start, end, _read(u, start, end)))
+    steps = [c for _, _, commands in parts for c in commands]
+    if len(steps) < 2:
+        return None
+    for k, step in enumerate(steps):
+        if not step.understood or step.kind == CommandKind.FRAGMENT:
+            reply = step.reply if step.understood is False and step.reply != \
+                replies.NOT_UNDERSTOOD else replies.part_not_understood(step.text)
+            return _not_understood(u.text, f"step {k + 1} ({step.text!r}): "
+                                           f"{step.reason or 'only the end of a step'}", reply)
+        if step.kind not in SEQUENCE_KINDS:
+            return _not_understood(u.text, f"step {k + 1} ({step.text!r}) is a {step.kind} "
+                                           "command, said on its own",
+                                   replies.on_its_own(step.text))
+        if step.kind == CommandKind.STOP and k != len(steps) - 1:
+            return _not_understood(u.text, "stop ends the instruction: nothing can follow it",
+                                   replies.STOP_LAST)
+    return Command(True, u.text, replies.sequence_confirmation([phrase(c) for c in steps]),
+                   kind=CommandKind.SEQUENCE, steps=tuple(steps))
+
+
+def phrase(command: Command) -> str:
+    """A step as a part of a sentence: "go forward for 2 meters", "if Landmark 3 is seen"."""
+    kind = command.kind
+    if command.action is not None:
+        return replies.describe(command.action, command.until)
+    if kind in (CommandKind.IF, CommandKind.WHILE):
+        return f"{kind} {replies.condition_state(command.condition)}"
+    if kind == CommandKind.DO_WHILE:
+        return f"repeat that while {replies.condition_state(command.condition)}"
+    words = {CommandKind.DO: "repeat", CommandKind.ELSE: "otherwise",
+             CommandKind.STOP: "finish the instruction"}
+    if kind in words:
+        return words[kind]
+    if kind == CommandKind.END:
+        return {Block.LOOP: "end the loop", Block.DO: "end the loop"}.get(command.block,
+                                                                          "end the if")
+    if kind == CommandKind.LOAD:
+        return f"do {command.name}"
+    if kind == CommandKind.SAVE:
+        return f"save the task as {command.name}"
+    return command.text
+
+
+# --- task questions, dry runs and edits -----------------------------------------------------
+
+def robot_name(words: Sequence[str], robots: Sequence[str]) -> str | None:
+    """The known robot that spoken words name ("cobot two", "cobot 2", "Cobot-2" -> cobot2), or
+    None. Number words are read as digits; case, spaces and punctuation do not count."""
+    words = list(words)
+    if not words or not robots:
+        return None
+    spoken = []
+    numbers = {n.start: n for n in find_numbers(words) if n.problem is None}
+    i = 0
+    while i < len(words):
+        number = numbers.get(i)
+        if number is not None and number.value == int(number.value):
+            spoken.append(str(int(number.value)))
+            i = number.end
+        else:
+            spoken.append(words[i])
+            i += 1
+    known = {_squashed(r): r for r in robots}
+    return known.get(_squashed("".join(spoken)))
+
+
+def _squashed(name: str) -> str:
+    return re.sub(r"[\W_]", "", name.lower())
+
+
+def _clean_name(words: Sequence[str]) -> str:
+    """A task name from its words: filler before it ("the task", "my") and "task" after it gone."""
+    words = [w for w in words if w != "please"]
+    while len(words) > 1 and words[0] in keywords.NAME_FILLER:
+        words = words[1:]
+    if len(words) > 1 and words[-1] == "task":
+        words = words[:-1]
+    name = " ".join(words)
+    if not name or all(w in keywords.NAME_FILLER | keywords.POLITE_WORDS | keywords.POINTING_WORDS
+                       for w in words):
+        return ""
+    return name
+
+
+def _name_and_robot(u: _Pieces, words: list[str]) -> tuple[list[str], str | None]:
+    """A task name's words without a final "on ROBOT" that names a known robot, and the robot."""
+    for k in range(len(words) - 2, 0, -1):
+        if words[k] == keywords.ROBOT_LINK:
+            robot = robot_name(words[k + 1:], u.robots)
+            if robot is not None:
+                return words[:k], robot
+    return words, None
+
+
+def _task_command(u: _Pieces) -> Command | None:
+    """The questions about a saved task, its dry run and its edits, or None for anything else."""
+    w = u.words
+    i, j = 0, len(w)
+    while i < j and w[i] in keywords.POLITE_WORDS:
+        i += 1
+    while j > i and w[j - 1] in keywords.POLITE_WORDS:
+        j -= 1
+    if i >= j:
+        return None
+    return _goto(u, i, j) or _describe(u, i, j) or _dry_run(u, i, j) or _edit(u, i, j)
+
+
+def _step_number(u: _Pieces, at: int) -> NumberSpan | None:
+    """The number said right after "step" at `at` (words[at] == "step"), if there is one."""
+    if at >= len(u.words) or u.words[at] != keywords.STEP_WORD:
+        return None
+    return next((n for n in u.numbers if n.start == at + 1), None)
+
+
+def _step_refusal(u: _Pieces, number: NumberSpan) -> Command | None:
+    value = number.value
+    if number.problem or not math.isfinite(value) or value != int(value) or value < 1:
+        return _not_understood(u.text, f"a step number is a whole number from 1, not "
+                                       f"{_written(u, number)}", replies.STEP_NUMBER)
+    return None
+
+
+def _goto(u: _Pieces, i: int, j: int) -> Command | None:
+    w = u.words
+    if w[i] not in keywords.GOTO_VERBS:
+        return None
+    k = i + 1
+    while k < j and w[k] in keywords.GOTO_WORDS:
+        k += 1
+    number = _step_number(u, k)
+    if keywords.GOTO_WORDS[1] not in w[i + 1:k] or number is None or number.end != j:
+        return None
+    refusal = _step_refusal(u, number)
+    if refusal is not None:
+        return refusal
+    step = int(number.value)
+    return Command(True, u.text, f"I will go to step {step}.", kind=CommandKind.GOTO_STEP,
+                   step=step)
+
+
+def _opened(w: list[str], i: int, j: int, openers) -> int | None:
+    """Where the words after one of the openers start, or None."""
+    for opener in openers:
+        if tuple(w[i:i + len(opener)]) == opener:
+            return i + len(opener)
+    return None
+
+
+def _describe(u: _Pieces, i: int, j: int) -> Command | None:
+    w = u.words
+    start = _opened(w, i, j, keywords.DESCRIBE_OPENERS)
+    if start is None:
+        return None
+    if w[i:i + 2] == ["what", "does"]:  # "what does NAME do"
+        if w[j - 1] != keywords.DESCRIBE_CLOSER:
+            return None
+        j -= 1
+    name = _clean_name(w[start:j])
+    if not name:
+        return None
+    return Command(True, u.text, f"I will tell you what {name} does.",
+                   kind=CommandKind.DESCRIBE, name=name)
+
+
+def _dry_run(u: _Pieces, i: int, j: int) -> Command | None:
+    w = u.words
+    start = _opened(w, i, j, keywords.DRY_RUN_OPENERS)
+    if start is None:
+        return None
+    if w[i:i + 2] == ["what", "would"]:  # "what would NAME do"
+        if w[j - 1] != keywords.DRY_RUN_CLOSER:
+            return None
+        j -= 1
+    elif w[i] != "dry" and start < j:
+        # "try to go forward 2 meters": a command, not a task name
+        rest = _one(_part(u, start, j))
+        if rest.understood and rest.kind != CommandKind.FRAGMENT:
+            return None
+    words, robot = _name_and_robot(u, w[start:j])
+    name = _clean_name(words)
+    if not name:
+        return None
+    where = f" on {robot}" if robot else ""
+    return Command(True, u.text, f"I will try {name}{where} without moving.",
+                   kind=CommandKind.DRY_RUN, name=name, robot=robot)
+
+
+def _edit(u: _Pieces, i: int, j: int) -> Command | None:
+    """ "in NAME, after step 3, add turn left", "in NAME, delete step 2", "in NAME, change step
+    3 to forward 6 meters", "add turn left before step 2" (no NAME: the caller's task)."""
+    w = u.words
+    edit_words = {*keywords.EDIT_PLACES, *keywords.EDIT_ADD, *keywords.EDIT_DELETE,
+                  *keywords.EDIT_REPLACE}
+    name = None
+    k = i
+    if w[k] in keywords.EDIT_IN:
+        m = next((x for x in range(k + 1, j) if w[x] in edit_words
+                  and _edit_shape(u, x, j) is not None), None)
+        if m is None:
+            return None
+        name = _clean_name(w[k + 1:m]) or None
+        if name is None:
+            return None
+        k = m
+    shape = _edit_shape(u, k, j)
+    if shape is None:
+        return None
+    op, number, command_start, command_end = shape
+    refusal = _step_refusal(u, number)
+    if refusal is not None:
+        return refusal
+    step = int(number.value)
+    command = None
+    if op != EditOp.DELETE:
+        said = _part(u, command_start, command_end)
+        command = parse(said.raw, u.robots)
+        allowed = command.understood and (command.kind in EDIT_KINDS or (
+            command.kind == CommandKind.SEQUENCE and all(c.kind in EDIT_ACTIONS
+                                                         for c in command.steps)))
+        if not allowed:
+            reply = command.reply if not command.understood and \
+                command.reply != replies.NOT_UNDERSTOOD else replies.edit_step_unknown(said.text)
+            return _not_understood(u.text, f"an edit adds a step such as forward 2 meters, not "
+                                           f"{said.text!r}", reply)
+    edit = Edit(op, step, command)
+    return Command(True, u.text, replies.edit_confirmation(str(op), step, name,
+                                                           phrase(command) if command else None),
+                   kind=CommandKind.EDIT, name=name, edit=edit)
+
+
+def _edit_shape(u: _Pieces, k: int, j: int) -> tuple[EditOp, NumberSpan, int, int] | None:
+    """The edit said in words [k, j): its op, step number and the new step's words."""
+    w = u.words
+    if w[k] in keywords.EDIT_PLACES:  # after step 3 [add] COMMAND
+        number = _step_number(u, k + 1)
+        if number is None or number.end >= j:
+            return None
+        start = number.end + (w[number.end] in keywords.EDIT_ADD)
+        return (EditOp(keywords.EDIT_PLACES[w[k]]), number, start, j) if start < j else None
+    if w[k] in keywords.EDIT_ADD:  # add COMMAND after step 3
+        for x in range(j - 3, k + 1, -1):
+            if w[x] in keywords.EDIT_PLACES:
+                number = _step_number(u, x + 1)
+                if number is not None and number.end == j:
+                    return EditOp(keywords.EDIT_PLACES[w[x]]), number, k + 1, x
+        return None
+    if w[k] in keywords.EDIT_DELETE:  # delete step 2
+        number = _step_number(u, k + 1)
+        if number is None or number.end != j:
+            return None
+        return EditOp.DELETE, number, j, j
+    if w[k] in keywords.EDIT_REPLACE:  # change step 3 to COMMAND
+        number = _step_number(u, k + 1)
+        if number is None or number.end >= j - 1 or \
+                w[number.end] not in keywords.EDIT_REPLACE_LINKS:
+            return None
+        return EditOp.REPLACE, number, number.end + 1, j
+    return None
 
 
 def _not_understood(text: str, reason: str, reply: str = replies.NOT_UNDERSTOOD) -> Command:
@@ -384,7 +882,13 @@ def _named(kind: CommandKind, verb: str, reply: str):
             if run_it is not None:
                 return run_it
             return _not_understood(u.text, f"{verb} needs a task name ({verb} get coffee)")
-        return Command(True, u.text, reply.format(name=name), kind=kind, name=name)
+        robot = None
+        if kind == CommandKind.RUN:
+            words, robot = _name_and_robot(u, name.split())
+            name = " ".join(words)
+        where = f" on {robot}" if robot else ""
+        return Command(True, u.text, reply.format(name=name + where), kind=kind, name=name,
+                       robot=robot)
     return rule
 
 
@@ -466,6 +970,10 @@ def _distance_m(u: _Pieces, number: NumberSpan) -> float | _Refusal:
     unit = u.unit_after(number)
     if unit in keywords.ANGLE_UNITS_RAD:
         return _Refusal(f"a distance is in meters, not {unit}")
+    other = _unsupported_unit(u, number)
+    if other is not None:
+        return _Refusal(f"a distance is in meters, not {other}",
+                        replies.unsupported_unit(other, "meters", "forward 2 meters"))
     return number.value * keywords.DISTANCE_UNITS_M.get(unit or "meters", 1.0)
 
 
@@ -477,7 +985,18 @@ def _angle_rad(u: _Pieces, number: NumberSpan,
     unit = u.unit_after(number)
     if unit in keywords.DISTANCE_UNITS_M:
         return _Refusal(f"an angle is in degrees or radians, not {unit}")
+    other = _unsupported_unit(u, number)
+    if other is not None:
+        return _Refusal(f"an angle is in degrees or radians, not {other}",
+                        replies.unsupported_unit(other, "degrees", "turn left 90 degrees"))
     return number.value * keywords.ANGLE_UNITS_RAD[unit or default_unit]
+
+
+def _unsupported_unit(u: _Pieces, number: NumberSpan) -> str | None:
+    """A unit word after the number that the robot cannot go by ("5 seconds"), or None."""
+    if number.end < len(u.words) and u.words[number.end] in keywords.UNSUPPORTED_UNITS:
+        return u.words[number.end]
+    return None
 
 
 def _written(u: _Pieces, number: NumberSpan) -> str:
@@ -529,6 +1048,15 @@ def _rotation_rad(u: _Pieces, number: NumberSpan, side: str, what: str) -> float
 
 
 def _move(u: _Pieces, head: Spot, until: Spot | None, end: int) -> Command:
+    region = u.spots_between(head.index, end)
+    ways = {s.keyword for s in region if s.keyword in (Keyword.FORWARD, Keyword.BACKWARD)}
+    if len(ways) > 1:  # "go forward 2 meters and come back": never one of them silently
+        return _not_understood(u.text, "both forward and backward in one move",
+                               replies.WHICH_WAY_TO_GO)
+    side = next((s for s in region if s.keyword in (Keyword.LEFT, Keyword.RIGHT)), None)
+    if side is not None:  # "forward 2 meters to the left": a move goes straight
+        return _not_understood(u.text, f"a move goes straight, and {u.words[side.index]!r} is a "
+                                       "side", replies.straight_only(u.words[side.index]))
     backward = any(s.keyword == Keyword.BACKWARD for s in u.spots_between(head.index, end))
     sign = -1.0 if backward else 1.0
     direction = "backward" if backward else "forward"
@@ -566,6 +1094,11 @@ def _turn(u: _Pieces, head: Spot, until: Spot | None, end: int) -> Command:
     sides = [s for s in u.spots_between(head.index, end)
              if s.keyword in (Keyword.LEFT, Keyword.RIGHT)]
     side = sides[0] if sides else None
+    if len({s.keyword for s in sides}) > 1:  # "turn left 90 degrees clockwise"
+        said = [u.words[s.index] if s.length == 1 else " ".join(u.words[s.index:s.index + s.length])
+                for s in sides]
+        return _not_understood(u.text, f"two directions in one turn ({', '.join(said)})",
+                               replies.which_way_to_turn(said))
     sign = -1.0 if side is not None and side.keyword == Keyword.RIGHT else 1.0
     side_name = "right" if sign < 0 else "left"
     if until is not None:
@@ -626,6 +1159,9 @@ def _condition(u: _Pieces, start: int, end: int, stop_at_max: bool = False,
     mark = u.first(Keyword.LANDMARK, start, end)
     if mark is None:
         return _Refusal("which landmark? (landmark 1)")
+    if sum(1 for s in u.spots_between(start, end) if s.keyword == Keyword.LANDMARK) > 1:
+        # "landmark 1 is visible and landmark 2 is visible": never one of them silently
+        return _Refusal("a condition is about one landmark", replies.ONE_LANDMARK)
     number = u.number_after(mark.index + 1, end)
     if number is None or number.start > mark.index + 2:  # "landmark 1", "landmark number 1"
         return _Refusal("a landmark needs its number (landmark 1)")

@@ -96,6 +96,113 @@ BEARING_LIMIT = (f"A landmark is at most {degrees(limits.LANDMARK_ANGLE_RAD.high
 UNSAYABLE = "I can only say printable text. Could you repeat that?"
 
 
+# Words that would change a command and that the parser cannot take (nlu/parser.py): it asks.
+def negation(word: str) -> str:
+    """ "I heard don't, and I can only be told what to do. What should I do instead?" """
+    return f"I heard {word}, and I can only be told what to do. What should I do instead?"
+
+
+def unsupported_unit(unit: str, wanted: str, example: str) -> str:
+    """ "I cannot go by seconds. Please say it in meters, for example forward 2 meters." """
+    return f"I cannot go by {unit}. Please say it in {wanted}, for example {example}."
+
+
+ONE_LANDMARK = ("I can check only one landmark at a time. Please give me one condition, for "
+                "example: if landmark 1 is visible.")
+WHICH_WAY_TO_GO = "Should I go forward or backward? Please say one of them."
+
+
+def straight_only(side: str) -> str:
+    """ "I only go straight forward or backward, not left. To turn, say turn left, then ..." """
+    return (f"I only go straight forward or backward, not {side}. To turn, say for example "
+            f"turn left, then forward 2 meters.")
+
+
+def which_way_to_turn(said: list[str]) -> str:
+    """ "You said left and clockwise. Should I turn left or right?" """
+    return f"You said {' and '.join(said)}. Should I turn left or right?"
+
+
+# Several steps in one utterance (nlu/parser.py).
+def sequence_confirmation(phrases: list[str]) -> str:
+    """ "I will go forward for 2 meters, then turn left for 90 degrees." """
+    return f"{steps_sentence(phrases)}."
+
+
+def is_opener(phrase: str) -> bool:
+    """Does a step phrase open a block ("if Landmark 3 is seen", "repeat", "otherwise")?"""
+    return phrase.startswith(("if ", "while ")) or phrase in ("repeat", "otherwise")
+
+
+def steps_sentence(phrases: list[str]) -> str:
+    """Step phrases in a sentence, in order: "I will go forward for 2 meters, then, if Landmark 3
+    is seen, say hello"; a sentence that opens with a block: "If Landmark 3 is seen, I will ..."."""
+    phrases = list(phrases)
+    lead = []
+    while phrases and is_opener(phrases[0]):
+        lead.append(phrases.pop(0))
+    text = ""
+    for k, part in enumerate(phrases):
+        if k:
+            previous = phrases[k - 1]
+            text += ", " if is_opener(previous) else ", then, " if is_opener(part) else ", then "
+        text += part
+    opening = ", ".join(lead)
+    if not phrases:
+        return opening[:1].upper() + opening[1:]
+    if opening:
+        return f"{opening[:1].upper()}{opening[1:]}, I will {text}"
+    return f"I will {text}"
+
+
+def part_not_understood(said: str) -> str:
+    return f"Sorry, I did not understand the part \"{said}\". Could you repeat that?"
+
+
+def on_its_own(said: str) -> str:
+    return f"Please say \"{said}\" on its own, not together with other steps."
+
+
+STOP_LAST = "Stop ends the instruction, so please say it last."
+
+# Task questions and edits (nlu/parser.py, nlu/dialogue.py).
+SEQUENCE_REFUSED = "I did not teach any of those steps."
+EDIT_WHICH_TASK = "Which task should I change? Say for example: in get coffee, delete step 2."
+EDIT_SAVED = "I saved it as a new version."
+GOTO_ONLY_CORRECTING = ("I go to a step only while correcting a task: say correct NAME, then go "
+                        "to step N.")
+
+
+def edit_while_teaching(name: str) -> str:
+    return (f"I am still being taught {name}. Say stop to finish it, then change it by its step "
+            "numbers.")
+
+
+def cannot_dry_run(name: str) -> str:
+    return f"I cannot try a task here. Try it with: teachbot run \"{name}\" --dry-run."
+
+
+def cannot_run_on(name: str, robot: str) -> str:
+    return f"I cannot run a task on {robot} here. Run it with: teachbot run \"{name}\" --robot {robot}."
+STEP_NUMBER = "Steps are numbered from 1. Which step do you mean?"
+
+
+def edit_step_unknown(said: str) -> str:
+    return (f"I can add or put in only a step such as forward 2 meters, turn left or say hello, "
+            f"and I did not understand \"{said}\".")
+
+
+def edit_confirmation(op: str, step: int, name: str | None, new: str | None) -> str:
+    """ "In get coffee, I will add turn left for 90 degrees after step 3." """
+    where = f"In {name}, I" if name else "I"
+    if op == "delete":
+        return f"{where} will delete step {step}."
+    if op == "replace":
+        return f"{where} will change step {step} to {new}."
+    place = "after" if op == "insert_after" else "before"
+    return f"{where} will add {new} {place} step {step}."
+
+
 def unreadable(written: str) -> str:
     return f"I cannot read the number {written}. Could you say it again?"
 

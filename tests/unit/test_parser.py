@@ -304,7 +304,6 @@ def test_say_keeps_the_free_text_even_with_keywords_in_it():
 
 
 def test_the_first_command_keyword_decides():
-    assert parse("forward 2 meters then turn left").action == move(2.0)
     assert parse("move forward until you see landmark 1 and stop").until == Condition(
         1, Predicate.VISIBLE)
 
