@@ -5,7 +5,8 @@
 // (one JPEG frame per binary message).
 //
 // `window.teachbot` holds what the page measured (for the browser tests and bench/ui_bench.py):
-// `pushes` (one {release, speechEnd, replyShown, reply} per push-to-talk, page clock in ms),
+// `pushes` (one {press, opened, release, speechEnd, replyShown, reply, transcript, seconds,
+// rateHz} per push-to-talk; times on the page's clock, Date.now() ms),
 // `events` (one {seq, kind, time, shown} per event shown, epoch s), `currents` (one {id, source,
 // shown} each time the graph's highlighted vertex changes), `frames` (camera frames shown) and
 // `fps`; `sendRecording(wav)` sends a WAV as a push-to-talk recording does.
@@ -294,6 +295,7 @@ const recorder = new Recorder({
   },
 });
 let pressing = null;  // the start of the recording in progress, while the button is held
+let pressed = null;  // when it was pressed (ms)
 
 function pressTalk() {
   if (pressing) return;
@@ -301,6 +303,7 @@ function pressTalk() {
   $("ptt").setAttribute("aria-pressed", "true");
   $("heard").textContent = "listening…";
   setError("audio", null);
+  pressed = Date.now();
   pressing = recorder.start().then(() => true, (error) => {
     setError("microphone", microphoneError(error));
     return false;
@@ -328,7 +331,7 @@ async function releaseTalk() {
     return;
   }
   $("heard").textContent = `sending ${recording.seconds.toFixed(1)} s at ${recording.rateHz} Hz…`;
-  const push = {release, speechEnd: recording.speechEnd, seconds: recording.seconds, rateHz: recording.rateHz,
+  const push = {press: pressed, opened: recording.opened, release, speechEnd: recording.speechEnd, seconds: recording.seconds, rateHz: recording.rateHz,
     replyShown: null, reply: null, transcript: null};
   const reply = await sendRecording(recording.wav);
   if (!reply) return;

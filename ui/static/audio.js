@@ -56,8 +56,9 @@ export function microphoneError(error) {
 /**
  * One push-to-talk recorder. `start()` opens the microphone (it is closed again by `stop()`, so
  * the browser shows it in use only while the button is held); `onLevel(rms)` gets each block's
- * level; `stop()` resolves to {wav, rateHz, seconds, speechEnd} where speechEnd is the page's
- * clock (Date.now(), ms) when the last voiced block arrived, or null when none was voiced.
+ * level; `stop()` returns {wav, rateHz, seconds, speechEnd, opened}: speechEnd is the page's
+ * clock (Date.now(), ms) when the last voiced block arrived (null when none was), opened when
+ * the microphone's stream opened.
  */
 export class Recorder {
   constructor({onLevel = () => {}, onLimit = () => {}} = {}) {
@@ -84,9 +85,11 @@ export class Recorder {
     this.blocks = [];
     this.frames = 0;
     this.speechEnd = null;
+    this.opened = null;
+    const context = await this._context();  // first, so that no audio is lost once the stream opens
     this.stream = await navigator.mediaDevices.getUserMedia({audio: {
       channelCount: 1, echoCancellation: false, noiseSuppression: false, autoGainControl: false}});
-    const context = await this._context();
+    this.opened = Date.now();
     if (!this.recording) {  // released while the microphone was opening
       this._close();
       return;
@@ -129,6 +132,6 @@ export class Recorder {
     for (const block of this.blocks || []) { samples.set(block, offset); offset += block.length; }
     this.blocks = [];
     return {wav: encodeWav(samples, rateHz), rateHz, seconds: samples.length / rateHz,
-            speechEnd: this.speechEnd};
+            speechEnd: this.speechEnd, opened: this.opened};
   }
 }

@@ -1,8 +1,9 @@
 // The instruction graph as the server draws it (graph/render.py's SVG, one `g.node` with
 // id="v<N>" per vertex, `.current` on the vertex about to run or just added, `.visited` on the
 // path taken), inlined so the page can style and scroll it. Zoom: the buttons, ctrl + wheel, or
-// + / - / 0 on the focused graph; "fit" follows the box's width, capped so that a small graph
-// is not blown up. The current vertex is scrolled into view, so a graph of 50 vertices stays
+// + / - / 0 on the focused graph. By default a graph is drawn at least at its natural size (a
+// small one grows to the box's width, up to FIT_MAX) and the box scrolls; "fit" shrinks it to
+// the box's width. The current vertex is scrolled into view, so a graph of 50 vertices stays
 // readable while it runs.
 
 const STEP = 1.25;
@@ -12,11 +13,11 @@ export class GraphView {
   constructor(box, {zoomIn, zoomOut, zoomFit}) {
     this.box = box;
     this.svg = null;
-    this.scale = null;  // null: fit the width
+    this.scale = null;  // null: the default size (natural size or more), else px per SVG unit
     this.currentId = null;
     zoomIn.addEventListener("click", () => this.zoom(STEP));
     zoomOut.addEventListener("click", () => this.zoom(1 / STEP));
-    zoomFit.addEventListener("click", () => { this.scale = null; this.layout(); });
+    zoomFit.addEventListener("click", () => { this.scale = this.fitScale(); this.layout(); });
     box.addEventListener("wheel", (event) => {
       if (!event.ctrlKey) return;
       event.preventDefault();
@@ -70,10 +71,13 @@ export class GraphView {
     this.layout();
   }
 
-  effectiveScale() {
-    if (this.scale !== null) return this.scale;
+  fitScale() {
     const width = this.box.clientWidth - 8;
     return Math.min(FIT_MAX, Math.max(0.1, width / (this.natural ? this.natural.width : 1)));
+  }
+
+  effectiveScale() {
+    return this.scale !== null ? this.scale : Math.max(1, this.fitScale());
   }
 
   layout() {
