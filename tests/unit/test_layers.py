@@ -54,7 +54,7 @@ def test_the_only_package_main_is_the_clis():
 def test_executor_holds_only_the_stepper():
     names = {path.stem for path in _modules("executor")} - {"__init__"}
     assert names <= {"runner", "closed_loop", "robot", "perception", "correction", "trace",
-                     "speech", "answers"}, names
+                     "speech", "answers", "dryrun"}, names
 
 
 def test_no_package_holds_more_than_a_fifth_of_the_code():
