@@ -213,8 +213,8 @@ class Runs:
         bridge = run.bridge
         corrector = None
         if bridge is not None:
-            corrector = ReviewingCorrector(Corrector(bridge, CorrectionVoice(self.assistant, run)),
-                                           bridge)
+            corrector = ReviewingCorrector(Corrector(bridge, CorrectionVoice(self.assistant, run),
+                                                     graph=run.graph), bridge)
         run.robot = robot
         run.executor = Executor(run.graph, robot, SayVoice(self.assistant, run), budget=self.budget,
                                 corrector=corrector,

@@ -121,7 +121,7 @@ def run_command(args: argparse.Namespace) -> int:
     corrector = None
     if args.correct:
         source = ScriptedAnswers(args.answers) if args.answers is not None else StdinAnswers()
-        corrector = Corrector(source, speaker)
+        corrector = Corrector(source, speaker, graph=graph)
     observers = [] if args.quiet else [_print_step]
 
     previous = signal.signal(signal.SIGTERM, _sigterm)

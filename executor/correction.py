@@ -17,6 +17,11 @@ understood is asked again. A direct replacement command at the confirm question 
 meters" instead of "revert") is taken as revert-and-replace, which is what a user means.
 "stop" or "cancel", or a source with no more answers, ends the run as `stopped`.
 
+"Go to step 5" at either question moves the walk to that step instead (the numbers of the task's
+description, graph/describe.py): the action asked about is not run, and the walk goes on from
+step 5, asking about it first if it is an action. A step that does not exist is said and the
+question asked again.
+
 A replacement cut by a pause is continued as in teaching (nlu/dialogue.py): a fragment ("sixty
 degrees", "max five meters") after a replacement that was not understood for a missing slot
 ("forward") completes it; one right after a replacement revises it again, when the source already
@@ -36,6 +41,8 @@ from typing import Callable
 
 from executor.answers import UtteranceSource
 from executor.speech import Speaker
+from graph.describe import Step
+from graph.describe import describe as describe_task
 from graph.vertices import Do, DoUntil, Graph, Move, Shutdown, Vertex
 from nlu import replies
 from nlu.dialogue import continued
@@ -47,6 +54,7 @@ REPLACE_PROMPT = replies.GIVE_REPLACEMENT  # "Please give me a new command to re
 NOT_UNDERSTOOD = replies.NOT_UNDERSTOOD
 REVISED = "Action revised. The new action is {}."
 ENDING = "Ending the run."
+GOING_TO = "Going to step {}: {}."
 ENDS = (CommandKind.STOP, CommandKind.CANCEL)  # what ends the run at either question
 ACTION_KINDS = frozenset({CommandKind.ACTION, CommandKind.SHUTDOWN})
 
@@ -58,6 +66,7 @@ class Review:
     vertex: Vertex
     revised: bool = False
     stop_reason: str | None = None  # set: end the run as stopped
+    goto: int | None = None  # set: do not run this vertex; the walk goes on at this vertex id
 
 
 def _sentence(text: str) -> str:
@@ -90,16 +99,19 @@ class Corrector:
     """Asks about each action through `speaker`, hears answers from `source`.
 
     `parse` is nlu.parser.parse and `describe` nlu.replies.describe unless given (the daemon
-    and tests inject their own).
+    and tests inject their own). `graph`: the task being corrected, whose description numbers
+    the steps "go to step N" names (None: there are no step numbers to go to).
     """
 
     def __init__(self, source: UtteranceSource, speaker: Speaker,
                  parse: Callable[[str], Command] | None = None,
-                 describe: Callable | None = None):
+                 describe: Callable | None = None, graph: Graph | None = None):
         self.source = source
         self.speaker = speaker
         self.parse = parse or parse_text
         self.describe = describe or replies.describe
+        self.steps: list[Step] = describe_task(graph).steps if graph is not None else []
+        self.task = graph.name if graph is not None and graph.name else "the task"
         self.revising = False  # saying a revision: an utterance offered now may continue it
         self._offered: deque[str] = deque()
         self._lock = threading.Lock()
@@ -150,6 +162,11 @@ class Corrector:
                 return Review(vertex)
             if _kind(command) is CommandKind.REVERT:
                 return self._replace(vertex)
+            if _kind(command) is CommandKind.GOTO_STEP:
+                moved = self._goto(vertex, command)
+                if moved is not None:
+                    return moved
+                continue
             new, command = self._understood(vertex, command, before)
             if new is not None:
                 return self._revised(vertex, new, command)
@@ -161,6 +178,11 @@ class Corrector:
             command = self._ask(REPLACE_PROMPT)
             if command is None or _kind(command) in ENDS:
                 return self._ended(vertex, command)
+            if _kind(command) is CommandKind.GOTO_STEP:
+                moved = self._goto(vertex, command)
+                if moved is not None:
+                    return moved
+                continue
             new, command = self._understood(vertex, command, before)
             if new is not None:
                 return self._revised(vertex, new, command)
@@ -200,6 +222,19 @@ class Corrector:
                 self.speaker.say(REVISED.format(self.describe(new.action, _until(new))))
         finally:
             self.revising = False
+
+    def _goto(self, vertex: Do | DoUntil, command: Command) -> Review | None:
+        """"Go to step N": the Review that moves the walk there, or None (said why) when the
+        task has no step N."""
+        number = getattr(command, "step", None)
+        if isinstance(number, int) and 1 <= number <= len(self.steps):
+            step = self.steps[number - 1]
+            self.speaker.say(GOING_TO.format(number, step.text))
+            return Review(vertex, goto=step.vertex)
+        have = f"steps 1 to {len(self.steps)}" if len(self.steps) > 1 else \
+            "only step 1" if self.steps else "no numbered steps"
+        self.speaker.say(f"There is no step {number}; {self.task} has {have}.")
+        return None
 
     def _ended(self, vertex: Do | DoUntil, command: Command | None) -> Review:
         """The run ends: the source ran dry (`command` None), or the user said stop or cancel."""

@@ -1,8 +1,9 @@
 """The executor (§3.4, Algorithm 3): walks an instruction graph from its start vertex on a robot.
 
 It is a stepper: `step()` runs one vertex and returns a `StepResult`; `run()` loops until the
-run has an outcome. Correction mode (a `Corrector`), tracing, speech and budgets hook in around
-`step()`, the way py_trees wraps `tick()` with pre/post handlers. The daemon runs
+run has an outcome (a step that moved the walk to another vertex, "go to step 5" in correction
+mode, runs nothing and returns no record). Correction mode (a `Corrector`), tracing, speech and
+budgets hook in around `step()`, the way py_trees wraps `tick()` with pre/post handlers. The daemon runs
 `run()` in a thread, watches each step through `observers`, and calls `stop()` from another
 thread: the current action is aborted at once (the next control tick, or the open-loop move is
 cancelled) and the robot is left with zero velocity.
@@ -232,7 +233,12 @@ class Executor:
         vertex = self.graph[self.current]
         if self.corrector is not None and isinstance(vertex, (Do, DoUntil)):
             self.robot.halt()
-            vertex = self._review(vertex)
+            review = self._review(vertex)
+            goto = getattr(review, "goto", None)
+            if goto is not None:  # "go to step N" (correction mode): this vertex does not run
+                self.current = goto
+                return StepResult(None)
+            vertex = review.vertex
         t_start = self.robot.latest().state.t
         self._step_t0 = t_start
         try:
@@ -254,7 +260,7 @@ class Executor:
             self._finish(Outcome.SHUTDOWN, f"vertex {vertex.id} shut the task down")
         return StepResult(record, self.trace.outcome, self.trace.reason)
 
-    def _review(self, vertex: Do | DoUntil) -> Vertex:
+    def _review(self, vertex: Do | DoUntil):
         review = self.corrector.review(vertex)
         if review.revised:
             self.trace.revisions.append({"vertex": vertex.id, "old": codec.encode_vertex(vertex),
@@ -262,7 +268,7 @@ class Executor:
             self.graph = with_vertex(self.graph, review.vertex)
         if review.stop_reason:
             raise _Abort(Outcome.STOPPED, review.stop_reason)
-        return review.vertex
+        return review
 
     def _execute(self, vertex: Vertex) -> tuple[StepStatus, int | None, str]:
         problem = _limits_problem(vertex)
