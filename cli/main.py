@@ -15,7 +15,7 @@ from api.errors import TeachbotError
 
 # The subcommand groups, in the order `--help` lists them.
 COMMAND_MODULES = ("cli.parse", "cli.tasks", "cli.voice", "cli.model", "cli.sim", "cli.run",
-                   "cli.daemon", "cli.demo", "cli.secure", "cli.router")
+                   "cli.daemon", "cli.demo", "cli.secure", "cli.router", "cli.ui")
 
 
 def build_parser(modules: tuple[str, ...] = COMMAND_MODULES) -> argparse.ArgumentParser:
