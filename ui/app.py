@@ -38,6 +38,7 @@ STATIC = Path(__file__).resolve().parent / "static"
 JSON_TYPE = "application/json"
 AUDIO_TYPES = ("audio/wav", "audio/x-wav", "audio/wave", "audio/vnd.wave")
 LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1", "[::1]")
+DRAIN_FACTOR = 2  # a body up to this many times the limit is read to its end before the 413
 
 
 def _error(message: str, status: int) -> JSONResponse:
@@ -72,16 +73,21 @@ async def _json_body(request: Request, allowed: tuple[str, ...] = ()) -> dict:
 
 
 async def _read(request: Request, limit: int) -> bytes:
-    """The body, or UiError 413 as soon as it is over `limit` bytes."""
+    """The body, or UiError 413 when it is over `limit` bytes. A body a little over is read to
+    its end first (and dropped), so the client, still sending, gets the answer rather than a
+    reset connection; one declared far larger is refused at once."""
     declared = request.headers.get("content-length")
-    if declared is not None and declared.isdigit() and int(declared) > limit:
+    if declared is not None and declared.isdigit() and int(declared) > DRAIN_FACTOR * limit:
         raise UiError(f"the body is {int(declared)} bytes; at most {limit} are accepted", 413)
     chunks, size = [], 0
     async for chunk in request.stream():
         size += len(chunk)
-        if size > limit:
-            raise UiError(f"the body is over {limit} bytes; at most {limit} are accepted", 413)
-        chunks.append(chunk)
+        if size > DRAIN_FACTOR * limit:
+            break
+        if size <= limit:
+            chunks.append(chunk)
+    if size > limit:
+        raise UiError(f"the body is over {limit} bytes; at most {limit} are accepted", 413)
     return b"".join(chunks)
 
 

@@ -135,10 +135,10 @@ def test_the_estop_latches_and_releases(server):
     latched = client.post("/api/stop")
     assert latched.status == 200, latched.body
     assert latched.json()["estop"] is True
-    sim.wait_for(lambda: sim.state() is not None and sim.state().estop, TIMEOUT_S)
+    sim.wait_for(lambda: sim.state is not None and sim.state.estop, TIMEOUT_S)
     released = client.post("/api/release")
     assert released.json()["estop"] is False
-    sim.wait_for(lambda: not sim.state().estop, TIMEOUT_S)
+    sim.wait_for(lambda: not sim.state.estop, TIMEOUT_S)
 
 
 def test_errors_are_json_with_a_status(server):
