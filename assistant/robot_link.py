@@ -46,25 +46,13 @@ class RobotLink:
         from api import robot as api
 
         key = api.robot_key(self.name, api.ALIVE)
-        if not self._robot_answers(key):
+        if not robot_answers(self.session, self.name, ROBOT_FIND_S):
             # fail after a few seconds rather than hold the conversation for ZenohRobot's
             # ready timeout
             raise AssistantError(f"no robot named {self.name!r} answers on {key} (is "
                                  "`teachbot sim` running, and are --connect/--listen right?)")
         self.robot = ZenohRobot(self.session, self.name).open()
         return self.robot
-
-    def _robot_answers(self, key: str) -> bool:
-        """True once a liveliness query on `key` finds a token, asked again until ROBOT_FIND_S
-        has passed."""
-        deadline = time.monotonic() + ROBOT_FIND_S
-        while True:
-            replies = self.session.liveliness().get(key, timeout=FIND_QUERY_S)
-            if any(r.ok is not None for r in replies):
-                return True
-            if time.monotonic() >= deadline:
-                return False
-            time.sleep(0.1)
 
     def release(self) -> None:
         if self._own and self.robot is not None:
@@ -93,6 +81,22 @@ class RobotLink:
         if not confirmed:
             raise AssistantError(f"robot {self.name!r} did not confirm the e-stop change "
                                  f"within {ESTOP_CONFIRM_S:g} s (is `teachbot sim` running?)")
+
+
+def robot_answers(session, name: str, within_s: float = ROBOT_FIND_S) -> bool:
+    """True once a liveliness query finds robot `name`'s `alive` token, asked again until
+    `within_s` wall seconds have passed."""
+    from api import robot as api
+
+    key = api.robot_key(name, api.ALIVE)
+    deadline = time.monotonic() + within_s
+    while True:
+        replies = session.liveliness().get(key, timeout=FIND_QUERY_S)
+        if any(r.ok is not None for r in replies):
+            return True
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.1)
 
 
 def brake(robot) -> None:
@@ -130,3 +134,46 @@ def lost(robot) -> bool:
     except TeachbotError:
         return False
     return False
+
+
+def whereabouts(session, name: str, timeout_s: float = 2.0):
+    """Where robot `name` is, for a dry run: (its odometry pose, the name of the world its sim
+    says it is in), each None when it does not say within `timeout_s` wall seconds. The world's
+    name comes from a sim's ground truth, which a real robot does not publish; a dry run then
+    needs its world named."""
+    import threading
+
+    from api import robot as api
+
+    if session is None:
+        return None, None
+    found: dict = {}
+    ready = threading.Event()
+
+    def keep(leaf: str, read):
+        def listener(sample) -> None:
+            if leaf in found:
+                return
+            try:
+                found[leaf] = read(api.decode_json(sample.payload.to_bytes(), leaf))
+            except TeachbotError:
+                return
+            if len(found) == 2:
+                ready.set()
+        return listener
+
+    handles = [session.declare_subscriber(api.robot_key(name, api.STATE),
+                                          keep(api.STATE, api.RobotState.from_dict)),
+               session.declare_subscriber(api.robot_key(name, api.TRUTH),
+                                          keep(api.TRUTH, api.Truth.from_dict))]
+    try:
+        ready.wait(timeout_s)
+    finally:
+        for handle in handles:
+            try:
+                handle.undeclare()
+            except Exception:  # noqa: BLE001 - the session may be closing
+                pass
+    state, truth = found.get(api.STATE), found.get(api.TRUTH)
+    return (state.pose if state is not None else None,
+            truth.world if truth is not None and truth.world else None)

@@ -17,6 +17,7 @@ from executor.runner import DEFAULT_MAX_SIM_TIME_S, DEFAULT_MAX_STEPS, Budget
 from executor.trace import step_line
 
 RESET_STATE_TIMEOUT_S = 5.0
+DRY_RUN_FIND_S = 2.0  # wall s --dry-run looks for the robot's pose before using the world's start
 
 EPILOG = f"""\
 outcomes: completed (end of the task), shutdown (a Shutdown action), stopped (e-stop, stop,
@@ -35,9 +36,17 @@ is saved to the task library as a new version (the old one is kept).
 reset (--reset): the robot is first put back at its world's start pose, at rest, so a task
 runs again from the same start (`teachbot remote --reset` does only that).
 
+dry run (--dry-run): the task runs in a private copy of the world in this process, faster than
+real time, from the robot's current pose when a robot answers (else the world's start); the
+robot does not move. It prints what would happen (the path, what would be said, where it
+would end) and what would go wrong (a move into an obstacle, a condition never met, a loop
+that never ends), and --trace writes the trace as a real run's. The world is --world, else
+the world the robot's sim names, else `empty`.
+
 examples:
   teachbot sim --world get_coffee          # in another terminal
   teachbot run "get coffee" --say-to out/ --trace out/trace.json
+  teachbot run "get coffee" --dry-run --world get_coffee_closed
   # Figure 7: confirm the first two actions, replace "forward 5 meters" by 6, confirm the rest
   teachbot run "get coffee" --reset --correct \\
       --answers confirm confirm revert "forward 6 meters" confirm confirm confirm
@@ -79,6 +88,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="scripted answers for --correct, in order (default: standard input)")
     parser.add_argument("--reset", action="store_true",
                         help="first put the robot back at its world's start pose, at rest")
+    parser.add_argument("--dry-run", action="store_true",
+                        help="run the task in a private copy of the world instead, and say what "
+                             "would happen (the robot does not move)")
+    parser.add_argument("--world", metavar="NAME|FILE", default=None,
+                        help="the world of --dry-run (default: the one the robot's sim names, "
+                             "else empty)")
+    parser.add_argument("--perception", choices=("geometry", "camera"), default="geometry",
+                        help="--dry-run's landmark perception: geometry (fast, the default) or "
+                             "camera (rendered and detected as the sim does; slow)")
     parser.add_argument("--trace", type=Path, metavar="FILE", help="write the run's trace as JSON")
     parser.add_argument("--say-to", type=Path, metavar="DIR",
                         help="also render every sentence the robot says to a WAV file in DIR")
@@ -116,6 +134,8 @@ def run_command(args: argparse.Namespace) -> int:
     path = library.resolve(args.task)  # the user's own command line: a name or a path
     graph = read_task(path)
     name = saved_as(library, args.task, path, graph)
+    if args.dry_run:
+        return dry_run_command(args, graph, name)
     tts = TextToSpeech(args.say_to, device=not args.no_speaker, backend=args.tts)
     speaker = PrintingSpeaker(tts)
     corrector = None
@@ -146,6 +166,35 @@ def run_command(args: argparse.Namespace) -> int:
     if args.trace:
         trace.write(args.trace)
     return 1 if trace.outcome is Outcome.ERROR else 0
+
+
+def dry_run_command(args: argparse.Namespace, graph, name: str) -> int:
+    """`--dry-run`: the task in a private world, from the robot's pose if one answers."""
+    from assistant.robot_link import robot_answers, whereabouts
+    from cli.zenoh_args import session_from_args
+    from executor.dryrun import dry_run, world_for
+
+    pose = named = None
+    with session_from_args(args) as session:
+        if robot_answers(session, args.robot, DRY_RUN_FIND_S):
+            pose, named = whereabouts(session, args.robot)
+    world = world_for(args.world, named)
+    where = "the robot's pose" if pose is not None else "the world's start"
+    print(f"dry run of {name!r} in world {world.name!r} from {where}", flush=True)
+    result = dry_run(graph, world=world, pose=pose, budget=args.budget, name=name,
+                     perception=args.perception)
+    if not args.quiet:
+        for record in result.trace.steps:
+            print(step_line(record, values=True))
+        print(f"outcome: {result.trace.outcome} ({result.trace.reason})")
+    print(result.summary)
+    for warning in result.warnings:
+        print(f"warning: {warning}")
+    print(f"{result.sim_seconds:.1f} sim s in {result.wall_seconds:.2f} wall s "
+          f"({result.speed:.0f}x real time)")
+    if args.trace:
+        result.trace.write(args.trace)
+    return 0
 
 
 def saved_as(library, asked: str, path: Path, graph) -> str:

@@ -41,6 +41,8 @@ said ("get coffee", case and spacing do not matter) as a file named by its slug
   teachbot tasks                        list the saved tasks (same as `tasks list`); files
                                         that are not loadable tasks are reported on stderr
   teachbot tasks show NAME [--json]     the task's vertices, or its file with --json
+  teachbot tasks describe NAME          what the task does, in plain English, and its
+                                        numbered steps (the numbers edits by voice use)
   teachbot tasks versions NAME          the kept older versions of a task (number, saved, size)
   teachbot tasks restore NAME VERSION   make kept version VERSION current again (the replaced
                                         one is kept as the newest version)
@@ -99,6 +101,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                        help="show kept older version N (see `tasks versions`)")
     _add_nested_tasks_argument(shown)
     shown.set_defaults(func=show_task_command)
+
+    described = actions.add_parser(
+        "describe", help="say what a task does, in plain English, with its numbered steps",
+        description="Print what a task does, in plain English read off its graph (as the "
+                    "robot answers \"what does NAME do?\"), then its numbered steps, indented "
+                    "as they nest: the step numbers that edits by voice use (\"in NAME, after "
+                    "step 3, add turn left\"). Saved tasks loaded in it are named.")
+    described.add_argument("name", metavar="NAME", help="the task's name, or a path to a task "
+                                                        "file")
+    described.add_argument("--version", type=int, metavar="N",
+                           help="describe kept older version N (see `tasks versions`)")
+    _add_nested_tasks_argument(described)
+    described.set_defaults(func=describe_command)
 
     versions = actions.add_parser("versions", help="list a task's kept older versions",
                                   description="List the kept older versions of a task, oldest "
@@ -184,6 +199,29 @@ def show_task_command(args: argparse.Namespace) -> int:
     for line in outline(graph):
         print(line)
     return 0
+
+
+def describe_command(args: argparse.Namespace) -> int:
+    from graph.describe import describe
+
+    library = library_from_args(args)
+    path = library.version_path(args.name, args.version) if args.version is not None else \
+        library.resolve(args.name)
+    graph = read_task(path)
+    name = graph.name or path.stem.replace("-", " ")
+    sys.stdout.write(describe(graph, name=name, load=lambda: _saved(library)).printed())
+    return 0
+
+
+def _saved(library: TaskLibrary):
+    """(name, graph) of every loadable task in the library."""
+    from api.errors import TeachbotError
+
+    for name in library.names():
+        try:
+            yield name, library.load(name)
+        except TeachbotError:
+            continue
 
 
 def outline(graph: Graph) -> list[str]:

@@ -45,12 +45,13 @@ from sim.camera import CameraModel
 from sim.perception import LandmarkDetector
 from sim.scene import Scene
 from sim.server import CAMERA_EVERY, PHYSICS_RATE_HZ, STATE_EVERY
-from sim.world import World, load_world
+from sim.world import World, load_world, world_names
 
 GEOMETRY_RANGE_M = 4.0  # landmarks farther than this are not seen by "geometry" perception
 PERCEPTIONS = ("geometry", "camera")
 MAX_SAID_ACTIONS = 12  # the summary says at most this many actions of the path
 NAME = "dry run"
+DEFAULT_WORLD = "empty"  # a dry run's world when none is named and the robot names none
 
 
 class PrivateRobot:
@@ -174,6 +175,18 @@ class PrivateRobot:
     def _end(self, ended: MoveEnded | None) -> None:
         if ended is not None:
             self._ended = ended
+
+
+def world_for(given: World | str | None, named_by_robot: str | None = None) -> World:
+    """The world a dry run uses: the one given (a World, a shipped world's name or a file),
+    else the shipped world the robot's sim says it is in, else DEFAULT_WORLD."""
+    if isinstance(given, World):
+        return given
+    if given:
+        return load_world(given)
+    if named_by_robot and named_by_robot in world_names():
+        return load_world(named_by_robot)
+    return load_world(DEFAULT_WORLD)
 
 
 def _base_frame(marker: Pose3D, robot: Pose2D) -> Pose3D:
