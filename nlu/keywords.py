@@ -123,9 +123,8 @@ DISTANCE_UNITS_M: dict[str, float] = {
     "meters": 1.0, "meter": 1.0, "metres": 1.0, "metre": 1.0, "m": 1.0,
     "centimeters": 0.01, "centimeter": 0.01, "centimetres": 0.01, "centimetre": 0.01, "cm": 0.01,
     "millimeters": 0.001, "millimeter": 0.001, "millimetres": 0.001, "millimetre": 0.001,
-    "mm": 0.001,
     # imperial units, converted (the robot confirms in meters); "in" is no unit: it is a word
-    "feet": 0.3048, "foot": 0.3048, "ft": 0.3048, "inches": 0.0254, "inch": 0.0254,
+    "feet": 0.3048, "foot": 0.3048, "inches": 0.0254, "inch": 0.0254,
     "yards": 0.9144, "yard": 0.9144,
 }
 ANGLE_UNITS_RAD: dict[str, float] = {

@@ -154,6 +154,8 @@ def _payload_keyword(command: Command) -> Keyword | None:
     hypothesis replaces the grammar's words only when it heard the same kind of command."""
     if not command.understood:
         return None
+    if command.kind == CommandKind.SEQUENCE:  # "turn left then say hello": its say's
+        return next((k for k in map(_payload_keyword, command.steps) if k is not None), None)
     if command.kind == CommandKind.ACTION:
         return Keyword.SAY if isinstance(command.action, Say) else None
     return PAYLOAD_KEYWORDS.get(command.kind)
@@ -187,6 +189,12 @@ def open_slots(text: str) -> int:
 def _incomplete(text: str, parse: _Parses) -> bool:
     """A command with an open parameter slot; payload text (say/save/load/run) is free."""
     return not is_payload(parse(text)) and open_slots(text) > 0
+
+
+def _sequence_payload(text: str, parse: _Parses) -> bool:
+    """Several steps, one of them a say or a task name the grammar heard as `[unk]`."""
+    command = parse(text)
+    return command.kind == CommandKind.SEQUENCE and is_payload(command)
 
 
 def _payload_head(words: tuple[Word, ...]) -> Word | None:
@@ -313,7 +321,8 @@ def _choose(grammar: list[Hypothesis], free: list[Hypothesis], parse: _Parses,
     payload_unknown = keyword is not None and any(
         w.word == UNK for w in g.words if w.start_s >= keyword.start_s)
     if payload_unknown and (is_payload(command) or
-                            _payload_head(g.known_words) == g.known_words[0]):
+                            _payload_head(g.known_words) == g.known_words[0] or
+                            _sequence_payload(g.text, parse)):
         # The grammar heard a say/save/load/run command but not all of its text: the free
         # recogniser supplies the text. A payload made only of grammar words stays as heard.
         spliced = _splice(g, free, parse)

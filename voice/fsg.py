@@ -20,10 +20,18 @@ beside the real one, whose other files are symbolic links to the real model's: V
 with the model's `HCLr.fst` at run time (lookahead composition), exactly as it does the model's own
 `Gr.fst`. Word ids are the model's own (`vosk_model_find_word`), listed in `graph/words.txt`.
 
+Several steps in one utterance are commands chained by the separators of the keyword table
+("forward two meters then turn left", "say hello and then stop"), one copy of the command
+grammar with a loop back through the separator (`Chain`); the task questions and edits ("what
+does get coffee do", "try get coffee on cobot two", "in get coffee after step three add turn
+left", "go to step five") are a branch of their own, built from the same table.
+
 The same acceptor, commands only, tells the endpointer whether a pause is the end of a command or
 a pause inside one (`command_continues`): "turn to your right" can go on with "sixty degrees", "say"
 with its text, "from landmark one" with "max five meters"; "stop", "end if" and "forward five
-meters" cannot (only a polite word may follow, which changes nothing).
+meters" cannot (only a polite word may follow, which changes nothing). A separator that could
+start a further step does not make a command go on ("forward five meters" is finished; "forward
+five meters then" is not): the endpointer waits for a next step only once one is announced.
 """
 
 from __future__ import annotations
@@ -31,11 +39,13 @@ from __future__ import annotations
 import functools
 import math
 import os
+import re
 import struct
 from dataclasses import dataclass
 from pathlib import Path
 
 from nlu.hypotheses import UNK
+from nlu import keywords as table
 from nlu.keywords import (ANGLE_UNITS_RAD, CORRECTION_LINKS, CORRECTION_MODE, DISTANCE_UNITS_M,
                           POLITE_WORDS, RUN_IT_ALONE, RUN_IT_OBJECTS, RUN_IT_VERBS, WORDS, Keyword,
                           grammar_phrases)
@@ -79,6 +89,16 @@ class Plus:
 
     item: object
     p_more: float = 0.5
+
+
+@dataclass(frozen=True)
+class Chain:
+    """One or more of the item, each further one after a separator, with probability `p_more`
+    (one copy of the item, looped back to through the separator)."""
+
+    item: object
+    separator: object
+    p_more: float = 0.1
 
 
 def words_of(items) -> Alt:
@@ -126,6 +146,12 @@ class Acceptor:
         elif isinstance(expr, Opt):
             self.add(expr.item, src, dst, cost - math.log(expr.p))
             self.arcs[src].append(("", cost - math.log(1.0 - expr.p), dst))
+        elif isinstance(expr, Chain):
+            start, end = self.new_state(), self.new_state()
+            self.arcs[src].append(("", cost, start))
+            self.add(expr.item, start, end)
+            self.add(expr.separator, end, start, -math.log(expr.p_more))
+            self.arcs[end].append(("", -math.log(1.0 - expr.p_more), dst))
         elif isinstance(expr, Plus):
             middle = self.new_state()
             self.add(expr.item, src, middle, cost)
@@ -171,12 +197,17 @@ class Continuations:
     no arc for) continues nothing. The states that can still read a word that matters are found
     once (backwards from their arcs), so a check is one pass over the prefix."""
 
-    def __init__(self, fsa: Acceptor, ignored: frozenset[str] = frozenset()) -> None:
+    def __init__(self, fsa: Acceptor, ignored: frozenset[str] = frozenset(),
+                 barriers: frozenset[str] = frozenset()) -> None:
+        """`ignored`: words that never make a prefix go on (polite words). `barriers`: words
+        that make a prefix go on only once said (a separator before a further step)."""
         self.fsa = fsa
         back: list[set[int]] = [set() for _ in fsa.arcs]
         live: set[int] = set()
         for state, arcs in enumerate(fsa.arcs):
             for word, _, nxt in arcs:
+                if word in barriers:
+                    continue
                 back[nxt].add(state)
                 if word and word not in ignored:
                     live.add(state)
@@ -224,7 +255,7 @@ def command_continuations() -> Continuations:
     """The commands' continuation check (compiled once per process; the out-of-vocabulary
     branches are left out: "what [unk] is it" is no command to wait for)."""
     return Continuations(compile_grammar(command_grammar(commands_only=True)),
-                         ignored=frozenset(POLITE_WORDS))
+                         ignored=frozenset(POLITE_WORDS), barriers=SEPARATOR_HEADS)
 
 
 def command_continues(text: str) -> bool:
@@ -247,8 +278,17 @@ def compile_grammar(expr) -> Acceptor:
 
 # -- the command language --------------------------------------------------------------------
 
+# Keywords whose phrases of the table are said in the grammar's motion templates too ("back up",
+# "counter clockwise").
+PHRASE_KEYWORDS = (Keyword.FORWARD, Keyword.BACKWARD, Keyword.GO, Keyword.TURN, Keyword.LEFT,
+                   Keyword.RIGHT)
+
+
 def _synonyms(keyword: Keyword) -> list[str]:
-    return sorted(word for word, kw in WORDS.items() if kw == keyword)
+    words = sorted(word for word, kw in WORDS.items() if kw == keyword)
+    if keyword in PHRASE_KEYWORDS:
+        words += sorted(" ".join(p) for p, kw in table.PHRASES.items() if kw == keyword)
+    return words
 
 
 def number_grammar():
@@ -286,10 +326,37 @@ ANSWERS = ("yes", "no", "the first one", "the second one", "the first", "the sec
            "the third one")
 
 
-def command_grammar(commands_only: bool = False):
+# Several steps in one utterance: after a step, a further one follows with this probability (our
+# choice: most utterances are one step). The first words of the separators are the barriers of
+# the continuation check.
+P_MORE_STEPS = 0.1
+SEPARATOR_HEADS = frozenset(s.split()[0] for s in (*table.SEQUENCE_SEPARATORS,
+                                                   table.SEQUENCE_AND))
+# The task questions and edits, against the commands (our choice: rarer than a step).
+TASK_QUESTION_WEIGHT = 1.0
+SPOKEN_DIGITS = ("zero", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine")
+
+
+def spoken_robot(name: str) -> str:
+    """A robot name as it is said: "cobot2" -> "cobot two", "arm_12" -> "arm twelve"."""
+    words = []
+    for part in re.findall(r"[a-z]+|\d+", name.lower()):
+        if not part.isdigit():
+            words.append(part)
+        elif int(part) < 10:
+            words.append(SPOKEN_DIGITS[int(part)])
+        elif int(part) < 20:
+            words.append(TEENS[int(part) - 10])
+        else:
+            words.extend(SPOKEN_DIGITS[int(d)] for d in part)
+    return " ".join(words)
+
+
+def command_grammar(commands_only: bool = False, robots: tuple[str, ...] = ()):
     """The command language as one grammar expression (see the module docstring): the commands,
     the fragments and answers, the out-of-vocabulary branch and the unlikely any-word fallback;
-    `commands_only`: the commands alone."""
+    `commands_only`: the commands alone. `robots`: the robot names a run or a dry run may name
+    ("on cobot two"; none: any words)."""
     kw = lambda k: words_of(_synonyms(k))  # noqa: E731
     number = number_grammar()
     # units as they are said: not the written "m", "cm", "deg", "rad"
@@ -297,7 +364,11 @@ def command_grammar(commands_only: bool = False):
     said_a_units = [u for u in ANGLE_UNITS_RAD if len(u) > 3]
     written = set(DISTANCE_UNITS_M) | set(ANGLE_UNITS_RAD)
     written -= {*said_d_units, *said_a_units}
-    d_unit, a_unit = words_of(said_d_units), words_of(said_a_units)
+    # the paper's units (meters, centimeters, degrees, radians) 4x the converted ones
+    d_unit = Alt(*said_d_units, weights=[4 if DISTANCE_UNITS_M[u] in (1.0, 0.01) else 1
+                                         for u in said_d_units])
+    a_unit = Alt(*said_a_units, weights=[4 if ANGLE_UNITS_RAD[u] < 1.5 else 1
+                                         for u in said_a_units])
     distance, angle = Seq(number, d_unit), Seq(number, a_unit)
     direction = Alt(kw(Keyword.LEFT), kw(Keyword.RIGHT))
     go, forward, backward, turn = kw(Keyword.GO), kw(Keyword.FORWARD), kw(Keyword.BACKWARD), kw(Keyword.TURN)
@@ -319,9 +390,10 @@ def command_grammar(commands_only: bool = False):
     motion = Alt(
         Seq(translate, Opt("for", 0.2), distance),
         Seq(turn, side, Opt(Seq(Opt(Alt("for", "by"), 0.2), angle), 0.6)),
+        Seq(turn, Opt(Alt("for", "by"), 0.2), angle, Opt(side, 0.7)),  # "turn 90 degrees clockwise"
         Seq(turn, "around"),
         Seq(Alt(translate, rotate), until, condition, Opt(bound, 0.3)),
-        weights=(3, 3, 0.5, 4))
+        weights=(3, 3, 0.5, 0.5, 4))
     blocks = Alt(Seq(Alt("if", "while", Seq(kw(Keyword.DO), "while"), weights=(3, 3, 2)), condition),
                  Seq(kw(Keyword.END), Opt(Alt("if", "else", "while", "loop", "do"), 0.5)),
                  kw(Keyword.ELSE), Seq(kw(Keyword.DO), Opt("the following", 0.3)), "nothing",
@@ -345,7 +417,11 @@ def command_grammar(commands_only: bool = False):
                  weights=(4, 1))
     library = Alt(Seq(kw(Keyword.SAY), payload), Seq(named, name), run_it, weights=(1, 1, 0.2))
     polite = words_of(POLITE_WORDS - {"you"})
-    command = Seq(Opt(polite, 0.05), Alt(motion, blocks, control, library, weights=(8, 5, 2, 2)),
+    step = Alt(motion, blocks, control, library, weights=(8, 5, 2, 2))
+    separator = words_of(table.SEQUENCE_SEPARATORS + (table.SEQUENCE_AND,))
+    steps = Chain(step, separator, P_MORE_STEPS)
+    tasks = _task_questions(name, task_name, motion, condition, payload, kw, any_word, robots)
+    command = Seq(Opt(polite, 0.05), Alt(steps, tasks, weights=(17, TASK_QUESTION_WEIGHT)),
                   Opt(polite, 0.05))
     if commands_only:
         return command
@@ -359,6 +435,34 @@ def command_grammar(commands_only: bool = False):
                out_of_vocabulary, anything,
                weights=(0.975 - FRAGMENT_PRIOR - ANSWER_PRIOR, FRAGMENT_PRIOR, ANSWER_PRIOR,
                         0.02, 0.005))
+
+
+def _task_questions(name, task_name, motion, condition, payload, kw, any_word, robots):
+    """ "what does NAME do", "try NAME [on ROBOT]", "go to step N", and the edits of a saved
+    task by step number, from the keyword table's words (nlu/keywords.py)."""
+    phrases = lambda items: words_of(" ".join(item) for item in items)  # noqa: E731
+    step_number = Seq(table.STEP_WORD, landmark_number_grammar())
+    robot = words_of(spoken_robot(r) for r in robots) if robots else Plus(any_word, 0.3)
+    on_robot = Opt(Seq(table.ROBOT_LINK, robot), 0.2)
+    describe = Alt(Seq("what does", task_name, table.DESCRIBE_CLOSER),
+                   Seq(phrases(o for o in table.DESCRIBE_OPENERS if o != ("what", "does")), name))
+    dry_run = Alt(Seq(phrases(o for o in table.DRY_RUN_OPENERS if o != ("what", "would")), name,
+                      on_robot),
+                  Seq("what would", task_name, table.DRY_RUN_CLOSER))
+    run_on = Seq(kw(Keyword.RUN), name, Seq(table.ROBOT_LINK, robot))
+    goto = Seq(words_of(table.GOTO_VERBS), Opt("back", 0.2), "to", step_number)
+    new_step = Alt(motion, Seq(kw(Keyword.SAY), payload), Seq(Alt("if", "while"), condition),
+                   weights=(4, 1, 1))
+    add = words_of(table.EDIT_ADD)
+    place = words_of(table.EDIT_PLACES)
+    edit = Alt(Seq(place, step_number, Opt(add, 0.7), new_step),
+               Seq(add, new_step, place, step_number),
+               Seq(words_of(table.EDIT_DELETE), step_number),
+               Seq(words_of(table.EDIT_REPLACE), step_number, words_of(table.EDIT_REPLACE_LINKS),
+                   new_step),
+               weights=(3, 1, 2, 2))
+    edit_in = Seq(Opt(Seq(words_of(table.EDIT_IN), task_name), 0.8), edit)
+    return Alt(describe, dry_run, run_on, goto, edit_in, weights=(3, 2, 1, 1, 3))
 
 
 # -- OpenFst binary and the grammar model directory ----------------------------------------
@@ -387,14 +491,16 @@ def openfst_bytes(fsa: Acceptor, word_ids: dict[str, int]) -> bytes:
 
 
 def grammar_model_dir(model_path: str | os.PathLike, model,
-                      cache: Path | None = None) -> tuple[Path, list[str]]:
+                      cache: Path | None = None,
+                      robots: tuple[str, ...] = ()) -> tuple[Path, list[str]]:
     """A model directory that decodes with the command grammar: the real model's files linked,
     `graph/Gr.fst` and `graph/words.txt` ours (and Kaldi's dither off, as for the free
     recogniser: `voice.model.decoding_overrides`). Built once per grammar and model (cached by
-    their hash); returns it and the grammar words the model does not know (left out)."""
+    their hash); returns it and the grammar words the model does not know (left out).
+    `robots`: the robot names a run or dry run may name (command_grammar)."""
     from voice.model import decoding_overrides, overlay_model_dir
 
-    fsa = compile_grammar(command_grammar())
+    fsa = compile_grammar(command_grammar(robots=tuple(robots)))
     ids = {w: model.vosk_model_find_word(w) for w in sorted(fsa.words())}
     missing = sorted(w for w, i in ids.items() if i < 0)
     if missing:
