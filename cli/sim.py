@@ -19,6 +19,8 @@ examples:
   teachbot sim --world my_world.json --name cobot2 --listen tcp/127.0.0.1:7451
   teachbot sim --secure DIR                  # the robot cobot, with its own certificate
   teachbot sim --secure DIR --name cobot2    # after `teachbot secure add-robot DIR cobot2`
+  teachbot sim --world get_coffee --robots cobot1,cobot2  # two robots in one world
+  teachbot sim --robots cobot1,cobot2 --connect tcp/ROUTER:7447  # through `teachbot router`
   teachbot sim --list-worlds
 """
 
@@ -34,6 +36,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="robot name: keys live under teachbot/robot/NAME/ (default: "
                              "cobot); with --secure, the robot's identity in DIR, which may "
                              "publish and serve under that name only")
+    parser.add_argument("--robots", metavar="NAME,NAME...", default=None,
+                        help="several robots in one world, one process: each its own API "
+                             "under its name, each an obstacle to the others; a robot starts "
+                             "at the world's place named after it, else beside the world's "
+                             "start, 1 m apart (replaces --name)")
     parser.add_argument("--speed", type=float, default=1.0, metavar="N",
                         help="run N times faster than real time, at most (default: 1)")
     parser.add_argument("--gui", action="store_true",
@@ -58,7 +65,7 @@ def run_sim(args: argparse.Namespace) -> int:
     import logging
     import signal
 
-    from api.robot import RobotError, robot_key
+    from api.robot import RobotError
     from sim.camera import CameraModel
     from sim.world import load_world, world_names
 
@@ -70,23 +77,65 @@ def run_sim(args: argparse.Namespace) -> int:
                         format="teachbot sim: %(levelname)s: %(message)s")
     if args.width < 16 or args.height < 16 or not 10 <= args.hfov <= 170:
         raise RobotError("camera needs --width/--height >= 16 and 10 <= --hfov <= 170")
-    robot_key(args.name, "alive")  # validates the name
+    names = robot_names(args)
     world = load_world(args.world)
 
     import zenoh
 
-    from cli.zenoh_args import session_from_args
-    from sim.server import RobotServer
+    from sim.server import WorldServer
 
     zenoh.init_log_from_env_or("error")
-    session = session_from_args(args)
+    sessions = []
     try:
-        server = RobotServer(session, world, args.name, args.speed,
-                             CameraModel(args.width, args.height, args.hfov), gui=args.gui)
+        if args.secure is None:  # one session serves every robot's keys
+            shared = robot_session(args, names[0], first=True)
+            sessions = [(name, shared) for name in names]
+        else:  # each robot its own identity, so its own session (see robot_session)
+            for index, name in enumerate(names):
+                sessions.append((name, robot_session(args, name, first=index == 0)))
+        server = WorldServer.of(world, sessions, args.speed,
+                                CameraModel(args.width, args.height, args.hfov), gui=args.gui)
         handler = lambda signum, frame: server.stop()  # noqa: E731
         signal.signal(signal.SIGINT, handler)
         signal.signal(signal.SIGTERM, handler)
         server.run()
     finally:
-        session.close()
+        for session in {id(session): session for _, session in sessions}.values():
+            session.close()
     return 0
+
+
+def robot_names(args: argparse.Namespace) -> list[str]:
+    """The robots this process serves: --robots, else --name (each name validated)."""
+    from api.robot import RobotError, robot_key
+
+    names = [args.name] if args.robots is None else [
+        name.strip() for name in args.robots.split(",") if name.strip()]
+    if not names or len(set(names)) != len(names):
+        raise RobotError(f"--robots needs distinct names, e.g. cobot1,cobot2: got {args.robots!r}")
+    for name in names:
+        robot_key(name, "alive")  # validates the name
+    return names
+
+
+def robot_session(args: argparse.Namespace, name: str, first: bool):
+    """The zenoh session of the robot `name`. Without --secure one session serves every robot
+    of the process. With --secure each robot shows its own identity (`robot.<name>`, whose
+    grants name its own keys only), so each has a session of its own, as if it were a process
+    of its own: the first takes the endpoint flags as given; each other one listens nowhere and
+    connects to the first's listeners and to the --connect endpoints (the router). With no
+    flags, the set-up's files do that on their own (the others find the robots' port taken, and
+    connect there), and its clients listen, so every robot reaches them."""
+    from api.security import Role
+    from api.session import open_session
+    from cli.zenoh_args import endpoints_from_args
+
+    connect, listen = endpoints_from_args(args)
+    if args.zenoh_mode == "client":  # every robot's session reaches the router on its own
+        return open_session(connect, [], args.zenoh_config, secure=args.secure,
+                            role=Role.ROBOT, robot=name, mode=args.zenoh_mode)
+    if not first and (connect is not None or listen is not None):
+        reach = [e for e in listen or [] if not e.endswith(":0")]
+        connect, listen = list(connect or []) + reach, []
+    return open_session(connect, listen, args.zenoh_config, secure=args.secure,
+                        role=Role.ROBOT, robot=name)

@@ -1,9 +1,11 @@
-"""The pybullet scene of one world: walls, marker panels, walking people and the robot's body.
+"""The pybullet scene of one world: walls, marker panels, walking people and the robots' bodies.
 
 It owns the pybullet client (DIRECT, or GUI on request) and answers the three questions the
-robot process asks of the physical world: where may the base go without passing through
-something (`clearance`), what does the camera see (`render`), and, for ground truth only, is a
-landmark in view of the camera (`landmark_truth`).
+robot process asks of the physical world: where may a base go without passing through
+something (`clearance`), what does a camera see (`render`), and, for ground truth only, is a
+landmark in view of a camera (`landmark_truth`). A scene holds one robot body or several (a
+fleet in one world, `sim.server.WorldServer`): each robot's body is an obstacle to the others
+and is in the others' camera frames.
 """
 
 from __future__ import annotations
@@ -83,7 +85,9 @@ class _MoverState:
 class Scene:
     """A world built in its own pybullet client."""
 
-    def __init__(self, world: World, camera: CameraModel, gui: bool = False):
+    def __init__(self, world: World, camera: CameraModel, gui: bool = False,
+                 robots: list[Pose2D] | None = None):
+        """`robots`: the start pose of each robot body (default: one, at the world's start)."""
         self.world = world
         self.camera = camera
         self.client = pb.connect(pb.GUI if gui else pb.DIRECT)
@@ -107,8 +111,15 @@ class Scene:
             self._place_mover(state, body)
         # pybullet holds every texture it loaded; the files go now, so a killed sim leaves none
         shutil.rmtree(self._textures, ignore_errors=True)
-        self.robot = self._cylinder(ROBOT_RADIUS_M, ROBOT_HEIGHT_M, ROBOT_RGBA)
-        self.set_robot(world.robot)
+        starts = robots or [world.robot]
+        self.robots = [self._cylinder(ROBOT_RADIUS_M, ROBOT_HEIGHT_M, ROBOT_RGBA) for _ in starts]
+        self.robot = self.robots[0]
+        for index, pose in enumerate(starts):
+            self.set_robot(pose, index)
+
+    @property
+    def robot_count(self) -> int:
+        return len(self.robots)
 
     # -- building ---------------------------------------------------------------------------
     def _box(self, half_extents, position, yaw, rgba, collide=True) -> int:
@@ -190,18 +201,20 @@ class Scene:
         for state, body in movers:
             self._place_mover(state, body)
 
-    def set_robot(self, pose: Pose2D) -> None:
-        pb.resetBasePositionAndOrientation(self.robot, (pose.x, pose.y, ROBOT_HEIGHT_M / 2),
+    def set_robot(self, pose: Pose2D, index: int = 0) -> None:
+        """Put robot body `index` at `pose`."""
+        pb.resetBasePositionAndOrientation(self.robots[index], (pose.x, pose.y, ROBOT_HEIGHT_M / 2),
                                            pb.getQuaternionFromEuler((0, 0, pose.theta)),
                                            physicsClientId=self.client)
 
-    def clearance(self, pose: Pose2D, margin: float = 0.05) -> float:
-        """Smallest signed distance (m) from the robot body at `pose` to any obstacle (< 0:
-        penetrating), capped at `margin`."""
-        self.set_robot(pose)
+    def clearance(self, pose: Pose2D, margin: float = 0.05, index: int = 0) -> float:
+        """Smallest signed distance (m) from robot body `index` at `pose` to any obstacle or
+        other robot body (< 0: penetrating), capped at `margin`. The body is left at `pose`."""
+        self.set_robot(pose, index)
+        body_of = self.robots[index]
         nearest = margin
-        for body in self.obstacles:
-            for point in pb.getClosestPoints(self.robot, body, margin, physicsClientId=self.client):
+        for body in [*self.obstacles, *(b for b in self.robots if b != body_of)]:
+            for point in pb.getClosestPoints(body_of, body, margin, physicsClientId=self.client):
                 nearest = min(nearest, point[8])
         return nearest
 

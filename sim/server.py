@@ -1,13 +1,19 @@
-"""The robot process: one simulated CoBot served over zenoh (the robot API, `api.robot`).
+"""The robot process: simulated CoBots served over zenoh (the robot API, `api.robot`).
+
+One robot (`RobotServer`) or several in one world (`WorldServer`: `teachbot sim --robots
+cobot1,cobot2`): every robot has its own base, camera, perception, watchdog, leases, e-stop and
+zenoh session, and serves its keys under its own name; they share the pybullet scene, so each
+robot's body is an obstacle to the others and appears in their camera frames, and landmark ids
+are the world's.
 
 A single loop in sim time does everything, so there are no locks and no zenoh callbacks doing
 work: each fixed physics step (PHYSICS_RATE_HZ) drains the incoming `brake`, commander
 liveliness, `release`, `stop`, `cmd_vel`, `move`, `reset` and `camera` channels (in that order: a
 brake is in force before the step's leases and velocity commands are read, a latch after a
 release wins their step, and a reset wins its step),
-advances the walkers and the base, publishes
+advances the walkers and the bases, publishes
 `state` every other step and renders + detects + publishes `landmarks` and `truth` every fourth
-(30 Hz). A `move` query is kept until its motion ends and answered from this loop, so a long
+(30 Hz; the robots of one world render in turn, robot i at step phase i). A `move` query is kept until its motion ends and answered from this loop, so a long
 move never blocks zenoh; clients must give `get()` a timeout longer than the motion (distance /
 vt plus a margin).
 
@@ -41,7 +47,9 @@ from sim.camera import CameraModel
 from sim.lease import Commanders
 from sim.perception import LandmarkDetector
 from sim.scene import Scene
-from sim.world import World
+from api.errors import WorldError
+from api.robot import Pose2D
+from sim.world import World, start_poses
 
 PHYSICS_RATE_HZ = 120.0
 STATE_EVERY = 2  # physics steps per state message (60 Hz)
@@ -77,10 +85,13 @@ class _RateLimitedLog:
 
 
 class RobotServer:
-    """One robot in one world, served over an open zenoh session until `stop()` is called."""
+    """One robot of a world, served over its own zenoh session: its base, camera, perception,
+    watchdog, leases and e-stop. `run()` serves it alone in a scene of its own; several share
+    one scene (`scene`, each its own body `index` in it) under a `WorldServer`."""
 
     def __init__(self, session, world: World, name: str = api.DEFAULT_ROBOT, speed: float = 1.0,
-                 camera: CameraModel | None = None, gui: bool = False):
+                 camera: CameraModel | None = None, gui: bool = False, scene: Scene | None = None,
+                 index: int = 0, start: Pose2D | None = None):
         if not speed > 0 or not math.isfinite(speed):
             raise api.RobotError(f"--speed must be a positive number, got {speed}")
         self.session = session
@@ -89,8 +100,10 @@ class RobotServer:
         self.speed = speed
         self.camera = camera or CameraModel()
         self.dt = 1.0 / PHYSICS_RATE_HZ
-        self.scene = Scene(world, self.camera, gui=gui)
-        self.base = BaseController(world.robot)
+        self.scene = scene or Scene(world, self.camera, gui=gui)
+        self.index = index  # the robot's body in the scene
+        self.start = start or world.robot  # where a reset with no pose puts it
+        self.base = BaseController(self.start)
         self.detector = LandmarkDetector(self.camera)
         self.commanders = Commanders(name)
         self.counters = _Counters()
@@ -100,6 +113,7 @@ class RobotServer:
         self._perceive_now = False  # a reset moved the robot: perceive at the end of this step
         self._estop_refusals = 0
         self.key = {leaf: robot_key(name, leaf) for leaf in api.Leaf}
+        self._entities: dict[str, object] = {}
 
     @property
     def t(self) -> float:
@@ -109,70 +123,86 @@ class RobotServer:
         """Ask the loop to end (safe from a signal handler or another thread)."""
         self._stop.set()
 
+    def clearance(self, pose: Pose2D) -> float:
+        """How far this robot's body at `pose` is from every obstacle and every other robot."""
+        return self.scene.clearance(pose, index=self.index)
+
     # -- the loop ---------------------------------------------------------------------------
     def run(self) -> None:
+        """Serve this robot alone until `stop()`."""
+        WorldServer([self], self.speed, self._stop).run()
+
+    def open(self) -> None:
+        """Declare the robot's keys; its `alive` token last, once everything else is ready."""
         session, key = self.session, self.key
-        cmd_sub = session.declare_subscriber(key[api.CMD_VEL])
-        stop_sub = session.declare_subscriber(key[api.STOP])
-        release_sub = session.declare_subscriber(key[api.RELEASE])
-        brake_sub = session.declare_subscriber(key[api.BRAKE])
-        move_queryable = session.declare_queryable(key[api.MOVE])
-        camera_queryable = session.declare_queryable(key[api.CAMERA])
-        reset_queryable = session.declare_queryable(key[api.RESET])
-        state_pub = session.declare_publisher(key[api.STATE])
-        landmarks_pub = session.declare_publisher(key[api.LANDMARKS])
-        truth_pub = session.declare_publisher(key[api.TRUTH])
-        commander_sub = session.liveliness().declare_subscriber(self.commanders.key, history=True)
-        token = session.liveliness().declare_token(key[api.ALIVE])
+        liveliness = session.liveliness()
+        self._entities = {
+            "cmd_vel": session.declare_subscriber(key[api.CMD_VEL]),
+            "stop": session.declare_subscriber(key[api.STOP]),
+            "release": session.declare_subscriber(key[api.RELEASE]),
+            "brake": session.declare_subscriber(key[api.BRAKE]),
+            "move": session.declare_queryable(key[api.MOVE]),
+            "camera": session.declare_queryable(key[api.CAMERA]),
+            "reset": session.declare_queryable(key[api.RESET]),
+            "state": session.declare_publisher(key[api.STATE]),
+            "landmarks": session.declare_publisher(key[api.LANDMARKS]),
+            "truth": session.declare_publisher(key[api.TRUTH]),
+            "commanders": liveliness.declare_subscriber(self.commanders.key, history=True),
+        }
+        self.scene.set_robot(self.base.pose, self.index)
+        self._perceive()
+        self._entities["alive"] = liveliness.declare_token(key[api.ALIVE])
         log.info("robot %r ready in world %r (speed %gx, camera %dx%d)", self.name, self.world.name,
                  self.speed, self.camera.width, self.camera.height)
-        wall_ref, t_ref = time.monotonic(), 0.0
-        try:
-            self._perceive(landmarks_pub, truth_pub)
-            while not self._stop.is_set():
-                t = self.t
-                self._drain(brake_sub, api.BRAKE, self._on_brake, t)  # first: a stop renews its lease
-                self._drain_commanders(commander_sub)
-                self._drain(release_sub, api.RELEASE, self._on_release, t)
-                self._drain(stop_sub, api.STOP, self._on_stop, t)  # after: a latch wins the step
-                self._drain(cmd_sub, api.CMD_VEL, self._on_cmd_vel, t)
-                while (query := move_queryable.try_recv()) is not None:
-                    self._answer(query, api.MOVE, self._on_move)
-                while (query := reset_queryable.try_recv()) is not None:
-                    self._answer(query, api.RESET, self._on_reset)
-                while (query := camera_queryable.try_recv()) is not None:
-                    self._answer(query, api.CAMERA, self._on_camera)
-                self._admit()
-                self.scene.step_movers(self.dt)
-                ended, tripped = self.base.step(t, self.dt, self.scene.clearance)
-                if tripped:
-                    log.info("cmd_vel watchdog: no command for %.1f s, stopping", api.WATCHDOG_S)
-                self._finish(ended)
-                self.counters.steps += 1
-                if self.counters.steps % STATE_EVERY == 0:
-                    state_pub.put(encode(self._state()))
-                if self.counters.steps % CAMERA_EVERY == 0 or self._perceive_now:
-                    self._perceive_now = False
-                    self._perceive(landmarks_pub, truth_pub)
-                target = wall_ref + (self.t - t_ref) / self.speed
-                now = time.monotonic()
-                if target > now:
-                    time.sleep(target - now)
-                elif now - target > MAX_LAG_S:
-                    wall_ref, t_ref = now, self.t
-        finally:
-            self._finish(self.base.shutdown())
-            self._end_waiting(MoveStatus.SHUTDOWN, "the robot process is shutting down")
-            for entity in (token, commander_sub, cmd_sub, stop_sub, release_sub, brake_sub,
-                           move_queryable, camera_queryable, reset_queryable, state_pub,
-                           landmarks_pub, truth_pub):
-                try:
-                    entity.undeclare()
-                except Exception:  # noqa: BLE001 - best effort during shutdown
-                    pass
-            self.scene.close()
-            log.info("robot %r stopped at sim time %.2f s (%d message(s) rejected)", self.name,
-                     self.t, self.counters.rejected)
+
+    def take_inputs(self) -> None:
+        """Drain every incoming channel, in the order of the module docstring."""
+        t, entity = self.t, self._entities
+        self._drain(entity["brake"], api.BRAKE, self._on_brake, t)  # first: a stop renews its lease
+        self._drain_commanders(entity["commanders"])
+        self._drain(entity["release"], api.RELEASE, self._on_release, t)
+        self._drain(entity["stop"], api.STOP, self._on_stop, t)  # after: a latch wins the step
+        self._drain(entity["cmd_vel"], api.CMD_VEL, self._on_cmd_vel, t)
+        while (query := entity["move"].try_recv()) is not None:
+            self._answer(query, api.MOVE, self._on_move)
+        while (query := entity["reset"].try_recv()) is not None:
+            self._answer(query, api.RESET, self._on_reset)
+        while (query := entity["camera"].try_recv()) is not None:
+            self._answer(query, api.CAMERA, self._on_camera)
+        self._admit()
+
+    def advance(self) -> None:
+        """One physics step of the base (after the scene's walkers have moved)."""
+        ended, tripped = self.base.step(self.t, self.dt, self.clearance)
+        if tripped:
+            log.info("cmd_vel watchdog: no command for %.1f s, stopping", api.WATCHDOG_S)
+        self._finish(ended)
+        self.scene.set_robot(self.base.pose, self.index)  # where the others' clearance sees it
+        self.counters.steps += 1
+
+    def publish(self, phase: int = 0) -> None:
+        """State every STATE_EVERY steps; a camera frame every CAMERA_EVERY steps, at `phase`
+        within them (the robots of one world take turns to render), or at once after a reset."""
+        steps = self.counters.steps
+        if steps % STATE_EVERY == 0:
+            self._entities["state"].put(encode(self._state()))
+        if (steps + phase) % CAMERA_EVERY == 0 or self._perceive_now:
+            self._perceive_now = False
+            self._perceive()
+
+    def close(self) -> None:
+        """End the motion, answer what waits, and undeclare the robot's keys."""
+        self._finish(self.base.shutdown())
+        self._end_waiting(MoveStatus.SHUTDOWN, "the robot process is shutting down")
+        entities = self._entities
+        for name in ("alive", *[n for n in entities if n != "alive"]):
+            try:
+                entities[name].undeclare()
+            except Exception:  # noqa: BLE001 - best effort during shutdown
+                pass
+        self._entities = {}
+        log.info("robot %r stopped at sim time %.2f s (%d message(s) rejected)", self.name,
+                 self.t, self.counters.rejected)
 
     def _drain(self, subscriber, leaf: str, handle, t: float) -> None:
         """Handle every waiting sample; a sample that raises anything is rejected, not fatal."""
@@ -197,14 +227,15 @@ class RobotServer:
                 except Exception:  # noqa: BLE001
                     pass
 
-    def _perceive(self, landmarks_pub, truth_pub) -> None:
+    def _perceive(self) -> None:
         pose = self.base.pose
-        self.scene.set_robot(pose)
+        self.scene.set_robot(pose, self.index)
         self._frame = self.scene.render(pose)
         seen = self.detector.detect(self._frame)
         self.counters.frames += 1
-        landmarks_pub.put(encode(Landmarks(self.t, tuple(seen))))
-        truth_pub.put(encode(Truth(self.t, pose, tuple(self.scene.landmark_truth(pose)), self.world.name)))
+        self._entities["landmarks"].put(encode(Landmarks(self.t, tuple(seen))))
+        self._entities["truth"].put(encode(Truth(self.t, pose, tuple(self.scene.landmark_truth(pose)),
+                                                 self.world.name)))
 
     # -- inputs -----------------------------------------------------------------------------
     def _reject(self, leaf: str, error: Exception, unexpected: bool = False) -> None:
@@ -347,12 +378,17 @@ class RobotServer:
             try:
                 payload = b"{}" if query.payload is None else query.payload.to_bytes()
                 request = ResetRequest.from_dict(decode_json(payload, "reset"))
-                pose = self.world.robot if request.pose is None else request.pose
-                walkers = self.scene.reset_movers()  # the pose must be free in the world at its start
-                if self.scene.clearance(pose) < 0:
-                    self.scene.place_movers(walkers)
+                pose = self.start if request.pose is None else request.pose
+                # the pose must be free in the world at its start; in a world shared with other
+                # robots the walkers go on (their world is not reset under them)
+                alone = self.scene.robot_count == 1
+                walkers = self.scene.reset_movers() if alone else None
+                if self.clearance(pose) < 0:
+                    if alone:
+                        self.scene.place_movers(walkers)
                     raise MessageError(f"reset: the robot's body at x={pose.x:g} m, y={pose.y:g} m "
-                                       "would overlap a wall, a landmark's board or a person; "
+                                       "would overlap a wall, a landmark's board, a person or "
+                                       "another robot; "
                                        "choose a free pose (or send {} for the world's start)")
             except MessageError as error:
                 self._reject("reset", error)
@@ -362,7 +398,7 @@ class RobotServer:
                      pose.theta, self.t)
             self._end_waiting(MoveStatus.CANCELLED, "cancelled by a reset")
             self._finish(self.base.reset(pose))
-            self.scene.set_robot(self.base.pose)
+            self.scene.set_robot(self.base.pose, self.index)
             self._perceive_now = True
             query.reply(self.key[api.RESET], encode(ResetReply(self._state())))
 
@@ -392,3 +428,76 @@ class RobotServer:
                 query.drop()
             except Exception:  # noqa: BLE001
                 pass
+
+
+class WorldServer:
+    """The robots of one world in one loop: each physics step, every robot takes its inputs,
+    the walkers move, every base advances (each robot's body an obstacle to the others), then
+    every robot publishes; paced to `speed` x real time as the module docstring says."""
+
+    def __init__(self, robots: list[RobotServer], speed: float = 1.0,
+                 stop: threading.Event | None = None):
+        if not robots or len({r.scene for r in robots}) != 1:
+            raise api.RobotError("a world server needs one or more robots of one scene")
+        self.robots, self.speed = robots, speed
+        self.scene = robots[0].scene
+        self.dt = robots[0].dt
+        self._stop = stop or threading.Event()
+
+    @classmethod
+    def of(cls, world: World, sessions: list[tuple[str, object]], speed: float = 1.0,
+           camera: CameraModel | None = None, gui: bool = False) -> "WorldServer":
+        """The robots named in `sessions` (name, its own open zenoh session), in one scene of
+        `world`, each starting where `sim.world.start_poses` puts it; refuses a start pose in a
+        wall, a board, a person or another robot."""
+        names = [name for name, _ in sessions]
+        if len(set(names)) != len(names):
+            raise api.RobotError(f"robot names must differ, got {', '.join(names)}")
+        camera = camera or CameraModel()
+        starts = start_poses(world, names)
+        scene = Scene(world, camera, gui=gui, robots=starts)
+        for index, (name, pose) in enumerate(zip(names, starts)):
+            if scene.clearance(pose, index=index) < 0:
+                scene.close()
+                raise WorldError(f"{world.source}: the robot {name} would start at x={pose.x:g} "
+                                 f"m, y={pose.y:g} m, in a wall, a board, a person or another "
+                                 f"robot: give it a start, a place named {name!r} in the world")
+        robots = [RobotServer(session, world, name, speed, camera, scene=scene, index=index,
+                              start=pose)
+                  for index, ((name, session), pose) in enumerate(zip(sessions, starts))]
+        return cls(robots, speed)
+
+    def stop(self) -> None:
+        """Ask the loop to end (safe from a signal handler or another thread)."""
+        self._stop.set()
+
+    @property
+    def t(self) -> float:
+        return self.robots[0].t
+
+    def run(self) -> None:
+        robots = self.robots
+        opened = []
+        wall_ref, t_ref = time.monotonic(), 0.0
+        try:
+            for robot in robots:
+                robot.open()
+                opened.append(robot)
+            while not self._stop.is_set():
+                for robot in robots:
+                    robot.take_inputs()
+                self.scene.step_movers(self.dt)
+                for robot in robots:
+                    robot.advance()
+                for index, robot in enumerate(robots):
+                    robot.publish(phase=index)
+                target = wall_ref + (self.t - t_ref) / self.speed
+                now = time.monotonic()
+                if target > now:
+                    time.sleep(target - now)
+                elif now - target > MAX_LAG_S:
+                    wall_ref, t_ref = now, self.t
+        finally:
+            for robot in opened:
+                robot.close()
+            self.scene.close()

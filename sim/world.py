@@ -15,6 +15,11 @@ File format (version 1; angles in degrees in files, radians in code; lengths in 
                  "sign": {"id": 1, "z": 0.8}}],
      "places": {"counter": {"x": 9.5, "y": 5, "theta_deg": 90}}}
 
+Several robots in one world (`teachbot sim --robots cobot1,cobot2`) start where `start_poses`
+puts them: at the place named after the robot when the world has one (`"places": {"cobot2":
+{...}}`), else the first at `robot` and the others beside it, FLEET_SPACING_M apart, alternately
+to its left and right (the second 1 m to the left, the third 1 m to the right, ...).
+
 A landmark's `facing_deg` is the direction its printed face looks (its normal); its `x, y, z` is
 the centre of the black marker square. A mover walks its path at `speed`, turning towards each
 waypoint, pausing `pause` seconds there; its sign (a landmark) is on its back, facing backwards.
@@ -39,6 +44,7 @@ WORLDS_FOLDER = "worlds"  # inside the sim package (package data)
 DEFAULT_LANDMARK_Z_M = 0.8
 MAX_WORLD_NUMBER = 1e5  # any number in a world file (m, deg, m/s, s); more is a mistake
 WORLD_NUMBER = Range(-MAX_WORLD_NUMBER, MAX_WORLD_NUMBER)
+FLEET_SPACING_M = 1.0  # between the start poses of robots that share a world (see above)
 
 
 @dataclass(frozen=True)
@@ -114,6 +120,19 @@ class World:
     def landmark_ids(self) -> list[int]:
         ids = [m.id for m in self.landmarks] + [m.sign_id for m in self.movers if m.sign_id is not None]
         return sorted(ids)
+
+
+def start_poses(world: World, names: list[str]) -> list[Pose2D]:
+    """Where each of these robots starts in `world` (see the module docstring)."""
+    start, poses = world.robot, []
+    left = (-math.sin(start.theta), math.cos(start.theta))
+    for index, name in enumerate(names):
+        if name in world.places:
+            poses.append(world.places[name])
+            continue
+        side = (index + 1) // 2 * (1 if index % 2 else -1) * FLEET_SPACING_M
+        poses.append(Pose2D(start.x + side * left[0], start.y + side * left[1], start.theta))
+    return poses
 
 
 def world_names() -> list[str]:
