@@ -34,6 +34,7 @@ DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 7450
 DEFAULT_ENDPOINT = f"tcp/{DEFAULT_HOST}:{DEFAULT_PORT}"
 ANY_PORT_ENDPOINT = f"tcp/{DEFAULT_HOST}:0"
+CLIENT = "client"  # the zenoh mode of a process that joins a fleet through a router
 LOG = logging.getLogger("teachbot.session")
 
 
@@ -107,7 +108,7 @@ def _endpoints(value: Any, mode: str) -> list[str]:
 
 def build_config(connect: list[str] | None = None, listen: list[str] | None = None,
                  config_file: str | None = None, secure: SecureSetup | None = None,
-                 fail_fast: bool = False) -> "zenoh.Config":
+                 fail_fast: bool = False, mode: str | None = None) -> "zenoh.Config":
     """The zenoh Config: the project defaults, then the secure set-up's role file, then the
     user's config file, then the explicit endpoints (each over the one before).
 
@@ -122,7 +123,10 @@ def build_config(connect: list[str] | None = None, listen: list[str] | None = No
     endpoint is a tls/ one; a tcp/ endpoint is refused. `fail_fast` (for clients; the operator
     and viewer role files set it too): opening fails at once when a connect endpoint cannot be
     reached or refuses us (zenoh's connect `exit_on_failure`, no retry), instead of retrying in
-    the background while every query goes unanswered.
+    the background while every query goes unanswered. `mode` "client" (a process that joins a
+    fleet through `teachbot router`): a zenoh client, which listens nowhere and reaches every
+    other process through its --connect endpoints (a router forwards for its clients; it does
+    not forward between peers, which expect to link to each other directly).
     """
     import zenoh
 
@@ -153,6 +157,14 @@ def build_config(connect: list[str] | None = None, listen: list[str] | None = No
             listen, connect = [f"{scheme}/{DEFAULT_HOST}:0"], [default]
     elif listen is None and not any(key.startswith("listen/endpoints") for key in settings):
         listen = [f"{scheme}/{DEFAULT_HOST}:0"]
+    if mode == CLIENT:
+        if not (connect or _endpoints(settings.get("connect/endpoints"), CLIENT)):
+            raise RobotError("a client (--mode client) needs --connect ENDPOINT: the router "
+                             "(or peer) it reaches everything through")
+        _insert(config, "mode", CLIENT)
+        listen = []
+    elif mode not in (None, "peer"):
+        raise RobotError(f"zenoh mode {mode!r}: peer (the default) or client")
     if listen is not None:
         _insert(config, "listen/endpoints", list(listen))
     if connect is not None:
@@ -197,14 +209,15 @@ def is_loopback(endpoint: str) -> bool:
 def open_session(connect: list[str] | None = None, listen: list[str] | None = None,
                  config_file: str | None = None, secure: str | Path | None = None,
                  role: Role | str = Role.OPERATOR, fail_fast: bool = False,
-                 robot: str | None = None):
+                 robot: str | None = None, mode: str | None = None):
     """Open a zenoh session with the project defaults (see the module docstring).
 
     `connect` / `listen` are zenoh endpoints such as `tcp/127.0.0.1:7450`; `config_file` is a
     zenoh JSON5 config whose settings the explicit endpoints then override. `secure` is a
     directory made by `teachbot secure init`: the session then authenticates as `role` (for
     the robot role, as the robot named `robot`, DEFAULT_ROBOT by default: its own identity),
-    and is a SecureSession that refuses at once what that identity may not do. A secure
+    and is a SecureSession that refuses at once what that identity may not do. `mode`
+    "client" joins a router (see `build_config`). A secure
     session (or one opened with `fail_fast`) whose peer refuses its credentials fails here, at
     once, saying why; one whose peer is not listening yet tries again for CONNECT_WAIT_S, then
     fails.
@@ -215,7 +228,8 @@ def open_session(connect: list[str] | None = None, listen: list[str] | None = No
     deadline = time.monotonic() + CONNECT_WAIT_S
     while True:
         try:
-            session = zenoh.open(build_config(connect, listen, config_file, setup, fail_fast))
+            session = zenoh.open(build_config(connect, listen, config_file, setup, fail_fast,
+                                              mode))
             break
         except zenoh.ZError as error:
             why = refusal(str(error))

@@ -1,5 +1,5 @@
-"""The zenoh flags every networked subcommand shares: --connect, --listen, --zenoh-config and
---secure (with --role for the clients)."""
+"""The zenoh flags every networked subcommand shares: --connect, --listen, --zenoh-config,
+--mode and --secure (with --role for the clients)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import textwrap
 from typing import TYPE_CHECKING
 
 from api.security import Role
-from api.session import ANY_PORT_ENDPOINT, DEFAULT_ENDPOINT, open_session
+from api.session import ANY_PORT_ENDPOINT, CLIENT, DEFAULT_ENDPOINT, open_session
 
 if TYPE_CHECKING:
     import zenoh
@@ -42,6 +42,11 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser,
                        help="zenoh JSON5 config file for anything else (mode, routers, TLS...), "
                             "merged over the safe defaults (and over --secure's file); "
                             "--connect and --listen replace its endpoint lists")
+    group.add_argument("--mode", choices=("peer", CLIENT), default="peer", dest="zenoh_mode",
+                       help="zenoh mode: peer (default), or client to join a fleet through "
+                            "`teachbot router`: listen nowhere, reach everything through the "
+                            "--connect endpoint (a router forwards for clients, not between "
+                            "peers); see docs/fleet.md")
     role = role or SERVER_ROLES.get(parser.prog.split()[-1])
     group.add_argument("--secure", metavar="DIR", default=None,
                        help="authenticate with the set-up made by `teachbot secure init DIR` "
@@ -85,4 +90,5 @@ def session_from_args(args: argparse.Namespace) -> "zenoh.Session":
     role = Role(getattr(args, "role", None) or Role.OPERATOR)
     return open_session(connect, listen, args.zenoh_config, secure=getattr(args, "secure", None),
                         role=role, fail_fast=getattr(args, "zenoh_fail_fast", False),
-                        robot=getattr(args, "name", None) if role is Role.ROBOT else None)
+                        robot=getattr(args, "name", None) if role is Role.ROBOT else None,
+                        mode=getattr(args, "zenoh_mode", None))
