@@ -17,13 +17,15 @@ Everything is read from pybullet each frame (where each body is now, its shape a
 walkers and other robots are drawn where they are. A body around the lens (the robot's own, whose
 top is below the view) is not drawn. A scene with anything else (a sphere, a tilted box, a
 multi-link body, a mesh that is not a marker face) cannot be drawn: `unsupported()` says why, and
-the caller keeps TinyRenderer (`sim.render_choice`).
+the caller keeps TinyRenderer (`sim.render_choice`), which is also the `fallback` for frames
+of a scene that gains such a body later.
 """
 
 from __future__ import annotations
 
+import logging
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import cv2
@@ -44,6 +46,8 @@ SUPERSAMPLE_MIN = 2
 SUPERSAMPLE_MAX = 8
 SUPERSAMPLE_MAX_PX = 160
 TILT_TOLERANCE = 1e-6  # quaternion x, y above this: not upright
+
+log = logging.getLogger("teachbot.sim")
 
 
 @dataclass(frozen=True)
@@ -69,8 +73,11 @@ class RasterRenderer:
 
     name = "raster"
 
-    def __init__(self, camera: CameraModel, client: int, light: Mapping, markers: Mapping[int, Marker]):
+    def __init__(self, camera: CameraModel, client: int, light: Mapping, markers: Mapping[int, Marker],
+                 fallback: Callable[[Pose2D], np.ndarray] | None = None):
         self.camera = camera
+        self.fallback = fallback
+        self._fell_back = False
         self.client = client
         self.markers = dict(markers)
         direction = np.asarray(light.get("lightDirection", (1.0, 1.0, 1.0)), dtype=np.float64)
@@ -83,28 +90,32 @@ class RasterRenderer:
         self._slopes = (self._columns - camera.cx) / camera.fx  # camera x / z of each column
         self._textures: dict[int, np.ndarray] = {}
         self._shapes: list[_Shape] = []
-        self._bodies = -1
+        self._bodies: tuple | None = None  # the bodies the shapes were read from
         self._problem: str | None = None
         self._load_shapes()
 
     # -- the scene --------------------------------------------------------------------------
     def unsupported(self) -> str | None:
         """Why this scene cannot be drawn here (None: it can)."""
-        if pb.getNumBodies(physicsClientId=self.client) != self._bodies:
+        if self._body_ids() != self._bodies:
             self._load_shapes()
         return self._problem
+
+    def _body_ids(self) -> tuple:
+        """Every body and its visual shapes (pybullet reuses a removed body's id)."""
+        client = self.client
+        bodies = (pb.getBodyUniqueId(i, physicsClientId=client) for i in range(pb.getNumBodies(physicsClientId=client)))
+        return tuple((body, pb.getVisualShapeData(body, physicsClientId=client)) for body in bodies)
 
     def _load_shapes(self) -> None:
         client = self.client
         faces = {marker.face for marker in self.markers.values()}
         shapes, problem = [], None
-        count = pb.getNumBodies(physicsClientId=client)
-        for index in range(count):
-            body = pb.getBodyUniqueId(index, physicsClientId=client)
+        bodies = self._body_ids()
+        for body, visuals in bodies:
             if pb.getNumJoints(body, physicsClientId=client) > 0:
                 problem = problem or f"body {body} has links"
                 continue
-            visuals = pb.getVisualShapeData(body, physicsClientId=client)
             if body in faces:
                 if len(visuals) != 1 or visuals[0][2] != pb.GEOM_MESH:
                     problem = problem or f"marker face {body} is not one textured quad"
@@ -124,7 +135,7 @@ class RasterRenderer:
                 shapes.append(_Shape(body, kind, half, tuple(position), 2 * math.atan2(orientation[2], orientation[3]),
                                      np.floor(255 * np.asarray(rgba[:3], dtype=np.float32)).astype(np.float64)))
         shapes.sort(key=lambda shape: shape.kind != pb.GEOM_BOX)
-        self._shapes, self._problem, self._bodies = shapes, problem, count
+        self._shapes, self._problem, self._bodies = shapes, problem, bodies
         self._half = np.array([shape.half for shape in shapes]).reshape(-1, 3)
         self._is_box = np.array([shape.kind == pb.GEOM_BOX for shape in shapes], dtype=bool)
         self._base = np.array([shape.base for shape in shapes]).reshape(-1, 3)
@@ -162,9 +173,13 @@ class RasterRenderer:
 
     # -- one frame --------------------------------------------------------------------------
     def render(self, pose: Pose2D) -> np.ndarray:
-        """One RGB frame (height x width x 3, uint8) from the robot base pose."""
-        if pb.getNumBodies(physicsClientId=self.client) != self._bodies:
-            self._load_shapes()
+        """One RGB frame (height x width x 3, uint8) from the robot base pose; by `fallback`
+        while the scene holds a body this renderer cannot draw (see `unsupported`)."""
+        if self.unsupported() is not None and self.fallback is not None:
+            if not self._fell_back:
+                log.warning("raster renderer: %s; frames come from the fallback renderer", self._problem)
+                self._fell_back = True
+            return self.fallback(pose)
         camera = self.camera
         width, height = camera.width, camera.height
         c, s = math.cos(pose.theta), math.sin(pose.theta)
