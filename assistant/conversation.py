@@ -13,7 +13,14 @@ lines, and text or audio over zenoh (assistant/server.py).
   stop never latches nor releases the e-stop; only `estop()` does, as the user asks. A run is
   refused while the e-stop is latched;
 - "correct NAME" runs it in correction mode (§3.5, Figure 7): the answers come from the same
-  inputs (assistant/bridge.py), and the corrected task is saved as a new version;
+  inputs (assistant/bridge.py), and the corrected task is saved as a new version; "go to step
+  5" there moves the walk to that step of the task's description;
+- "run NAME on ROBOT" runs it on another robot than the default one (`robot_name`): the robot
+  names the parser knows are the default robot's and those whose `alive` token is up;
+- "what does NAME do", "in NAME, after step 3, add ..." are answered by the dialogue
+  (graph/describe.py, graph/edit.py; an edit is saved as a new version), and "try NAME" by a
+  dry run in a private copy of the world (assistant/runs.py, executor/dryrun.py): no robot
+  moves, and the reply says what would happen and what would go wrong;
 - every reply is published as an event and spoken (assistant/mouth.py).
 """
 
@@ -32,6 +39,7 @@ from assistant.lesson import Lesson, StorageError
 from assistant.library import GuardedLibrary
 from assistant.log import warn
 from assistant.mouth import Mouth
+from assistant.robot_link import RobotNames
 from assistant.runs import Run, Runs, RunState
 from executor.runner import Budget
 from executor.speech import Speaker
@@ -54,7 +62,8 @@ class Assistant:
     it keeps failing. ears: the voice path (None: audio refused). lesson: the autosave file
     (None: no autosave). listeners: callables taking each Event (the zenoh publisher, the
     terminal printer). robot: a ready `executor.robot.Robot` instead of a ZenohRobot opened on
-    `session` (unit tests).
+    `session` (unit tests). dry_world: the world of dry runs (a name or a file; None: the one
+    the robot's sim names, else the empty world).
 
     Locks: `_lock` serialises the conversation (dialogue, lesson, starting a run); the runs'
     own lock only guards which run is current and is never held while waiting, so a stop never
@@ -66,9 +75,7 @@ class Assistant:
                  lesson: Lesson | None = None, budget: Budget = Budget(),
                  listeners: list[Callable[[Event], None]] | None = None, robot=None,
                  renew_speaker: Callable[[], Speaker] | None = None,
-                 clock: Callable[[], float] = time.monotonic):
-        from nlu.dialogue import Dialogue
-
+                 clock: Callable[[], float] = time.monotonic, dry_world=None):
         self.clock = clock  # the dialogue's, for the continuation window (tests inject theirs)
         self.library = GuardedLibrary(library)
         self.name = name
@@ -76,9 +83,10 @@ class Assistant:
         self.ears = ears
         self.lesson = lesson
         self.listeners = list(listeners or [])
-        self.dialogue = Dialogue(self.library, clock=clock)
         self.resumed_steps = 0
-        self.runs = Runs(self, session, robot_name, robot, budget)
+        self.runs = Runs(self, session, robot_name, robot, budget, dry_world=dry_world)
+        self.robot_names = RobotNames(session, robot_name)
+        self.dialogue = self._new_dialogue()
         self._lock = threading.RLock()
         self._seq = 0
         self._seq_lock = threading.Lock()
@@ -86,7 +94,8 @@ class Assistant:
 
     # -- lifecycle ----------------------------------------------------------------------------
     def open(self) -> "Assistant":
-        """Resume an autosaved lesson, if there is one (and say so)."""
+        """Follow the robots' names; resume an autosaved lesson, if there is one (and say so)."""
+        self.robot_names.open()
         if self.lesson is None:
             return self
         try:
@@ -104,7 +113,7 @@ class Assistant:
             return self
         with self._lock:
             dialogue.clock = self.clock
-            self.dialogue = dialogue
+            self.dialogue = self._wired(dialogue)
             self.resumed_steps = dialogue.builder.steps
             last = next((s.reply for s in reversed(steps)
                          if s.kind not in (CommandKind.SAVE, CommandKind.STOP)), "")
@@ -125,7 +134,8 @@ class Assistant:
         self.runs.close()
         self.mouth.close()
         with self._lock:
-            self.runs.link.close()
+            self.runs.close_links()
+        self.robot_names.close()
         if self.ears is not None:
             self.ears.close()
 
@@ -216,7 +226,8 @@ class Assistant:
                          timing={**timing, "ready": time.time()})
         heard_as = HeardEvent(text=heard.transcript, source=source, transcript=heard.transcript,
                               decoder=str(heard.decoder), confidence=heard.confidence)
-        return self._hear(heard.transcript, heard.command, heard_as, timing,
+        return self._hear(heard.transcript, self._on_robot(heard.transcript, heard.command),
+                          heard_as, timing,
                           alternatives=heard.alternatives,
                           options=heard.options)
 
@@ -238,7 +249,8 @@ class Assistant:
         if self._closed:
             raise AssistantError("the assistant is shutting down")
         self.emit(heard)
-        command = command if command is not None else parse(text)
+        command = command if command is not None else parse(text,
+                                                            robots=self.robot_names.names())
         kind = command.kind if command.understood else None
         turn = None
         stopped = self.runs.interrupt(f"the user said {text!r}") if kind in STOP_KINDS else None
@@ -334,7 +346,8 @@ class Assistant:
                                          graph=self.dialogue.graph), None)
             return "Which task should I run? Say run and its name.", True, None
         if kind is CommandKind.RUN:
-            return (*self._start_run(command.name, correct=False), None)
+            return (*self._start_run(command.name, correct=False,
+                                     robot=getattr(command, "robot", None)), None)
         if kind is CommandKind.CORRECT:
             return (*self._start_run(command.name, correct=True), None)
         if kind is CommandKind.STOP:
@@ -361,10 +374,34 @@ class Assistant:
             self.emit(self._graph_event())
         return reply, True, turn
 
-    def _start_run(self, name: str, correct: bool, graph: Graph | None = None) -> tuple[str, bool]:
+    def _start_run(self, name: str, correct: bool, graph: Graph | None = None,
+                   robot: str | None = None) -> tuple[str, bool]:
         """Start a run (with the conversation's lock held, released while correction mode
-        waits for its first question)."""
-        return self.runs.start(name, correct, graph, unlocked=self._unlocked)
+        waits for its first question), on robot `robot` (None: the default robot)."""
+        return self.runs.start(name, correct, graph, unlocked=self._unlocked, robot_name=robot)
+
+    def _on_robot(self, text: str, command: Command) -> Command:
+        """The recogniser's command, or the transcript parsed again with the robot names that
+        are up when it names one of them ("run get coffee on cobot 2")."""
+        names = self.robot_names.names()
+        if command is None or len(names) < 2 or (command.understood and command.kind not in (CommandKind.RUN,
+                                                                          CommandKind.DRY_RUN)):
+            return command
+        again = parse(text, robots=names)
+        if again.understood and getattr(again, "robot", None) is not None:
+            return again
+        return command
+
+    def _new_dialogue(self):
+        from nlu.dialogue import Dialogue
+
+        return self._wired(Dialogue(self.library, clock=self.clock))
+
+    def _wired(self, dialogue):
+        """`dialogue` answering "try NAME" with a dry run, and "run NAME on ROBOT"."""
+        dialogue.dry_runner = self.runs.dry_run
+        dialogue.robot_runner = lambda name, robot: self._start_run(name, False, robot=robot)[0]
+        return dialogue
 
     def _unlocked(self, wait: Callable[[], list[str]]) -> list[str]:
         self._lock.release()
@@ -374,9 +411,7 @@ class Assistant:
             self._lock.acquire()
 
     def _new_lesson(self) -> None:
-        from nlu.dialogue import Dialogue
-
-        self.dialogue = Dialogue(self.library, clock=self.clock)
+        self.dialogue = self._new_dialogue()
         if self.lesson is not None:
             try:
                 self.lesson.clear()

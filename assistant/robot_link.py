@@ -1,8 +1,11 @@
-"""The assistant's connection to the robot: opened for a run, released when idle, and the
-brake and e-stop a user's stop and the `stop` and `release` leaves use."""
+"""The assistant's connections to its robots: each opened for a run, released when idle, and the
+brake and e-stop a user's stop and the `stop` and `release` leaves use; the names of the robots
+that are up (their `alive` tokens), which the parser matches "run get coffee on cobot 2" with;
+and where a robot is, for a dry run."""
 
 from __future__ import annotations
 
+import threading
 import time
 
 from api.errors import AssistantError, RobotLostError, TeachbotError
@@ -83,6 +86,52 @@ class RobotLink:
                                  f"within {ESTOP_CONFIRM_S:g} s (is `teachbot sim` running?)")
 
 
+class RobotNames:
+    """The names of the robots whose `alive` token is up, followed by a liveliness subscriber
+    (with history) from `open()` to `close()`; `names()` always holds the default robot."""
+
+    def __init__(self, session, default: str):
+        self.session = session
+        self.default = default
+        self._up: set[str] = set()
+        self._handle = None
+        self._lock = threading.Lock()
+
+    def open(self) -> "RobotNames":
+        if self.session is not None and self._handle is None:
+            from api import robot as api
+
+            key = f"{api.PREFIX}/*/{api.ALIVE}"
+            self._handle = self.session.liveliness().declare_subscriber(key, self._on_alive,
+                                                                        history=True)
+        return self
+
+    def _on_alive(self, sample) -> None:
+        import zenoh
+
+        parts = str(sample.key_expr).split("/")
+        if len(parts) < 2:
+            return
+        name = parts[-2]
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._up.add(name)
+            else:
+                self._up.discard(name)
+
+    def names(self) -> tuple[str, ...]:
+        with self._lock:
+            return tuple(sorted(self._up | {self.default}))
+
+    def close(self) -> None:
+        if self._handle is not None:
+            try:
+                self._handle.undeclare()
+            except Exception:  # noqa: BLE001 - the session may be closing
+                pass
+            self._handle = None
+
+
 def robot_answers(session, name: str, within_s: float = ROBOT_FIND_S) -> bool:
     """True once a liveliness query finds robot `name`'s `alive` token, asked again until
     `within_s` wall seconds have passed."""
@@ -141,8 +190,6 @@ def whereabouts(session, name: str, timeout_s: float = 2.0):
     says it is in), each None when it does not say within `timeout_s` wall seconds. The world's
     name comes from a sim's ground truth, which a real robot does not publish; a dry run then
     needs its world named."""
-    import threading
-
     from api import robot as api
 
     if session is None:

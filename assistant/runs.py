@@ -1,6 +1,8 @@
 """One run's life: where it is (RunState), the moves allowed (TRANSITIONS), the run object, the
 speaker its Say actions use, the sentence its outcome is answered with, and `Runs`, which
-starts, stops and ends the assistant's one current run.
+starts, stops and ends the assistant's one current run, on the default robot or on a robot
+named ("run get coffee on cobot2": one robot link per robot name used), and answers dry runs
+("try get coffee", executor/dryrun.py: a private world, the robots do not move).
 
 A run is starting (the robot is being reached, the thread not started yet) -> running ->
 stopping -> ended. A stop may come at any moment, from any thread, and wins: `RunLife` changes
@@ -20,7 +22,8 @@ from api.errors import RunStateError, TeachbotError
 from api.events import ErrorEvent, OutcomeEvent, SaidEvent
 from assistant.bridge import Bridge, CorrectionVoice, ReviewingCorrector
 from assistant.log import warn
-from assistant.robot_link import RobotLink, brake, estopped_or_gone, lost
+from assistant.robot_link import (RobotLink, brake, estopped_or_gone, lost, robot_answers,
+                                  whereabouts)
 from executor.runner import Budget, Executor
 from executor.speech import Spoken
 from executor.trace import Outcome, Trace
@@ -30,6 +33,7 @@ if TYPE_CHECKING:
     from assistant.conversation import Assistant
 
 ROBOT_LOST = "robot lost"  # the outcome event of a run whose robot went away
+DRY_RUN_FIND_S = 1.0  # wall s a dry run looks for its robot's pose before using the world's start
 ESTOP_SENTENCE = "I stopped: the e-stop was pressed."
 ESTOP_LATCHED_REPLY = "The e-stop is latched; release it first (teachbot remote --release)."
 
@@ -105,6 +109,7 @@ class Run:
     robot: object | None = None
     thread: threading.Thread | None = None
     started: float = field(default_factory=time.time)
+    link: RobotLink | None = None  # the connection to the robot it runs on
 
 
 class SayVoice:
@@ -142,14 +147,21 @@ class Runs:
     anyone at any time (`interrupt()` never waits), ended by its own thread.
 
     `assistant` is told what happens (`run_started`, `run_stepped`, `run_ended`, `emit`,
-    `say_reply`); `link` is the robot connection; `_lock` only guards which run is current."""
+    `say_reply`); `link` is the default robot's connection, `links` every robot's used so far;
+    `_lock` only guards which run is current. `dry_world`: the world of dry runs (a World, a
+    name or a file; None: the one the robot's sim names, else executor.dryrun.DEFAULT_WORLD)."""
 
-    def __init__(self, assistant: "Assistant", session, robot_name: str, robot, budget: Budget):
+    def __init__(self, assistant: "Assistant", session, robot_name: str, robot, budget: Budget,
+                 dry_world=None):
         self.assistant = assistant
+        self.session = session
         self.link = RobotLink(session, robot_name, robot)
+        self.links: dict[str, RobotLink] = {robot_name: self.link}
         self.budget = budget
+        self.dry_world = dry_world
         self.last_run: Run | None = None
         self.last_trace: Trace | None = None
+        self.last_dry_run = None  # the last executor.dryrun.DryRunResult
         self._run: Run | None = None
         self._lock = threading.Lock()
         self._idle = threading.Event()
@@ -168,27 +180,43 @@ class Runs:
             run.thread.join(30)
 
     def brake(self) -> None:
-        brake(self.link.robot)
+        for link in list(self.links.values()):
+            brake(link.robot)
+
+    def link_for(self, robot_name: str | None) -> RobotLink:
+        """The connection to robot `robot_name` (None: the default robot), made once."""
+        if robot_name is None or robot_name == self.link.name:
+            return self.link
+        if robot_name not in self.links:
+            self.links[robot_name] = RobotLink(self.session, robot_name)
+        return self.links[robot_name]
+
+    def close_links(self) -> None:
+        for link in list(self.links.values()):
+            link.close()
 
     def start(self, name: str, correct: bool, graph: Graph | None,
-              unlocked: Callable[[Callable[[], list[str]]], list[str]]) -> tuple[str, bool]:
+              unlocked: Callable[[Callable[[], list[str]]], list[str]],
+              robot_name: str | None = None) -> tuple[str, bool]:
         """Start a run: (the reply, speak it). The run is current from the start (STARTING), so
         a stop finds it while the robot is still being reached. `unlocked(wait)` calls `wait`
-        without the conversation's lock (correction mode waits there for its first question)."""
+        without the conversation's lock (correction mode waits there for its first question).
+        `robot_name`: the robot to run on (None: the default robot)."""
         try:
             graph = graph if graph is not None else self.assistant.library.load(name)
         except TeachbotError as error:
             return f"I cannot run {name}: {error}", True
         if not len(graph):
             return f"The task {name} has no steps.", True
-        run = Run(graph.name or name, graph, None, task=name)
+        link = self.link_for(robot_name)
+        run = Run(graph.name or name, graph, None, task=name, link=link)
         if correct:
             run.bridge = Bridge(lambda: estopped_or_gone(run.robot))
         with self._lock:
             self._run = run
         self._idle.clear()
         try:
-            robot = self.link.open()
+            robot = link.open()
             latched = robot.latest().state.estop
         except TeachbotError as error:
             self._end(run, None)
@@ -237,11 +265,46 @@ class Runs:
             self._end(run, trace)
             return f"I could not start {run.name}: {error}", True
         if bridge is None:
-            return f"Running {run.name}.", True
+            on = f" on {run.link.name}" if run.link is not None and run.link is not self.link \
+                else ""
+            return f"Running {run.name}{on}.", True
         # Correction mode: the reply is the robot's first question ("Go forward ... Should I
         # confirm this action or revert it?"), spoken by the corrector itself.
         said = unlocked(lambda: bridge.exchange(None, since=mark))
         return " ".join(said) or f"Correcting {run.name}.", not said
+
+    def dry_run(self, name: str, robot_name: str | None = None) -> str:
+        """"Try NAME": the saved task run in a private copy of the world from the robot's pose
+        (executor/dryrun.py); the spoken summary, then its warnings. No robot moves."""
+        from executor.dryrun import dry_run, world_for
+
+        library = self.assistant.library
+        try:
+            graph = library.load(name)
+        except TeachbotError as error:
+            return f"I cannot try {name}: {error}"
+        if not len(graph):
+            return f"The task {name} has no steps."
+        link = self.link_for(robot_name)
+        pose = named = None
+        try:
+            if link.session is not None:
+                if robot_answers(link.session, link.name, DRY_RUN_FIND_S):
+                    pose, named = whereabouts(link.session, link.name)
+            elif link.robot is not None:
+                pose = link.robot.latest().state.pose
+        except TeachbotError as error:
+            warn(f"the dry run of {name} starts from the world's start: {error}")
+        try:
+            world = world_for(self.dry_world, named)
+            result = dry_run(graph, world=world, pose=pose, budget=self.budget, name=name,
+                             library=lambda: _saved_tasks(library))
+        except TeachbotError as error:
+            return f"I cannot try {name}: {error}"
+        self.last_dry_run = result
+        if not result.warnings:
+            return result.summary
+        return f"{result.summary} Watch out: {' '.join(result.warnings)}"
 
     def interrupt(self, reason: str) -> Run | None:
         """Stop the current run at once, whatever its state; the run (None: nothing runs).
@@ -281,7 +344,7 @@ class Runs:
             if run.bridge is not None:
                 run.bridge.close()
             gone = trace is not None and trace.outcome is Outcome.ERROR and lost(run.robot)
-            self.link.release()
+            (run.link or self.link).release()
         except BaseException as error:  # noqa: BLE001 - the run must end all the same
             warn(f"ending the run of {run.name}: {error!r}")
             gone = False
@@ -307,3 +370,12 @@ class Runs:
         finally:
             if self.current() is None:
                 self._idle.set()
+
+
+def _saved_tasks(library):
+    """(name, graph) of every loadable saved task (a dry run's steps are named as described)."""
+    for name in library.names():
+        try:
+            yield name, library.load(name)
+        except TeachbotError:
+            continue

@@ -27,7 +27,10 @@ Inputs, all feeding the same conversation:
 
 What it understands: the teaching language of `teachbot teach` (each step is confirmed and
 autosaved; "stop" ends the lesson, "save NAME" keeps it), plus "run NAME" (stop / cancel stop
-the run at once), "correct NAME" (correction mode: confirm / revert each action), "load NAME".
+the run at once), "correct NAME" (correction mode: confirm / revert each action, "go to step
+N"), "load NAME", "run NAME on ROBOT", "what does NAME do", "try NAME" (a dry run in a private
+copy of the world: the robot does not move), and edits by step number ("in NAME, after step 3,
+add turn left", "delete step 2", "change step 3 to forward 6 meters").
 """
 
 DAEMON_EPILOG = """\
@@ -62,7 +65,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help=f"assistant name: keys teachbot/assistant/NAME/... and the autosave "
                              f"file (default: {DEFAULT_ASSISTANT})")
     parser.add_argument("--robot", default="cobot", metavar="NAME",
-                        help="the robot to run tasks on: teachbot/robot/NAME/ (default: cobot)")
+                        help="the robot to run tasks on: teachbot/robot/NAME/ (default: cobot); "
+                             "\"run TASK on ROBOT\" runs on any other robot that is up")
+    parser.add_argument("--world", metavar="NAME|FILE", default=None,
+                        help="the world dry runs (\"try TASK\") use (default: the one the "
+                             "robot's sim names, else empty)")
     parser.add_argument("--push-to-talk", action="store_true",
                         help="push-to-talk on this terminal: Enter or Space records one utterance "
                              "(q quits)")
@@ -98,8 +105,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter)
     add_arguments(remote)
     remote.set_defaults(func=remote_command)
-
-
 
 
 def muted(chunks, mouth):
@@ -170,7 +175,8 @@ def daemon_command(args: argparse.Namespace) -> int:
     assistant = Assistant(library, name=args.name, robot_name=args.robot, session=session,
                           speaker=speaker, ears=ears,
                           lesson=Lesson.for_assistant(args.name, args.state), budget=args.budget,
-                          listeners=[print_events()], renew_speaker=new_speaker)
+                          listeners=[print_events()], renew_speaker=new_speaker,
+                          dry_world=args.world)
     server = AssistantServer(session, assistant, args.name)
     try:
         server.open()
