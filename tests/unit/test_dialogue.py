@@ -15,7 +15,8 @@ from nlu.dialogue import Dialogue, teach
 from nlu.parser import CommandKind, parse
 
 from paths import GOLDEN
-CONVERSATIONS = sorted(p for p in GOLDEN.glob("*.json") if not p.name.endswith(".graph.json"))
+# A conversation is NAME.json; NAME.graph.json, NAME.dry_run.WORLD.json are its other goldens.
+CONVERSATIONS = sorted(p for p in GOLDEN.glob("*.json") if "." not in p.stem)
 
 
 def converse(dialogue, *utterances):
