@@ -32,7 +32,11 @@ instruction per line from standard input.
    "block": BLOCK, "reply": "I will go forward for 5 meters.", "text": "<the input>"}}
 
 Fields that do not apply to the kind are left out: vertex for action and shutdown, condition
-for if, while and do_while, name for save, load, run and correct, block for end.
+for if, while and do_while, name for save, load, run, correct, describe, dry_run and edit,
+block for end, robot for run and dry_run ("on cobot 2", with --robot cobot2), edit
+{{"op", "step", "command"}} for edit, step for goto_step. Several steps in one utterance
+("forward 2 meters then turn left") are kind sequence with "commands", a list of the steps'
+own objects.
 {_listed("kind is one of", CommandKind, "and")}
 {_listed("block (kind end) is one of", Block, "or")}
 Input that is not understood prints
@@ -40,6 +44,8 @@ Input that is not understood prints
 
 examples:
   teachbot parse "forward 5 meters" "turn right until you are 30 degrees from landmark 2"
+  teachbot parse "forward 2 meters then turn left" "in get coffee, delete step 2"
+  teachbot parse --robot cobot1 --robot cobot2 "run get coffee on cobot two"
   printf 'if landmark 3 is visible\\nsay hello\\n' | teachbot parse
 """
 
@@ -57,6 +63,10 @@ Teach the robot a task by typing instructions, one per line, as in the paper's F
 and 5; the robot answers each one ("I will go forward for 5 meters. What should I do next?")
 and builds the instruction graph. "Stop" ends the instruction.
 
+Several steps may be said at once: "forward 2 meters then turn left", "say hello and then
+stop" (undo takes them all back). Saved tasks: "what does get coffee do", "try get coffee" (a
+dry run in --world), "in get coffee, after step 3, add turn left", "in get coffee, delete step
+2", "in get coffee, change step 3 to forward 6 meters" (saved as a new version).
 Commands: forward/backward/go/move N meters [until CONDITION [max N meters]];
 turn [left|right] [N degrees|radians] [until CONDITION]; say TEXT; if CONDITION ... end if
 (the first "end if" or "else" opens the other case, the second closes it; "nothing" leaves it
@@ -90,6 +100,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=PARSE_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     parse_parser.add_argument("text", nargs="*", metavar="TEXT",
                               help="instructions to parse; read from stdin when none are given")
+    _add_robot_argument(parse_parser)
     parse_parser.set_defaults(func=parse_command)
 
     teach_parser = subparsers.add_parser(
@@ -99,8 +110,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                               help="save the finished task under NAME in the task library")
     teach_parser.add_argument("--text", action="append", metavar="UTTERANCE",
                               help="an utterance (repeatable); with --text, stdin is not read")
+    teach_parser.add_argument("--world", metavar="NAME",
+                              help="the world a dry run (\"try NAME\") runs in (default: the "
+                                   "default world)")
+    _add_robot_argument(teach_parser)
     _add_tasks_argument(teach_parser)
     teach_parser.set_defaults(func=teach_command)
+
+
+def _add_robot_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--robot", action="append", default=[], metavar="NAME",
+                        help="a robot name \"run NAME on ROBOT\" may name (repeatable)")
 
 
 def _add_tasks_argument(parser: argparse.ArgumentParser) -> None:
@@ -115,7 +135,7 @@ def parse_command(args: argparse.Namespace) -> int:
     for line in lines:
         if not args.text and not line.strip():
             continue
-        print(json.dumps(parse(line).to_dict()), flush=True)
+        print(json.dumps(parse(line, robots=args.robot).to_dict()), flush=True)
     return 0
 
 
@@ -124,7 +144,8 @@ def teach_command(args: argparse.Namespace) -> int:
     from nlu.dialogue import Dialogue, teach
 
     library = library_from_args(args)
-    dialogue = Dialogue(library, name=args.save)
+    dialogue = Dialogue(library, name=args.save, robots=args.robot,
+                        dry_runner=_dry_runner(library, args.world))
     interactive = not args.text and sys.stdin.isatty()
     if args.text:
         utterances = iter(args.text)
@@ -135,3 +156,20 @@ def teach_command(args: argparse.Namespace) -> int:
               "What should I do first?", flush=True)
     teach(dialogue, utterances, out=sys.stdout, echo=not interactive, interactive=interactive)
     return 0
+
+
+def _dry_runner(library, world: str | None):
+    """ "try NAME" while teaching: the saved task in a private copy of `world`, from its start;
+    the reply is the dry run's summary and warnings (the robot does not move)."""
+    def run(name: str, robot: str | None) -> str:
+        from api.errors import TeachbotError
+        from executor.dryrun import dry_run, world_for
+
+        try:
+            graph = library.load(name)
+            tasks = lambda: ((n, library.load(n)) for n in library.names())  # noqa: E731
+            result = dry_run(graph, world=world_for(world), library=tasks, name=name)
+        except TeachbotError as error:
+            return f"I could not try {name}: {error}"
+        return " ".join([result.summary, *result.warnings])
+    return run
