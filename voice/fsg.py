@@ -335,6 +335,8 @@ SEPARATOR_HEADS = frozenset(s.split()[0] for s in (*table.SEQUENCE_SEPARATORS,
 # The task questions and edits, against the commands (our choice: rarer than a step).
 TASK_QUESTION_WEIGHT = 1.0
 SPOKEN_DIGITS = ("zero", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine")
+SPOKEN_TEENS = ("ten", "eleven", "twelve", "thirteen", "fourteen", "fifteen", "sixteen",
+                "seventeen", "eighteen", "nineteen")
 
 
 def spoken_robot(name: str) -> str:
@@ -346,7 +348,7 @@ def spoken_robot(name: str) -> str:
         elif int(part) < 10:
             words.append(SPOKEN_DIGITS[int(part)])
         elif int(part) < 20:
-            words.append(TEENS[int(part) - 10])
+            words.append(SPOKEN_TEENS[int(part) - 10])
         else:
             words.extend(SPOKEN_DIGITS[int(d)] for d in part)
     return " ".join(words)
