@@ -1,12 +1,21 @@
-"""Benchmark of the simulated robot: real-time factor, perception rate, robots at 30 Hz.
+"""Benchmark of the simulated robot: perception per renderer, real-time factor, robots at 30 Hz.
 
     .venv/bin/python bench/sim_bench.py [--seconds 6] [--max-robots 3] [--stops 10]
+                                        [--frames 40] [--runs 5] [--no-egl] [--perception-only]
+                                        [--renderer auto|raster|tiny]
 
-Prints a table. Measures:
-- perception rate: TinyRenderer frame + ArUco detection + solvePnP, frames per second in this
-  process pinned to one core, over four views (the get_coffee lab looking at the door, the
-  corridor wall filling the view, the empty world with landmark 1 2 m ahead, and landmark 1 1 m
-  ahead, where its area-integrated panel costs most);
+Prints tables. Measures:
+- perception, per camera size (320x240, 640x480), view and renderer: frames per second of the
+  render, of the detection (ArUco + corner refinement + solvePnP) and of the whole perception
+  step (both), in this process pinned to one core; each the fastest of --runs runs of --frames
+  frames (the mean frame time of the run), since other work on the machine only slows a run. The
+  views: the get_coffee lab looking at the door, the corridor wall filling the view (its sign
+  0.35 m from the lens), the empty world with landmark 1 2 m ahead and 1 m ahead (where
+  TinyRenderer's area-integrated panel costs most), and follow_sign's start (a person, their sign
+  0.6 m ahead). Renderers: `tiny` (pybullet's TinyRenderer, the reference), `raster`
+  (sim/render_raster.py), and pybullet's EGL plugin on Mesa's software driver (each view in its
+  own process; what the detector finds in its frames). For each landmark seen: its distance
+  against TinyRenderer's and the ground truth's, its bearing against TinyRenderer's;
 - sim real-time factor: a `python -m cli sim` process asked for --speed 100 (as fast as it can),
   camera and detector running at 30 Hz of sim time: sim seconds per wall second;
 - robots at 30 Hz perception: K robot processes at --speed 1 side by side; the largest K for
@@ -41,41 +50,181 @@ from api.session import free_endpoint, open_session  # noqa: E402
 SIZES = ((320, 240), (640, 480))
 
 
-def perception_rate(width: int, height: int, frames: int = 60) -> dict[str, float]:
+PERCEPTION_VIEWS = {  # label: (world, robot pose x, y, theta)
+    "lab door": ("get_coffee", (-1.0, 0.0, 0.0)),
+    "wall fills view": ("get_coffee", (2.15, 0.0, 0.0)),
+    "empty, sign 2 m": ("empty", (0.0, 0.0, 0.0)),
+    # the sign close up: TinyRenderer's area integration of its panel costs most here (sim.camera)
+    "sign at 1 m": ("empty", (1.0, 0.0, 0.0)),
+    "person's sign": ("follow_sign", None),  # the world's start: a person 0.6 m ahead
+}
+
+
+def _pin_one_core() -> int:
+    core = sorted(os.sched_getaffinity(0))[0]
+    os.sched_setaffinity(0, {core})
+    return core
+
+
+def perception_rows(width: int, height: int, frames: int, runs: int) -> list[dict]:
+    """Per view and renderer: frames/s of render, detect and the whole step (render + detect) in
+    this process pinned to one core, each the best of `runs` runs of `frames` frames (the mean
+    frame time of the fastest run: the machine is shared), and what the detector saw."""
     from api.robot import Pose2D
     from sim.camera import CameraModel
     from sim.perception import LandmarkDetector
-    from sim.scene import Scene
+    from sim.render_choice import RASTER, TINY, open_renderer
+    from sim.scene import LIGHT, Scene
     from sim.world import load_world
 
-    os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    _pin_one_core()
     camera = CameraModel(width, height)
     detector = LandmarkDetector(camera)
-    views = {"lab door": ("get_coffee", Pose2D(-1.0, 0.0, 0.0)),
-             "wall fills view": ("get_coffee", Pose2D(2.15, 0.0, 0.0)),
-             "empty world": ("empty", Pose2D(0.0, 0.0, 0.0)),
-             # the sign close up: its panel is area-integrated with the most samples (sim.camera)
-             "sign at 1 m": ("empty", Pose2D(1.0, 0.0, 0.0))}
-    rates = {}
-    for label, (world, pose) in views.items():
+    rows = []
+    for label, (world, where) in PERCEPTION_VIEWS.items():
         scene = Scene(load_world(world), camera)
-        detector.detect(scene.render(pose))
-        start = time.perf_counter()
-        for _ in range(frames):
-            detector.detect(scene.render(pose))
-        rates[label] = frames / (time.perf_counter() - start)
+        pose = Pose2D(*where) if where else scene.world.robot
+        scene.set_robot(pose)
+        truth = {t.id: t for t in scene.landmark_truth(pose)}
+        for name in (TINY, RASTER):
+            renderer = open_renderer(name, scene, LIGHT)
+            seen = detector.detect(renderer.render(pose))  # also the warm-up
+            best = None
+            for _ in range(runs):
+                render_s = detect_s = 0.0
+                for _ in range(frames):
+                    start = time.perf_counter()
+                    frame = renderer.render(pose)
+                    middle = time.perf_counter()
+                    detector.detect(frame)
+                    render_s += middle - start
+                    detect_s += time.perf_counter() - middle
+                if best is None or render_s + detect_s < best[0] + best[1]:
+                    best = (render_s, detect_s)
+            rows.append({"view": label, "renderer": name, "size": f"{width}x{height}",
+                         "render_fps": frames / best[0], "detect_fps": frames / best[1],
+                         "step_fps": frames / (best[0] + best[1]),
+                         "seen": {m.id: m for m in seen}, "truth": truth})
         scene.close()
-    return rates
+    return rows
+
+
+def egl_probe(width: int, height: int, frames: int, runs: int) -> list[dict]:
+    """pybullet's EGL renderer plugin (Mesa's software driver here) on the same views, each in a
+    fresh process (a second pybullet client with the plugin crashes): frames/s of render, and
+    what the detector sees in its frames."""
+    rows = []
+    for label in PERCEPTION_VIEWS:
+        result = subprocess.run([sys.executable, __file__, "--egl-view", label, "--size", f"{width}x{height}",
+                                 "--frames", str(frames), "--runs", str(runs)],
+                                cwd=REPO, capture_output=True, text=True, timeout=600)
+        lines = [line for line in result.stdout.splitlines() if line.startswith("{")]
+        if result.returncode != 0 or not lines:
+            rows.append({"view": label, "renderer": "egl", "size": f"{width}x{height}", "error":
+                         f"exit {result.returncode}"})
+            continue
+        rows.append(json.loads(lines[-1]))
+    return rows
+
+
+def _egl_view(label: str, width: int, height: int, frames: int, runs: int) -> None:
+    """One view with the EGL plugin loaded before the scene is built (it draws only the bodies
+    created after it is loaded); prints one JSON line."""
+    import pkgutil
+
+    import numpy as np
+    import pybullet as pb
+
+    from api.robot import Pose2D
+    from sim.camera import CameraModel
+    from sim.perception import LandmarkDetector
+    from sim.scene import LIGHT, Scene
+    from sim.world import load_world
+
+    _pin_one_core()
+    connect = pb.connect
+    plugin = pkgutil.get_loader("eglRenderer")
+
+    def connect_with_egl(*args, **kwargs):
+        client = connect(*args, **kwargs)
+        pb.loadPlugin(plugin.get_filename(), "_eglRendererPlugin", physicsClientId=client)
+        return client
+
+    pb.connect = connect_with_egl
+    world, where = PERCEPTION_VIEWS[label]
+    camera = CameraModel(width, height)
+    scene = Scene(load_world(world), camera)
+    pose = Pose2D(*where) if where else scene.world.robot
+    scene.set_robot(pose)
+    view = camera.view_matrix(pb, pose.x, pose.y, pose.theta)
+
+    def render():
+        _, _, rgba, _, _ = pb.getCameraImage(width, height, view, camera.projection_matrix(), shadow=0,
+                                             renderer=pb.ER_BULLET_HARDWARE_OPENGL,
+                                             flags=pb.ER_NO_SEGMENTATION_MASK, physicsClientId=scene.client,
+                                             **LIGHT)
+        return np.array(np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3])
+
+    frame = render()
+    best = min(sum(_timed(render) for _ in range(frames)) for _ in range(runs))
+    seen = LandmarkDetector(camera).detect(frame)
+    print(json.dumps({"view": label, "renderer": "egl", "size": f"{width}x{height}",
+                      "render_fps": frames / best, "seen_ids": [m.id for m in seen]}), flush=True)
+    os._exit(0)  # the plugin's teardown may crash: the answer is out
+
+
+def _timed(function) -> float:
+    start = time.perf_counter()
+    function()
+    return time.perf_counter() - start
+
+
+def perception_table(sizes, frames: int, runs: int, egl: bool) -> list[str]:
+    rows = []
+    for width, height in sizes:
+        rows += perception_rows(width, height, frames, runs)
+        if egl:
+            rows += egl_probe(width, height, frames, runs)
+    tiny = {(r["view"], r["size"]): r for r in rows if r["renderer"] == "tiny"}
+    lines = ["| camera | view | renderer | render fps | detect fps | perception step fps | landmarks seen | "
+             "distance vs TinyRenderer | bearing vs TinyRenderer | distance vs truth |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for row in rows:
+        if "error" in row:
+            lines.append(f"| {row['size']} | {row['view']} | {row['renderer']} | failed ({row['error']}) "
+                         "| | | | | | |")
+            continue
+        if row["renderer"] == "egl":
+            ids = ", ".join(map(str, row["seen_ids"])) or "none"
+            lines.append(f"| {row['size']} | {row['view']} | egl (Mesa llvmpipe) | {row['render_fps']:.0f} | | | "
+                         f"{ids} | | | |")
+            continue
+        reference = tiny[(row["view"], row["size"])]
+        seen, truth = row["seen"], row["truth"]
+        ids = ", ".join(map(str, sorted(seen))) or "none"
+        both = [i for i in seen if i in reference["seen"]]
+        distance = "; ".join(f"{100 * (seen[i].distance / reference['seen'][i].distance - 1):+.2f} %" for i in both)
+        bearing = "; ".join(f"{math.degrees(seen[i].bearing - reference['seen'][i].bearing):+.3f} deg"
+                            for i in both)
+        versus_truth = "; ".join(f"{100 * (seen[i].distance / truth[i].distance - 1):+.2f} %" for i in seen)
+        if row["renderer"] == "tiny":
+            distance = bearing = "(reference)"
+        lines.append(f"| {row['size']} | {row['view']} | {row['renderer']} | {row['render_fps']:.0f} | "
+                     f"{row['detect_fps']:.0f} | {row['step_fps']:.0f} | {ids} | {distance} | {bearing} | "
+                     f"{versus_truth} |")
+    return lines
 
 
 class _Robot:
-    def __init__(self, name: str, speed: float, width: int, height: int, world: str = "get_coffee"):
+    def __init__(self, name: str, speed: float, width: int, height: int, world: str = "get_coffee",
+                 renderer: str | None = None):
         self.name = name
         self.endpoint = free_endpoint()
         self.process = subprocess.Popen(
             [sys.executable, "-m", "cli", "sim", "--world", world, "--name", name, "--speed", str(speed),
              "--width", str(width), "--height", str(height), "--listen", self.endpoint,
-             "--log-level", "warning"], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+             "--log-level", "warning", *(("--renderer", renderer) if renderer else ())],
+            cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         self.session = open_session(connect=[self.endpoint], listen=[])
         self.samples: list[tuple[float, float]] = []  # (wall, sim)
         self.frames: list[float] = []
@@ -105,8 +254,9 @@ class _Robot:
         self.session.close()
 
 
-def run_robots(count: int, speed: float, width: int, height: int, seconds: float) -> list[tuple[float, float]]:
-    robots = [_Robot(f"bench{i}", speed, width, height) for i in range(count)]
+def run_robots(count: int, speed: float, width: int, height: int, seconds: float,
+               renderer: str | None = None) -> list[tuple[float, float]]:
+    robots = [_Robot(f"bench{i}", speed, width, height, renderer=renderer) for i in range(count)]
     try:
         for robot in robots:
             robot.wait_ready()
@@ -172,7 +322,30 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=6.0, help="measuring window per trial")
     parser.add_argument("--max-robots", type=int, default=3)
     parser.add_argument("--stops", type=int, default=10, help="trials per kind of stop (0: none)")
+    parser.add_argument("--frames", type=int, default=40, help="frames per perception run (default: 40)")
+    parser.add_argument("--runs", type=int, default=5,
+                        help="perception runs per view and renderer; the fastest is reported (default: 5)")
+    parser.add_argument("--no-egl", action="store_true", help="skip the EGL plugin's rows")
+    parser.add_argument("--perception-only", action="store_true",
+                        help="only the perception table (no robot processes, no stops)")
+    parser.add_argument("--renderer", default=None,
+                        help="--renderer for the robot processes (default: the sim's own default)")
+    parser.add_argument("--egl-view", help=argparse.SUPPRESS)  # one EGL probe, in its own process
+    parser.add_argument("--size", default="320x240", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.egl_view:
+        width, height = map(int, args.size.split("x"))
+        _egl_view(args.egl_view, width, height, args.frames, args.runs)
+        return 0
+    print(f"Perception on one core: frames/s of the fastest of {args.runs} runs of {args.frames} frames "
+          "(mean frame time), per view and renderer; poses of the landmarks seen, against TinyRenderer's "
+          "and the ground truth.")
+    print()
+    for line in perception_table(SIZES, args.frames, args.runs, egl=not args.no_egl):
+        print(line)
+    print()
+    if args.perception_only:
+        return 0
     if args.stops > 0:
         print("| stop at 0.5 m/s | n | sim s to rest: median / p95 / max | cm to rest: median / p95 / max |")
         print("|---|---|---|---|")
@@ -183,25 +356,23 @@ def main() -> int:
         print()
     rows = []
     for width, height in SIZES:
-        rates = perception_rate(width, height)
-        fast = run_robots(1, 100.0, width, height, args.seconds)[0]
+        fast = run_robots(1, 100.0, width, height, args.seconds, args.renderer)[0]
         robots_ok = 0
         trials = []
         for count in range(1, args.max_robots + 1):
-            results = run_robots(count, 1.0, width, height, args.seconds)
+            results = run_robots(count, 1.0, width, height, args.seconds, args.renderer)
             trials.append((count, min(r for r, _ in results), min(f for _, f in results)))
             if all(r >= 0.95 for r, _ in results):
                 robots_ok = count
             else:
                 break
-        rows.append((f"{width}x{height}", rates, fast, robots_ok, trials))
-    print("| camera | perception fps, 1 core (lab door / wall fills view / empty, sign 2 m / sign 1 m) | sim RTF flat out "
-          "(get_coffee, camera 30 Hz) | robots at 30 Hz (speed 1, get_coffee) | trials: K robots -> min RTF, min fps |")
-    print("|---|---|---|---|---|")
-    for size, rates, fast, robots_ok, trials in rows:
-        rate_text = " / ".join(f"{v:.0f}" for v in rates.values())
+        rows.append((f"{width}x{height}", fast, robots_ok, trials))
+    print("| camera | sim RTF flat out (get_coffee, camera 30 Hz) | robots at 30 Hz (speed 1, get_coffee) | "
+          "trials: K robots -> min RTF, min fps |")
+    print("|---|---|---|---|")
+    for size, fast, robots_ok, trials in rows:
         trial_text = "; ".join(f"{k}: {r:.2f}x, {f:.0f} Hz" for k, r, f in trials)
-        print(f"| {size} | {rate_text} | {fast[0]:.2f}x ({fast[1]:.0f} frames/s) | {robots_ok} | {trial_text} |")
+        print(f"| {size} | {fast[0]:.2f}x ({fast[1]:.0f} frames/s) | {robots_ok} | {trial_text} |")
     return 0
 
 
