@@ -11,17 +11,18 @@ a recording over the limit) are JSON with the right status.
 
 from __future__ import annotations
 
+import http.client
 import json
 import re
-import socket
 import subprocess
 import time
+import urllib.error
 import urllib.request
 
 import pytest
 
 from api.session import open_session
-from daemon_fixtures import DaemonProcess, daemons, teachbot  # noqa: F401 (fixture)
+from daemon_fixtures import daemons, teachbot  # noqa: F401 (fixture)
 from paths import REPO
 from sim_fixtures import SimProcess
 from ui.app import create_app
@@ -254,3 +255,50 @@ def test_a_remote_bind_needs_allow_remote_and_secure():
         result = subprocess.run(teachbot("ui", "--host", "0.0.0.0", *extra), cwd=REPO,
                                 capture_output=True, text=True, timeout=60)
         assert result.returncode == 2 and said in result.stderr
+
+
+def test_a_secure_ui_asks_browsers_for_a_certificate_of_the_set_up(tmp_path):
+    """With --secure the page is served over HTTPS and only to a client that shows a
+    certificate of the same set-up (as remote control does); its zenoh session is the
+    operator's."""
+    import ssl
+
+    from api.security import Role
+    from api.session import free_endpoint
+
+    setup = tmp_path / "secure"
+    subprocess.run(teachbot("secure", "init", setup), cwd=REPO, check=True,
+                   capture_output=True, timeout=120)
+    endpoint = free_endpoint().replace("tcp/", "tls/")
+    robot = open_session(connect=[], listen=[endpoint], secure=setup, role=Role.ROBOT)
+    token = robot.liveliness().declare_token("teachbot/robot/cobot/alive")
+    port = free_port()
+    process = subprocess.Popen(teachbot("ui", "--secure", setup, "--connect", endpoint,
+                                        "--port", port),
+                               cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        url = f"https://127.0.0.1:{port}/api/targets"
+        operator = ssl.create_default_context(cafile=str(setup / "ca.pem"))
+        operator.load_cert_chain(setup / "operator.pem", setup / "operator-key.pem")
+
+        def targets():
+            try:
+                with urllib.request.urlopen(url, timeout=5, context=operator) as answer:
+                    data = json.loads(answer.read())
+            except OSError:
+                return None
+            return data if data["robots"] == ["cobot"] else None
+
+        assert wait_until(targets, what="the targets over HTTPS")["robot"] == "cobot"
+        stranger = ssl.create_default_context(cafile=str(setup / "ca.pem"))
+        with pytest.raises((ssl.SSLError, ConnectionError, urllib.error.URLError)):
+            with urllib.request.urlopen(url, timeout=10, context=stranger) as answer:
+                answer.read()
+        with pytest.raises((ConnectionError, urllib.error.URLError, http.client.HTTPException)):
+            urllib.request.urlopen(f"http://127.0.0.1:{port}/api/targets", timeout=10).read()
+    finally:
+        process.terminate()
+        process.wait(15)
+        process.stderr.close()
+        token.undeclare()
+        robot.close()
