@@ -13,7 +13,8 @@ Prints tables. Measures:
   0.35 m from the lens), the empty world with landmark 1 2 m ahead and 1 m ahead (where
   TinyRenderer's area-integrated panel costs most), and follow_sign's start (a person, their sign
   0.6 m ahead). Renderers: `tiny` (pybullet's TinyRenderer, the reference), `raster`
-  (sim/render_raster.py), and pybullet's EGL plugin on Mesa's software driver (each view in its
+  (sim/render_raster.py; also with the markers found in the frame shrunk to half size and their
+  corners refined at full size, LandmarkDetector(downscale=2)), and pybullet's EGL plugin on Mesa's software driver (each view in its
   own process; what the detector finds in its frames). For each landmark seen: its distance
   against TinyRenderer's and the ground truth's, its bearing against TinyRenderer's;
 - sim real-time factor: a `python -m cli sim` process asked for --speed 100 (as fast as it can),
@@ -60,6 +61,9 @@ PERCEPTION_VIEWS = {  # label: (world, robot pose x, y, theta)
 }
 
 
+HALF_SIZE_DETECTION = "raster, markers found at 1/2 size"
+
+
 def _pin_one_core() -> int:
     core = sorted(os.sched_getaffinity(0))[0]
     os.sched_setaffinity(0, {core})
@@ -79,14 +83,16 @@ def perception_rows(width: int, height: int, frames: int, runs: int) -> list[dic
 
     _pin_one_core()
     camera = CameraModel(width, height)
-    detector = LandmarkDetector(camera)
+    full = LandmarkDetector(camera)
+    half = LandmarkDetector(camera, downscale=2)  # found at half size, corners refined at full
     rows = []
     for label, (world, where) in PERCEPTION_VIEWS.items():
         scene = Scene(load_world(world), camera)
         pose = Pose2D(*where) if where else scene.world.robot
         scene.set_robot(pose)
         truth = {t.id: t for t in scene.landmark_truth(pose)}
-        for name in (TINY, RASTER):
+        for name, detector, label_as in ((TINY, full, TINY), (RASTER, full, RASTER),
+                                         (RASTER, half, HALF_SIZE_DETECTION)):
             renderer = open_renderer(name, scene, LIGHT)
             seen = detector.detect(renderer.render(pose))  # also the warm-up
             best = None
@@ -101,7 +107,7 @@ def perception_rows(width: int, height: int, frames: int, runs: int) -> list[dic
                     detect_s += time.perf_counter() - middle
                 if best is None or render_s + detect_s < best[0] + best[1]:
                     best = (render_s, detect_s)
-            rows.append({"view": label, "renderer": name, "size": f"{width}x{height}",
+            rows.append({"view": label, "renderer": label_as, "size": f"{width}x{height}",
                          "render_fps": frames / best[0], "detect_fps": frames / best[1],
                          "step_fps": frames / (best[0] + best[1]),
                          "seen": {m.id: m for m in seen}, "truth": truth})

@@ -129,9 +129,12 @@ def refine_corners(gray: np.ndarray, corners: np.ndarray, rounds: int = 3) -> np
 class LandmarkDetector:
     """Turns one RGB frame into the landmarks it shows, in the robot base frame."""
 
-    def __init__(self, camera: CameraModel, marker_size_m: float = MARKER_SIZE_M):
+    def __init__(self, camera: CameraModel, marker_size_m: float = MARKER_SIZE_M, downscale: int = 1):
+        """`downscale` > 1: find the markers in the frame shrunk that many times (area mean), then
+        refine their corners on the full frame (measured in bench/sim_bench.py; not the default)."""
         self.camera = camera
         self.marker_size_m = marker_size_m
+        self.downscale = downscale
         parameters = cv2.aruco.DetectorParameters()
         parameters.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX  # then refine_corners
         # read each bit from 8x8 samples of the unwarped cell (default 4x4): with area-integrated
@@ -149,7 +152,14 @@ class LandmarkDetector:
 
     def detect(self, rgb: np.ndarray) -> list[LandmarkObservation]:
         gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
-        corners, ids, _ = self._detector.detectMarkers(gray)
+        if self.downscale > 1:
+            n = self.downscale
+            small = cv2.resize(gray, (gray.shape[1] // n, gray.shape[0] // n), interpolation=cv2.INTER_AREA)
+            corners, ids, _ = self._detector.detectMarkers(small)
+            # small pixel i covers full pixels n i .. n i + n - 1: its centre is at n i + (n - 1) / 2
+            corners = [c * n + (n - 1) / 2 for c in corners]
+        else:
+            corners, ids, _ = self._detector.detectMarkers(gray)
         if ids is None or len(ids) == 0:
             return []
         seen: list[LandmarkObservation] = []
