@@ -2,17 +2,18 @@
 
 The teaching dialogue confirms each step ("I will turn until I am facing Landmark 1.", Figure 4)
 and then asks for the next one with the paper's prompts; the executor's correction mode speaks
-the same descriptions ("Go forward for 5 meters.", Figure 7).
+the same descriptions ("Go forward for 5 meters.", Figure 7). The words for an action, a
+condition and a number are graph/describe.py's, so the description of a saved task says a step
+as its confirmation did.
 """
 
 from __future__ import annotations
 
-import math
-
 from graph import limits
-from graph.vertices import Action, Condition, Move, Predicate, Say, Shutdown
-
-from nlu import keywords
+from graph.describe import action_phrase as describe  # noqa: F401  (said from here too)
+from graph.describe import (condition_goal, condition_state, degrees, landmark,  # noqa: F401
+                            meters, number, quantity)
+from graph.vertices import Action, Condition
 
 # The paper's prompts (Figures 4, 5, 7).
 NEXT = "What should I do next?"
@@ -22,34 +23,6 @@ LOOP_ENDED = "Loop Ended. What should I do next?"
 NOT_UNDERSTOOD = "Sorry, I did not understand. Could you repeat that?"
 SHOULD_CONFIRM = "Should I confirm this action or revert it?"
 GIVE_REPLACEMENT = "Please give me a new command to replace this with."
-
-
-def number(value: float) -> str:
-    """A number as the robot says it: 5, 0.1, 1.25 (at most two decimals, no trailing zeros)."""
-    if not math.isfinite(value) or abs(value) >= 1e15:
-        return f"{value:g}"
-    rounded = round(value, 2)
-    if rounded == int(rounded):
-        return str(int(rounded))
-    return f"{rounded:.2f}".rstrip("0")
-
-
-def quantity(value: float, unit: str) -> str:
-    """"5 meters", "1 meter", "30 degrees"."""
-    text = number(value)
-    return f"{text} {unit}" if text == "1" else f"{text} {unit}s"
-
-
-def meters(value_m: float) -> str:
-    return quantity(abs(value_m), "meter")
-
-
-def degrees(angle_rad: float) -> str:
-    return quantity(abs(math.degrees(angle_rad)), "degree")
-
-
-def landmark(number_: int) -> str:
-    return f"Landmark {number_}"
 
 
 # Refusals of numbers out of the task language's ranges (graph/limits.py), said when taught.
@@ -234,83 +207,6 @@ def fragment_does_not_fit(described: str) -> str:
 
 def fragment_does_not_complete(text: str) -> str:
     return f"and it does not complete what you said before it (\"{text}\")"
-
-
-def condition_state(condition: Condition) -> str:
-    """The condition as a state of the world, for "What should I do if ...?" prompts.
-
-    E.g. "Landmark 3 is seen", "Landmark 3 is not seen", "I am 0.5 meters from Landmark 1".
-    """
-    name = landmark(condition.landmark)
-    negation = " not" if condition.negate else ""
-    if condition.predicate == Predicate.VISIBLE:
-        return f"{name} is{negation} seen"
-    if condition.predicate == Predicate.DISTANCE:
-        return f"I am{negation} {meters(condition.value or 0.0)} from {name}"
-    if condition.predicate == Predicate.ANGLE:
-        return f"I am{negation} {degrees(condition.value or 0.0)} from {name}"
-    return f"I am{negation} facing {name}"
-
-
-def condition_goal(condition: Condition) -> str:
-    """The condition as the goal of a closed-loop action, after "until".
-
-    E.g. "I see Landmark 1", "I am 0.1 meters from Landmark 1", "I am facing Landmark 1".
-    """
-    if condition.predicate == Predicate.VISIBLE:
-        name = landmark(condition.landmark)
-        return f"I no longer see {name}" if condition.negate else f"I see {name}"
-    return condition_state(condition)
-
-
-def describe(action: Action, until: Condition | None = None) -> str:
-    """The action in words: lower-case start, no final period.
-
-    "go forward for 5 meters", "turn left for 90 degrees", "turn until I am facing Landmark 1",
-    "go forward until I am 0.1 meters from Landmark 1, at most 5 meters",
-    "say I would like to order a cup of coffee", "shut down".
-    """
-    if isinstance(action, Say):
-        return f"say {action.text}"
-    if isinstance(action, Shutdown):
-        return "shut down"
-    if isinstance(action, Move):
-        return _describe_move(action, until)
-    return str(action)
-
-
-def _describe_move(move: Move, until: Condition | None) -> str:
-    straight = move.dy == 0.0 and move.dtheta == 0.0
-    turning = move.dx == 0.0 and move.dy == 0.0 and move.dtheta != 0.0
-    if straight and move.dx != 0.0:
-        direction = "forward" if move.dx > 0 else "backward"
-        if until is None:
-            return f"go {direction} for {meters(move.dx)}"
-        return f"go {direction} until {condition_goal(until)}, at most {meters(move.dx)}"
-    if turning:
-        side = "left" if move.dtheta > 0 else "right"
-        if until is None:
-            return f"turn {side} for {degrees(move.dtheta)}"
-        # A closed-loop turn to the left is the default search turn, said without a side
-        # ("I will turn until I am facing Landmark 1.", Figure 4).
-        text = "turn" if move.dtheta > 0 else "turn right"
-        text += f" until {condition_goal(until)}"
-        if not math.isclose(abs(move.dtheta), keywords.CLOSED_LOOP_TURN_BOUND_RAD):
-            text += f", at most {degrees(move.dtheta)}"
-        return text
-    if move.dx == 0.0 and move.dy == 0.0 and move.dtheta == 0.0:
-        return "stay where I am" if until is None else f"wait until {condition_goal(until)}"
-    parts = []
-    if move.dx:
-        parts.append(f"{meters(move.dx)} {'forward' if move.dx > 0 else 'backward'}")
-    if move.dy:
-        parts.append(f"{meters(move.dy)} {'left' if move.dy > 0 else 'right'}")
-    text = "move " + " and ".join(parts) if parts else "move"
-    if move.dtheta:
-        text += f" turning {degrees(move.dtheta)} {'left' if move.dtheta > 0 else 'right'}"
-    if until is not None:
-        text += f" until {condition_goal(until)}"
-    return text
 
 
 def if_prompt(condition: Condition) -> str:
