@@ -302,3 +302,47 @@ def test_a_secure_ui_asks_browsers_for_a_certificate_of_the_set_up(tmp_path):
         process.stderr.close()
         token.undeclare()
         robot.close()
+
+
+def browser_wav(path, rate_hz: int = 48_000) -> bytes:
+    """A fixture recording as the page sends one: mono 16-bit WAV at the browser's rate."""
+    import io
+
+    import numpy as np
+    import soundfile
+
+    data, rate = soundfile.read(path, dtype="float32", always_2d=True)
+    mono = data.mean(axis=1)
+    times = np.arange(int(len(mono) * rate_hz / rate)) / rate_hz
+    resampled = np.interp(times, np.arange(len(mono)) / rate, mono)
+    out = io.BytesIO()
+    soundfile.write(out, resampled, rate_hz, subtype="PCM_16", format="WAV")
+    return out.getvalue()
+
+
+def test_a_recording_at_the_browsers_rate_is_heard_through_the_server(sim, daemons):  # noqa: F811
+    from paths import AUDIO_FIXTURES
+
+    daemon = daemons(sim.endpoint)  # with its ears: the same audio path as WAV replay
+    session = open_session(connect=[daemon.endpoint, sim.endpoint], listen=[])
+    bridge = Bridge(session, daemon.name, sim.name).open()
+    client = Served(create_app(bridge))
+    try:
+        wait_until(bridge.assistant_alive, what="the daemon alive")
+        wav = browser_wav(AUDIO_FIXTURES / "clean" / "fig5_03__en-f3_160.flac")
+        with client.websocket("/ws") as ws:
+            answer = client.request("POST", "/api/audio", wav, "audio/wav")
+            assert answer.status == 200, answer.body
+            reply = answer.json()
+            assert reply["transcript"] == "forward five meters"
+            assert reply["decoder"] and isinstance(reply["confidence"], (float, type(None)))
+            assert reply["reply"].startswith("I will go forward for 5 meters")
+            heard = receive_until(ws, lambda m: m["type"] == "event"
+                                  and m["event"]["kind"] == "heard", "heard event")
+            assert heard["event"]["transcript"] == "forward five meters"
+            receive_until(ws, lambda m: m["type"] == "graph"
+                          and len(m["graph"]["graph"]["vertices"]) == 1, "the graph grown")
+    finally:
+        client.close()
+        bridge.close()
+        session.close()
