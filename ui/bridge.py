@@ -189,11 +189,15 @@ class Bridge:
         return AssistantClient(self.session, name, self.timeout_s)
 
     def _ask(self, call):
+        from api.security import AccessDenied
+
         client = self._client()
         try:
             return call(client)
         except AssistantError as error:
             raise UiError(str(error), status_of(str(error))) from None
+        except AccessDenied as error:  # this server's --role may not do it
+            raise UiError(str(error), 403) from None
 
     def instruct(self, text: str) -> dict:
         """The daemon's Reply JSON to one typed utterance, unchanged."""
@@ -333,13 +337,14 @@ class Bridge:
             if self._closed.is_set():
                 return
             self._redraw.clear()
-            if self._refresh.is_set() and self.assistant_alive():
-                self._refresh.clear()
-                try:
+            try:
+                if self._refresh.is_set() and self.assistant_alive():
+                    self._refresh.clear()
                     self.view.replace(self._ask(lambda c: c.graph()))
-                except UiError as error:
-                    self.events.publish({"type": "error", "error": str(error)})
-            picture = self.view.picture()
+                picture = self.view.picture()
+            except Exception as error:  # noqa: BLE001 - said to the page; the painter goes on
+                self.events.publish({"type": "error", "error": f"the graph: {error}"})
+                continue
             if picture is not None:
                 self.events.publish({"type": "graph", **picture})
 

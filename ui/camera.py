@@ -146,6 +146,10 @@ class CameraFeed:
                 self._fail(f"robot {name!r}: {error}")
                 self._closed.wait(0.25)
                 continue
+            except Exception as error:  # noqa: BLE001 - said to the page; the poller goes on
+                self._fail(f"robot {name!r}: the camera failed: {error!r}")
+                self._closed.wait(0.25)
+                continue
             self.error = None
             self.frames += 1
             self.hub.publish(frame)
