@@ -19,8 +19,9 @@ meters" instead of "revert") is taken as revert-and-replace, which is what a use
 
 "Go to step 5" at either question moves the walk to that step instead (the numbers of the task's
 description, graph/describe.py): the action asked about is not run, and the walk goes on from
-step 5, asking about it first if it is an action. A step that does not exist is said and the
-question asked again.
+step 5; when step 5 is an action, it is asked about at once, in the same review (so the answer
+to "go to step 5" is the next question). A step that does not exist is said and the question
+asked again.
 
 A replacement cut by a pause is continued as in teaching (nlu/dialogue.py): a fragment ("sixty
 degrees", "max five meters") after a replacement that was not understood for a missing slot
@@ -110,6 +111,7 @@ class Corrector:
         self.speaker = speaker
         self.parse = parse or parse_text
         self.describe = describe or replies.describe
+        self.graph = graph  # kept as the executor's: each revision is made here too
         self.steps: list[Step] = describe_task(graph).steps if graph is not None else []
         self.task = graph.name if graph is not None and graph.name else "the task"
         self.revising = False  # saying a revision: an utterance offered now may continue it
@@ -152,6 +154,15 @@ class Corrector:
         return None if text is None else self.parse(text)
 
     def review(self, vertex: Do | DoUntil) -> Review:
+        """Ask about `vertex`: the Review says what to run (see the module docstring); with
+        `goto`, the walk moves to that vertex id, and `vertex` is that vertex, reviewed, when it
+        is an action."""
+        review = self._review(vertex)
+        if review.revised and self.graph is not None:
+            self.graph = with_vertex(self.graph, review.vertex)
+        return review
+
+    def _review(self, vertex: Do | DoUntil) -> Review:
         self.speaker.say(_sentence(self.describe(vertex.action, _until(vertex))))
         before: Command | None = None  # the last answer, for a fragment that continues it
         while True:
@@ -230,7 +241,12 @@ class Corrector:
         if isinstance(number, int) and 1 <= number <= len(self.steps):
             step = self.steps[number - 1]
             self.speaker.say(GOING_TO.format(number, step.text))
-            return Review(vertex, goto=step.vertex)
+            target = self.graph[step.vertex]
+            if not isinstance(target, (Do, DoUntil)):
+                return Review(vertex, goto=step.vertex)  # a check: judged when the walk is there
+            there = self.review(target)
+            return Review(there.vertex, there.revised, there.stop_reason,
+                          goto=there.goto if there.goto is not None else step.vertex)
         have = f"steps 1 to {len(self.steps)}" if len(self.steps) > 1 else \
             "only step 1" if self.steps else "no numbered steps"
         self.speaker.say(f"There is no step {number}; {self.task} has {have}.")

@@ -1,8 +1,8 @@
 """The executor (§3.4, Algorithm 3): walks an instruction graph from its start vertex on a robot.
 
 It is a stepper: `step()` runs one vertex and returns a `StepResult`; `run()` loops until the
-run has an outcome (a step that moved the walk to another vertex, "go to step 5" in correction
-mode, runs nothing and returns no record). Correction mode (a `Corrector`), tracing, speech and
+run has an outcome ("go to step 5" in correction mode makes the step run step 5's action
+instead, or, when step 5 is a check, run nothing and return no record). Correction mode (a `Corrector`), tracing, speech and
 budgets hook in around `step()`, the way py_trees wraps `tick()` with pre/post handlers. The daemon runs
 `run()` in a thread, watches each step through `observers`, and calls `stop()` from another
 thread: the current action is aborted at once (the next control tick, or the open-loop move is
@@ -237,7 +237,8 @@ class Executor:
             goto = getattr(review, "goto", None)
             if goto is not None:  # "go to step N" (correction mode): this vertex does not run
                 self.current = goto
-                return StepResult(None)
+                if review.vertex.id != goto:
+                    return StepResult(None)  # a check there: judged at the next step()
             vertex = review.vertex
         t_start = self.robot.latest().state.t
         self._step_t0 = t_start
@@ -262,8 +263,9 @@ class Executor:
 
     def _review(self, vertex: Do | DoUntil):
         review = self.corrector.review(vertex)
-        if review.revised:
-            self.trace.revisions.append({"vertex": vertex.id, "old": codec.encode_vertex(vertex),
+        if review.revised:  # (the vertex revised may be another one, after "go to step N")
+            old = self.graph[review.vertex.id]
+            self.trace.revisions.append({"vertex": old.id, "old": codec.encode_vertex(old),
                                          "new": codec.encode_vertex(review.vertex)})
             self.graph = with_vertex(self.graph, review.vertex)
         if review.stop_reason:

@@ -50,3 +50,23 @@ def test_a_step_that_does_not_exist_is_said_and_asked_again():
 def test_go_to_a_step_at_the_replacement_question_too():
     executor, speaker = correcting(["revert", "go to step 4", "confirm"])
     assert executor.run().said == ["three"]
+
+
+def test_go_to_a_check_judges_it_next():
+    graph = taught(["say one", "if landmark 3 is visible", "say seen", "end if", "say other",
+                    "end if", "stop"])
+    speaker = RecordingSpeaker()
+    corrector = Corrector(ScriptedAnswers(["go to step 2", "confirm"]), speaker, graph=graph)
+    trace = Executor(graph, KinematicRobot({}), speaker, corrector=corrector).run()
+    assert "Going to step 2: if Landmark 3 is seen." in speaker.sentences
+    assert [s.type for s in trace.steps] == ["Conditional", "Do"]
+    assert trace.said == ["other"]
+
+
+def test_a_step_revised_after_going_to_it_is_saved_as_that_step():
+    executor, speaker = correcting(["go to step 2", "revert", "say deux"])
+    trace = executor.run()
+    assert trace.said == ["deux"] and trace.outcome is Outcome.STOPPED  # no more answers
+    assert trace.revisions[0]["vertex"] == 1
+    assert trace.revisions[0]["old"]["action"]["text"] == "one"
+    assert executor.graph[1].action.text == "deux" and executor.graph[0].action.dx == 1.0

@@ -1,0 +1,111 @@
+"""Issue-17 dialogue through the running daemon's zenoh API (`instruct`): "what does get coffee
+do", edits by step number saved as new versions, "try get coffee" (a dry run: the sim's robot
+does not move), "go to step N" in correction mode, and "run TASK on ROBOT" with two robots."""
+
+from __future__ import annotations
+
+import math
+import time
+
+from daemon_fixtures import connected, daemons, talk  # noqa: F401  (fixtures)
+
+from graph.describe import describe
+from graph.store import TaskLibrary, read_task
+from paths import GOLDEN
+
+COFFEE = read_task(GOLDEN / "fig5_get_coffee.graph.json")
+COFFEE_TEXT = describe(COFFEE, name="get coffee").text
+
+
+def save(daemon, name, graph):
+    TaskLibrary(daemon.tasks).save(name, graph)
+
+
+def teach(client, *lines):
+    for line in lines:
+        client.instruct(line)
+
+
+def test_what_does_get_coffee_do_is_spoken_from_its_graph(talk):
+    _, daemon, client, events = talk(world=None)
+    save(daemon, "get coffee", COFFEE)
+    reply = client.instruct("what does get coffee do")
+    assert reply.command["kind"] == "describe"
+    assert reply.reply.startswith(COFFEE_TEXT)
+    assert any(e.data["text"].startswith(COFFEE_TEXT) for e in events.of("reply"))
+
+
+def test_an_edit_by_step_number_is_saved_as_a_new_version(talk):
+    _, daemon, client, _ = talk(world=None)
+    save(daemon, "get coffee", COFFEE)
+    reply = client.instruct("in get coffee, after step 3, add turn left")
+    assert reply.command["kind"] == "edit"
+    assert "step 4 is turn left for 90 degrees" in reply.reply
+    library = TaskLibrary(daemon.tasks)
+    edited = library.load("get coffee")
+    assert len(edited) == len(COFFEE) + 1
+    assert [s.text for s in describe(edited).steps][3] == "turn left for 90 degrees"
+    assert len(library.versions("get coffee")) == 1  # the old one is kept
+    client.instruct("in get coffee, delete step 4")
+    assert library.load("get coffee") == COFFEE.__class__(COFFEE.vertices, 0, "get coffee")
+    answer = client.instruct("in get coffee, delete step 12")
+    assert "has no step 12" in answer.reply
+
+
+def test_try_get_coffee_is_a_dry_run_in_the_sims_world_and_the_robot_does_not_move(talk):
+    sim, daemon, client, events = talk(world="get_coffee_closed", speed=1, timeout_s=120)
+    save(daemon, "get coffee", COFFEE)
+    before = sim.truth.robot
+    reply = client.instruct("try get coffee", timeout_s=120)
+    assert reply.command["kind"] == "dry_run"
+    assert "If I did get coffee now, I would go forward 3.1 meters" in reply.reply
+    assert "find that Landmark 3 is not seen" in reply.reply  # the closed cafe: its world
+    assert "There I would shut down." in reply.reply
+    assert events.of("outcome") == [] and events.of("step") == []
+    after = sim.truth.robot
+    assert math.hypot(after.x - before.x, after.y - before.y) < 0.01
+
+
+def test_try_warns_of_a_move_into_a_wall(talk):
+    sim, daemon, client, _ = talk(world="get_coffee", speed=1, timeout_s=120)
+    teach(client, "forward 5 meters", "say arrived", "stop", "save bump")
+    reply = client.instruct("try bump", timeout_s=120)
+    assert "Watch out: Step 1 (go forward for 5 meters) would hit an obstacle" in reply.reply
+    assert sim.truth.robot.x < -0.9  # still at the lab's start
+
+
+def test_go_to_step_n_in_correction_mode(talk):
+    _, daemon, client, events = talk(world="empty", speed=2, timeout_s=120)
+    teach(client, "say one", "say two", "say three", "stop", "save count")
+    first = client.instruct("correct count", timeout_s=120)
+    assert "Say one." in first.reply and "confirm this action or revert it" in first.reply
+    moved = client.instruct("go to step 3", timeout_s=120)
+    assert moved.reply == ("Going to step 3: say three. Say three. Should I confirm this "
+                           "action or revert it?")
+    client.instruct("confirm", timeout_s=120)
+    outcome = events.wait("outcome", timeout_s=120)
+    assert outcome.data["said"] == ["three"] and outcome.data["outcome"] == "completed"
+
+
+def test_run_on_a_named_robot_moves_that_robot_only(sim_factory, daemons):
+    first = sim_factory(world="empty", name="cobot", speed=2)
+    second = sim_factory(world="empty", name="cobot2", speed=2)
+    daemon = daemons(first.endpoint, extra=("--connect", second.endpoint))
+    with connected(daemon, timeout_s=120) as (client, events):
+        teach(client, "forward half a meter", "stop", "save nudge")
+        start_1, start_2 = first.truth.robot, second.truth.robot
+        deadline = time.monotonic() + 30
+        while True:  # the daemon learns cobot2's name from its alive token
+            reply = client.instruct("run nudge on cobot 2", timeout_s=120)
+            if reply.command.get("robot") == "cobot2" or time.monotonic() > deadline:
+                break
+            time.sleep(0.5)
+        assert reply.command["kind"] == "run" and reply.command["robot"] == "cobot2"
+        assert reply.reply == "Running nudge on cobot2."
+        assert events.wait("outcome", timeout_s=120).data["outcome"] == "completed"
+        second.wait_for(lambda: abs(second.truth.robot.x - start_2.x - 0.5) < 0.05, 30)
+        assert abs(first.truth.robot.x - start_1.x) < 0.01
+        again = client.instruct("run nudge", timeout_s=120)  # the default robot, still there
+        assert again.reply == "Running nudge."
+        assert events.wait("outcome", timeout_s=120, count=2).data["outcome"] == "completed"
+        first.wait_for(lambda: abs(first.truth.robot.x - start_1.x - 0.5) < 0.05, 30)
