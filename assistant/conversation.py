@@ -50,6 +50,9 @@ from nlu.parser import Command, CommandKind, parse
 TEACHING_KINDS = frozenset({CommandKind.ACTION, CommandKind.IF, CommandKind.WHILE, CommandKind.DO,
                             CommandKind.LOAD, CommandKind.SHUTDOWN})
 STOP_KINDS = frozenset({CommandKind.STOP, CommandKind.CANCEL})
+# Commands about saved tasks: they change no lesson (an edit saves the task it names), so the
+# autosave neither records them nor ends with them.
+SAVED_TASK_KINDS = frozenset({CommandKind.DESCRIBE, CommandKind.EDIT, CommandKind.DRY_RUN})
 NO_SPEECH_REPLY = "I did not hear anything. Please speak after pressing the button."
 
 
@@ -358,7 +361,7 @@ class Assistant:
         was_done = self.dialogue.done
         turn = self.dialogue.hear(text, command, options=options)
         reply = turn.reply
-        if self.lesson is not None:
+        if self.lesson is not None and turn.command.kind not in SAVED_TASK_KINDS:
             try:
                 if turn.done and turn.saved is not None:
                     self.lesson.clear()  # finished and in the library: nothing left to lose

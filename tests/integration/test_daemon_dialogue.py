@@ -109,3 +109,18 @@ def test_run_on_a_named_robot_moves_that_robot_only(sim_factory, daemons):
         assert again.reply == "Running nudge."
         assert events.wait("outcome", timeout_s=120, count=2).data["outcome"] == "completed"
         first.wait_for(lambda: abs(first.truth.robot.x - start_1.x - 0.5) < 0.05, 30)
+
+
+def test_an_edit_mid_lesson_leaves_the_lesson_and_its_autosave_alone(talk):
+    _, daemon, client, _ = talk(world=None)
+    save(daemon, "get coffee", COFFEE)
+    client.instruct("forward 1 meter")
+    reply = client.instruct("in get coffee, delete step 2")
+    assert reply.reply.endswith("What should I do next?")
+    assert len(TaskLibrary(daemon.tasks).load("get coffee")) == len(COFFEE) - 1
+    assert len(client.graph()["graph"]["vertices"]) == 1
+    daemon.kill()
+    daemon.start()  # the autosave replays the lesson only, not the edit
+    daemon.wait_log("I resumed the lesson you were teaching me, with 1 step kept.")
+    assert len(TaskLibrary(daemon.tasks).load("get coffee")) == len(COFFEE) - 1
+    assert len(TaskLibrary(daemon.tasks).versions("get coffee")) == 1
