@@ -33,6 +33,10 @@ if TYPE_CHECKING:  # zenoh is imported lazily, as in api.session
 
 DEFAULT_ROUTER_PORT = 7447  # zenoh's own default router port
 ZENOHD = "zenohd"
+# A router answers a query it forwards with a Timeout error once this passes (zenoh's default
+# is 10 s), but a robot answers `move` when the motion ends: as long as the longest move a
+# client waits for (executor.robot.MAX_MOVE_TIMEOUT_S). Each querier still sets its own.
+QUERY_TIMEOUT_MS = 3_600_000
 LOG = logging.getLogger("teachbot.router")
 
 
@@ -44,14 +48,15 @@ def default_listen(secure: bool = False) -> list[str]:
 def router_config(listen: list[str] | None = None, config_file: str | Path | None = None,
                   secure: SecureSetup | None = None) -> "zenoh.Config":
     """The router's zenoh Config: router mode, no multicast scouting, no gossip
-    auto-connection, then the secure set-up's router file, then the user's file, then `listen`
+    auto-connection, queries forwarded for as long as a move lasts, then the secure set-up's router file, then the user's file, then `listen`
     (each over the one before). With a secure set-up every endpoint must be tls/."""
     import zenoh
 
     config = zenoh.Config()
     for key, value in (("mode", "router"), ("scouting/multicast/enabled", False),
                        ("scouting/gossip/autoconnect", {"router": [], "peer": []}),
-                       ("connect/endpoints", [])):
+                       ("connect/endpoints", []),
+                       ("queries_default_timeout", QUERY_TIMEOUT_MS)):
         config.insert_json5(key, json.dumps(value))
     settings: dict[str, Any] = {}
     for path in ([secure.config] if secure else []) + ([config_file] if config_file else []):
