@@ -8,7 +8,9 @@ frame to `sim.perception`. The pinhole model is exact and documented so percepti
 
 in OpenCV's pixel convention (pixel (i, j) has its centre at u = i, v = j). With the default hfov
 of 75 deg at 4:3 the vertical field of view is 60 deg. The camera frame is OpenCV's: z out of the
-lens, x right, y down.
+lens, x right, y down. `sim.render_raster` draws the same frames from the same model several
+times faster, and is the default where it can draw the world (`sim.render_choice` picks one at
+start-up); the TinyRenderer frames here are the reference and the fallback.
 
 Two properties of TinyRenderer make a naive frame disagree with that model, and both are handled
 here rather than in perception:

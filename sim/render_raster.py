@@ -104,7 +104,8 @@ class RasterRenderer:
     def _body_ids(self) -> tuple:
         """Every body and its visual shapes (pybullet reuses a removed body's id)."""
         client = self.client
-        bodies = (pb.getBodyUniqueId(i, physicsClientId=client) for i in range(pb.getNumBodies(physicsClientId=client)))
+        bodies = (pb.getBodyUniqueId(i, physicsClientId=client)
+                  for i in range(pb.getNumBodies(physicsClientId=client)))
         return tuple((body, pb.getVisualShapeData(body, physicsClientId=client)) for body in bodies)
 
     def _load_shapes(self) -> None:
@@ -116,12 +117,17 @@ class RasterRenderer:
             if pb.getNumJoints(body, physicsClientId=client) > 0:
                 problem = problem or f"body {body} has links"
                 continue
+            tilt = pb.getBasePositionAndOrientation(body, physicsClientId=client)[1]
+            if abs(tilt[0]) > TILT_TOLERANCE or abs(tilt[1]) > TILT_TOLERANCE:
+                problem = problem or f"body {body} is tilted"
+                continue
             if body in faces:
                 if len(visuals) != 1 or visuals[0][2] != pb.GEOM_MESH:
                     problem = problem or f"marker face {body} is not one textured quad"
                 continue
             for visual in visuals:
-                kind, dims, position, orientation, rgba = visual[2], visual[3], visual[5], visual[6], visual[7]
+                kind, dims, position, orientation, rgba = (visual[2], visual[3], visual[5], visual[6],
+                                                           visual[7])
                 if abs(orientation[0]) > TILT_TOLERANCE or abs(orientation[1]) > TILT_TOLERANCE:
                     problem = problem or f"body {body}'s shape is tilted"
                     continue
@@ -132,8 +138,9 @@ class RasterRenderer:
                 else:
                     problem = problem or f"body {body} has a shape of pybullet geometry type {kind}"
                     continue
-                shapes.append(_Shape(body, kind, half, tuple(position), 2 * math.atan2(orientation[2], orientation[3]),
-                                     np.floor(255 * np.asarray(rgba[:3], dtype=np.float32)).astype(np.float64)))
+                yaw = 2 * math.atan2(orientation[2], orientation[3])
+                base = np.floor(255 * np.asarray(rgba[:3], dtype=np.float32)).astype(np.float64)
+                shapes.append(_Shape(body, kind, half, tuple(position), yaw, base))
         shapes.sort(key=lambda shape: shape.kind != pb.GEOM_BOX)
         self._shapes, self._problem, self._bodies = shapes, problem, bodies
         self._half = np.array([shape.half for shape in shapes]).reshape(-1, 3)
@@ -148,7 +155,8 @@ class RasterRenderer:
         poses = {}
         for k, shape in enumerate(self._shapes):
             if shape.body not in poses:
-                poses[shape.body] = pb.getBasePositionAndOrientation(shape.body, physicsClientId=self.client)
+                poses[shape.body] = pb.getBasePositionAndOrientation(shape.body,
+                                                                     physicsClientId=self.client)
             (bx, by, bz), q = poses[shape.body]
             body_yaw = 2 * math.atan2(q[2], q[3])
             cb, sb = math.cos(body_yaw), math.sin(body_yaw)
@@ -209,12 +217,8 @@ class RasterRenderer:
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             if boxes.any():  # slabs: entry at the last slab entered, its face the one hit
                 b = boxes
-                tx1, tx2 = (-half_x[b] - lx[b]) / dx[b], (half_x[b] - lx[b]) / dx[b]
-                ty1, ty2 = (-half_y[b] - ly[b]) / dy[b], (half_y[b] - ly[b]) / dy[b]
-                lo_x = np.where(dx[b] == 0, np.where(np.abs(lx[b]) <= half_x[b], -np.inf, np.inf), np.minimum(tx1, tx2))
-                hi_x = np.where(dx[b] == 0, np.where(np.abs(lx[b]) <= half_x[b], np.inf, -np.inf), np.maximum(tx1, tx2))
-                lo_y = np.where(dy[b] == 0, np.where(np.abs(ly[b]) <= half_y[b], -np.inf, np.inf), np.minimum(ty1, ty2))
-                hi_y = np.where(dy[b] == 0, np.where(np.abs(ly[b]) <= half_y[b], np.inf, -np.inf), np.maximum(ty1, ty2))
+                lo_x, hi_x = _slab(lx[b], half_x[b], dx[b])
+                lo_y, hi_y = _slab(ly[b], half_y[b], dy[b])
                 t_in, t_out = np.maximum(lo_x, lo_y), np.minimum(hi_x, hi_y)
                 hit = t_in <= t_out
                 near[b] = np.where(hit, t_in, np.inf)
@@ -239,7 +243,8 @@ class RasterRenderer:
         visible = (near >= NEAR_M) & (near <= FAR_M) & ~around[:, None]
         near = np.where(visible, near, np.inf)
         # the entry faces' normals back in the world frame
-        normals = np.stack([cos_yaw * nx - sin_yaw * ny, sin_yaw * nx + cos_yaw * ny, np.zeros_like(nx)], axis=2)
+        normals = np.stack([cos_yaw * nx - sin_yaw * ny, sin_yaw * nx + cos_yaw * ny, np.zeros_like(nx)],
+                           axis=2)
         # a column's bodies behind the nearest one that spans the lens height and every other
         # body's heights (a wall) are hidden whole: drop them
         if count:
@@ -292,7 +297,8 @@ class RasterRenderer:
             code = (k * width + self._columns[c0:c1]).astype(np.int32)
             span = (rows >= first) & (rows <= last)
             if capped.any():
-                side = (rows >= _rows_from(side_top, height, np.ceil)) & (rows <= _rows_from(side_bottom, height, np.floor))
+                side = ((rows >= _rows_from(side_top, height, np.ceil))
+                        & (rows <= _rows_from(side_bottom, height, np.floor)))
                 code = np.where(side, code, code + count * width)
             np.copyto(index[r0:r1, c0:c1], code, where=span)
         packed = np.take(colours.ravel(), index)
@@ -405,7 +411,20 @@ def _to_base(points: np.ndarray, pose: Pose2D) -> np.ndarray:
 
 def _rows_from(v: np.ndarray, height: int, rounding) -> np.ndarray:
     """Image coordinates v rounded to whole rows, within [-1, height] (int16)."""
-    return np.clip(rounding(np.nan_to_num(v, nan=-1.0, posinf=height, neginf=-1.0)), -1, height).astype(np.int16)
+    v = np.nan_to_num(v, nan=-1.0, posinf=height, neginf=-1.0)
+    return np.clip(rounding(v), -1, height).astype(np.int16)
+
+
+def _slab(start: np.ndarray, half: np.ndarray, step: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where the rays start + t step (per body and column) are inside |x| <= half: t in [lo, hi]
+    (a ray parallel to the slab is inside it for every t, or for none)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1, t2 = (-half - start) / step, (half - start) / step
+    inside = np.abs(start) <= half
+    parallel = step == 0
+    lo = np.where(parallel, np.where(inside, -np.inf, np.inf), np.minimum(t1, t2))
+    hi = np.where(parallel, np.where(inside, np.inf, -np.inf), np.maximum(t1, t2))
+    return lo, hi
 
 
 def _pack(rgb: np.ndarray) -> np.ndarray:
