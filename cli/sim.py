@@ -45,7 +45,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="run N times faster than real time, at most (default: 1)")
     parser.add_argument("--gui", action="store_true",
                         help="open pybullet's GUI window (needs a display); frames still come "
-                             "from TinyRenderer")
+                             "from the --renderer")
+    parser.add_argument("--renderer", default="auto", choices=("auto", "raster", "tiny"),
+                        help="camera renderer: raster (our own, fast) or tiny (pybullet's "
+                             "TinyRenderer); auto: raster where it can draw the world, else tiny "
+                             "(default: auto)")
     parser.add_argument("--width", type=int, default=320,
                         help="camera width in pixels (default: 320)")
     parser.add_argument("--height", type=int, default=240,
@@ -94,7 +98,8 @@ def run_sim(args: argparse.Namespace) -> int:
             for index, name in enumerate(names):
                 sessions.append((name, robot_session(args, name, first=index == 0)))
         server = WorldServer.of(world, sessions, args.speed,
-                                CameraModel(args.width, args.height, args.hfov), gui=args.gui)
+                                CameraModel(args.width, args.height, args.hfov), gui=args.gui,
+                                renderer=args.renderer)
         handler = lambda signum, frame: server.stop()  # noqa: E731
         signal.signal(signal.SIGINT, handler)
         signal.signal(signal.SIGTERM, handler)

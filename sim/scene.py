@@ -23,6 +23,7 @@ import pybullet as pb
 from api.robot import ROBOT_RADIUS_M, LandmarkTruth, Pose2D, Pose3D, wrap_angle
 from sim.camera import NEAR_M, CameraModel, Region
 from sim.perception import MARKER_SIZE_M, marker_image, panel_size_m
+from sim.render_choice import open_renderer
 from sim.world import Mover, World
 
 ROBOT_HEIGHT_M = 0.5  # the base's body; the camera sits above it on a thin mast
@@ -86,8 +87,9 @@ class Scene:
     """A world built in its own pybullet client."""
 
     def __init__(self, world: World, camera: CameraModel, gui: bool = False,
-                 robots: list[Pose2D] | None = None):
-        """`robots`: the start pose of each robot body (default: one, at the world's start)."""
+                 robots: list[Pose2D] | None = None, renderer: str = "auto"):
+        """`robots`: the start pose of each robot body (default: one, at the world's start);
+        `renderer`: how their cameras' frames are drawn (`sim.render_choice.RENDERERS`)."""
         self.world = world
         self.camera = camera
         self.client = pb.connect(pb.GUI if gui else pb.DIRECT)
@@ -116,6 +118,9 @@ class Scene:
         self.robot = self.robots[0]
         for index, pose in enumerate(starts):
             self.set_robot(pose, index)
+        # one renderer per robot camera (it leaves out the body its camera is in)
+        self.renderers = [open_renderer(renderer, self, LIGHT) for _ in starts]
+        self.renderer = self.renderers[0]
 
     @property
     def robot_count(self) -> int:
@@ -218,11 +223,10 @@ class Scene:
                 nearest = min(nearest, point[8])
         return nearest
 
-    def render(self, pose: Pose2D) -> np.ndarray:
-        """The camera frame from base pose `pose`; the marker panels in view are area-integrated
-        (sim.camera: TinyRenderer point-samples, a real camera's pixels do not)."""
-        return self.camera.render(pb, self.client, pose.x, pose.y, pose.theta, light=LIGHT,
-                                  integrate=self.panel_regions(pose))
+    def render(self, pose: Pose2D, index: int = 0) -> np.ndarray:
+        """Robot `index`'s camera frame from base pose `pose`, by the renderer chosen at start-up
+        (`sim.render_choice`); the marker panels in view are area-integrated (`sim.camera`)."""
+        return self.renderers[index].render(pose)
 
     def panel_regions(self, pose: Pose2D, margin_px: int = 2) -> list[Region]:
         """The image rectangles covered by the black marker squares that face the camera from

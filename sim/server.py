@@ -91,7 +91,7 @@ class RobotServer:
 
     def __init__(self, session, world: World, name: str = api.DEFAULT_ROBOT, speed: float = 1.0,
                  camera: CameraModel | None = None, gui: bool = False, scene: Scene | None = None,
-                 index: int = 0, start: Pose2D | None = None):
+                 index: int = 0, start: Pose2D | None = None, renderer: str = "auto"):
         if not speed > 0 or not math.isfinite(speed):
             raise api.RobotError(f"--speed must be a positive number, got {speed}")
         self.session = session
@@ -100,7 +100,7 @@ class RobotServer:
         self.speed = speed
         self.camera = camera or CameraModel()
         self.dt = 1.0 / PHYSICS_RATE_HZ
-        self.scene = scene or Scene(world, self.camera, gui=gui)
+        self.scene = scene or Scene(world, self.camera, gui=gui, renderer=renderer)
         self.index = index  # the robot's body in the scene
         self.start = start or world.robot  # where a reset with no pose puts it
         self.base = BaseController(self.start)
@@ -152,8 +152,9 @@ class RobotServer:
         self.scene.set_robot(self.base.pose, self.index)
         self._perceive()
         self._entities["alive"] = liveliness.declare_token(key[api.ALIVE])
-        log.info("robot %r ready in world %r (speed %gx, camera %dx%d)", self.name, self.world.name,
-                 self.speed, self.camera.width, self.camera.height)
+        log.info("robot %r ready in world %r (speed %gx, camera %dx%d, renderer %s)", self.name,
+                 self.world.name, self.speed, self.camera.width, self.camera.height,
+                 self.scene.renderers[self.index].name)
 
     def take_inputs(self) -> None:
         """Drain every incoming channel, in the order of the module docstring."""
@@ -230,7 +231,7 @@ class RobotServer:
     def _perceive(self) -> None:
         pose = self.base.pose
         self.scene.set_robot(pose, self.index)
-        self._frame = self.scene.render(pose)
+        self._frame = self.scene.render(pose, self.index)
         seen = self.detector.detect(self._frame)
         self.counters.frames += 1
         self._entities["landmarks"].put(encode(Landmarks(self.t, tuple(seen))))
@@ -446,7 +447,8 @@ class WorldServer:
 
     @classmethod
     def of(cls, world: World, sessions: list[tuple[str, object]], speed: float = 1.0,
-           camera: CameraModel | None = None, gui: bool = False) -> "WorldServer":
+           camera: CameraModel | None = None, gui: bool = False,
+           renderer: str = "auto") -> "WorldServer":
         """The robots named in `sessions` (name, its own open zenoh session), in one scene of
         `world`, each starting where `sim.world.start_poses` puts it; refuses a start pose in a
         wall, a board, a person or another robot."""
@@ -455,7 +457,7 @@ class WorldServer:
             raise api.RobotError(f"robot names must differ, got {', '.join(names)}")
         camera = camera or CameraModel()
         starts = start_poses(world, names)
-        scene = Scene(world, camera, gui=gui, robots=starts)
+        scene = Scene(world, camera, gui=gui, robots=starts, renderer=renderer)
         for index, (name, pose) in enumerate(zip(names, starts)):
             if scene.clearance(pose, index=index) < 0:
                 scene.close()
