@@ -25,6 +25,7 @@ from sim.perception import MARKER_SIZE_M, LandmarkDetector
 from ui.hub import Hub
 
 RATE_HZ = 20.0  # frames asked for per second (the sim renders 30)
+IN_FLIGHT = 3  # camera queries open at once
 QUERY_TIMEOUT_S = 2.0
 JPEG_QUALITY = 85
 BOX_COLOUR = (40, 220, 40)  # BGR
@@ -97,7 +98,13 @@ class Annotator:
 class CameraFeed:
     """Polls the chosen robot's camera while `hub` has clients, and publishes annotated JPEG
     frames (bytes) to it. `robot()` names the robot, `alive(name)` says whether its token is
-    there. `error` is the last reason no frame came (None while frames come)."""
+    there. `error` is the last reason no frame came (None while frames come).
+
+    IN_FLIGHT pollers keep that many queries open at once, paced together at `rate_hz`: a
+    frame's round trip (the robot answers between its physics steps) is then not the frame
+    rate's bound. A frame asked for before the last one published is dropped, so the page
+    never goes back in time.
+    """
 
     def __init__(self, session, hub: Hub, robot: Callable[[], str],
                  alive: Callable[[str], bool], rate_hz: float = RATE_HZ):
@@ -108,31 +115,45 @@ class CameraFeed:
         self.period_s = 1.0 / rate_hz
         self.error: str | None = None
         self.frames = 0  # frames published (for tests and logs)
-        self._annotator = Annotator()
+        self._lock = threading.Lock()
+        self._next_s = 0.0  # when the next query may go out
+        self._shown_s = 0.0  # when the newest frame published was asked for
         self._closed = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._threads: list[threading.Thread] = []
 
     def open(self) -> "CameraFeed":
-        self._thread = threading.Thread(target=self._loop, name="teachbot-ui-camera", daemon=True)
-        self._thread.start()
+        self._threads = [threading.Thread(target=self._loop, name=f"teachbot-ui-camera-{n}",
+                                          daemon=True) for n in range(IN_FLIGHT)]
+        for thread in self._threads:
+            thread.start()
         return self
 
     def close(self) -> None:
         self._closed.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
+        for thread in self._threads:
+            thread.join(timeout=5.0)
 
     def _fail(self, message: str) -> None:
-        if message != self.error:
+        with self._lock:
+            if message == self.error:
+                return
             self.error = message
-            self.hub.publish({"type": "error", "error": message})
+        self.hub.publish({"type": "error", "error": message})
+
+    def _slot(self) -> float:
+        """Wait for this poller's turn; the moment it was given."""
+        with self._lock:
+            now = time.monotonic()
+            at = max(self._next_s, now)
+            self._next_s = at + self.period_s
+        self._closed.wait(max(0.0, at - time.monotonic()))
+        return at
 
     def _loop(self) -> None:
-        next_s = time.monotonic()
+        annotator = Annotator()  # one each: OpenCV's detector is not shared between threads
         while not self._closed.is_set():
             if self.hub.clients == 0:
                 self._closed.wait(0.1)
-                next_s = time.monotonic()
                 continue
             name = self.robot()
             if not self.alive(name):
@@ -140,8 +161,11 @@ class CameraFeed:
                            "start `teachbot sim`, or choose another robot")
                 self._closed.wait(0.25)
                 continue
+            asked = self._slot()
+            if self._closed.is_set():
+                return
             try:
-                frame = self._frame(name)
+                frame = annotator.annotate(self._jpeg(name))[0]
             except (ValueError, RobotError) as error:
                 self._fail(f"robot {name!r}: {error}")
                 self._closed.wait(0.25)
@@ -150,17 +174,19 @@ class CameraFeed:
                 self._fail(f"robot {name!r}: the camera failed: {error!r}")
                 self._closed.wait(0.25)
                 continue
-            self.error = None
-            self.frames += 1
+            with self._lock:
+                if asked < self._shown_s:
+                    continue  # a newer frame is out already
+                self._shown_s = asked
+                self.error = None
+                self.frames += 1
             self.hub.publish(frame)
-            next_s = max(next_s + self.period_s, time.monotonic())
-            self._closed.wait(max(0.0, next_s - time.monotonic()))
 
-    def _frame(self, name: str) -> bytes:
+    def _jpeg(self, name: str) -> bytes:
         key = api.robot_key(name, api.CAMERA)
         for reply in self.session.get(key, timeout=QUERY_TIMEOUT_S):
             if reply.ok is None:
                 raise ValueError(f"the camera refused: "
                                  f"{reply.err.payload.to_bytes().decode('utf-8', 'replace')}")
-            return self._annotator.annotate(reply.ok.payload.to_bytes())[0]
+            return reply.ok.payload.to_bytes()
         raise ValueError(f"no camera frame on {key} within {QUERY_TIMEOUT_S:g} s")

@@ -186,25 +186,33 @@ def test_daemon_gone_and_back(server):
 
 
 def test_camera_frames_change_while_the_robot_turns(server):
+    import math
+
     import cv2
     import numpy as np
 
     client, bridge, daemon, sim = server
+    start = sim.state.pose.theta
+
+    def turned() -> float:
+        return abs(math.remainder(sim.state.pose.theta - start, math.tau))
+
     with client.websocket("/ws/camera") as ws:
         first = ws.recv(timeout=TIMEOUT_S)
         assert first[:2] == b"\xff\xd8"  # JPEG
-        sim.cmd_vel(wz=0.8)
         frames = []
         deadline = time.monotonic() + TIMEOUT_S
-        while len(frames) < 10 and time.monotonic() < deadline:
-            sim.cmd_vel(wz=0.8)  # the watchdog stops a velocity not sent again
+        while turned() < 0.6 and time.monotonic() < deadline:
+            sim.cmd_vel(wz=0.8)  # sent again and again: the watchdog stops a stale velocity
             frames.append(ws.recv(timeout=TIMEOUT_S))
         sim.cmd_vel()
+        assert turned() >= 0.6, "the robot did not turn"
+        last = ws.recv(timeout=TIMEOUT_S)  # asked for once it had turned
     images = [cv2.imdecode(np.frombuffer(f, np.uint8), cv2.IMREAD_GRAYSCALE)
-              for f in [first] + frames]
-    assert all(image is not None for image in images)
-    change = max(float(np.mean(cv2.absdiff(images[0], image))) for image in images[1:])
-    assert change > 2.0, f"the frames hardly changed while the robot turned ({change:.2f})"
+              for f in [first, *frames, last]]
+    assert all(image is not None for image in images) and len(images) >= 3
+    change = float(np.mean(cv2.absdiff(images[0], images[-1])))
+    assert change > 2.0, f"the frame hardly changed while the robot turned ({change:.2f})"
 
 
 def test_landmarks_are_boxed_and_numbered_on_the_frame():
