@@ -243,8 +243,12 @@ class AccessDenied(RobotError):
 def allows(role: Role, action: Action, key: str, robot: str | None = None) -> bool:
     """True when the grants of `role` (of the robot `robot`, for the robot role) include `key`
     (a key expression, wildcards allowed) for `action`: every key it matches is granted, as
-    zenoh's ACL decides for a declaration."""
+    zenoh's ACL decides for a declaration. Always False for the router: its grants say what its
+    links may carry (`acl_config`), and it originates nothing of its own."""
     import zenoh
+
+    if Role(role) is Role.ROUTER:
+        return False
 
     wanted = zenoh.KeyExpr(key)
     return any(action in grant.actions and zenoh.KeyExpr(allowed).includes(wanted)

@@ -12,7 +12,7 @@ import pytest
 from api.errors import RobotError
 from api.robot import Pose2D
 from api.router import DEFAULT_ROUTER_PORT, listening, router_config
-from api.security import Action, Role, allows
+from api.security import Action, Role, acl_config, allows
 from api.session import build_config
 from cli.sim import robot_names
 from sim.camera import CameraModel
@@ -46,10 +46,14 @@ def test_a_router_that_listens_nowhere_is_refused():
         router_config([])
 
 
-def test_a_routers_links_may_carry_what_any_role_sends():
+def test_a_routers_links_may_carry_what_any_role_sends_and_it_originates_nothing():
+    acl = acl_config(["cobot1", "cobot2"])
+    policy = next(p for p in acl["policies"] if p["subjects"] == ["router"])
+    rules = [r for r in acl["rules"] if r["id"] in policy["rules"]]
+    assert rules == [{"id": "router-1", "permission": "allow", "flows": ["ingress"],
+                      "messages": [str(a) for a in Action], "key_exprs": ["teachbot/**"]}]
     for action in Action:
-        assert allows(Role.ROUTER, action, "teachbot/robot/cobot2/state")
-    assert not allows(Role.OPERATOR, Action.PUT, "teachbot/robot/cobot2/state")
+        assert not allows(Role.ROUTER, action, "teachbot/robot/cobot2/state")
 
 
 def test_a_client_listens_nowhere_and_needs_an_endpoint_to_connect_to():
