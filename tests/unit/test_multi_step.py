@@ -212,3 +212,17 @@ def test_a_finished_command_waits_for_a_next_step_only_once_a_separator_is_said(
     for text in ("forward five meters then", "forward five meters and then",
                  "forward five meters and", "turn left after"):
         assert fsg.command_continues(text), text
+
+
+def test_sequences_that_differ_in_a_number_are_asked_about():
+    from nlu.ranking import askable
+
+    two, three = parse("forward two meters then turn left"), parse("forward three meters then "
+                                                                    "turn left")
+    assert askable(two, three)
+    assert not askable(two, parse("forward two meters then turn right"))
+    dialogue = Dialogue()
+    turn_ = dialogue.hear(two.text, two, options=[two, three])
+    assert (turn_.reply, turn_.choices) == ("Did you say 2 or 3 meters?", ("2 meters", "3 meters"))
+    assert dialogue.hear("three").reply == ("I will go forward for 3 meters, then turn left for "
+                                            "90 degrees. What should I do next?")
