@@ -132,3 +132,14 @@ def test_a_running_task_is_not_renamed_or_deleted(library):
         with pytest.raises(AssistantError, match="'get coffee' is running; stop it first"):
             _ask(server, leaf, payload)
     assert _ask(server, Leaf.DELETE, {"task": "tea"})[2]["tasks"] == ["get coffee"]
+
+
+def test_operators_rename_and_delete_and_viewers_do_not():
+    from api.security import SERVE, Action, Role, allows
+
+    for leaf in (Leaf.RENAME, Leaf.DELETE):
+        key = assistant_key("teachbot", leaf)
+        assert allows(Role.OPERATOR, Action.QUERY, key)
+        assert not allows(Role.VIEWER, Action.QUERY, key)
+        assert all(allows(Role.ASSISTANT, action, key) for action in SERVE)
+        assert not allows(Role.OPERATOR, Action.DECLARE_QUERYABLE, key)
