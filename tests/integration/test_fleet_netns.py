@@ -1,0 +1,132 @@
+"""A fleet across hosts: a router, two robot hosts and an operator host (four network namespaces
+the test makes, tests/netns.py), every process connected to the router only.
+
+    host "router":    teachbot router --listen tcp/ROUTER:7447
+    host "robot1":    teachbot sim --world get_coffee --name cobot1 --mode client
+                                   --connect tcp/ROUTER:7447
+    host "robot2":    teachbot sim --world get_coffee --name cobot2 --mode client ...
+    host "operator":  teachbot run "get coffee" --robot cobot1 --mode client ...
+                      teachbot run "get coffee" --robot cobot2 --mode client ...
+
+The two robots run Figure 5's task at the same time, from the operator host (today through two
+`teachbot run --robot NAME` processes; the daemon's own "run get coffee on cobot 2" drives the
+same keys). The robot hosts run a sim each, so each robot has the world to itself (robots of
+separate processes do not see each other: a world shared by several robots is one `teachbot
+sim --robots` process). Once cobot2 has reached landmark 1 and turns, its host's link goes down: cobot2 stops on its own
+(its commander's lease runs out, or the cmd_vel watchdog trips) while cobot1 reaches the
+counter and says the coffee sentence. The link comes back up, and cobot2's `alive` token
+reappears at the operator.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+
+import pytest
+from daemon_fixtures import teachbot
+from netns import Host, Network, namespaces
+from paper import COFFEE, GET_COFFEE, taught
+from paths import REPO
+
+from graph.store import TaskLibrary
+
+ROUTER_PORT = 7447
+START_TIMEOUT_S = 120.0  # a loaded machine is slow to start pybullet and zenoh
+RUN_TIMEOUT_S = 300.0  # "get coffee" to its outcome
+STOP_TIMEOUT_S = 60.0  # zenoh's transport lease (10 s) and a loaded machine
+FOUND_TIMEOUT_S = 120.0  # the robot's session reconnects to the router on its own
+
+# Run in the operator host: print the robots' alive tokens and their latest state, as JSON.
+WATCH = """
+import json, sys, time
+from api.session import open_session
+from api import robot as api
+session = open_session(connect=[sys.argv[1]], mode="client")
+names, deadline, found = sys.argv[3:], time.monotonic() + float(sys.argv[2]), []
+while time.monotonic() < deadline:
+    found = sorted(str(r.ok.key_expr).split("/")[2] for r in
+                   session.liveliness().get("teachbot/robot/*/alive", timeout=2.0)
+                   if r.ok is not None)
+    if set(names) <= set(found):
+        break
+    time.sleep(0.5)
+states = {}
+for name in names:
+    sub = session.declare_subscriber(api.robot_key(name, api.STATE))
+    sample = sub.recv() if name in found else None
+    states[name] = json.loads(sample.payload.to_bytes()) if sample is not None else None
+print(json.dumps({"alive": found, "states": states}), flush=True)
+session.close()
+"""
+
+
+def watch(operator: Host, router: str, *names: str, timeout_s: float) -> dict:
+    """The robots' alive tokens seen at the operator (waiting up to timeout_s for `names`),
+    and each found robot's latest state."""
+    result = operator.run([sys.executable, "-c", WATCH, router, timeout_s, *names],
+                          timeout_s + 60, cwd=REPO)
+    assert result.returncode == 0, result.stderr
+    return json.loads(result.stdout)
+
+
+@pytest.fixture(scope="module")
+def fleet(tmp_path_factory):
+    root = tmp_path_factory.mktemp("fleet")
+    tasks = root / "tasks"
+    TaskLibrary(tasks).save("get coffee", taught(GET_COFFEE))
+    with Network("router", "robot1", "robot2", "operator") as net:
+        endpoint = f"tcp/{net['router'].address}:{ROUTER_PORT}"
+        router = net["router"].start(teachbot("router", "--listen", endpoint), "router",
+                                     cwd=REPO)
+        router.wait_log("router ready", START_TIMEOUT_S)
+        sims = {name: net[host].start(teachbot("sim", "--world", "get_coffee", "--name", name,
+                                               "--mode", "client", "--connect", endpoint),
+                                     name, cwd=REPO)
+                for name, host in (("cobot1", "robot1"), ("cobot2", "robot2"))}
+        for sim in sims.values():
+            sim.wait_log("ready in world", START_TIMEOUT_S)
+        yield net, endpoint, router, sims, root, tasks
+    assert not [n for n in namespaces() if n in net.namespaces]
+
+
+def test_two_robots_run_figure_5_and_a_cut_off_robot_stops_and_is_found_again(fleet):
+    net, endpoint, router, sims, root, tasks = fleet
+    operator = net["operator"]
+    seen = watch(operator, endpoint, "cobot1", "cobot2", timeout_s=FOUND_TIMEOUT_S)
+    assert seen["alive"] == ["cobot1", "cobot2"], seen
+
+    runs = {name: operator.start(teachbot("run", "get coffee", "--robot", name, "--tasks", tasks,
+                                          "--no-speaker", "--say-to", root / f"say-{name}",
+                                          "--mode", "client", "--connect", endpoint),
+                                 f"run-{name}", cwd=REPO)
+            for name in ("cobot1", "cobot2")}
+    runs["cobot2"].wait_log("vertex 0 DoUntil", RUN_TIMEOUT_S)  # cobot2 turns at landmark 1
+    subprocess.run(["ip", "-n", net["robot2"].name, "link", "set", "eth0", "down"], check=True,
+                   timeout=30)
+    # on its own, with no one to tell it: a lost lease or a silent cmd_vel stops it
+    deadline = time.monotonic() + STOP_TIMEOUT_S
+    stopped = ("went away", "commander_lost", "cmd_vel watchdog")
+    while not any(text in sims["cobot2"].log() for text in stopped):
+        assert time.monotonic() < deadline, sims["cobot2"].log()
+        time.sleep(0.2)
+
+    runs["cobot1"].process.wait(RUN_TIMEOUT_S)
+    assert runs["cobot1"].process.returncode == 0, runs["cobot1"].log() + sims["cobot1"].log()
+    assert "outcome: completed" in runs["cobot1"].log(), runs["cobot1"].log()
+    assert f"robot: {COFFEE}" in runs["cobot1"].log(), runs["cobot1"].log()
+
+    subprocess.run(["ip", "-n", net["robot2"].name, "link", "set", "eth0", "up"], check=True,
+                   timeout=30)
+    seen = watch(operator, endpoint, "cobot1", "cobot2", timeout_s=FOUND_TIMEOUT_S)
+    assert seen["alive"] == ["cobot1", "cobot2"], (seen, sims["cobot2"].log())
+    cobot2 = seen["states"]["cobot2"]
+    assert cobot2["vel"] == {"vx": 0.0, "vy": 0.0, "wz": 0.0} and not cobot2["moving"], cobot2
+    # it stopped where it was cut off, short of the counter (places.counter, x=2.15 y=-5)
+    assert cobot2["pose"]["y"] > -4.0, cobot2
+    runs["cobot2"].process.wait(RUN_TIMEOUT_S)
+    assert "outcome: completed" not in runs["cobot2"].log(), runs["cobot2"].log()
+    assert router.process.poll() is None
+    assert all(sim.process.poll() is None for sim in sims.values())
