@@ -22,7 +22,7 @@ import urllib.request
 import pytest
 
 from api.session import open_session
-from daemon_fixtures import daemons, teachbot  # noqa: F401 (fixture)
+from daemon_fixtures import DaemonProcess, daemons, teachbot  # noqa: F401 (fixture)
 from paths import REPO
 from sim_fixtures import SimProcess
 from ui.app import create_app
@@ -354,3 +354,82 @@ def test_a_recording_at_the_browsers_rate_is_heard_through_the_server(sim, daemo
         client.close()
         bridge.close()
         session.close()
+
+
+class SecureDaemon(DaemonProcess):
+    """The daemon with --secure (assistant credentials, a TLS listener)."""
+
+    def __init__(self, root, robot_endpoint: str, secure, **kw):
+        self.secure = secure
+        super().__init__(root, robot_endpoint, extra=("--secure", secure, "--no-voice"), **kw)
+
+    def start(self) -> None:
+        self.endpoint = self.endpoint.replace("tcp/", "tls/", 1)
+        super().start()
+
+
+def role_session(setup, role, connect: list[str]):
+    """A session with `role`'s credentials to peers that may still be starting."""
+    from api.errors import RobotError
+
+    deadline = time.monotonic() + TIMEOUT_S
+    while True:
+        try:
+            return open_session(connect=connect, listen=[], secure=setup, role=role)
+        except RobotError as error:
+            if "nothing listens there" not in str(error) or time.monotonic() > deadline:
+                raise
+            time.sleep(0.1)
+
+
+def test_a_secure_ui_does_what_its_role_may(tmp_path):
+    """Through a secure daemon and robot: the operator's server renames a task; a viewer's
+    follows and reads the library, may latch the e-stop, but is refused (403) an instruction,
+    a release, a rename, and the camera."""
+    from api.security import Role
+    from api.session import free_endpoint
+
+    setup = tmp_path / "secure"
+    subprocess.run(teachbot("secure", "init", setup), cwd=REPO, check=True,
+                   capture_output=True, timeout=120)
+    sim = SimProcess(args=("--secure", setup), endpoint=free_endpoint().replace("tcp/", "tls/"),
+                     open_session=lambda connect, listen: role_session(setup, Role.OPERATOR,
+                                                                       connect))
+    daemon = SecureDaemon(tmp_path / "d", sim.endpoint, setup)
+    opened = []
+    try:
+        def serve(role):
+            session = role_session(setup, role, [daemon.endpoint, sim.endpoint])
+            bridge = Bridge(session, daemon.name, sim.name).open()
+            client = Served(create_app(bridge))
+            opened.append((client, bridge, session))
+            wait_until(lambda: bridge.assistant_alive() and bridge.robot_alive(),
+                       what=f"the {role}'s targets")
+            return client
+
+        operator = serve(Role.OPERATOR)
+        for text in ("forward 0.1 meters", "stop", "save little"):
+            assert operator.post("/api/instruct", {"text": text}).status == 200
+        viewer = serve(Role.VIEWER)
+        assert viewer.get("/api/tasks").json() == {"tasks": ["little"]}
+        assert viewer.get("/api/tasks/little").json()["name"] == "little"
+        assert viewer.get("/api/graph").status == 200
+        for refused in (viewer.post("/api/instruct", {"text": "run little"}),
+                        viewer.post("/api/release"),
+                        viewer.post("/api/tasks/little/rename", {"to": "big"}),
+                        viewer.delete("/api/tasks/little")):
+            assert refused.status == 403, refused.body
+            assert "viewer" in refused.json()["error"]
+        assert viewer.post("/api/stop").json()["estop"] is True
+        with viewer.websocket("/ws/camera") as ws:
+            said = json.loads(ws.recv(timeout=TIMEOUT_S))
+            assert said["type"] == "error" and "viewer" in said["error"]
+        assert operator.post("/api/release").json()["estop"] is False
+        assert operator.post("/api/tasks/little/rename", {"to": "big"}).json()["name"] == "big"
+    finally:
+        for client, bridge, session in reversed(opened):
+            client.close()
+            bridge.close()
+            session.close()
+        daemon.close()
+        sim.close()
