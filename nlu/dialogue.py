@@ -87,7 +87,7 @@ AMEND_WINDOW_S = 12.0
 
 # Steps a fragment can amend: the ones with numbers or a landmark in them.
 AMENDABLE_KINDS = frozenset({CommandKind.ACTION, CommandKind.IF, CommandKind.WHILE,
-                             CommandKind.DO_WHILE})
+                             CommandKind.DO_WHILE, CommandKind.SEQUENCE})  # a sequence: its last
 
 # Answers to a did-you-mean question: the keyword table's (nlu/keywords.py).
 YES_WORDS = frozenset(keywords.ANSWER_YES)
@@ -228,9 +228,7 @@ class Dialogue:
             return Turn(command, replies.fragment_unused(spoken, why, example))
         if not before.understood:  # completed: a new step
             return replace(self._handle(whole), taught_text=whole.text)
-        self.builder.undo()
-        self._steps.pop()
-        self._groups.pop()
+        self._take_back(self._groups.pop())  # the step, or every step of a sequence
         turn = self._handle(whole)
         if not turn.changed:  # cannot happen for a step of the same kind; keep the old one
             self._handle(before)
@@ -637,6 +635,8 @@ def continued(before: Command, fragment: Command,
 def step_kind(command: Command) -> tuple:
     """What kind of step a command teaches, finer than its kind: a say, a straight move, a turn
     (a continuation may only amend a step into one of the same kind)."""
+    if command.kind == CommandKind.SEQUENCE:
+        return command.kind, tuple(step_kind(step) for step in command.steps)
     action = command.action
     if isinstance(action, Move):
         shape = "turn" if action.dx == 0.0 and action.dy == 0.0 else "move"
@@ -662,6 +662,8 @@ def _move_amount(move: Move) -> tuple[float, AmountKind]:
 def takes(command: Command, fragment: Fragment) -> bool:
     """Whether the command holds every part of the fragment: its landmark or condition, its
     bound and its amount each where they belong (so a fragment is never read as some other number)."""
+    if command.kind == CommandKind.SEQUENCE:  # the tail of its last step
+        return takes(command.steps[-1], fragment)
     move = command.action if isinstance(command.action, Move) else None
     condition = command.until or command.condition
     if fragment.landmark is not None and (condition is None

@@ -226,3 +226,15 @@ def test_sequences_that_differ_in_a_number_are_asked_about():
     assert (turn_.reply, turn_.choices) == ("Did you say 2 or 3 meters?", ("2 meters", "3 meters"))
     assert dialogue.hear("three").reply == ("I will go forward for 3 meters, then turn left for "
                                             "90 degrees. What should I do next?")
+
+
+def test_a_fragment_after_a_sequence_amends_its_last_step():
+    dialogue = Dialogue(clock=lambda: 0.0)
+    dialogue.hear("forward 2 meters then turn right")
+    turn_ = dialogue.hear("sixty degrees")
+    assert turn_.amended
+    assert turn_.reply == ("I will go forward for 2 meters, then turn right for 60 degrees. "
+                           "What should I do next?")
+    assert [v.action for v in dialogue.graph.vertices] == [forward(2.0), turn(-60)]
+    assert dialogue.hear("undo").reply.startswith("I removed the last 2 steps:")
+    assert dialogue.graph.vertices == ()
