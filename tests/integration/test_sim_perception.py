@@ -1,7 +1,8 @@
 """Perception from rendered frames (ArUco + solvePnP), checked against the sim's ground truth.
 
 The accuracy bound (distance error < 3 %, bearing error < 1 deg over 0.3-3 m), at the
-default 320x240 camera, where a 0.2 m marker is only ~13 px wide at 3 m.
+default 320x240 camera, where a 0.2 m marker is only ~13 px wide at 3 m; with each renderer
+(the default, raster where it can draw the world, and TinyRenderer, its fallback).
 """
 
 import json
@@ -20,6 +21,14 @@ WORLD = {
 }
 
 
+# None: the sim's default renderer (auto: raster on these worlds)
+RENDERERS = [pytest.param(None, id="default"), pytest.param("tiny", id="tiny")]
+
+
+def _args(renderer):
+    return [] if renderer is None else ["--renderer", renderer]
+
+
 @pytest.fixture
 def range_world(tmp_path):
     path = tmp_path / "perception_range.json"
@@ -34,8 +43,9 @@ def _observed_and_true(sim, landmark_id):
     return frame.get(landmark_id), truth.landmark(landmark_id)
 
 
-def test_distance_and_bearing_match_ground_truth_over_the_range(sim_factory, range_world):
-    sim = sim_factory(world=str(range_world), speed=3)  # the default 320x240 camera
+@pytest.mark.parametrize("renderer", RENDERERS)
+def test_distance_and_bearing_match_ground_truth_over_the_range(sim_factory, range_world, renderer):
+    sim = sim_factory(world=str(range_world), speed=3, args=_args(renderer))  # the default 320x240 camera
     checked = []
     for step in (0.0, 0.5, 0.5, 0.5, 0.5, 0.5, 0.2):  # body distance 3.0, 2.5, ..., 0.5, 0.3 m
         if step:
@@ -51,8 +61,9 @@ def test_distance_and_bearing_match_ground_truth_over_the_range(sim_factory, ran
     assert min(checked) <= 0.31 and max(checked) >= 2.99
 
 
-def test_landmarks_leave_the_list_outside_the_view_or_behind_a_wall(sim_factory, range_world):
-    sim = sim_factory(world=str(range_world), speed=3)
+@pytest.mark.parametrize("renderer", RENDERERS)
+def test_landmarks_leave_the_list_outside_the_view_or_behind_a_wall(sim_factory, range_world, renderer):
+    sim = sim_factory(world=str(range_world), speed=3, args=_args(renderer))
     seen, truth = _observed_and_true(sim, 1)
     assert seen is not None and truth.in_view
     assert sim.move(dtheta=math.radians(50), vr=1.0).ok  # landmark 1 now 50 deg right: outside the 37.5 deg
