@@ -31,6 +31,7 @@ ASSISTANTS_ALIVE = "teachbot/assistant/*/alive"
 ROBOTS_ALIVE = f"{api.PREFIX}/*/alive"
 ROBOT_RATE_HZ = 10.0  # robot messages to the page per second, at most
 ESTOP_TIMEOUT_S = 5.0
+ESTOP_CHECK_S = 1.0  # how long the chosen robot may take to show a change the daemon made
 
 
 class UiError(TeachbotError):
@@ -210,23 +211,51 @@ class Bridge:
                                            AUDIO_ENCODING))
 
     def estop(self, latched: bool) -> dict:
-        """Latch (or release) the e-stop through the daemon's `stop` (`release`) leaf; with no
-        daemon running, on the chosen robot's own key, so the button never depends on the
-        daemon."""
-        if self.assistant_alive():
-            return self._ask(lambda c: c.estop(latched))
-        from assistant.estop import set_estop
-
+        """Latch (or release) the e-stop through the daemon's `stop` (`release`) leaf, then make
+        sure the robot the page shows is as asked: the daemon drives its own robot, which
+        need not be the one chosen here, so a chosen robot whose state does not show the change
+        within ESTOP_CHECK_S is changed on its own key too (with no daemon running, at once).
+        The button so never depends on the daemon."""
         robot = self._robot
+        if self.assistant_alive():
+            answer = self._ask(lambda c: c.estop(latched))
+            if self.robot_alive(robot) and not self._robot_shows(latched, ESTOP_CHECK_S):
+                self._set_estop(robot, latched)
+                word = "latched" if latched else "released"
+                answer = dict(answer, reply=f"{answer.get('reply', '')} Robot {robot}'s e-stop "
+                                            f"is {word} on its own key too.".strip())
+            return answer
         if not self.robot_alive(robot):
             raise UiError(f"neither the daemon {self._assistant!r} nor the robot {robot!r} is "
                           "running", 503)
-        if not set_estop(self.session, robot, latched, ESTOP_TIMEOUT_S):
-            raise UiError(f"robot {robot!r} did not confirm the e-stop change within "
-                          f"{ESTOP_TIMEOUT_S:g} s", 504)
+        self._set_estop(robot, latched)
         word = "latched" if latched else "released"
         return {"estop": latched,
                 "reply": f"The e-stop is {word} (on robot {robot} directly: no daemon runs)."}
+
+    def _robot_shows(self, latched: bool, timeout_s: float) -> bool:
+        """True once the chosen robot's state shows the e-stop `latched` (within timeout_s)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            with self._lock:
+                state = self._state
+            if state is not None and state.get("estop") is latched:
+                return True
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.05)
+
+    def _set_estop(self, robot: str, latched: bool) -> None:
+        from api.security import AccessDenied
+        from assistant.estop import set_estop
+
+        try:
+            confirmed = set_estop(self.session, robot, latched, ESTOP_TIMEOUT_S)
+        except AccessDenied as error:
+            raise UiError(str(error), 403) from None
+        if not confirmed:
+            raise UiError(f"robot {robot!r} did not confirm the e-stop change within "
+                          f"{ESTOP_TIMEOUT_S:g} s", 504)
 
     def graph(self) -> dict:
         """`{"graph": the daemon's graph reply, "svg"}`, marked as the page shows it."""

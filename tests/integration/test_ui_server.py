@@ -433,3 +433,31 @@ def test_a_secure_ui_does_what_its_role_may(tmp_path):
             session.close()
         daemon.close()
         sim.close()
+
+
+def test_the_estop_stops_the_robot_the_page_shows(server):
+    """The daemon drives cobot; the page watches cobot2: the button latches both (cobot2 on
+    its own key) and releases both."""
+    client, bridge, daemon, sim = server
+    other = SimProcess(world="empty", name="cobot2")
+    session = open_session(connect=[daemon.endpoint, sim.endpoint, other.endpoint], listen=[])
+    watching = Bridge(session, daemon.name, "cobot2").open()
+    served = Served(create_app(watching))
+    try:
+        wait_until(lambda: watching.assistant_alive() and watching.robot_alive()
+                   and watching.targets()["robots"] == ["cobot", "cobot2"],
+                   what="daemon, cobot and cobot2")
+        wait_until(lambda: watching.greeting()[-1]["type"] == "robot", what="cobot2's state")
+        latched = served.post("/api/stop")
+        assert latched.status == 200, latched.body
+        assert "cobot2" in latched.json()["reply"]
+        sim.wait_for(lambda: sim.state.estop, TIMEOUT_S)
+        other.wait_for(lambda: other.state.estop, TIMEOUT_S)
+        assert served.post("/api/release").status == 200
+        sim.wait_for(lambda: not sim.state.estop, TIMEOUT_S)
+        other.wait_for(lambda: not other.state.estop, TIMEOUT_S)
+    finally:
+        served.close()
+        watching.close()
+        session.close()
+        other.close()
