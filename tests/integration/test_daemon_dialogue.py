@@ -1,6 +1,7 @@
-"""Issue-17 dialogue through the running daemon's zenoh API (`instruct`): "what does get coffee
-do", edits by step number saved as new versions, "try get coffee" (a dry run: the sim's robot
-does not move), "go to step N" in correction mode, and "run TASK on ROBOT" with two robots."""
+"""Asking about, trying and editing saved tasks through the running daemon's zenoh API
+(`instruct`): "what does get coffee do", edits by step number saved as new versions, "try get
+coffee" (a dry run: the sim's robot does not move), "go to step N" in correction mode, and "run
+TASK on ROBOT" with two robots."""
 
 from __future__ import annotations
 
