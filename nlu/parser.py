@@ -1,4 +1,4 @@
-"""The keyword parser: one utterance of text -> one `Command` (§3.2, §4).
+"""The keyword parser: one utterance of text -> one `Command` (§3.2, §4), which may hold steps.
 
 Rule-based, as in the paper: find the known keywords in order, take each parameter from next
 to its keyword (the nearest number after "forward"; the direction, then the first number after
@@ -496,24 +496,28 @@ def _says(command: Command) -> bool:
     return command.understood and isinstance(command.action, Say)
 
 
+# The longest step looked for before an "and" (the paper's longest, "move forward until you are
+# 0.1 meters from landmark 1 max 5 meters", is 13 words): longer ones are read as one command.
+MAX_STEP_WORDS = 40
+
+
 def _read(u: _Pieces, start: int, end: int) -> list[Command]:
     """Words [start, end) as commands: split at the first "and" between a whole step and words
     that start with a command's keyword, else one command. A say takes the rest (a plain "and"
     never ends its text); "and stop" ends no step."""
-    whole = _parse_part(_part(u, start, end))
-    if _says(whole):
-        return [whole]
-    for cut in range(start + 1, end - 1):
-        if u.words[cut] != keywords.SEQUENCE_AND or not _starts_command(u, cut + 1, end):
-            continue
-        left = _parse_part(_part(u, start, cut))
-        if not _step(left):
-            continue
-        right = _part(u, cut + 1, end)
-        if _one(right).kind == CommandKind.STOP:
-            continue  # "go until you see landmark 1 and stop": one step
-        return [left, *_read(u, cut + 1, end)]  # a part not understood is said so
-    return [whole]
+    head = next((s for s in u.spots if start <= s.index < end and s.keyword in HEADS), None)
+    if head is not None and head.keyword != Keyword.SAY:
+        for cut in range(head.index + 1, min(end - 1, start + MAX_STEP_WORDS + 1)):
+            if u.words[cut] != keywords.SEQUENCE_AND or not _starts_command(u, cut + 1, end):
+                continue
+            left = _parse_part(_part(u, start, cut))
+            if not _step(left):
+                continue
+            after = next(s for s in u.spots if cut < s.index < end and s.keyword in HEADS)
+            if after.keyword == Keyword.STOP:
+                continue  # "go until you see landmark 1 and stop": one step
+            return [left, *_read(u, cut + 1, end)]  # a part not understood is said so
+    return [_parse_part(_part(u, start, end))]
 
 
 def _parse_part(u: _Pieces) -> Command:
