@@ -7,8 +7,9 @@
 Prints tables. Measures:
 - perception, per camera size (320x240, 640x480), view and renderer: frames per second of the
   render, of the detection (ArUco + corner refinement + solvePnP) and of the whole perception
-  step (both), in this process pinned to one core; each the fastest of --runs runs of --frames
-  frames (the mean frame time of the run), since other work on the machine only slows a run. The
+  step (both), in this process pinned to one core, from the process's CPU time (all its threads:
+  what the core gives when no one else uses it; on a loaded machine a wall-clock rate measures
+  the load), each the fastest of --runs runs of --frames frames, and that run's wall-clock rate. The
   views: the get_coffee lab looking at the door, the corridor wall filling the view (its sign
   0.35 m from the lens), the empty world with landmark 1 2 m ahead and 1 m ahead (where
   TinyRenderer's area-integrated panel costs most), and follow_sign's start (a person, their sign
@@ -97,19 +98,21 @@ def perception_rows(width: int, height: int, frames: int, runs: int) -> list[dic
             seen = detector.detect(renderer.render(pose))  # also the warm-up
             best = None
             for _ in range(runs):
-                render_s = detect_s = 0.0
+                render_s = detect_s = 0.0  # CPU seconds of this process (every thread, one core)
+                wall_start = time.perf_counter()
                 for _ in range(frames):
-                    start = time.perf_counter()
+                    start = time.process_time()
                     frame = renderer.render(pose)
-                    middle = time.perf_counter()
+                    middle = time.process_time()
                     detector.detect(frame)
                     render_s += middle - start
-                    detect_s += time.perf_counter() - middle
+                    detect_s += time.process_time() - middle
+                wall_s = time.perf_counter() - wall_start
                 if best is None or render_s + detect_s < best[0] + best[1]:
-                    best = (render_s, detect_s)
+                    best = (render_s, detect_s, wall_s)
             rows.append({"view": label, "renderer": label_as, "size": f"{width}x{height}",
                          "render_fps": frames / best[0], "detect_fps": frames / best[1],
-                         "step_fps": frames / (best[0] + best[1]),
+                         "step_fps": frames / (best[0] + best[1]), "wall_fps": frames / best[2],
                          "seen": {m.id: m for m in seen}, "truth": truth})
         scene.close()
     return rows
@@ -172,17 +175,18 @@ def _egl_view(label: str, width: int, height: int, frames: int, runs: int) -> No
         return np.array(np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3])
 
     frame = render()
-    best = min(sum(_timed(render) for _ in range(frames)) for _ in range(runs))
+    best = min(sum(_cpu_seconds(render) for _ in range(frames)) for _ in range(runs))
     seen = LandmarkDetector(camera).detect(frame)
     print(json.dumps({"view": label, "renderer": "egl", "size": f"{width}x{height}",
                       "render_fps": frames / best, "seen_ids": [m.id for m in seen]}), flush=True)
     os._exit(0)  # the plugin's teardown may crash: the answer is out
 
 
-def _timed(function) -> float:
-    start = time.perf_counter()
+def _cpu_seconds(function) -> float:
+    """The CPU time of this process (all its threads, on its one core) that `function()` takes."""
+    start = time.process_time()
     function()
-    return time.perf_counter() - start
+    return time.process_time() - start
 
 
 def perception_table(sizes, frames: int, runs: int, egl: bool) -> list[str]:
@@ -192,17 +196,17 @@ def perception_table(sizes, frames: int, runs: int, egl: bool) -> list[str]:
         if egl:
             rows += egl_probe(width, height, frames, runs)
     tiny = {(r["view"], r["size"]): r for r in rows if r["renderer"] == "tiny"}
-    lines = ["| camera | view | renderer | render fps | detect fps | perception step fps | landmarks seen | "
-             "distance vs TinyRenderer | bearing vs TinyRenderer | distance vs truth |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| camera | view | renderer | render fps | detect fps | perception step fps | step fps, wall clock | "
+             "landmarks seen | distance vs TinyRenderer | bearing vs TinyRenderer | distance vs truth |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for row in rows:
         if "error" in row:
             lines.append(f"| {row['size']} | {row['view']} | {row['renderer']} | failed ({row['error']}) "
-                         "| | | | | | |")
+                         "| | | | | | | |")
             continue
         if row["renderer"] == "egl":
             ids = ", ".join(map(str, row["seen_ids"])) or "none"
-            lines.append(f"| {row['size']} | {row['view']} | egl (Mesa llvmpipe) | {row['render_fps']:.0f} | | | "
+            lines.append(f"| {row['size']} | {row['view']} | egl (Mesa llvmpipe) | {row['render_fps']:.0f} | | | | "
                          f"{ids} | | | |")
             continue
         reference = tiny[(row["view"], row["size"])]
@@ -216,7 +220,8 @@ def perception_table(sizes, frames: int, runs: int, egl: bool) -> list[str]:
         if row["renderer"] == "tiny":
             distance = bearing = "(reference)"
         lines.append(f"| {row['size']} | {row['view']} | {row['renderer']} | {row['render_fps']:.0f} | "
-                     f"{row['detect_fps']:.0f} | {row['step_fps']:.0f} | {ids} | {distance} | {bearing} | "
+                     f"{row['detect_fps']:.0f} | {row['step_fps']:.0f} | {row['wall_fps']:.0f} | {ids} | {distance} | "
+                     f"{bearing} | "
                      f"{versus_truth} |")
     return lines
 
@@ -343,9 +348,10 @@ def main() -> int:
         width, height = map(int, args.size.split("x"))
         _egl_view(args.egl_view, width, height, args.frames, args.runs)
         return 0
-    print(f"Perception on one core: frames/s of the fastest of {args.runs} runs of {args.frames} frames "
-          "(mean frame time), per view and renderer; poses of the landmarks seen, against TinyRenderer's "
-          "and the ground truth.")
+    print(f"Perception on one core, per view and renderer: frames/s from the CPU time of the fastest of "
+          f"{args.runs} runs of {args.frames} frames (what the core gives when it is ours alone), and the "
+          "same run's wall-clock rate; poses of the landmarks seen, against TinyRenderer's and the ground "
+          "truth.")
     print()
     for line in perception_table(SIZES, args.frames, args.runs, egl=not args.no_egl):
         print(line)

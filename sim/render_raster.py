@@ -393,13 +393,10 @@ class RasterRenderer:
                 fine = cv2.resize(fine, (u1 - u0, v1 - v0), interpolation=cv2.INTER_AREA)
             grey, cover = fine[..., 0], fine[..., 1]
             patch = image[v0:v1, u0:u1]  # a view: drawn in place
-            whole = on_board & (cover == 255)
-            np.copyto(patch, grey[..., None], where=whole[..., None])
-            edge = on_board & (cover > 0) & (cover < 255)  # the quad's outline: blend (premultiplied)
-            if edge.any():
-                behind = patch[edge].astype(np.float32) * (1.0 - cover[edge, None].astype(np.float32) / 255)
-                patch[edge] = np.clip(np.rint(grey[edge, None] + behind), 0, 255).astype(np.uint8)
-
+            # premultiplied: the texture over what is behind it, where the quad covers part of a pixel
+            behind = cv2.multiply(patch, cv2.cvtColor(255 - cover, cv2.COLOR_GRAY2RGB), scale=1 / 255)
+            drawn = cv2.add(cv2.cvtColor(grey, cv2.COLOR_GRAY2RGB), behind)
+            np.copyto(patch, drawn, where=on_board[..., None])
 
 
 def _to_base(points: np.ndarray, pose: Pose2D) -> np.ndarray:
