@@ -162,6 +162,7 @@ class Runs:
         self.last_run: Run | None = None
         self.last_trace: Trace | None = None
         self.last_dry_run = None  # the last executor.dryrun.DryRunResult
+        self._dry_cancel = threading.Event()  # set by a stop: the dry run under way ends
         self._run: Run | None = None
         self._lock = threading.Lock()
         self._idle = threading.Event()
@@ -295,20 +296,26 @@ class Runs:
                 pose = link.robot.latest().state.pose
         except TeachbotError as error:
             warn(f"the dry run of {name} starts from the world's start: {error}")
+        self._dry_cancel.clear()
         try:
             world = world_for(self.dry_world, named)
             result = dry_run(graph, world=world, pose=pose, budget=self.budget, name=name,
-                             library=lambda: _saved_tasks(library))
+                             library=lambda: _saved_tasks(library),
+                             cancel=self._dry_cancel.is_set)
         except TeachbotError as error:
             return f"I cannot try {name}: {error}"
         self.last_dry_run = result
+        if result.trace.outcome is Outcome.STOPPED:
+            return f"I stopped trying {name}."
         if not result.warnings:
             return result.summary
         return f"{result.summary} Watch out: {' '.join(result.warnings)}"
 
     def interrupt(self, reason: str) -> Run | None:
         """Stop the current run at once, whatever its state; the run (None: nothing runs).
-        Never waits: the executor's stop and the brake are a flag and two messages."""
+        Never waits: the executor's stop and the brake are a flag and two messages. A dry run
+        under way is stopped too."""
+        self._dry_cancel.set()
         run = self.current()
         if run is None:
             return None

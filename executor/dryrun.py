@@ -73,6 +73,7 @@ class PrivateRobot:
         self.dt = 1.0 / PHYSICS_RATE_HZ
         self.steps = 0
         self.blocked: list[tuple[float, Pose2D]] = []  # (sim s, pose) each time it hit something
+        self.on_step: Callable[[], None] | None = None  # called before every physics step
         self._perception = Perception()
         self._ended: MoveEnded | None = None
         self._was_blocked = False
@@ -97,6 +98,8 @@ class PrivateRobot:
         return RobotState(self.t, self.base.pose, self.base.vel, self.base.estop, self.base.moving)
 
     def _step(self) -> None:
+        if self.on_step is not None:
+            self.on_step()
         self.scene.step_movers(self.dt)
         ended, _ = self.base.step(self.t, self.dt, self.scene.clearance)
         if ended is not None:
@@ -217,11 +220,12 @@ class DryRunResult:
 
 def dry_run(graph: Graph, *, world: World | str, pose: Pose2D | None = None,
             budget: Budget = Budget(), library=None, perception: str = "geometry",
-            name: str | None = None) -> DryRunResult:
+            name: str | None = None, cancel: Callable[[], bool] | None = None) -> DryRunResult:
     """Run `graph` in a private copy of `world` (a World, or a shipped world's name or a file)
     from `pose` (default: the world's start) and say what would happen. `library` offers the
     saved tasks (as graph/describe.py's `load`) so that steps are named as the description
-    names them."""
+    names them. `cancel`: asked before every physics step; once it is true the run ends
+    `stopped` (a user's stop)."""
     started = time.monotonic()
     if isinstance(world, str):
         world = load_world(world)
@@ -229,6 +233,8 @@ def dry_run(graph: Graph, *, world: World | str, pose: Pose2D | None = None,
     with PrivateRobot(world, pose, perception=perception) as robot:
         overlaps = robot.scene.clearance(robot.base.pose) < 0
         executor = Executor(graph, robot, None, budget=budget)
+        if cancel is not None:
+            robot.on_step = lambda: executor.stop("the dry run was stopped") if cancel() else None
         trace = executor.run()
         blocked = list(robot.blocked)
     trace.robot = NAME
@@ -279,6 +285,8 @@ def _ending(trace: Trace, hit: bool) -> str:
         return " There I would shut down."
     if trace.outcome is Outcome.BUDGET:
         return f" There I would stop: the {trace.reason}."
+    if trace.outcome is Outcome.STOPPED:
+        return " There the dry run was stopped."
     return " There the run would end with an error."
 
 

@@ -125,3 +125,23 @@ def test_an_edit_mid_lesson_leaves_the_lesson_and_its_autosave_alone(talk):
     daemon.wait_log("I resumed the lesson you were teaching me, with 1 step kept.")
     assert len(TaskLibrary(daemon.tasks).load("get coffee")) == len(COFFEE) - 1
     assert len(TaskLibrary(daemon.tasks).versions("get coffee")) == 1
+
+
+def test_stop_ends_a_dry_run_under_way(talk):
+    import threading
+
+    _, daemon, client, _ = talk(world=None, timeout_s=120)
+    teach(client, "while landmark 9 is not visible", "turn left", "end loop", "stop",
+          "save patrol")
+    stopper = daemon.session()
+    try:
+        from assistant.client import AssistantClient
+
+        other = AssistantClient(stopper, daemon.name, timeout_s=60)
+        timer = threading.Timer(3.0, lambda: other.instruct("stop"))
+        timer.start()
+        reply = client.instruct("try patrol", timeout_s=120)
+        timer.join()
+    finally:
+        stopper.close()
+    assert reply.reply.startswith("I stopped trying patrol.")

@@ -115,3 +115,16 @@ def test_camera_perception_sees_the_first_landmark_as_the_sim_does():
 def test_an_unknown_perception_is_refused():
     with pytest.raises(ValueError, match="geometry, camera"):
         PrivateRobot(load_world("empty"), Pose2D(0, 0, 0), perception="lidar")
+
+
+def test_a_cancelled_dry_run_ends_stopped():
+    builder = GraphBuilder("spin")
+    builder.begin_while(Condition(9, Predicate.VISIBLE, negate=True))
+    builder.add_action(Move(dtheta=degrees(90), vt=0.2, vr=0.5))
+    builder.end_while()
+    asked = []
+    result = dry_run(builder.build(), world="empty",
+                     cancel=lambda: asked.append(1) or len(asked) > 600)
+    assert result.trace.outcome is Outcome.STOPPED
+    assert result.summary.endswith("There the dry run was stopped.")
+    assert result.sim_seconds < 10
