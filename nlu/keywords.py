@@ -141,6 +141,7 @@ UNSUPPORTED_UNITS = frozenset({"second", "seconds", "sec", "secs", "minute", "mi
 # instead rather than drop them ("don't" is tokenized "don not"). Before a command's keyword;
 # after it, "not" belongs to a condition ("if landmark 3 is not visible").
 NEGATIONS = frozenset({"don", "dont", "never", "not", "cannot", "mustn", "shouldn"})
+NEGATIONS_SAID = ("don't", "do not", "never")  # as the speech grammar hears them before a step
 DEGREE_SIGN = "°"  # the tokenizer reads "30°" as "30 degrees"
 
 # Several steps in one utterance (nlu/parser.py): the utterance is split at these words, and at
@@ -249,6 +250,8 @@ def grammar_phrases() -> list[str]:
     items.update(FILLER_WORDS)
     items.update(COMMAND_PHRASES)
     items.update(SEQUENCE_SEPARATORS)
+    items.update(NEGATIONS_SAID)
+    items.update(u for u in UNSUPPORTED_UNITS if len(u) > 4)  # said, not written ("secs")
     for opener in (*DESCRIBE_OPENERS, *DRY_RUN_OPENERS):
         items.add(" ".join(opener))
     items.update((DESCRIBE_CLOSER, DRY_RUN_CLOSER, STEP_WORD, ROBOT_LINK, *GOTO_VERBS,

@@ -332,6 +332,7 @@ ANSWERS = ("yes", "no", "the first one", "the second one", "the first", "the sec
 P_MORE_STEPS = 0.1
 SEPARATOR_HEADS = frozenset(s.split()[0] for s in (*table.SEQUENCE_SEPARATORS,
                                                    table.SEQUENCE_AND))
+NEGATED_STEP_PRIOR = 0.01
 # The task questions and edits, against the commands (our choice: rarer than a step).
 TASK_QUESTION_WEIGHT = 1.0
 SPOKEN_DIGITS = ("zero", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine")
@@ -371,6 +372,11 @@ def command_grammar(commands_only: bool = False, robots: tuple[str, ...] = ()):
                                          for u in said_d_units])
     a_unit = Alt(*said_a_units, weights=[4 if ANGLE_UNITS_RAD[u] < 1.5 else 1
                                          for u in said_a_units])
+    # a unit the robot cannot go by ("five seconds") is heard, so that it is asked about, not
+    # forced onto "five meters" (our choice: 3 % of the units said)
+    unsupported = words_of(sorted(u for u in table.UNSUPPORTED_UNITS if len(u) > 4))
+    d_unit = Alt(d_unit, unsupported, weights=(0.97, 0.03))
+    a_unit = Alt(a_unit, unsupported, weights=(0.97, 0.03))
     distance, angle = Seq(number, d_unit), Seq(number, a_unit)
     direction = Alt(kw(Keyword.LEFT), kw(Keyword.RIGHT))
     go, forward, backward, turn = kw(Keyword.GO), kw(Keyword.FORWARD), kw(Keyword.BACKWARD), kw(Keyword.TURN)
@@ -419,7 +425,11 @@ def command_grammar(commands_only: bool = False, robots: tuple[str, ...] = ()):
                  weights=(4, 1))
     library = Alt(Seq(kw(Keyword.SAY), payload), Seq(named, name), run_it, weights=(1, 1, 0.2))
     polite = words_of(POLITE_WORDS - {"you"})
-    step = Alt(motion, blocks, control, library, weights=(8, 5, 2, 2))
+    # a negation before a step ("don't turn left") is heard, so that it is asked about, not
+    # dropped (our choice: 1 % of the steps)
+    negation = words_of(table.NEGATIONS_SAID)
+    step = Seq(Opt(negation, NEGATED_STEP_PRIOR),
+               Alt(motion, blocks, control, library, weights=(8, 5, 2, 2)))
     separator = words_of(table.SEQUENCE_SEPARATORS + (table.SEQUENCE_AND,))
     steps = Chain(step, separator, P_MORE_STEPS)
     tasks = _task_questions(name, task_name, motion, condition, payload, kw, any_word, robots)

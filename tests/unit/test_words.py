@@ -118,3 +118,14 @@ def test_every_new_word_is_in_the_grammar_from_the_one_table():
         assert word in words, word
     phrases = keywords.grammar_phrases()
     assert "and then" in phrases and "after that" in phrases
+
+
+@pytest.mark.parametrize("sentence", [
+    "don't turn left", "never say hello", "do not go forward two meters",
+    "forward five seconds", "turn left ten steps",
+])
+def test_the_grammar_hears_what_is_asked_about_so_speech_never_drops_it(sentence):
+    # heard as said, the parser asks; a grammar without them would force "forward five meters"
+    strict = fsg.command_continuations().fsa
+    assert strict.accepts(sentence) is not None
+    assert not parse(sentence).understood
