@@ -113,3 +113,14 @@ def test_a_robot_is_in_the_other_robots_camera_frame(fleet_scene):
     centre = (slice(100, 200), slice(140, 180))
     assert facing_b[centre].mean() < empty[centre].mean() - 30, "the robot body is dark"
     assert not math.isnan(float(facing_b.mean()))
+
+
+def test_every_networked_subcommand_can_join_a_router_as_a_client():
+    from cli.main import build_parser
+
+    parser = build_parser()
+    for command in (["sim"], ["daemon"], ["run", "get coffee"], ["remote", "stop"]):
+        args = parser.parse_args([*command, "--mode", "client", "--connect", "tcp/10.0.0.1:7447"])
+        assert args.zenoh_mode == "client" and args.connect == ["tcp/10.0.0.1:7447"], command
+    router = parser.parse_args(["router", "--listen", "tcp/0.0.0.0:7447"])
+    assert router.listen == ["tcp/0.0.0.0:7447"] and router.secure is None
