@@ -16,6 +16,18 @@ the same code. Per chunk it measures the RMS level (dBFS) and keeps an adaptive 
   bridges soft consonants); a pause ends the utterance by what has been heard (below);
 * `max_utterance_s` bounds it; `no_speech_timeout_s` (microphone only) gives up on silence.
 
+Speech-like noise (babble: other people talking) is not a floor: its level rises and falls with
+its talkers' syllables, so it stays above the floor's stop threshold, and an utterance in babble
+never paused (it ran to the end of the file, or to `max_utterance_s` on a microphone) and the
+recognisers turned the babble after the command into words ("stop like"). So the noise before
+the utterance is also measured in the speech band (pre-emphasised, so that the slow swell of
+brown noise does not count): when the chunks before the start (at least `babble_chunks`) spread
+by `babble_spread_db` or more between their quietest and their 90th percentile (steady noises,
+white, pink, brown, a fan, spread by 2 dB at most on the fixtures; four talkers by 4-29 dB),
+the noise is speech-like (`Utterance.speech_like_noise`), and speech goes on only while a chunk
+is also `babble_margin_db` above that 90th percentile: the command's own voice, which is louder
+than the babble around it. Every other noise is endpointed as before, chunk for chunk.
+
 `noise_floor_dbfs` can be fixed (e.g. from `teachbot listen --calibrate`) instead of adapted. The
 thresholds follow the floor; `min_level_dbfs` is only a guard against digital silence (a floor of
 -120 dBFS would make a single bit of noise "speech"), far below any spoken word.
@@ -50,6 +62,18 @@ from voice.chunks import CHUNK_MS, CHUNK_S, chunk_energy_dbfs
 
 
 DIGITAL_SILENCE_DBFS = -100.0  # quieter than the int16 floor: zeros, not a room
+BABBLE_HISTORY_CHUNKS = 33  # the speech-band levels of the last 1 s before the start
+BABBLE_ONSET_CHUNKS = 3  # ...not counting the last 90 ms (the speech's soft onset)
+PRE_EMPHASIS = 0.97
+
+
+def speech_band_dbfs(chunk: np.ndarray) -> float:
+    """The level of a chunk after pre-emphasis (x[n] - 0.97 x[n-1], a high-pass that weighs
+    the speech band over the lowest frequencies), in dBFS; -120 for digital silence."""
+    x = np.asarray(chunk, dtype=np.float64)
+    d = x[1:] - PRE_EMPHASIS * x[:-1]
+    power = float(np.mean(d * d)) / (32768.0 ** 2) if len(d) else 0.0
+    return 10.0 * math.log10(power) if power > 1e-12 else -120.0
 
 
 class EndReason(StrEnum):
@@ -81,6 +105,12 @@ class VadConfig:
     no_speech_timeout_s: float | None = None  # None: wait for speech until the stream ends
     floor_rise_s: float = 1.5  # time constant of the floor following a rising level
     noise_floor_dbfs: float | None = None  # fixed floor (calibrated); None = adaptive
+    # speech-like noise (babble), judged from the speech-band levels of the chunks before the
+    # start: their 90th percentile this far above their quietest (steady noises: <= 2 dB)
+    babble_spread_db: float = 3.0
+    babble_step_db: float = 0.75  # ...and from chunk to chunk by this much (median; steady: 0.1-0.9)
+    babble_chunks: int = 3  # at least this many chunks (90 ms) before the onset to judge
+    babble_margin_db: float = 2.0  # in babble, speech goes on this far above its 90th percentile
 
     def __post_init__(self) -> None:
         if self.stop_margin_db > self.start_margin_db:
@@ -108,6 +138,7 @@ class Utterance:
     peak_dbfs: float
     speech_dbfs: float | None = None  # mean power of the voiced chunks
     held: bool = False  # the end waited for `continue_hangover_ms` (the words could go on)
+    speech_like_noise: bool = False  # babble before the start: the stop threshold followed it
 
     @property
     def snr_db(self) -> float | None:
@@ -149,6 +180,8 @@ class Endpointer:
         self.floor = c.noise_floor_dbfs
         self.rise = CHUNK_S / c.floor_rise_s
         self.pre_roll: deque[np.ndarray] = deque(maxlen=max(1, c.pre_roll_ms // CHUNK_MS))
+        self.noise_band_levels: deque[float] = deque(maxlen=BABBLE_HISTORY_CHUNKS)
+        self.babble_level: float | None = None  # speech-band threshold in speech-like noise
         self.candidate: list[np.ndarray] = []  # loud chunks not yet confirmed as a start
         self.taken: list[np.ndarray] = []
         self.index = 0  # chunks seen
@@ -194,7 +227,8 @@ class Endpointer:
         self.result = Utterance(samples=samples, reason=reason, start_s=seconds(self.start_index),
                                 speech_end_s=speech_end if self.in_speech else None,
                                 end_s=self.index * CHUNK_S, noise_floor_dbfs=self.noise_floor_dbfs,
-                                peak_dbfs=self.peak, speech_dbfs=speech, held=held)
+                                peak_dbfs=self.peak, speech_dbfs=speech, held=held,
+                                speech_like_noise=self.babble_level is not None)
         return self.result
 
     def push(self, chunk: np.ndarray) -> Step:
@@ -211,6 +245,7 @@ class Endpointer:
             if loud:
                 self.candidate.append(chunk)
                 if len(self.candidate) >= c.start_chunks:
+                    self.babble_level = self._babble_level()
                     self.start_index = self.index - len(self.candidate)
                     self.last_voiced = self.index - 1
                     self.voiced_chunks = len(self.candidate)
@@ -223,7 +258,9 @@ class Endpointer:
                 return Step(feed=[])
             for pending in self.candidate:  # a burst too short to start: it was noise
                 self.pre_roll.append(pending)
+                self.noise_band_levels.append(speech_band_dbfs(pending))
             self.candidate = []
+            self.noise_band_levels.append(speech_band_dbfs(chunk))
             self._update_floor(level)
             self.pre_roll.append(chunk)
             timeout = c.no_speech_timeout_s
@@ -232,7 +269,8 @@ class Endpointer:
             return Step(feed=[])
         self.taken.append(chunk)
         self.peak = max(self.peak, level)
-        if level >= max(floor + c.stop_margin_db, c.min_level_dbfs):
+        if level >= max(floor + c.stop_margin_db, c.min_level_dbfs) and (
+                self.babble_level is None or speech_band_dbfs(chunk) >= self.babble_level):
             self.last_voiced = self.index - 1
             self.voiced_chunks += 1
             self.voiced_power += 10 ** (level / 10)
@@ -246,6 +284,25 @@ class Endpointer:
         elif (self.index - self.start_index) * CHUNK_S >= c.max_utterance_s:
             ended = self._end(EndReason.MAX_LENGTH)
         return Step(feed=[chunk], ended=ended)
+
+    def _babble_level(self) -> float | None:
+        """The speech-band level speech must keep in speech-like noise (None: steady noise, or
+        too little heard before the start to tell)."""
+        c = self.config
+        # the last chunks before the start may hold the first, soft sound of the speech itself;
+        # when there are too few before them, the start was noise itself (a burst of babble
+        # soon after the button), and the chunks that started it are judged with the rest
+        levels = list(self.noise_band_levels)[:-BABBLE_ONSET_CHUNKS]
+        if len(levels) < c.babble_chunks:
+            levels = [*self.noise_band_levels, *(speech_band_dbfs(x) for x in self.candidate)]
+        if len(levels) < c.babble_chunks:
+            return None
+        levels = np.array(levels)
+        upper = float(np.percentile(levels, 90))
+        if upper - float(levels.min()) < c.babble_spread_db or \
+                float(np.median(np.abs(np.diff(levels)))) < c.babble_step_db:
+            return None
+        return upper + c.babble_margin_db
 
     def _pause_ends(self, pause: int) -> bool:
         """Does a pause of `pause` chunks end the utterance? (The rule of the module docstring.)"""
@@ -265,6 +322,8 @@ class Endpointer:
         tail = self.taken[-self.pre_roll.maxlen:]
         self.pre_roll.clear()
         self.pre_roll.extend(tail)
+        self.noise_band_levels.extend(speech_band_dbfs(x) for x in self.taken)
+        self.babble_level = None
         self.taken, self.start_index, self.last_voiced, self.voiced_chunks = [], None, None, 0
         self.voiced_power = 0.0
         self.peak = -120.0

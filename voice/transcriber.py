@@ -13,7 +13,8 @@ a whole command that nothing can continue ends soon after its last word, words t
 on ("turn to your right", "say") are waited for up to `VadConfig.continue_hangover_ms`. Microphone,
 file replay and audio received over zenoh all come through `hear_chunks`, so all are endpointed
 alike, and all pass through the same front end (`FrontEnd`) on their way to the recognisers:
-dereverberation in a room found reverberant (voice/dereverb.py), then the streaming gain
+dereverberation in a room found reverberant (voice/dereverb.py), or, in noise the VAD found
+speech-like (babble), that noise's spectrum subtracted (voice/babble.py), then the streaming gain
 (voice/level.py).
 """
 
@@ -30,8 +31,9 @@ from api.errors import AudioError
 from nlu.hypotheses import Hypothesis
 from nlu.parser import Command
 from nlu.ranking import Decoder, nothing_heard, vote
+from voice.babble import BabbleConfig, BabbleSuppressor
 from voice.dereverb import Dereverberator, DereverbConfig
-from voice.endpointer import Endpointer, Utterance, VadConfig
+from voice.endpointer import BABBLE_ONSET_CHUNKS, Endpointer, Utterance, VadConfig
 from voice.fsg import command_continues, command_finished
 from voice.level import Leveller, LevelConfig
 from voice.recogniser import GRAMMAR_LEADS_MS, CommandRecogniser
@@ -88,14 +90,21 @@ def _r(value: float | None, digits: int = 3) -> float | None:
 
 class FrontEnd:
     """What one utterance's chunks pass through before the recognisers: dereverberation
-    (voice/dereverb.py), then the streaming gain (voice/level.py); either may be off."""
+    (voice/dereverb.py), then the streaming gain (voice/level.py); either may be off. In
+    speech-like noise (`babble`: the noise chunks before the speech, when the VAD found them
+    speech-like) the babble's spectrum is subtracted instead of the dereverberation (voice/babble.py;
+    noisy speech is never judged reverberant)."""
 
     def __init__(self, dereverb: DereverbConfig | None, level: LevelConfig | None,
-                 held_ms: int, floor_dbfs: float) -> None:
+                 held_ms: int, floor_dbfs: float, babble: list[np.ndarray] | None = None,
+                 babble_config: BabbleConfig | None = None) -> None:
         self.dereverberator = None if dereverb is None else Dereverberator(dereverb, floor_dbfs)
         self.leveller = None if level is None else Leveller(level, held_ms)
+        self.suppressor = None if babble is None else BabbleSuppressor(babble, babble_config)
 
     def push(self, chunk: np.ndarray) -> list[np.ndarray]:
+        if self.suppressor is not None:
+            return self._level(self.suppressor.push(chunk))
         pieces = [chunk] if self.dereverberator is None else self.dereverberator.push(chunk)
         return self._level(pieces)
 
@@ -106,6 +115,8 @@ class FrontEnd:
 
     def flush(self) -> list[np.ndarray]:
         pieces = [] if self.dereverberator is None else self.dereverberator.flush()
+        if self.suppressor is not None:
+            pieces = self.suppressor.flush()
         out = self._level(pieces)
         return out + ([] if self.leveller is None else self.leveller.flush())
 
@@ -123,10 +134,12 @@ class Transcriber:
                  grammar: bool = True, free: bool = True,
                  leads_ms: tuple[int, ...] = GRAMMAR_LEADS_MS,
                  level: LevelConfig | None = LevelConfig(),
-                 dereverb: DereverbConfig | None = DereverbConfig()) -> None:
+                 dereverb: DereverbConfig | None = DereverbConfig(),
+                 babble: BabbleConfig | None = BabbleConfig()) -> None:
         self.vad = vad or VadConfig()
         self.level = level  # None: the recognisers get the input as it is
         self.dereverb = dereverb  # None: no dereverberation
+        self.babble = babble  # None: no babble suppression
         self.recogniser = CommandRecogniser(model_path, grammar=grammar, free=free, leads_ms=leads_ms)
 
     def open(self) -> "Transcriber":
@@ -152,8 +165,12 @@ class Transcriber:
             if step.started:
                 self.recogniser.reset()  # a click dropped earlier may have been fed
                 fed = True
+                noise = None
+                if self.babble is not None and endpointer.babble_level is not None:
+                    noise = step.feed[:-(vad.start_chunks + BABBLE_ONSET_CHUNKS)]
                 front = FrontEnd(self.dereverb, self.level, vad.pre_roll_ms,
-                                 max(endpointer.noise_floor_dbfs, vad.min_level_dbfs))
+                                 max(endpointer.noise_floor_dbfs, vad.min_level_dbfs),
+                                 noise or None, self.babble)
                 if on_start is not None:
                     on_start()
             for piece in step.feed:
