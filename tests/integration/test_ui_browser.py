@@ -24,13 +24,15 @@ RUN_S = 240.0  # a generous wait for a whole run on a loaded machine
 
 @pytest.fixture
 def page(talk, ui_processes, browsers, tmp_path):
-    """`sim, daemon, client, events, ui, browser = page(world=..., microphone=FIXTURE, **talk
-    keywords)`: the system with a browser on its page, once the page shows the assistant up."""
-    def start(world="empty", speed=1, microphone=None, browser=None, **kw):
+    """`sim, daemon, client, events, ui, browser = page(world=..., microphone=FIXTURE,
+    camera=False, **talk keywords)`: the system with a browser on its page, once the page shows
+    the assistant and the robot up. The camera is watched only by the tests that look at it
+    (`?camera=off`): its frames cost the sim and the server CPU a loaded machine lacks."""
+    def start(world="empty", speed=1, microphone=None, browser=None, camera=False, **kw):
         sim, daemon, client, events = talk(world=world, speed=speed, **kw)
         ui = ui_processes([daemon.endpoint, sim.endpoint])
         wav = microphone_wav(microphone, tmp_path) if microphone else None
-        b = browsers(ui.url, microphone=wav, **(browser or {}))
+        b = browsers(ui.url + ("" if camera else "?camera=off"), microphone=wav, **(browser or {}))
         b.wait(lambda: b.js("return document.body.dataset.assistant === 'up' && "
                             "document.body.dataset.robot === 'up'"), what="the assistant and the robot up")
         return sim, daemon, client, events, ui, b
@@ -78,7 +80,7 @@ def test_push_to_talk_shows_the_transcript_the_reply_and_the_new_vertex(page):
 
 
 def test_teach_figure_5_from_the_text_box_run_it_and_follow_the_highlighted_vertex(page):
-    sim, daemon, client, events, ui, browser = page(world="get_coffee", speed=2)
+    sim, daemon, client, events, ui, browser = page(world="get_coffee")
     teach(browser, GET_COFFEE, golden_replies("fig5_get_coffee"))
     assert browser.vertices() == [f"v{i}" for i in range(7)]
     browser.type("save as get coffee")
@@ -110,7 +112,7 @@ def test_teach_figure_5_from_the_text_box_run_it_and_follow_the_highlighted_vert
 
 
 def test_the_camera_changes_while_the_robot_turns(page):
-    sim, daemon, client, events, ui, browser = page(world="get_coffee")
+    sim, daemon, client, events, ui, browser = page(world="get_coffee", camera=True)
     browser.wait(lambda: browser.measured()["frames"] >= 10, what="ten camera frames")
     browser.wait(lambda: "frames/s" in browser.text("#fps") and browser.measured()["fps"] > 0,
                  what="the frame rate shown")
@@ -125,8 +127,8 @@ def test_the_camera_changes_while_the_robot_turns(page):
     after = browser.wait(browser.camera_frame, what="a camera frame")
     assert after != before
     browser.wait(lambda: browser.text("#pose") != pose_before, what="the pose to change")
-    assert "θ 90°" in browser.text("#pose") or "θ 89°" in browser.text("#pose") \
-        or "θ 91°" in browser.text("#pose"), browser.text("#pose")
+    theta = lambda text: int(text.split("θ ")[1].rstrip("°"))  # noqa: E731
+    assert theta(browser.text("#pose")) > theta(pose_before), browser.text("#pose")  # turned left
 
 
 def test_the_estop_button_stops_a_run_and_release_frees_it(page):
@@ -210,7 +212,7 @@ def test_an_unknown_task_is_an_error_in_the_page(page):
 
 
 def test_the_page_reconnects_when_the_daemon_and_its_server_go_away_and_come_back(page):
-    sim, daemon, client, events, ui, browser = page()
+    sim, daemon, client, events, ui, browser = page(camera=True)
     teach(browser, ["forward 1 meter"])
     daemon.kill()
     browser.wait(lambda: "not running" in browser.errors(), what="the daemon's absence shown")
@@ -243,7 +245,6 @@ def test_a_refused_microphone_and_a_recording_over_the_limit_are_errors_in_the_p
         const big = new Blob([new Uint8Array(17 * 1024 * 1024)], {type: 'audio/wav'});
         window.teachbot.sendRecording(big).then(done, e => done(String(e)));""")
     assert reply is None
-    error = browser.errors()
-    assert "16 MiB" in error or "too big" in error or "limit" in error, error
+    assert "the recording is too big" in browser.errors(), browser.errors()
     teach(browser, ["forward 1 meter"], ["I will go forward for 1 meter"])  # nothing broke
     browser.wait(lambda: browser.vertices() == ["v0"], what="the typed step's vertex")

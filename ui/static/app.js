@@ -2,7 +2,8 @@
 // the instruction graph live, watch the robot's camera and state, latch its e-stop, and manage
 // the task library. Everything goes through the page's server (`teachbot ui`): its /api routes
 // and two WebSockets, /ws (JSON messages: event, graph, robot, status, error) and /ws/camera
-// (one JPEG frame per binary message).
+// (one JPEG frame per binary message), open while "show the camera" is on (`?camera=off` starts
+// with it off).
 //
 // `window.teachbot` holds what the page measured (for the browser tests and bench/ui_bench.py):
 // `pushes` (one {press, opened, release, speechEnd, replyShown, reply, transcript, seconds,
@@ -105,7 +106,10 @@ function applyStatus(message) {
 async function select(what, name) {
   const targets = await act("select", () => request("POST", "/api/select", {[what]: name}));
   applyTargets(targets);
-  if (what === "robot" && camera) camera.socket.close();  // the next link shows the new robot
+  if (what === "robot" && camera) {  // a new link shows the new robot
+    watchCamera(false);
+    watchCamera(true);
+  }
   refreshGraph();
   refreshTasks();
 }
@@ -279,7 +283,10 @@ async function instruct(text) {
 
 /** Sends a recording to the assistant and shows what it heard; its Reply, or null. */
 async function sendRecording(wav) {
-  const reply = await act("audio", () => request("POST", "/api/audio", wav));
+  const reply = await act("audio", () => request("POST", "/api/audio", wav).catch((error) => {
+    if (error.status === 413) throw new RequestError(`the recording is too big: ${error.message}`, 413);
+    throw error;
+  }));
   if (reply) showHeard(reply.transcript, reply.decoder, reply.confidence);
   else $("heard").textContent = "";
   return reply;
@@ -621,6 +628,26 @@ function connect() {
       setError("link", `The page's server (teachbot ui) does not answer; trying again in ${(retryMs / 1000).toFixed(1)} s.`);
     },
   });
+  if (new URLSearchParams(location.search).get("camera") === "off") $("camera-on").checked = false;
+  watchCamera($("camera-on").checked);
+  $("camera-on").addEventListener("change", (event) => watchCamera(event.target.checked));
+  setInterval(showFps, 250);
+}
+
+/** Opens (or closes) the camera's WebSocket: the server polls the robot's camera only while
+ * someone watches. */
+function watchCamera(on) {
+  if (!on) {
+    if (camera) camera.close();
+    camera = null;
+    frameTimes.length = 0;
+    setError("camera", null);
+    $("camera").removeAttribute("src");
+    if (frameUrl) URL.revokeObjectURL(frameUrl);
+    frameUrl = null;
+    return;
+  }
+  if (camera) return;
   camera = new Link("/ws/camera", {
     binary: true,
     onMessage: (event) => {
@@ -634,7 +661,6 @@ function connect() {
       showFrame(event.data);
     },
   });
-  setInterval(showFps, 250);
 }
 
 function start() {
