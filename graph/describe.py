@@ -69,7 +69,7 @@ def describe(graph: Graph, *, name: str | None = None, load: Library | None = No
     name = name if name is not None else graph.name
     sequence = blocks(graph)
     if load is not None:
-        sequence = _find_subtasks(sequence, _tasks(load, name))
+        sequence = _find_subtasks(sequence, _tasks(load, name), whole=False)
     writer = _Writer(sequence)
     return Description(writer.paragraph(sequence, name), writer.steps, writer.lines)
 
@@ -294,16 +294,18 @@ def _steps_in(sequence):
     return (b for b in walk(sequence) if isinstance(b, (Act, If, While, DoWhile)))
 
 
-def _find_subtasks(sequence: tuple[Block, ...], tasks) -> tuple[Block, ...]:
+def _find_subtasks(sequence: tuple[Block, ...], tasks, whole: bool = True) -> tuple[Block, ...]:
     """`sequence` with every run of blocks that is a saved task's whole sequence put in a
-    Subtask (inner sequences too)."""
+    Subtask (inner sequences too); without `whole`, not the whole sequence (a task saved twice
+    under two names is not said as doing the other)."""
     if not tasks:
         return sequence
     out: list[Block] = []
     index = 0
     while index < len(sequence):
         match = next(((task_name, len(body)) for task_name, body in tasks
-                      if same_steps(tuple(sequence[index:index + len(body)]), body)), None)
+                      if (whole or len(body) < len(sequence))
+                      and same_steps(tuple(sequence[index:index + len(body)]), body)), None)
         if match is not None:
             task_name, length = match
             out.append(Subtask(task_name, tuple(sequence[index:index + length])))

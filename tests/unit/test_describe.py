@@ -98,6 +98,9 @@ def test_a_loaded_task_is_said_by_its_name_and_its_steps_still_numbered():
     # a callable library works too, and without one the steps are said one by one
     assert describe(tour, load=lambda: [("follow the sign", sign)]).text == description.text
     assert "follow the sign" not in describe(tour).text
+    # a copy saved under another name is not said as doing that task
+    assert describe(sign, name="sign copy", load={"follow the sign": sign}).text.startswith(
+        "In sign copy, while Landmark 1 is seen")
 
 
 # A hand-written task file: a GoTo from below jumps into the middle of an if branch.
