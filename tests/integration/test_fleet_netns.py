@@ -1,21 +1,23 @@
 """A fleet across hosts: a router, two robot hosts and an operator host (four network namespaces
-the test makes, tests/netns.py), every process connected to the router only.
+the test makes, tests/netns.py), every process a client of the router.
 
     host "router":    teachbot router --listen tcp/ROUTER:7447
     host "robot1":    teachbot sim --world get_coffee --name cobot1 --mode client
                                    --connect tcp/ROUTER:7447
     host "robot2":    teachbot sim --world get_coffee --name cobot2 --mode client ...
-    host "operator":  teachbot run "get coffee" --robot cobot1 --mode client ...
+    host "operator":  teachbot daemon --robot cobot1 --mode client ...
+                      teachbot remote "run get coffee" --until outcome --mode client ...
                       teachbot run "get coffee" --robot cobot2 --mode client ...
 
-The two robots run Figure 5's task at the same time, from the operator host (today through two
-`teachbot run --robot NAME` processes; the daemon's own "run get coffee on cobot 2" drives the
-same keys). The robot hosts run a sim each, so each robot has the world to itself (robots of
-separate processes do not see each other: a world shared by several robots is one `teachbot
-sim --robots` process). Once cobot2 has reached landmark 1 and turns, its host's link goes down: cobot2 stops on its own
-(its commander's lease runs out, or the cmd_vel watchdog trips) while cobot1 reaches the
-counter and says the coffee sentence. The link comes back up, and cobot2's `alive` token
-reappears at the operator.
+The two robots run Figure 5's task at the same time from the operator host: cobot1 from the
+assistant (the daemon, asked through `teachbot remote`), cobot2 from `teachbot run --robot
+cobot2` beside it (the daemon runs one task at a time, so the second run is a run process of its
+own). The robot hosts run a sim each, so each robot has the world to itself (robots of separate
+processes do not see each other: a world shared by several robots is one `teachbot sim
+--robots` process). Once cobot2 has reached landmark 1 and turns, its host's link goes down:
+cobot2 stops on its own (its cmd_vel watchdog trips, or its commander's lease runs out) while
+cobot1 reaches the counter and says the coffee sentence. The link comes back up, and cobot2's
+`alive` token reappears at the operator.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ import sys
 import time
 
 import pytest
-from daemon_fixtures import teachbot
+from daemon_fixtures import json_lines, teachbot
 from netns import Host, Network, namespaces
 from paper import COFFEE, GET_COFFEE, taught
 from paths import REPO
@@ -88,21 +90,28 @@ def fleet(tmp_path_factory):
                 for name, host in (("cobot1", "robot1"), ("cobot2", "robot2"))}
         for sim in sims.values():
             sim.wait_log("ready in world", START_TIMEOUT_S)
-        yield net, endpoint, router, sims, root, tasks
+        daemon = net["operator"].start(teachbot(
+            "daemon", "--robot", "cobot1", "--tasks", tasks, "--state", root / "state",
+            "--no-speaker", "--say-to", root / "say", "--mode", "client", "--connect", endpoint),
+            "daemon", cwd=REPO)
+        daemon.wait_log("ready:", START_TIMEOUT_S)
+        yield net, endpoint, router, sims, daemon, root, tasks
     assert not [n for n in namespaces() if n in net.namespaces]
 
 
 def test_two_robots_run_figure_5_and_a_cut_off_robot_stops_and_is_found_again(fleet):
-    net, endpoint, router, sims, root, tasks = fleet
+    net, endpoint, router, sims, daemon, root, tasks = fleet
     operator = net["operator"]
     seen = watch(operator, endpoint, "cobot1", "cobot2", timeout_s=FOUND_TIMEOUT_S)
     assert seen["alive"] == ["cobot1", "cobot2"], seen
 
-    runs = {name: operator.start(teachbot("run", "get coffee", "--robot", name, "--tasks", tasks,
-                                          "--no-speaker", "--say-to", root / f"say-{name}",
-                                          "--mode", "client", "--connect", endpoint),
-                                 f"run-{name}", cwd=REPO)
-            for name in ("cobot1", "cobot2")}
+    assistant = operator.start(teachbot("remote", "run get coffee", "--until", "outcome",
+                                        "--timeout", "120", "--mode", "client", "--connect",
+                                        endpoint), "remote", cwd=REPO)
+    runs = {"cobot2": operator.start(teachbot("run", "get coffee", "--robot", "cobot2",
+                                              "--tasks", tasks, "--no-speaker", "--say-to",
+                                              root / "say-cobot2", "--mode", "client",
+                                              "--connect", endpoint), "run-cobot2", cwd=REPO)}
     runs["cobot2"].wait_log("vertex 0 DoUntil", RUN_TIMEOUT_S)  # cobot2 turns at landmark 1
     subprocess.run(["ip", "-n", net["robot2"].name, "link", "set", "eth0", "down"], check=True,
                    timeout=30)
@@ -113,10 +122,12 @@ def test_two_robots_run_figure_5_and_a_cut_off_robot_stops_and_is_found_again(fl
         assert time.monotonic() < deadline, sims["cobot2"].log()
         time.sleep(0.2)
 
-    runs["cobot1"].process.wait(RUN_TIMEOUT_S)
-    assert runs["cobot1"].process.returncode == 0, runs["cobot1"].log() + sims["cobot1"].log()
-    assert "outcome: completed" in runs["cobot1"].log(), runs["cobot1"].log()
-    assert f"robot: {COFFEE}" in runs["cobot1"].log(), runs["cobot1"].log()
+    assistant.process.wait(RUN_TIMEOUT_S)
+    trail = assistant.log() + daemon.log() + sims["cobot1"].log()
+    assert assistant.process.returncode == 0, trail
+    assert "Running get coffee." in assistant.log(), trail
+    outcome = [e for e in json_lines(assistant.log()) if e.get("kind") == "outcome"][-1]
+    assert outcome["outcome"] == "completed" and outcome["said"] == [COFFEE], (outcome, trail)
 
     subprocess.run(["ip", "-n", net["robot2"].name, "link", "set", "eth0", "up"], check=True,
                    timeout=30)
@@ -130,3 +141,4 @@ def test_two_robots_run_figure_5_and_a_cut_off_robot_stops_and_is_found_again(fl
     assert "outcome: completed" not in runs["cobot2"].log(), runs["cobot2"].log()
     assert router.process.poll() is None
     assert all(sim.process.poll() is None for sim in sims.values())
+    assert daemon.process.poll() is None
