@@ -2,7 +2,8 @@
 
 The accuracy bound (distance error < 3 %, bearing error < 1 deg over 0.3-3 m), at the
 default 320x240 camera, where a 0.2 m marker is only ~13 px wide at 3 m; with each renderer
-(the default, raster where it can draw the world, and TinyRenderer, its fallback).
+(the default, raster where it can draw the world, and TinyRenderer, its fallback), and with the
+default renderer at 640x480 too.
 """
 
 import json
@@ -43,9 +44,12 @@ def _observed_and_true(sim, landmark_id):
     return frame.get(landmark_id), truth.landmark(landmark_id)
 
 
-@pytest.mark.parametrize("renderer", RENDERERS)
-def test_distance_and_bearing_match_ground_truth_over_the_range(sim_factory, range_world, renderer):
-    sim = sim_factory(world=str(range_world), speed=3, args=_args(renderer))  # the default 320x240 camera
+@pytest.mark.parametrize("renderer, size", [pytest.param(None, None, id="default"),
+                                             pytest.param("tiny", None, id="tiny"),
+                                             pytest.param(None, (640, 480), id="default-640x480")])
+def test_distance_and_bearing_match_ground_truth_over_the_range(sim_factory, range_world, renderer, size):
+    camera = [] if size is None else ["--width", str(size[0]), "--height", str(size[1])]
+    sim = sim_factory(world=str(range_world), speed=3, args=_args(renderer) + camera)  # default: 320x240
     checked = []
     for step in (0.0, 0.5, 0.5, 0.5, 0.5, 0.5, 0.2):  # body distance 3.0, 2.5, ..., 0.5, 0.3 m
         if step:
