@@ -1,6 +1,6 @@
 """Regenerate the recorded-instruction fixtures and their manifest (audio_fixtures/).
 
-    .venv/bin/python audio_fixtures/generate.py
+    .venv/bin/python audio_fixtures/generate.py [--only dialogue]
 
 The base family: every utterance of the paper's conversations (Figures 4, 5, 7), its §4
 paraphrases, every keyword and number form of the command language, the negatives, plus silence
@@ -19,7 +19,11 @@ The other families sound like people in rooms (docs/testing.md has the table):
 - unseen voices: the everyday commands in espeak-ng voices the base family does not use, clean
   and over pink noise;
 - fragments and answers: the tail of a step said on its own ("max five meters") and the answers to
-  a did-you-mean question ("the first one", "sixty", "yes").
+  a did-you-mean question ("the first one", "sixty", "yes");
+- dialogue: several steps in one utterance ("forward two meters then turn left"), a turn by its
+  sense ("turn ninety degrees clockwise"), and the questions, dry runs and edits of a taught task
+  ("what does get coffee do", "try get coffee", "in get coffee delete step two"); `--only
+  dialogue` makes this family alone, every other file and manifest entry kept as it is.
 Noise is numpy's, from a seed made of the file name; sox runs without dither, so the same
 espeak-ng and sox give the same files, byte for byte.
 
@@ -375,6 +379,20 @@ ANSWERS: list[tuple[str, str]] = [
 ]
 
 
+# Dialogue: several steps in one utterance, a turn by its sense, and the questions and edits of a
+# taught task (docs/task-format.md).
+DIALOGUE: list[tuple[str, str]] = [
+    ("dlg_seq_then", "forward two meters then turn left"),
+    ("dlg_seq_and", "go forward two meters and turn right thirty degrees"),
+    ("dlg_seq_say_stop", "say hello and then stop"),
+    ("dlg_clockwise", "turn ninety degrees clockwise"),
+    ("dlg_describe", "what does get coffee do"),
+    ("dlg_edit_add", "in get coffee after step three add turn left"),
+    ("dlg_edit_delete", "in get coffee delete step two"),
+    ("dlg_try", "try get coffee"),
+]
+
+
 def short_fixtures() -> list[dict]:
     manifest: list[dict] = []
     for family, items in (("fragments", FRAGMENTS), ("answers", ANSWERS)):
@@ -576,12 +594,31 @@ def room_fixtures() -> list[dict]:
 
 FAMILY_FOLDERS = {"far": "far", "reverb": "reverb", "tempo": "tempo", "noise": "noise",
                   "unseen voices": "unseen_voices"}
-FOLDERS = ("clean", "noisy", "nonspeech", "pauses", "fragments", "answers",
+def dialogue_fixtures() -> list[dict]:
+    manifest: list[dict] = []
+    for index, (uid, text) in enumerate(DIALOGUE):
+        voice, rate = voice_for(index, 0)
+        path = ROOT / "dialogue" / f"{stem_of(uid, voice, rate)}.flac"
+        write(path, speak(text, voice, rate))
+        manifest.append(entry(path, "dialogue", uid, text, voice, rate, None, "dialogue", "clean"))
+    return manifest
+
+
+FOLDERS = ("clean", "noisy", "nonspeech", "pauses", "fragments", "answers", "dialogue",
            *FAMILY_FOLDERS.values())
+# the families that can be made on their own (`--only`), each by its function
+ALONE = {"dialogue": dialogue_fixtures}
 
 
-def generate() -> list[dict]:
-    manifest = base_fixtures() + pause_fixtures() + short_fixtures() + room_fixtures()
+def generate(only: str | None = None) -> list[dict]:
+    """Every family (the files rewritten, byte for byte the same when nothing changed), or with
+    `only` one of ALONE: its files and manifest entries, every other entry kept as it was."""
+    if only is not None:
+        old = json.loads((ROOT / "manifest.json").read_text())["files"]
+        manifest = [e for e in old if e["family"] != only] + ALONE[only]()
+    else:
+        manifest = (base_fixtures() + pause_fixtures() + short_fixtures() + room_fixtures() +
+                    dialogue_fixtures())
     # Files of ours that are no longer generated go; every other file was just rewritten.
     listed = {ROOT / e["file"] for e in manifest}
     for folder in FOLDERS:
@@ -601,7 +638,12 @@ def _espeak_version() -> str:
 
 
 if __name__ == "__main__":
-    files = generate()
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--only", choices=sorted(ALONE), default=None,
+                        help="make only this family; every other file and entry stays as it is")
+    files = generate(parser.parse_args().only)
     size = sum((ROOT / f["file"]).stat().st_size for f in files)
     print(f"{len(files)} files, {size / 1e6:.1f} MB, manifest {ROOT / 'manifest.json'}")
     not_understood = [f["id"] for f in files if not f["expected"]["understood"] and f["set"] not in
