@@ -39,8 +39,8 @@ from sim.perception import marker_image, panel_size_m
 BACKGROUND = 255  # TinyRenderer's clear colour, every channel
 TEXTURE_CELL_PX = 16  # marker texture resolution: texels per marker cell
 # Marker supersampling: s x s samples per pixel, s = SUPERSAMPLE_LEVELS / (marker side, px) within
-# [SUPERSAMPLE_MIN, SUPERSAMPLE_MAX] (an edge's coverage comes in steps of 1/s^2 of a pixel), and
-# one sample per pixel for a marker wider than SUPERSAMPLE_MAX_PX (as sim.camera's integration).
+# [SUPERSAMPLE_MIN, SUPERSAMPLE_MAX] (an edge's coverage comes in steps of 1/s^2 to 1/s of a
+# pixel), and one sample per pixel for a marker wider than SUPERSAMPLE_MAX_PX.
 SUPERSAMPLE_LEVELS = 72
 SUPERSAMPLE_MIN = 2
 SUPERSAMPLE_MAX = 8
