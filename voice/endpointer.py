@@ -18,34 +18,18 @@ the same code. Per chunk it measures the RMS level (dBFS) and keeps an adaptive 
 
 Speech-like noise (babble: other people talking) is not a floor: its level rises and falls with
 its talkers' syllables, so it stays above the floor's stop threshold, and an utterance in babble
-never paused (it ran to the end of the file, or to `max_utterance_s` on a microphone) and the
-recognisers turned the babble after the command into words ("stop like"). So the noise before
-the utterance is also measured in the speech band (pre-emphasised, so that the slow swell of
-brown noise does not count): when the chunks before the start (at least `babble_chunks`) spread
-by `babble_spread_db` or more between their quietest and their 90th percentile (steady noises,
-white, pink, brown, a fan, spread by 2 dB at most on the fixtures; four talkers by 4-29 dB),
-the noise is speech-like (`Utterance.speech_like_noise`), and speech goes on only while a chunk
-is also `babble_margin_db` above that 90th percentile: the command's own voice, which is louder
-than the babble around it. Every other noise is endpointed as before, chunk for chunk.
-
-`noise_floor_dbfs` can be fixed (e.g. from `teachbot listen --calibrate`) instead of adapted. The
-thresholds follow the floor; `min_level_dbfs` is only a guard against digital silence (a floor of
--120 dBFS would make a single bit of noise "speech"), far below any spoken word.
-
-How long a pause ends the utterance depends on what has been heard so far, asked of two optional
-callables (the transcriber answers them from the grammar recogniser's text and the command grammar,
-`voice.fsg.command_continues`):
-
-* `finished()` at each chunk from `finished_hangover_ms` into the pause until the hangover: True =
-  a whole command that nothing can continue ("stop", "forward five meters"): the utterance ends
-  there, sooner than the hangover. It is asked again at each chunk because the recogniser's words
-  lag the audio (a word is written 100-200 ms after its sound ends): the end comes as soon as
-  the last word is;
-* `continues()` at `hangover_ms`: True = what has been heard can still go on ("turn to your right"
-  may be followed by "sixty degrees", "say" by its text), so the pause may last up to
-  `continue_hangover_ms` before the utterance ends (`Utterance.held`); speech that resumes within
-  it continues the same utterance, and its next pause is judged again;
-* otherwise the utterance ends at `hangover_ms`.
+never paused (it ran to the end of the file, or to `max_utterance_s` on a microphone) while the
+recognisers turned the babble after the command into words ("stop" heard as "stop like"). So the
+noise before the utterance is also measured in the speech band (pre-emphasised, so that the slow
+swell of brown noise does not count). The noise is speech-like (`Utterance.speech_like_noise`)
+when those levels (at least `babble_chunks` of them, the last 90 ms before the start left out:
+they may hold the speech's soft onset) spread by `babble_spread_db` or more between their
+quietest and their 90th percentile AND change from chunk to chunk by `babble_step_db` or more
+(median): on the fixtures, white, pink, brown and fan noise spread by at most 2 dB and change by
+0.1-0.9 dB, four talkers change by 0.8-12 dB (a speech onset after the start spreads the levels
+but is one rise, not a median change). Then speech goes on only while a chunk is also
+`babble_margin_db` above that 90th percentile in the speech band: the command's own voice, which
+is louder than the babble around it. Every other noise is endpointed as before, chunk for chunk.
 """
 
 from __future__ import annotations
@@ -108,7 +92,8 @@ class VadConfig:
     # speech-like noise (babble), judged from the speech-band levels of the chunks before the
     # start: their 90th percentile this far above their quietest (steady noises: <= 2 dB)
     babble_spread_db: float = 3.0
-    babble_step_db: float = 0.75  # ...and from chunk to chunk by this much (median; steady: 0.1-0.9)
+    babble_step_db: float = 0.75  # ...and change from chunk to chunk by this much (median;
+    # steady noises 0.1-0.9 dB on the fixtures, babble 0.8-12)
     babble_chunks: int = 3  # at least this many chunks (90 ms) before the onset to judge
     babble_margin_db: float = 2.0  # in babble, speech goes on this far above its 90th percentile
 

@@ -115,7 +115,8 @@ def test_the_suppressor_lowers_the_noise_it_measured_and_keeps_a_louder_sound():
     drop = chunk_energy_dbfs(np.concatenate(later)) - chunk_energy_dbfs(np.concatenate(out))
     assert drop >= 3.0
     t = np.arange(RATE) / RATE
-    loud = chunks_of(noise(1.0, -35, speech_like=False, seed=3) + 0.25 * np.sin(2 * np.pi * 1000 * t))
+    tone = 0.25 * np.sin(2 * np.pi * 1000 * t)
+    loud = chunks_of(noise(1.0, -35, speech_like=False, seed=3) + tone)
     s = BabbleSuppressor(measured)
     out = [y for c in loud for y in s.push(c)] + s.flush()
     kept = chunk_energy_dbfs(np.concatenate(loud)) - chunk_energy_dbfs(np.concatenate(out))
