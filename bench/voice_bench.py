@@ -33,6 +33,8 @@
   spoken, so compute is what remains after the hangover; this holds on a live microphone as long
   as the real-time factor of both is below 1, which the table shows. Compute is measured again on
   one thread, so it is not shared with another decode;
+* every file wrong only in a number: the expected command's support against the chosen one's
+  and their roundness (nlu/ranking.py's doubt rule: why it was or was not asked about);
 * the targets, PASS or FAIL each, judged on whole command right with a question counted as not
   right (the share right or settled by the question follows each, in brackets);
 * the wall time and the CPU time of the run (all threads).
@@ -62,7 +64,7 @@ sys.path.insert(0, str(ROOT))
 
 from nlu.parser import Command, parse  # noqa: E402
 from nlu import ranking  # noqa: E402
-from nlu.ranking import askable, support  # noqa: E402
+from nlu.ranking import _command_key, askable, roundness, support  # noqa: E402
 from voice.chunks import CHUNK_S, CHUNK_SAMPLES  # noqa: E402
 from voice.recogniser import GRAMMAR_LEADS_MS  # noqa: E402
 from voice.replay import file_chunks  # noqa: E402
@@ -115,6 +117,7 @@ class Row:
     wrong_number: bool  # the chosen command is the expected one but for a number or say/save
     in_n_best: bool  # the expected command is among the grammar readings' hypotheses
     cut: bool | None  # None: no pause in the file
+    supports: tuple[float, float] = (0.0, 0.0)  # the chosen command's and the expected one's
 
     @property
     def held(self) -> bool:
@@ -150,7 +153,10 @@ def hear_all(entries: list[dict], workers: int) -> list[Row]:
         free = h.free[0].text if h.free else ""
         options = tuple(getattr(h, "options", ()))
         pause = e.get("pause_s")
-        return Row(entry=e, heard=h,
+        numbers = support(readings, h.free)[0]
+        supports = (numbers.get(_command_key(h.command), (0.0, None))[0],
+                    next((s for s, c in numbers.values() if key(c.to_dict()) == expected), 0.0))
+        return Row(supports=supports, entry=e, heard=h,
                    right=key(h.command.to_dict()) == expected and not options,
                    grammar_right=key(parse(grammar).to_dict()) == expected,
                    free_right=key(parse(free).to_dict()) == expected,
@@ -160,8 +166,7 @@ def hear_all(entries: list[dict], workers: int) -> list[Row]:
                    wrong_number=(key(h.command.to_dict()) != expected and
                                  e["expected"]["understood"] and
                                  askable(h.command, Command.from_dict(e["expected"]))),
-                   in_n_best=any(key(c.to_dict()) == expected
-                                 for _, c in support(readings, h.free)[0].values()),
+                   in_n_best=any(key(c.to_dict()) == expected for _, c in numbers.values()),
                    cut=None if not pause else pause[0] <= h.utterance.end_s < pause[1])
 
     done = []
@@ -262,6 +267,25 @@ def latency_table(groups: dict[tuple[str, str], list[Row]]) -> dict[str, list[fl
     return totals
 
 
+def wrong_numbers_table(groups: dict[tuple[str, str], list[Row]]) -> None:
+    """Every file whose chosen command is wrong only in a number (or say/save): what was chosen,
+    whether it was asked about, and why not: the expected command's support against the chosen
+    one's (nlu.ranking.support; 0 when it is not in the readings) and both roundnesses."""
+    print("\n| wrong number | condition | said | chosen | asked | expected's support / chosen's "
+          "| roundness expected / chosen |")
+    print("|---|---|---|---|---|---:|---:|")
+    for (fam, cond), rows in groups.items():
+        for r in rows:
+            if not r.wrong_number:
+                continue
+            expected = Command.from_dict(r.entry["expected"])
+            own, rival = r.supports
+            ratio = f"{rival / own:.2f}" if own else "-"
+            print(f"| {Path(r.entry['file']).name} | {fam} {cond} | {r.entry['transcript']} "
+                  f"| {r.heard.transcript} | {'yes' if r.right_among_options else 'no'} "
+                  f"| {ratio} | {roundness(expected)} / {roundness(r.heard.command)} |")
+
+
 def verdict(name: str, rows: list[Row], target: float) -> str:
     """One target: whole command right, a question counted as not right, then (not judged) the
     share right or settled by the question's answer."""
@@ -322,6 +346,7 @@ def main() -> int:
     heard = {id(r.entry): r for r in hear_all(entries, args.workers)}
     groups = {g: [heard[id(e)] for e in es] for g, es in groups_e.items()}
     accuracy_table(groups)
+    wrong_numbers_table(groups)
     if not args.no_rtf:
         sample = groups_e.get(("base", "clean"), entries)[:RTF_FILES]
         rtf_g, rtf_f, rtf_b = (rtf(sample, True, False), rtf(sample, False, True),
