@@ -414,7 +414,8 @@ let graphView;
 
 function showGraph(message) {
   const reply = message.graph || {};
-  const caption = [reply.task, reply.source === "run" ? `running (${reply.run_state || "running"})` : reply.state]
+  const running = reply.run_state === "ended" ? "the run ended" : reply.run_state === "stopping" ? "stopping" : "running";
+  const caption = [reply.task, reply.source === "run" ? running : reply.state]
     .filter(Boolean).join(" · ");
   $("graph-caption").textContent = caption ? `— ${caption}` : "";
   try {
@@ -643,11 +644,13 @@ function watchCamera(on) {
     frameTimes.length = 0;
     setError("camera", null);
     $("camera").removeAttribute("src");
+    $("camera").hidden = true;
     if (frameUrl) URL.revokeObjectURL(frameUrl);
     frameUrl = null;
     return;
   }
   if (camera) return;
+  $("camera").hidden = false;
   camera = new Link("/ws/camera", {
     binary: true,
     onMessage: (event) => {
