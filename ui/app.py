@@ -109,6 +109,10 @@ def create_app(bridge, static_dir: Path = STATIC, allowed_hosts: list[str] | Non
     async def index(request: Request) -> Response:
         return FileResponse(static_dir / "index.html", headers={"Cache-Control": "no-store"})
 
+    async def favicon(request: Request) -> Response:
+        icon = static_dir / "favicon.ico"
+        return FileResponse(icon) if icon.is_file() else Response(status_code=204)
+
     async def targets(request: Request) -> Response:
         return JSONResponse(bridge.targets())
 
@@ -206,6 +210,7 @@ def create_app(bridge, static_dir: Path = STATIC, allowed_hosts: list[str] | Non
 
     routes = [
         Route("/", index),
+        Route("/favicon.ico", favicon),
         Route("/api/targets", targets),
         Route("/api/select", select, methods=["POST"]),
         Route("/api/instruct", instruct, methods=["POST"]),

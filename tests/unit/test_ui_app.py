@@ -111,6 +111,7 @@ def test_the_page_and_its_files(served):
     script = server.get("/static/app.js")
     assert script.status == 200 and "javascript" in script.headers["content-type"]
     assert server.get("/static/nothing.js").status == 404
+    assert server.get("/favicon.ico").status == 204  # none shipped: no error in the console
 
 
 def test_each_route_calls_the_bridge(served):
