@@ -24,12 +24,16 @@ and searched for markers), then:
   daemon's end-of-speech decision until cobot1's `state`, through the router, shows motion;
   --runs times.
 The largest K that holds 30 Hz is the largest whose slowest robot publishes >= 29.5 frames/s.
+`--one-process` runs the K robots in one world instead (one `teachbot sim --robots` process on
+robot host 1, the empty world, which has room for eight side by side): each robot's CPU and RSS
+is then the process's divided by K.
 
 The machine is shared while others work: rerun it idle for the numbers of docs/fleet.md. It
 takes about 6 minutes with the defaults (each K starts its sims afresh; the daemon loads its
 recogniser once).
 
-    sudo .venv/bin/python bench/fleet_bench.py [--ks 1,2,4,8] [--window 10] [--queries 300] [--runs 3]
+    sudo .venv/bin/python bench/fleet_bench.py [--ks 1,2,4,8] [--window 10] [--queries 300]
+        [--runs 3] [--one-process]
 """
 
 from __future__ import annotations
@@ -53,6 +57,8 @@ ROUTER_PORT, DIRECT_PORT = 7447, 7460
 ECHO = b"teachbot-bench-0"  # 16 bytes
 ROUTED_KEY, DIRECT_KEY = "teachbot/bench/routed", "teachbot/bench/direct"
 SIZES = ((320, 240), (640, 480))
+WORLD = "world"  # the one sim process of --one-process
+ONE_PROCESS_WORLD = "empty"  # room for eight robots side by side (get_coffee's lab has three)
 TARGET_HZ = 30.0
 HOLDS_HZ = 29.5  # a robot "holds 30 Hz" at this rate or more (a count over a finite window)
 START_TIMEOUT_S = 180.0
@@ -215,10 +221,15 @@ def measure(net, endpoint: str, processes: dict, k: int, size, args) -> dict:
     width, height = size
     names = [f"cobot{i}" for i in range(1, k + 1)]
     sims = {}
-    for i, name in enumerate(names, 1):
+    camera = ("--width", width, "--height", height, "--mode", "client", "--connect", endpoint,
+              "--log-level", "warning")
+    if args.one_process:  # every robot in one world, one process, on robot host 1
+        sims[WORLD] = net["robot1"].start(teachbot(
+            "sim", "--world", ONE_PROCESS_WORLD, "--robots", ",".join(names), *camera), "world",
+            cwd=REPO)
+    for i, name in enumerate([] if args.one_process else names, 1):
         sims[name] = net[f"robot{i}"].start(teachbot(
-            "sim", "--world", "get_coffee", "--name", name, "--width", width, "--height", height,
-            "--mode", "client", "--connect", endpoint, "--log-level", "warning"), name, cwd=REPO)
+            "sim", "--world", "get_coffee", "--name", name, *camera), name, cwd=REPO)
     try:
         deadline = time.monotonic() + START_TIMEOUT_S
         while time.monotonic() < deadline:  # every robot publishes: the window can start
@@ -232,6 +243,10 @@ def measure(net, endpoint: str, processes: dict, k: int, size, args) -> dict:
         cpu = {label: 100 * (cpu_seconds(p.pid) - before[label]) / wall
                for label, p in watched.items()}
         rss = {label: rss_mib(p.pid) for label, p in watched.items()}
+        if args.one_process:  # each robot's share of the one process
+            cpu_share, rss_share = cpu.pop(WORLD) / k, rss.pop(WORLD) / k
+            cpu.update({name: cpu_share for name in names})
+            rss.update({name: rss_share for name in names})
         latency = {}
         if size == SIZES[0]:
             result = net["operator"].run(this(
@@ -299,14 +314,16 @@ def run_bench(args: argparse.Namespace) -> int:
                 rows.append(row)
                 print(f"measured K={k} at {row['size']} ({time.monotonic() - started:.0f} s)",
                       file=sys.stderr, flush=True)
-    print_table(rows, time.monotonic() - started)
+    print_table(rows, time.monotonic() - started, args.one_process)
     return 0
 
 
-def print_table(rows: list[dict], took_s: float) -> None:
-    print(f"\nteachbot fleet benchmark: K robots through a router, one robot per network "
-          f"namespace, a process each (get_coffee world; {os.cpu_count()} cores; "
-          f"took {took_s / 60:.1f} min)\n")
+def print_table(rows: list[dict], took_s: float, one_process: bool = False) -> None:
+    how = (f"all K robots in one `sim --robots` process on one host ({ONE_PROCESS_WORLD} world; "
+           "per robot: the process's CPU and RSS / K)" if one_process else
+           "one robot per network namespace, a process each (get_coffee world)")
+    print(f"\nteachbot fleet benchmark: K robots through a router, {how}; {os.cpu_count()} "
+          f"cores; took {took_s / 60:.1f} min\n")
     print("| K | camera | frames/s per robot (min / mean) | CPU per robot process (% of a "
           "core, mean) | RSS per robot (MiB) | router CPU % | router RSS (MiB) | assistant "
           "CPU % | assistant RSS (MiB) | state + landmarks + truth per robot (kB/s) | one "
@@ -357,6 +374,9 @@ def main() -> int:
                         help="seconds over which frames and CPU are counted (default: 10)")
     parser.add_argument("--queries", type=int, default=300, help="queries each way (default: 300)")
     parser.add_argument("--runs", type=int, default=3, help="spoken runs per K (default: 3)")
+    parser.add_argument("--one-process", action="store_true",
+                        help="run the K robots in one world, one `sim --robots` process, on one "
+                             f"robot host ({ONE_PROCESS_WORLD} world), instead of a process each")
     echo = commands.add_parser("echo")
     echo.add_argument("--router")
     echo.add_argument("--direct")
