@@ -39,16 +39,15 @@ import cv2
 import zenoh
 
 from api import robot as api
+from api.errors import WorldError
 from api.robot import (Brake, CmdVel, EStop, Landmarks, MessageError, MoveReply, MoveRequest,
-                       MoveStatus, Release, ResetReply, ResetRequest, RobotState, Truth, Twist,
-                       decode_json, encode, robot_key)
+                       MoveStatus, Pose2D, Release, ResetReply, ResetRequest, RobotState, Truth,
+                       Twist, decode_json, encode, robot_key)
 from sim.base import BaseController, MoveEnded
 from sim.camera import CameraModel
 from sim.lease import Commanders
 from sim.perception import LandmarkDetector
 from sim.scene import Scene
-from api.errors import WorldError
-from api.robot import Pose2D
 from sim.world import World, start_poses
 
 PHYSICS_RATE_HZ = 120.0
