@@ -145,3 +145,34 @@ def test_stop_ends_a_dry_run_under_way(talk):
     finally:
         stopper.close()
     assert reply.reply.startswith("I stopped trying patrol.")
+
+
+def test_run_on_a_robot_of_a_fleet_in_one_sim_process(sim_factory, daemons):
+    from api import robot as api
+
+    fleet = sim_factory(world="empty", name="cobot", speed=2, args=["--robots", "cobot,cobot2"])
+    seen: list = []
+    handle = fleet.session.declare_subscriber(
+        api.robot_key("cobot2", api.TRUTH),
+        lambda sample: seen.append(api.Truth.from_dict(api.decode_json(
+            sample.payload.to_bytes(), "truth")).robot))
+    try:
+        fleet.wait_for(lambda: bool(seen), 30)
+        start_2, start_1 = seen[-1], fleet.truth.robot
+        daemon = daemons(fleet.endpoint)
+        with connected(daemon, timeout_s=120) as (client, events):
+            teach(client, "forward half a meter", "stop", "save nudge")
+            deadline = time.monotonic() + 30
+            while True:
+                reply = client.instruct("run nudge on cobot 2", timeout_s=120)
+                if reply.command.get("robot") == "cobot2" or time.monotonic() > deadline:
+                    break
+                time.sleep(0.5)
+            assert reply.reply == "Running nudge on cobot2."
+            assert events.wait("outcome", timeout_s=120).data["outcome"] == "completed"
+        fleet.wait_for(lambda: math.hypot(seen[-1].x - start_2.x, seen[-1].y - start_2.y)
+                       > 0.45, 30)
+        assert math.hypot(fleet.truth.robot.x - start_1.x, fleet.truth.robot.y - start_1.y) \
+            < 0.01
+    finally:
+        handle.undeclare()
