@@ -128,3 +128,25 @@ def test_a_cancelled_dry_run_ends_stopped():
     assert result.trace.outcome is Outcome.STOPPED
     assert result.summary.endswith("There the dry run was stopped.")
     assert result.sim_seconds < 10
+
+
+def test_the_assistant_tries_a_task_from_its_robots_pose_and_the_robot_does_not_move(tmp_path):
+    from daemon_fixtures import ScriptedRobot, open_assistant
+    from graph.store import TaskLibrary
+
+    library = TaskLibrary(tmp_path / "tasks")
+    library.save("get coffee", COFFEE)
+    robot = ScriptedRobot()
+    assistant, events = open_assistant(library, tmp_path / "state", robot=robot,
+                                       dry_world="get_coffee_closed")
+    try:
+        before = robot.latest().state.pose
+        reply = assistant.hear("try get coffee")
+        assert reply.command["kind"] == "dry_run"
+        assert "find that Landmark 3 is not seen" in reply.reply
+        assert robot.latest().state.pose == before
+        assert assistant.runs.last_dry_run.trace.outcome is Outcome.SHUTDOWN
+        assert not [e for e in events if str(e.kind) in ("outcome", "step")]
+        assert assistant.lesson.steps == []  # a dry run is no step of a lesson
+    finally:
+        assistant.close()
