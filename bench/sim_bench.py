@@ -40,6 +40,7 @@ import os
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -124,9 +125,12 @@ def egl_probe(width: int, height: int, frames: int, runs: int) -> list[dict]:
     what the detector sees in its frames."""
     rows = []
     for label in PERCEPTION_VIEWS:
-        result = subprocess.run([sys.executable, __file__, "--egl-view", label, "--size", f"{width}x{height}",
-                                 "--frames", str(frames), "--runs", str(runs)],
-                                cwd=REPO, capture_output=True, text=True, timeout=600)
+        # a probe that crashes while its scene is built leaves the marker textures' folder: in here
+        with tempfile.TemporaryDirectory(prefix="teachbot-egl-") as scratch:
+            result = subprocess.run([sys.executable, __file__, "--egl-view", label, "--size",
+                                     f"{width}x{height}", "--frames", str(frames), "--runs", str(runs)],
+                                    cwd=REPO, capture_output=True, text=True, timeout=600,
+                                    env={**os.environ, "TMPDIR": scratch})
         lines = [line for line in result.stdout.splitlines() if line.startswith("{")]
         if result.returncode != 0 or not lines:
             rows.append({"view": label, "renderer": "egl", "size": f"{width}x{height}", "error":
