@@ -118,9 +118,9 @@ class Scene:
         self.robot = self.robots[0]
         for index, pose in enumerate(starts):
             self.set_robot(pose, index)
-        # one renderer per robot camera (it leaves out the body its camera is in)
-        self.renderers = [open_renderer(renderer, self, LIGHT) for _ in starts]
-        self.renderer = self.renderers[0]
+        # one renderer for every robot's camera (they share the camera model); it leaves out the
+        # body around the lens it renders from, and draws the other robots
+        self.renderer = open_renderer(renderer, self, LIGHT)
 
     @property
     def robot_count(self) -> int:
@@ -223,10 +223,10 @@ class Scene:
                 nearest = min(nearest, point[8])
         return nearest
 
-    def render(self, pose: Pose2D, index: int = 0) -> np.ndarray:
-        """Robot `index`'s camera frame from base pose `pose`, by the renderer chosen at start-up
-        (`sim.render_choice`); the marker panels in view are area-integrated (`sim.camera`)."""
-        return self.renderers[index].render(pose)
+    def render(self, pose: Pose2D) -> np.ndarray:
+        """The camera frame from base pose `pose`, by the renderer chosen at start-up
+        (`sim.render_choice`: raster, or TinyRenderer with the marker panels area-integrated)."""
+        return self.renderer.render(pose)
 
     def panel_regions(self, pose: Pose2D, margin_px: int = 2) -> list[Region]:
         """The image rectangles covered by the black marker squares that face the camera from

@@ -153,7 +153,7 @@ class RobotServer:
         self._entities["alive"] = liveliness.declare_token(key[api.ALIVE])
         log.info("robot %r ready in world %r (speed %gx, camera %dx%d, renderer %s)", self.name,
                  self.world.name, self.speed, self.camera.width, self.camera.height,
-                 self.scene.renderers[self.index].name)
+                 self.scene.renderer.name)
 
     def take_inputs(self) -> None:
         """Drain every incoming channel, in the order of the module docstring."""
@@ -230,7 +230,7 @@ class RobotServer:
     def _perceive(self) -> None:
         pose = self.base.pose
         self.scene.set_robot(pose, self.index)
-        self._frame = self.scene.render(pose, self.index)
+        self._frame = self.scene.render(pose)
         seen = self.detector.detect(self._frame)
         self.counters.frames += 1
         self._entities["landmarks"].put(encode(Landmarks(self.t, tuple(seen))))
