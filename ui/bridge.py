@@ -74,6 +74,7 @@ class Bridge:
         self._assistant, self._robot = assistant, robot
         self._alive: dict[str, set[str]] = {"assistant": set(), "robot": set()}
         self._lock = threading.RLock()
+        self._choosing = threading.Lock()
         self._handles: list = []
         self._followers: list = []  # the chosen targets' subscribers
         self._state: dict | None = None
@@ -90,8 +91,7 @@ class Bridge:
         self._handles = [
             liveliness.declare_subscriber(ASSISTANTS_ALIVE, self._on_alive, history=True),
             liveliness.declare_subscriber(ROBOTS_ALIVE, self._on_alive, history=True)]
-        with self._lock:
-            self._follow()
+        self._followers = self._follow(self._assistant, self._robot)
         self._painter = threading.Thread(target=self._paint, name="teachbot-ui-graph",
                                          daemon=True)
         self._painter.start()
@@ -105,9 +105,9 @@ class Bridge:
         self._redraw.set()
         self.camera.close()
         with self._lock:
-            for handle in self._followers + self._handles:
-                _undeclare(handle)
-            self._followers, self._handles = [], []
+            handles, self._followers, self._handles = self._followers + self._handles, [], []
+        for handle in handles:
+            _undeclare(handle)
         if self._painter is not None:
             self._painter.join(timeout=5.0)
 
@@ -149,23 +149,28 @@ class Bridge:
                 api.robot_key(robot, api.ALIVE)
         except TeachbotError as error:
             raise UiError(str(error)) from None
-        with self._lock:
-            changed = (assistant is not None and assistant != self._assistant,
-                       robot is not None and robot != self._robot)
-            if any(changed):
+        with self._choosing:  # one choice at a time
+            with self._lock:
+                changed = (assistant is not None and assistant != self._assistant,
+                           robot is not None and robot != self._robot)
+                if not any(changed):
+                    return self.targets()
                 self._assistant = assistant or self._assistant
                 self._robot = robot or self._robot
-                for handle in self._followers:
-                    _undeclare(handle)
-                self._follow()
-            if changed[0]:
-                self.view.clear()
-                self._refresh.set()
-                self._redraw.set()
-            if changed[1]:
-                self._state, self._landmarks = None, []
-        if any(changed):
-            self.events.publish(self.status())
+                old, self._followers = self._followers, []
+                if changed[1]:
+                    self._state, self._landmarks = None, []
+            # outside the lock: undeclaring waits for a callback that may be waiting for it
+            for handle in old:
+                _undeclare(handle)
+            followers = self._follow(self._assistant, self._robot)
+            with self._lock:
+                self._followers = followers
+        if changed[0]:
+            self.view.clear()
+            self._refresh.set()
+            self._redraw.set()
+        self.events.publish(self.status())
         return self.targets()
 
     def greeting(self) -> list[dict]:
@@ -289,15 +294,16 @@ class Bridge:
         return self._ask(lambda c: c.delete(name))
 
     # -- zenoh's side -------------------------------------------------------------------------
-    def _follow(self) -> None:
-        """Subscribe to the chosen assistant's events and robot's state and landmarks."""
-        client = AssistantClient(self.session, self._assistant, self.timeout_s)
-        self._followers = [
-            client.follow(self._on_event),
-            self.session.declare_subscriber(api.robot_key(self._robot, api.STATE),
-                                            self._on_state),
-            self.session.declare_subscriber(api.robot_key(self._robot, api.LANDMARKS),
-                                            self._on_landmarks)]
+    def _follow(self, assistant: str, robot: str) -> list:
+        """Subscribe to `assistant`'s events and `robot`'s state and landmarks; the
+        subscribers. A sample of a robot no longer chosen is dropped."""
+        client = AssistantClient(self.session, assistant, self.timeout_s)
+        return [
+            client.follow(lambda event: self._on_event(event, assistant)),
+            self.session.declare_subscriber(api.robot_key(robot, api.STATE),
+                                            lambda sample: self._on_state(sample, robot)),
+            self.session.declare_subscriber(api.robot_key(robot, api.LANDMARKS),
+                                            lambda sample: self._on_landmarks(sample, robot))]
 
     def _on_alive(self, sample) -> None:
         import zenoh
@@ -322,12 +328,14 @@ class Bridge:
             self._redraw.set()
         self.events.publish(self.status())
 
-    def _on_event(self, event) -> None:
+    def _on_event(self, event, assistant: str) -> None:
+        if assistant != self._assistant:
+            return
         self.events.publish({"type": "event", "event": event.to_dict()})
         if self.view.follow(event):
             self._redraw.set()
 
-    def _on_state(self, sample) -> None:
+    def _on_state(self, sample, robot: str) -> None:
         try:
             payload = api.decode_json(sample.payload.to_bytes(), "state")
             api.RobotState.from_dict(payload)
@@ -335,6 +343,8 @@ class Bridge:
             return  # not a robot's state: ignored
         now = time.monotonic()
         with self._lock:
+            if robot != self._robot:
+                return
             self._state = payload
             due = now - self._robot_sent_s >= 1.0 / ROBOT_RATE_HZ
             if due:
@@ -342,14 +352,15 @@ class Bridge:
         if due:
             self.events.publish(self._robot_message())
 
-    def _on_landmarks(self, sample) -> None:
+    def _on_landmarks(self, sample, robot: str) -> None:
         try:
             payload = api.decode_json(sample.payload.to_bytes(), "landmarks")
             api.Landmarks.from_dict(payload)
         except RobotError:
             return
         with self._lock:
-            self._landmarks = list(payload.get("landmarks") or [])
+            if robot == self._robot:
+                self._landmarks = list(payload.get("landmarks") or [])
 
     def _robot_message(self) -> dict | None:
         with self._lock:

@@ -77,6 +77,9 @@ def test_targets_come_from_the_alive_tokens(server):
         assert (status["assistant"], status["robot"]) == ("up", "down")
     assert client.post("/api/select", {"robot": "no/slash"}).status == 400
     assert client.post("/api/select", {"robot": "cobot"}).json()["robot"] == "cobot"
+    with client.websocket("/ws") as ws:  # chosen again: its state is followed again
+        assert receive_json(ws)["robot"] == "up"
+        receive_until(ws, lambda m: m["type"] == "robot", "cobot's state")
 
 
 def test_teach_and_run_through_the_server(server):
