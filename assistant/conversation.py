@@ -387,8 +387,9 @@ class Assistant:
         """The recogniser's command, or the transcript parsed again with the robot names that
         are up when it names one of them ("run get coffee on cobot 2")."""
         names = self.robot_names.names()
-        if command is None or len(names) < 2 or (command.understood and command.kind not in (CommandKind.RUN,
-                                                                          CommandKind.DRY_RUN)):
+        if command is None or len(names) < 2:
+            return command
+        if command.understood and command.kind not in (CommandKind.RUN, CommandKind.DRY_RUN):
             return command
         again = parse(text, robots=names)
         if again.understood and getattr(again, "robot", None) is not None:

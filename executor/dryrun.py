@@ -30,15 +30,15 @@ from collections import Counter
 from dataclasses import dataclass, field, replace
 from typing import Callable
 
-from api.robot import (ROBOT_RADIUS_M, LandmarkObservation, Landmarks, MoveReply, MoveRequest,
-                       MoveStatus, Pose2D, Pose3D, RobotState, Twist, wrap_angle)
+from api.robot import (LandmarkObservation, Landmarks, MoveReply, MoveRequest, MoveStatus, Pose2D,
+                       Pose3D, RobotState, Twist, wrap_angle)
 from executor.perception import Perception, snapshot
 from executor.robot import Tick, move_timeout_s
 from executor.runner import Budget, Executor
 from executor.trace import Outcome, StepStatus, Trace
 from graph.codec import decode_condition
-from graph.describe import (condition_goal, condition_state, degrees, describe, meters, number, quantity,
-                            sentence)
+from graph.describe import (condition_goal, condition_state, degrees, describe, meters, number,
+                            quantity, sentence)
 from graph.vertices import Graph
 from sim.base import BaseController, MoveEnded
 from sim.camera import CameraModel

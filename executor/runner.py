@@ -2,8 +2,9 @@
 
 It is a stepper: `step()` runs one vertex and returns a `StepResult`; `run()` loops until the
 run has an outcome ("go to step 5" in correction mode makes the step run step 5's action
-instead, or, when step 5 is a check, run nothing and return no record). Correction mode (a `Corrector`), tracing, speech and
-budgets hook in around `step()`, the way py_trees wraps `tick()` with pre/post handlers. The daemon runs
+instead, or, when step 5 is a check, run nothing and return no record). Correction mode (a
+`Corrector`), tracing, speech and budgets hook in around `step()`, the way py_trees wraps
+`tick()` with pre/post handlers. The daemon runs
 `run()` in a thread, watches each step through `observers`, and calls `stop()` from another
 thread: the current action is aborted at once (the next control tick, or the open-loop move is
 cancelled) and the robot is left with zero velocity.
