@@ -17,7 +17,9 @@ Prints tables. Measures:
   (sim/render_raster.py; also with the markers found in the frame shrunk to half size and their
   corners refined at full size, LandmarkDetector(downscale=2)), and pybullet's EGL plugin on Mesa's software driver (each view in its
   own process; what the detector finds in its frames). For each landmark seen: its distance
-  against TinyRenderer's and the ground truth's, its bearing against TinyRenderer's;
+  against TinyRenderer's and the ground truth's, its bearing against TinyRenderer's. And
+  follow_sign's walker for a minute, the robot turning to face them: of the frames with the
+  sign in view, how many it is found in with each renderer, within 3 m and beyond;
 - sim real-time factor: a `python -m cli sim` process asked for --speed 100 (as fast as it can),
   camera and detector running at 30 Hz of sim time: sim seconds per wall second;
 - robots at 30 Hz perception: K robot processes at --speed 1 side by side; the largest K for
@@ -117,6 +119,40 @@ def perception_rows(width: int, height: int, frames: int, runs: int) -> list[dic
                          "seen": {m.id: m for m in seen}, "truth": truth})
         scene.close()
     return rows
+
+
+def walker_detection(width: int, height: int, seconds: float = 60.0, every_s: float = 1 / 3) -> list[str]:
+    """follow_sign's walker for `seconds` of sim time, the robot at its start turning to face
+    them: of the frames with the sign in view (ground truth), how many each renderer's frame
+    shows it in, within 3 m and beyond (where a 0.2 m marker is small at 320x240)."""
+    from api.robot import Pose2D
+    from sim.camera import CameraModel
+    from sim.perception import LandmarkDetector
+    from sim.render_choice import RASTER, TINY, open_renderer
+    from sim.scene import LIGHT, Scene
+    from sim.world import load_world
+
+    scene = Scene(load_world("follow_sign"), CameraModel(width, height), renderer=TINY)
+    renderers = {name: open_renderer(name, scene, LIGHT) for name in (TINY, RASTER)}
+    detector = LandmarkDetector(scene.camera)
+    start, dt = scene.world.robot, 1 / 30
+    counts = {(near, name): 0 for near in (True, False) for name in (None, TINY, RASTER)}
+    for step in range(int(seconds / dt)):
+        scene.step_movers(dt)
+        if step % round(every_s / dt):
+            continue
+        walker = scene.movers[0][0]
+        pose = Pose2D(start.x, start.y, math.atan2(walker.y - start.y, walker.x - start.x))
+        truth = next(t for t in scene.landmark_truth(pose) if t.id == walker.mover.sign_id)
+        if not truth.in_view:
+            continue
+        near = truth.distance < 3.0
+        counts[(near, None)] += 1
+        for name, renderer in renderers.items():
+            counts[(near, name)] += any(o.id == truth.id for o in detector.detect(renderer.render(pose)))
+    scene.close()
+    return [f"| {width}x{height} | {label} | {counts[(near, None)]} | {counts[(near, TINY)]} | "
+            f"{counts[(near, RASTER)]} |" for near, label in ((True, "within 3 m"), (False, "beyond 3 m"))]
 
 
 def egl_probe(width: int, height: int, frames: int, runs: int) -> list[dict]:
@@ -359,6 +395,12 @@ def main() -> int:
     print()
     for line in perception_table(SIZES, args.frames, args.runs, egl=not args.no_egl):
         print(line)
+    print()
+    print("| camera | follow_sign's walker, the sign | frames in view | seen in TinyRenderer's | seen in raster's |")
+    print("|---|---|---|---|---|")
+    for width, height in SIZES:
+        for line in walker_detection(width, height):
+            print(line)
     print()
     if args.perception_only:
         return 0
