@@ -89,6 +89,7 @@ class Assistant:
         self.resumed_steps = 0
         self.runs = Runs(self, session, robot_name, robot, budget, dry_world=dry_world)
         self.robot_names = RobotNames(session, robot_name)
+        self._latched: set[str] = set()  # robots whose e-stop this assistant latched
         self.dialogue = self._new_dialogue()
         self._lock = threading.RLock()
         self._seq = 0
@@ -425,8 +426,22 @@ class Assistant:
     # -- the e-stop -----------------------------------------------------------------------------
     def estop(self, latched: bool) -> dict:
         """Latch (True) or release (False) the robot's e-stop, as the user asked, and wait until
-        the robot shows it. Latching also stops a run (the executor sees the latch)."""
-        self.runs.link.estop(latched)
+        the robot shows it: the default robot's, and that of the robot a run is on, when it is
+        another one (a release also releases the other robots this assistant latched).
+        Latching also stops a run (the executor sees the latch)."""
+        run = self.runs.current()
+        links = [self.runs.link]
+        if run is not None and run.link is not None and run.link is not self.runs.link:
+            links.insert(0, run.link)  # the moving robot first
+        if not latched:
+            links += [self.runs.links[name] for name in sorted(self._latched)
+                      if self.runs.links.get(name) not in links]
+        for link in links:
+            link.estop(latched)
+            if latched:
+                self._latched.add(link.name)
+            else:
+                self._latched.discard(link.name)
         text = "The e-stop is latched." if latched else "The e-stop is released."
         self.emit(ReplyEvent(text=text, state=self.state))
         return {"estop": latched, "reply": text}

@@ -176,3 +176,26 @@ def test_run_on_a_robot_of_a_fleet_in_one_sim_process(sim_factory, daemons):
             < 0.01
     finally:
         handle.undeclare()
+
+
+def test_the_daemons_estop_latches_the_named_robot_its_run_is_on_and_releases_it(sim_factory,
+                                                                                  daemons):
+    first = sim_factory(world="empty", name="cobot", speed=1)
+    second = sim_factory(world="empty", name="cobot2", speed=1)
+    daemon = daemons(first.endpoint, extra=("--connect", second.endpoint))
+    with connected(daemon, timeout_s=120) as (client, events):
+        teach(client, "forward 3 meters", "stop", "save far")
+        deadline = time.monotonic() + 30
+        while True:
+            reply = client.instruct("run far on cobot 2", timeout_s=120)
+            if reply.command.get("robot") == "cobot2" or time.monotonic() > deadline:
+                break
+            time.sleep(0.5)
+        assert reply.reply == "Running far on cobot2."
+        time.sleep(1.0)  # the move is under way
+        assert client.estop(True)["estop"] is True
+        assert events.wait("outcome", timeout_s=120).data["outcome"] == "stopped"
+        assert second.state.estop and first.state.estop
+        assert client.release()["estop"] is False
+        second.wait_for(lambda: not second.state.estop, 30)
+        assert not first.state.estop
