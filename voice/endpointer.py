@@ -92,6 +92,10 @@ class VadConfig:
     # speech-like noise (babble), judged from the speech-band levels of the chunks before the
     # start: their 90th percentile this far above their quietest (steady noises: <= 2 dB)
     babble_spread_db: float = 3.0
+    # ...and at most this far: babble never falls silent (on the fixtures it spreads by 4-17 dB),
+    # while speech heard before the start (a recording that begins with the first word) falls
+    # between its words to the room's floor, or to digital silence
+    babble_max_spread_db: float = 24.0
     babble_step_db: float = 0.75  # ...and change from chunk to chunk by this much (median;
     # steady noises 0.1-0.9 dB on the fixtures, babble 0.8-12)
     babble_chunks: int = 3  # at least this many chunks (90 ms) before the onset to judge
@@ -274,17 +278,13 @@ class Endpointer:
         """The speech-band level speech must keep in speech-like noise (None: steady noise, or
         too little heard before the start to tell)."""
         c = self.config
-        # the last chunks before the start may hold the first, soft sound of the speech itself;
-        # when there are too few before them, the start was noise itself (a burst of babble
-        # soon after the button), and the chunks that started it are judged with the rest
-        levels = list(self.noise_band_levels)[:-BABBLE_ONSET_CHUNKS]
-        if len(levels) < c.babble_chunks:
-            levels = [*self.noise_band_levels, *(speech_band_dbfs(x) for x in self.candidate)]
+        # the last chunks before the start may hold the first, soft sound of the speech itself
+        levels = np.array(self.noise_band_levels)[:-BABBLE_ONSET_CHUNKS]
         if len(levels) < c.babble_chunks:
             return None
-        levels = np.array(levels)
         upper = float(np.percentile(levels, 90))
-        if upper - float(levels.min()) < c.babble_spread_db or \
+        spread = upper - float(levels.min())
+        if not c.babble_spread_db <= spread <= c.babble_max_spread_db or \
                 float(np.median(np.abs(np.diff(levels)))) < c.babble_step_db:
             return None
         return upper + c.babble_margin_db
