@@ -634,10 +634,8 @@ def _clean_name(words: Sequence[str]) -> str:
     if len(words) > 1 and words[-1] == "task":
         words = words[:-1]
     name = " ".join(words)
-    if not name or all(w in keywords.NAME_FILLER | keywords.POLITE_WORDS | keywords.POINTING_WORDS
-                       for w in words):
-        return ""
-    return name
+    pointing = keywords.NAME_FILLER | keywords.POLITE_WORDS | keywords.POINTING_WORDS
+    return "" if not name or all(w in pointing for w in words) else name
 
 
 def _name_and_robot(u: _Pieces, words: list[str]) -> tuple[list[str], str | None]:

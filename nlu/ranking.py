@@ -529,7 +529,8 @@ def _leaves(data, path: str = "") -> dict[str, object]:
         return {k: v for key, value in data.items() if key not in ("text", "reply")
                 for k, v in _leaves(value, f"{path}.{key}").items()}
     if isinstance(data, list):  # a sequence's commands, each on its own
-        return {k: v for i, item in enumerate(data) for k, v in _leaves(item, f"{path}[{i}]").items()}
+        return {k: v for i, item in enumerate(data)
+                for k, v in _leaves(item, f"{path}[{i}]").items()}
     return {path: data}
 
 

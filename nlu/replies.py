@@ -156,7 +156,8 @@ def cannot_dry_run(name: str) -> str:
 
 
 def cannot_run_on(name: str, robot: str) -> str:
-    return f"I cannot run a task on {robot} here. Run it with: teachbot run \"{name}\" --robot {robot}."
+    return (f"I cannot run a task on {robot} here. Run it with: teachbot run \"{name}\" "
+            f"--robot {robot}.")
 STEP_NUMBER = "Steps are numbered from 1. Which step do you mean?"
 
 
