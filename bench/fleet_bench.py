@@ -22,7 +22,9 @@ and searched for markers), then:
 - end of speech -> robot moving: the recorded "run get coffee" sent to the daemon (its default
   robot cobot1, reset to its start first), the VAD's hangover plus the wall time from the
   daemon's end-of-speech decision until cobot1's `state`, through the router, shows motion;
-  --runs times.
+  --runs times; and once, before the K runs, with no router: cobot1's sim listening on its
+  host, a second daemon linked to it directly, the probe linked to that daemon (what the router
+  adds is the difference of the medians at K = 1).
 The largest K that holds 30 Hz is the largest whose slowest robot publishes >= 29.5 frames/s.
 `--one-process` runs the K robots in one world instead (one `teachbot sim --robots` process on
 robot host 1, the empty world, which has room for eight side by side): each robot's CPU and RSS
@@ -52,6 +54,8 @@ sys.path.insert(0, str(REPO / "bench"))
 sys.path.insert(0, str(REPO))
 
 from percentiles import percentile  # noqa: E402  (bench/percentiles.py)
+
+from api.assistant import DEFAULT_ASSISTANT  # noqa: E402
 
 ROUTER_PORT, DIRECT_PORT = 7447, 7460
 ECHO = b"teachbot-bench-0"  # 16 bytes
@@ -135,11 +139,7 @@ def probe_rates(args: argparse.Namespace) -> int:
 
 def probe_latency(args: argparse.Namespace) -> int:
     """Query the two echoes in turn, then time spoken runs; print the samples as JSON."""
-    import threading
-
-    from api import robot as api
     from api.session import open_session
-    from assistant.client import AssistantClient
 
     routed = open_session(connect=[args.router], mode="client")
     direct = open_session(connect=[args.direct], listen=[])
@@ -151,7 +151,34 @@ def probe_latency(args: argparse.Namespace) -> int:
             value = _ask(session, key)
             if value is not None:
                 samples[label].append(value)
-    client = AssistantClient(routed, timeout_s=120)
+    samples["moving"] = moving_latencies(routed, DEFAULT_ASSISTANT, args.recording, args.runs)
+    routed.close()
+    direct.close()
+    print(json.dumps(samples))
+    return 0
+
+
+def probe_moving(args: argparse.Namespace) -> int:
+    """Time spoken runs through a daemon reached over a direct link (no router)."""
+    from api.session import open_session
+
+    session = open_session(connect=[args.direct], listen=[])
+    samples = moving_latencies(session, args.assistant, args.recording, args.runs)
+    session.close()
+    print(json.dumps({"moving": samples}))
+    return 0
+
+
+def moving_latencies(session, assistant: str, recording: str, runs: int) -> list[float]:
+    """End of speech -> cobot1 moving, `runs` times: cobot1 reset to its start, the recorded
+    "run get coffee" sent to `assistant`, the hangover plus the wall time from the daemon's
+    end-of-speech decision to the first `state` that shows motion; then "stop"."""
+    import threading
+
+    from api import robot as api
+    from assistant.client import AssistantClient
+
+    client = AssistantClient(session, assistant, timeout_s=120)
     client.wait_alive(60)
     moving_at: list[float] = []
     lock = threading.Lock()
@@ -162,15 +189,16 @@ def probe_latency(args: argparse.Namespace) -> int:
             with lock:
                 moving_at.append(time.time())
 
-    sub = routed.declare_subscriber(api.robot_key("cobot1", api.STATE), on_state)
-    recording = Path(args.recording).read_bytes()
-    for _ in range(args.runs):
-        for reply in routed.get(api.robot_key("cobot1", api.RESET), payload=b"{}", timeout=30):
+    sub = session.declare_subscriber(api.robot_key("cobot1", api.STATE), on_state)
+    data = Path(recording).read_bytes()
+    samples = []
+    for _ in range(runs):
+        for _reply in session.get(api.robot_key("cobot1", api.RESET), payload=b"{}", timeout=30):
             break
         time.sleep(0.5)
         with lock:
             moving_at.clear()
-        reply = client.audio(recording)
+        reply = client.audio(data)
         decided, hangover = reply.timing.get("decided"), reply.timing.get("hangover_s") or 0.0
         deadline = time.monotonic() + 30
         first = None
@@ -179,14 +207,11 @@ def probe_latency(args: argparse.Namespace) -> int:
                 first = next((t for t in moving_at if t >= decided), None)
             time.sleep(0.002)
         if first is not None:
-            samples["moving"].append(hangover + first - decided)
+            samples.append(hangover + first - decided)
         client.instruct("stop")
         time.sleep(1.0)
     sub.undeclare()
-    routed.close()
-    direct.close()
-    print(json.dumps(samples))
-    return 0
+    return samples
 
 
 def _ask(session, key: str) -> float | None:
@@ -278,6 +303,38 @@ def _rates(net, endpoint: str, names: list[str], window: float) -> dict:
     return json.loads(result.stdout.strip().splitlines()[-1])
 
 
+def baseline(net, root: Path, args) -> list[float]:
+    """End of speech -> moving with no router: cobot1's sim a peer listening on robot host 1, a
+    second daemon ("direct") linked to it, the probe linked to that daemon; then both stop."""
+    from daemon_fixtures import teachbot
+
+    robot = f"tcp/{net['robot1'].address}:{DIRECT_PORT + 1}"
+    assistant = f"tcp/{net['operator'].address}:{DIRECT_PORT + 2}"
+    sim = net["robot1"].start(teachbot("sim", "--world", "get_coffee", "--name", "cobot1",
+                                       "--listen", robot), "direct-sim", cwd=REPO)
+    daemon = net["operator"].start(teachbot(
+        "daemon", "--name", "direct", "--robot", "cobot1", "--tasks", root / "tasks",
+        "--state", root / "direct-state", "--no-speaker", "--say-to", root / "direct-say",
+        "--connect", robot, "--listen", assistant), "direct-daemon", cwd=REPO)
+    try:
+        sim.wait_log("ready in world", START_TIMEOUT_S)
+        daemon.wait_log("ready:", START_TIMEOUT_S)
+        result = net["operator"].run(this("probe-moving", "--direct", assistant, "--assistant",
+                                          "direct", "--runs", args.runs, "--recording",
+                                          args.recording), 600, cwd=REPO)
+        if result.returncode:
+            raise RuntimeError(f"direct probe failed:\n{result.stderr[-3000:]}")
+        return json.loads(result.stdout.strip().splitlines()[-1])["moving"]
+    finally:
+        for process in (daemon.process, sim.process):
+            process.terminate()
+        for process in (daemon.process, sim.process):
+            try:
+                process.wait(30)
+            except Exception:  # noqa: BLE001
+                process.kill()
+
+
 def run_bench(args: argparse.Namespace) -> int:
     from daemon_fixtures import teachbot
     from netns import Network
@@ -308,17 +365,19 @@ def run_bench(args: argparse.Namespace) -> int:
         for echo in echoes:
             echo.wait_log("echo ready", START_TIMEOUT_S)
         processes = {"router": router.process, "assistant": daemon.process}
+        direct_moving = baseline(net, root, args)
         for size in SIZES:
             for k in ks:
                 row = measure(net, endpoint, processes, k, size, args)
                 rows.append(row)
                 print(f"measured K={k} at {row['size']} ({time.monotonic() - started:.0f} s)",
                       file=sys.stderr, flush=True)
-    print_table(rows, time.monotonic() - started, args.one_process)
+    print_table(rows, time.monotonic() - started, args.one_process, direct_moving)
     return 0
 
 
-def print_table(rows: list[dict], took_s: float, one_process: bool = False) -> None:
+def print_table(rows: list[dict], took_s: float, one_process: bool = False,
+                direct_moving: list[float] = ()) -> None:
     how = (f"all K robots in one `sim --robots` process on one host ({ONE_PROCESS_WORLD} world; "
            "per robot: the process's CPU and RSS / K)" if one_process else
            "one robot per network namespace, a process each (get_coffee world)")
@@ -355,6 +414,13 @@ def print_table(rows: list[dict], took_s: float, one_process: bool = False) -> N
               f"{percentile(d, 0.5) * ms:.2f} / {percentile(d, 0.99) * ms:.2f} | "
               f"{(percentile(r, 0.5) - percentile(d, 0.5)) * ms:.2f} / "
               f"{(percentile(r, 0.99) - percentile(d, 0.99)) * ms:.2f} | {moving} |")
+    routed_one = next((row["latency"]["moving"] for row in rows
+                       if row["k"] == 1 and row["latency"]), [])
+    if direct_moving and routed_one:
+        direct, routed = percentile(direct_moving, 0.5), percentile(routed_one, 0.5)
+        print(f"\nend of speech -> robot moving with one robot and no router (the daemon linked "
+              f"to the sim directly): {direct * ms:.0f} ms (median of {len(direct_moving)} runs); "
+              f"the router adds {(routed - direct) * ms:.0f} ms at K=1")
     for size in dict.fromkeys(row["size"] for row in rows):
         holding = [row["k"] for row in rows if row["size"] == size
                    and min(row["rates"][n] for n in row["robots"]) >= HOLDS_HZ]
@@ -389,9 +455,13 @@ def main() -> int:
         latency.add_argument(flag, required=True)
     latency.add_argument("--queries", type=int, required=True)
     latency.add_argument("--runs", type=int, required=True)
+    moving = commands.add_parser("probe-moving")
+    for flag in ("--direct", "--assistant", "--recording"):
+        moving.add_argument(flag, required=True)
+    moving.add_argument("--runs", type=int, required=True)
     args = parser.parse_args()
-    handler = {"echo": serve_echo, "probe-rates": probe_rates,
-               "probe-latency": probe_latency}.get(args.command, run_bench)
+    handler = {"echo": serve_echo, "probe-rates": probe_rates, "probe-latency": probe_latency,
+               "probe-moving": probe_moving}.get(args.command, run_bench)
     return handler(args)
 
 
