@@ -15,6 +15,12 @@
 
 Without the recordings (a checkout without audio_fixtures/) the same conversation is typed
 instead, and the demo says so. `--typed` asks for that explicitly.
+
+With `--ui` the paper plays in the browser too: the demo's assistant serves its zenoh API
+(assistant/server.py, as `teachbot daemon` does, under the default assistant name) on a free
+loopback port, `teachbot ui` starts as a second child process, a client of it and of the sim,
+and the demo waits for a page to open before it teaches, paces the utterances so a viewer can
+follow, and keeps the page up after the summary until Ctrl-C.
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ import sys
 import time
 from pathlib import Path
 
+from api.assistant import DEFAULT_ASSISTANT
 from executor.trace import step_line
 from graph.codec import encode_action, encode_condition
 
@@ -38,6 +45,10 @@ WORLD = "get_coffee"
 DEFAULT_SPEED = 3.0
 COFFEE = "I would like to order a cup of coffee"
 SPEECH_TIMEOUT_S = 120.0  # wall s to wait for the replies still being spoken before the summary
+DEFAULT_UI_PORT = 8765
+DEFAULT_UI_WAIT_S = 60.0  # wall s to wait for a page to open before teaching
+UI_PACE_S = 1.5  # wall s between the utterances with --ui, so a viewer can follow
+UI_START_TIMEOUT_S = 60.0
 
 # Figure 5a, the instruction conversation for the "get coffee" task (user side).
 GET_COFFEE = (
@@ -63,7 +74,15 @@ answered, save the task as "get coffee" in the task library, draw its instructio
 (OUT/get-coffee.svg and .dot), run it in the sim until the robot is at the cafe counter and
 asks for coffee (spoken to OUT/speech/*.wav, and to the speaker when there is one), and print a
 summary. Takes well under a minute; every process it starts is stopped.
-"""
+
+With --ui, watch it in the browser: the demo serves its assistant's zenoh API (as `teachbot
+daemon` does, name "teachbot"), starts `teachbot ui` on 127.0.0.1:--ui-port as a child process,
+prints "Open http://127.0.0.1:PORT/ to watch", and waits up to --ui-wait seconds for a page to
+open it (teaching starts as soon as one has). The page shows the conversation, the graph
+growing step by step, the run with the vertex about to run highlighted, and the robot's camera.
+The utterances are paced (%.1f s apart) so they can be followed. After the summary the page
+stays up until Ctrl-C; then every child process is stopped.
+""" % UI_PACE_S
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -87,65 +106,131 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--secure", metavar="DIR", type=Path, default=None,
                         help="run the sim and talk to it with the set-up made by "
                              "`teachbot secure init DIR` (mutual TLS, user/password, the ACL)")
+    parser.add_argument("--ui", action="store_true",
+                        help="show it all in the browser too (teachbot ui as a child process); "
+                             "keeps the page up after the summary until Ctrl-C")
+    parser.add_argument("--ui-port", type=int, default=DEFAULT_UI_PORT, metavar="PORT",
+                        help=f"with --ui: the page's port on 127.0.0.1 (default: "
+                             f"{DEFAULT_UI_PORT})")
+    parser.add_argument("--ui-wait", type=float, default=DEFAULT_UI_WAIT_S, metavar="SECONDS",
+                        help=f"with --ui: wait up to SECONDS for a page to open before teaching "
+                             f"(teaching starts as soon as one has; 0: do not wait; default: "
+                             f"{DEFAULT_UI_WAIT_S:g})")
     add_tasks_argument(parser)
     parser.set_defaults(func=run_demo)
 
 
 def run_demo(args: argparse.Namespace) -> int:
-    """The demo's steps, in order; each prints what it did."""
+    """The demo's steps, in order; each prints what it did. With --ui, the page's server runs
+    beside them, and stays up after the summary until Ctrl-C (or SIGTERM)."""
     from cli.tasks import library_from_args
 
+    if args.ui:
+        check_ui_arguments(args)
     library = library_from_args(args)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     recordings = None if args.typed else recorded_conversation()
     started = time.monotonic()
-    with DemoRobot(out, args.speed, enabled=not args.no_run, secure=args.secure) as robot:
-        assistant, printer = make_assistant(library, robot, out, args.no_speaker)
-        try:
-            if recordings is None:
-                why = "--typed" if args.typed else f"no recordings in {FIXTURES}"
-                print(f"== Teaching \"{TASK_NAME}\" (Figure 5), typed ({why}) ==")
-                for text in (*GET_COFFEE, f"Save {TASK_NAME}"):
-                    print(f"User: {text}", flush=True)
-                    assistant.hear(text, source="typed")
-            else:
-                print(f"== Teaching \"{TASK_NAME}\" (Figure 5), spoken: {len(recordings) - 1} "
-                      f"recordings through VAD + Vosk ==", flush=True)
-                for path in recordings[:-1]:
-                    assistant.hear_heard(assistant.ears.hear_file(path), source=path.name)
-            print("\n== Saved ==")
-            saved = [turn.saved for turn in assistant.dialogue.turns if turn.saved is not None]
-            if not library.exists(TASK_NAME) or not saved:
-                print("teachbot: error: the task was not saved", file=sys.stderr)
-                return 1
-            graph = library.load(TASK_NAME)
-            print(f"\"{TASK_NAME}\" is in the task library: {saved[-1]}")
-            print("\n== Drawing ==")
-            pictures = draw_step(graph, out)
-            for picture in pictures:
-                print(f"Drew the instruction graph to {picture}")
-            trace = None
-            if robot.enabled:
-                print(f"\n== Running \"{TASK_NAME}\" in the sim ({WORLD}, {args.speed:g}x real "
-                      f"time) ==", flush=True)
-                if recordings is None:
-                    print(f"User: run {TASK_NAME}", flush=True)
-                    assistant.hear(f"run {TASK_NAME}", source="typed")
-                else:
-                    assistant.hear_heard(assistant.ears.hear_file(recordings[-1]),
-                                         source=recordings[-1].name)
-                assistant.wait_idle(300)
-                trace = assistant.last_trace
-                if trace is not None:
-                    trace.write(out / "trace.json")
-            assistant.mouth.wait_quiet(SPEECH_TIMEOUT_S)  # every reply's WAV is written
-            summary(printer, graph, pictures, trace, robot, out, library, started)
-            if trace is not None and str(trace.outcome) not in ("completed", "shutdown"):
-                return 1
-            return 0
-        finally:
-            assistant.close()
+    if args.ui:
+        signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        with DemoRobot(out, args.speed, enabled=not args.no_run, secure=args.secure,
+                       serve=args.ui) as robot:
+            name = DEFAULT_ASSISTANT if args.ui else "demo"
+            assistant, printer = make_assistant(library, robot, out, args.no_speaker, name)
+            try:
+                if not args.ui:
+                    return play(args, library, assistant, printer, robot, recordings, started)
+                with DemoPage(robot, assistant, out, args.ui_port) as page:
+                    print(f"Open {page.url} to watch", flush=True)
+                    page.wait_for_viewer(args.ui_wait)
+                    code = play(args, library, assistant, printer, robot, recordings, started,
+                                pace_s=UI_PACE_S)
+                    page.keep_up()
+                    return code
+            finally:
+                assistant.close()
+    finally:
+        if args.ui:
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def check_ui_arguments(args: argparse.Namespace) -> None:
+    """--ui needs the sim, and a TCP port; the demo's page is plain HTTP on loopback."""
+    from api.errors import TeachbotError
+
+    if args.no_run:
+        raise TeachbotError("--ui shows the robot too: drop --no-run")
+    if args.secure is not None:
+        raise TeachbotError("--ui with --secure: the demo's page is plain HTTP on loopback; "
+                            "run `teachbot ui --secure DIR` beside a secure daemon instead")
+    if not 0 < args.ui_port < 65536:
+        raise TeachbotError(f"--ui-port {args.ui_port} is not a TCP port (1-65535)")
+    if args.ui_wait < 0:
+        raise TeachbotError(f"--ui-wait {args.ui_wait:g} is not a number of seconds (0 or more)")
+
+
+def play(args, library, assistant, printer, robot, recordings, started, pace_s: float = 0.0) -> int:
+    """Teach, save, draw, run and sum up; 0 when the task was saved and the run ended well.
+    `pace_s`: wall seconds between two utterances (for a viewer of the page)."""
+    first = True
+
+    def pace() -> None:
+        nonlocal first
+        if pace_s and not first:
+            assistant.wait_idle(60)
+            time.sleep(pace_s)
+        first = False
+
+    if recordings is None:
+        why = "--typed" if args.typed else f"no recordings in {FIXTURES}"
+        print(f"== Teaching \"{TASK_NAME}\" (Figure 5), typed ({why}) ==")
+        for text in (*GET_COFFEE, f"Save {TASK_NAME}"):
+            pace()
+            print(f"User: {text}", flush=True)
+            assistant.hear(text, source="typed")
+    else:
+        print(f"== Teaching \"{TASK_NAME}\" (Figure 5), spoken: {len(recordings) - 1} "
+              f"recordings through VAD + Vosk ==", flush=True)
+        for path in recordings[:-1]:
+            pace()
+            assistant.hear_heard(assistant.ears.hear_file(path), source=path.name)
+    print("\n== Saved ==")
+    saved = [turn.saved for turn in assistant.dialogue.turns if turn.saved is not None]
+    if not library.exists(TASK_NAME) or not saved:
+        print("teachbot: error: the task was not saved", file=sys.stderr)
+        return 1
+    graph = library.load(TASK_NAME)
+    print(f"\"{TASK_NAME}\" is in the task library: {saved[-1]}")
+    print("\n== Drawing ==")
+    pictures = draw_step(graph, args.out)
+    for picture in pictures:
+        print(f"Drew the instruction graph to {picture}")
+    trace = None
+    if robot.enabled:
+        print(f"\n== Running \"{TASK_NAME}\" in the sim ({WORLD}, {args.speed:g}x real "
+              f"time) ==", flush=True)
+        pace()
+        if recordings is None:
+            print(f"User: run {TASK_NAME}", flush=True)
+            assistant.hear(f"run {TASK_NAME}", source="typed")
+        else:
+            assistant.hear_heard(assistant.ears.hear_file(recordings[-1]),
+                                 source=recordings[-1].name)
+        assistant.wait_idle(300)
+        trace = assistant.last_trace
+        if trace is not None:
+            trace.write(args.out / "trace.json")
+    assistant.mouth.wait_quiet(SPEECH_TIMEOUT_S)  # every reply's WAV is written
+    summary(printer, graph, pictures, trace, robot, args.out, library, started)
+    if trace is not None and str(trace.outcome) not in ("completed", "shutdown"):
+        return 1
+    return 0
 
 
 def recorded_conversation() -> list[Path] | None:
@@ -193,7 +278,8 @@ class _Printer:
             print(f"teachbot: error: {d.get('error')}", flush=True)
 
 
-def make_assistant(library, robot: "DemoRobot", out: Path, no_speaker: bool):
+def make_assistant(library, robot: "DemoRobot", out: Path, no_speaker: bool,
+                   name: str = "demo"):
     from assistant.conversation import Assistant
     from assistant.ears import Ears
     from executor.speech import TextToSpeech
@@ -201,7 +287,7 @@ def make_assistant(library, robot: "DemoRobot", out: Path, no_speaker: bool):
     printer = _Printer()
     speaker = TextToSpeech(out / "speech", device=False if no_speaker else True,
                            warn=lambda message: print(f"(speech: {message})", flush=True))
-    assistant = Assistant(library, name="demo", session=robot.session, speaker=speaker,
+    assistant = Assistant(library, name=name, session=robot.session, speaker=speaker,
                           ears=Ears(), listeners=[printer])
     return assistant.open(), printer
 
@@ -209,10 +295,15 @@ def make_assistant(library, robot: "DemoRobot", out: Path, no_speaker: bool):
 class DemoRobot:
     """The sim as a child process on a free loopback port, and a zenoh session joined to it."""
 
-    def __init__(self, out: Path, speed: float, enabled: bool = True, secure: Path | None = None):
+    def __init__(self, out: Path, speed: float, enabled: bool = True, secure: Path | None = None,
+                 serve: bool = False):
         """`secure`: a `teachbot secure init` directory; the sim is then the robot role on a
-        tls/ port, and the demo's session the assistant role (it runs the task)."""
+        tls/ port, and the demo's session the assistant role (it runs the task). `serve`: the
+        demo's session listens too, on a free loopback port (`listen_endpoint`), for the page's
+        server to reach the assistant's API."""
         self.out, self.speed, self.enabled, self.secure = out, speed, enabled, secure
+        self.serve = serve
+        self.endpoint = self.listen_endpoint = None
         self.process = None
         self.session = None
         self.truth = None
@@ -229,6 +320,11 @@ class DemoRobot:
         if self.secure is not None:
             endpoint = endpoint.replace("tcp/", "tls/", 1)
             secure = ["--secure", str(self.secure)]
+        self.endpoint = endpoint
+        listen = []
+        if self.serve:
+            self.listen_endpoint = free_endpoint()
+            listen = [self.listen_endpoint]
         self._log = open(self.log_path, "wb")
         self.process = subprocess.Popen(
             [sys.executable, "-m", "cli", "sim", "--world", WORLD, "--speed", str(self.speed),
@@ -237,7 +333,7 @@ class DemoRobot:
         print(f"(started the sim, pid {self.process.pid}, world {WORLD}, on {endpoint}; "
               f"log {self.log_path})", flush=True)
         try:
-            self.session = open_session(connect=[endpoint], listen=[], secure=self.secure,
+            self.session = open_session(connect=[endpoint], listen=listen, secure=self.secure,
                                         role="assistant")
             self._wait_alive()
         except BaseException:
@@ -282,6 +378,106 @@ class DemoRobot:
                     self.process.wait(10)
             print(f"(stopped the sim, pid {self.process.pid})", flush=True)
             self._log.close()
+
+
+class DemoPage:
+    """The web page of the demo: its assistant's zenoh API served on the robot's session (as
+    `teachbot daemon` serves it), and `teachbot ui` as a child process, a client of that API and
+    of the sim, on 127.0.0.1:`port`."""
+
+    def __init__(self, robot: DemoRobot, assistant, out: Path, port: int):
+        self.robot, self.assistant, self.port = robot, assistant, port
+        self.url = f"http://127.0.0.1:{port}/"
+        self.log_path = out / "ui.log"
+        self.server = None
+        self.process = None
+
+    def __enter__(self) -> "DemoPage":
+        from assistant.server import AssistantServer
+
+        self.server = AssistantServer(self.robot.session, self.assistant, DEFAULT_ASSISTANT)
+        try:
+            self.server.open()
+            self._log = open(self.log_path, "wb")
+            self.process = subprocess.Popen(
+                [sys.executable, "-m", "cli", "ui", "--assistant", DEFAULT_ASSISTANT,
+                 "--port", str(self.port), "--connect", self.robot.listen_endpoint,
+                 "--connect", self.robot.endpoint], stdout=self._log, stderr=subprocess.STDOUT,
+                env=dict(os.environ, PYTHONUNBUFFERED="1"))
+            print(f"(started the page's server, pid {self.process.pid}, on {self.url}; "
+                  f"log {self.log_path})", flush=True)
+            self._wait_up()
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
+        return self
+
+    def targets(self) -> dict | None:
+        """The page server's /api/targets, or None while it does not answer."""
+        import urllib.error
+        import urllib.request
+
+        try:
+            with urllib.request.urlopen(self.url + "api/targets", timeout=5) as response:
+                return json.loads(response.read())
+        except (OSError, urllib.error.URLError, ValueError):
+            return None
+
+    def _wait_up(self) -> None:
+        """Until the server answers and sees the assistant and the robot up."""
+        from api.errors import TeachbotError
+
+        deadline = time.monotonic() + UI_START_TIMEOUT_S
+        while True:
+            targets = self.targets()
+            if targets and DEFAULT_ASSISTANT in targets.get("assistants", ()) \
+                    and "cobot" in targets.get("robots", ()):
+                return
+            if self.process.poll() is not None or time.monotonic() > deadline:
+                raise TeachbotError(f"the page's server did not start on port {self.port}: "
+                                    f"{self.log_path.read_text(errors='replace')[-1500:]}")
+            time.sleep(0.2)
+
+    def wait_for_viewer(self, timeout_s: float) -> None:
+        """Wait up to `timeout_s` for a page to be open (the server's count of its /ws clients,
+        `pages`); a server that does not count them is given the whole time."""
+        if timeout_s <= 0:
+            return
+        print(f"(waiting up to {timeout_s:g} s for the page to be opened)", flush=True)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            targets = self.targets() or {}
+            if targets.get("pages", 0) > 0:
+                print("(a page is watching)", flush=True)
+                time.sleep(1.0)  # its first graph and status are shown
+                return
+            time.sleep(0.25)
+
+    def keep_up(self) -> None:
+        """Keep the page up until Ctrl-C or SIGTERM."""
+        print(f"\nThe page stays up at {self.url}; press Ctrl-C to stop.", flush=True)
+        try:
+            while self.process.poll() is None:
+                time.sleep(0.5)
+            print(f"(the page's server exited with {self.process.returncode})", flush=True)
+        except KeyboardInterrupt:
+            pass
+
+    def __exit__(self, *exc) -> None:
+        if self.process is not None:
+            if self.process.poll() is None:
+                self.process.send_signal(signal.SIGTERM)
+                try:
+                    self.process.wait(10)
+                except subprocess.TimeoutExpired:
+                    self.process.kill()
+                    self.process.wait(10)
+            print(f"(stopped the page's server, pid {self.process.pid})", flush=True)
+            self._log.close()
+            self.process = None
+        if self.server is not None:
+            self.server.close()
+            self.server = None
 
 
 def summary(printer: _Printer, graph, pictures, trace, robot: DemoRobot, out: Path, library,
