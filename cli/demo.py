@@ -132,8 +132,9 @@ def run_demo(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     recordings = None if args.typed else recorded_conversation()
     started = time.monotonic()
-    if args.ui:
-        signal.signal(signal.SIGTERM, _interrupt)
+    if args.ui:  # Ctrl-C ends the demo even when started with SIGINT ignored (in the background)
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, _interrupt)
     try:
         with DemoRobot(out, args.speed, enabled=not args.no_run, secure=args.secure,
                        serve=args.ui) as robot:
@@ -154,6 +155,7 @@ def run_demo(args: argparse.Namespace) -> int:
     finally:
         if args.ui:
             signal.signal(signal.SIGTERM, signal.SIG_DFL)
+            signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def _interrupt(signum, frame):
