@@ -58,11 +58,21 @@ export class GraphView {
     this.box.scrollLeft = scrollLeft;
     const current = this.svg.querySelector("g.node.current, g.current");
     const id = current ? current.id : null;
-    if (current && id !== this.currentId) {
-      current.scrollIntoView({block: "nearest", inline: "nearest"});
-    }
+    if (current && id !== this.currentId) this.reveal(current);
     this.currentId = id;
     return id;
+  }
+
+  /** Scrolls the box (only the box, never the page) so that `node` is in view, centred. */
+  reveal(node) {
+    const box = this.box.getBoundingClientRect();
+    const at = node.getBoundingClientRect();
+    if (at.top < box.top || at.bottom > box.bottom) {
+      this.box.scrollTop += at.top - box.top - (box.height - at.height) / 2;
+    }
+    if (at.left < box.left || at.right > box.right) {
+      this.box.scrollLeft += at.left - box.left - (box.width - at.width) / 2;
+    }
   }
 
   zoom(factor) {
