@@ -428,12 +428,13 @@ class DemoPage:
     def _wait_up(self) -> None:
         """Until the server answers and sees the assistant and the robot up."""
         from api.errors import TeachbotError
+        from api.robot import DEFAULT_ROBOT
 
         deadline = time.monotonic() + UI_START_TIMEOUT_S
         while True:
             targets = self.targets()
             if targets and DEFAULT_ASSISTANT in targets.get("assistants", ()) \
-                    and "cobot" in targets.get("robots", ()):
+                    and DEFAULT_ROBOT in targets.get("robots", ()):
                 return
             if self.process.poll() is not None or time.monotonic() > deadline:
                 raise TeachbotError(f"the page's server did not start on port {self.port}: "
