@@ -178,8 +178,10 @@ class SaidEvent(Event):
     """A Say action during a run."""
 
     KIND = EventKind.SAID
+    OPTIONAL = ("robot",)
 
     text: str
+    robot: str | None = None  # the robot whose run said it
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -188,7 +190,7 @@ class GraphEvent(Event):
     a lesson (source "lesson"), `run_state` for a run (source "run")."""
 
     KIND = EventKind.GRAPH
-    OPTIONAL = ("depth", "finished", "run_state")
+    OPTIONAL = ("depth", "finished", "run_state", "robot")
 
     state: State
     task: str | None
@@ -198,6 +200,7 @@ class GraphEvent(Event):
     depth: int | None = None  # open blocks of the lesson
     finished: bool | None = None  # the lesson has ended
     run_state: str | None = None  # assistant.runs.RunState
+    robot: str | None = None  # a run: the robot it runs on
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -205,12 +208,13 @@ class StateEvent(Event):
     """A run started (with its `graph` and whether it runs in correction mode) or ended."""
 
     KIND = EventKind.STATE
-    OPTIONAL = ("graph", "correct")
+    OPTIONAL = ("graph", "correct", "robot")
 
     state: State
     task: str | None
     graph: dict | None = None  # TASK_JSON, at the start
     correct: bool | None = None  # at the start
+    robot: str | None = None  # the robot the run that started or ended is on
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -218,10 +222,12 @@ class StepEvent(Event):
     """One vertex was executed: its trace record (as `teachbot run --trace`) and the next."""
 
     KIND = EventKind.STEP
+    OPTIONAL = ("robot",)
 
     task: str
     record: dict
     current: int | None
+    robot: str | None = None  # the robot the run is on
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -230,6 +236,7 @@ class OutcomeEvent(Event):
     "robot lost" when an error came from the robot going away."""
 
     KIND = EventKind.OUTCOME
+    OPTIONAL = ("robot",)
 
     task: str
     outcome: str
@@ -240,6 +247,7 @@ class OutcomeEvent(Event):
     steps: int  # executed steps
     saved: str | None  # the corrected task's file
     sim_time_s: float
+    robot: str | None = None  # the robot the run was on
 
 
 @dataclass(frozen=True, kw_only=True)

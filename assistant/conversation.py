@@ -16,7 +16,10 @@ lines, and text or audio over zenoh (assistant/server.py).
   inputs (assistant/bridge.py), and the corrected task is saved as a new version; "go to step
   5" there moves the walk to that step of the task's description;
 - "run NAME on ROBOT" runs it on another robot than the default one (`robot_name`): the robot
-  names the parser knows are the default robot's and those whose `alive` token is up;
+  names the parser knows are the default robot's and those whose `alive` token is up. Runs on
+  different robots go on at the same time (a robot that runs a task refuses another); a stop
+  stops them all, the e-stop latches every robot that runs, and while any runs the state is
+  running and the graph shows the run started last that is still live;
 - "what does NAME do", "in NAME, after step 3, add ..." are answered by the dialogue
   (graph/describe.py, graph/edit.py; an edit is saved as a new version), and "try NAME" by a
   dry run in a private copy of the world (assistant/runs.py, executor/dryrun.py): no robot
@@ -152,7 +155,7 @@ class Assistant:
     # -- state ----------------------------------------------------------------------------------
     @property
     def state(self) -> State:
-        run = self.runs.current()
+        run = self.runs.current()  # while any run goes on, the one started last that is live
         if run is not None:
             return State.CORRECTING if run.bridge is not None else State.RUNNING
         if self.dialogue.done or not self.dialogue.builder.steps:
@@ -257,8 +260,8 @@ class Assistant:
                                                             robots=self.robot_names.names())
         kind = command.kind if command.understood else None
         turn = None
-        stopped = self.runs.interrupt(f"the user said {text!r}") if kind in STOP_KINDS else None
-        if stopped is not None:
+        stopped = self.runs.interrupt(f"the user said {text!r}") if kind in STOP_KINDS else []
+        if stopped:
             reply, speak = self._stop_reply(stopped, text)
         else:
             with self._lock:
@@ -314,14 +317,18 @@ class Assistant:
             return None
         return said[-1] if said else None
 
-    def _stop_reply(self, run: Run, text: str) -> tuple[str, bool]:
-        """The reply to the stop that stopped `run` (already stopped: nothing waits here but a
-        correction question's answer)."""
-        bridge = run.bridge
-        if bridge is not None and bridge.asking:
+    def _stop_reply(self, runs: list[Run], text: str) -> tuple[str, bool]:
+        """The reply to the stop that stopped `runs` (already stopped, the current one last:
+        nothing waits here but a correction question's answer)."""
+        bridge = runs[-1].bridge
+        if len(runs) == 1 and bridge is not None and bridge.asking:
             said = bridge.exchange(text, timeout_s=30.0)  # "Ending the run."
             if said:
                 return " ".join(said), False
+        if len(runs) > 1:
+            names = " and ".join(f"{run.name} on {run.robot_name}" for run in runs)
+            return f"Stopping {names}.", True
+        run = runs[0]
         if run.life.state is RunState.ENDED:
             return f"I stopped {run.name}.", True
         return f"Stopping {run.name}.", True
@@ -335,6 +342,10 @@ class Assistant:
             if kind in STOP_KINDS:  # a run that started after this stop was first looked at
                 self.runs.interrupt(f"the user said {text!r}")
                 return f"Stopping {run.name}.", True, None
+            if kind is CommandKind.RUN and all(r.bridge is None for r in self.runs.active()):
+                # another robot may run a task beside this one (a busy robot refuses it)
+                return (*self._start_run(command.name, correct=False,
+                                         robot=getattr(command, "robot", None)), None)
             if not run.life.live:
                 return f"I am stopping {run.name}; say that again in a moment.", True, None
             if run.bridge is not None:
@@ -426,22 +437,29 @@ class Assistant:
     # -- the e-stop -----------------------------------------------------------------------------
     def estop(self, latched: bool) -> dict:
         """Latch (True) or release (False) the robot's e-stop, as the user asked, and wait until
-        the robot shows it: the default robot's, and that of the robot a run is on, when it is
-        another one (a release also releases the other robots this assistant latched).
-        Latching also stops a run (the executor sees the latch)."""
-        run = self.runs.current()
-        links = [self.runs.link]
-        if run is not None and run.link is not None and run.link is not self.runs.link:
-            links.insert(0, run.link)  # the moving robot first
+        the robot shows it: the default robot's, and that of every robot a run is on (a release
+        also releases the other robots this assistant latched). Latching also stops the runs
+        (each executor sees its robot's latch)."""
+        runs = self.runs.active()
+        links = [run.link for run in reversed(runs)  # the moving robots first
+                 if run.link is not None and run.link is not self.runs.link]
+        links = list(dict.fromkeys(links)) + [self.runs.link]
         if not latched:
             links += [self.runs.links[name] for name in sorted(self._latched)
                       if self.runs.links.get(name) not in links]
-        for link in links:
-            link.estop(latched)
+        failed = None
+        for link in links:  # every robot, even after one fails: the others still get it
+            try:
+                link.estop(latched)
+            except TeachbotError as error:
+                failed = failed or error
+                continue
             if latched:
                 self._latched.add(link.name)
             else:
                 self._latched.discard(link.name)
+        if failed is not None:
+            raise failed
         text = "The e-stop is latched." if latched else "The e-stop is released."
         self.emit(ReplyEvent(text=text, state=self.state))
         return {"estop": latched, "reply": text}
@@ -457,7 +475,7 @@ class Assistant:
             return GraphEvent(state=self.state, task=run.name, source="run",
                               graph=graph_to_dict(graph),
                               current=executor.current if executor is not None else graph.start,
-                              run_state=str(run.life.state))
+                              run_state=str(run.life.state), robot=run.robot_name)
         graph = self.dialogue.graph
         return GraphEvent(state=self.state, task=self.dialogue.name, source="lesson",
                           graph=graph_to_dict(graph),
@@ -482,12 +500,14 @@ class Assistant:
 
     # -- the runs' events ---------------------------------------------------------------------
     def run_started(self, run: Run, graph_json: dict, correct: bool) -> None:
-        self.emit(StateEvent(state=self.state, task=run.name, graph=graph_json, correct=correct))
+        self.emit(StateEvent(state=self.state, task=run.name, graph=graph_json, correct=correct,
+                             robot=run.robot_name))
 
     def run_stepped(self, run: Run, result) -> None:
         if result.record is not None:
             self.emit(StepEvent(task=run.name, record=result.record.to_dict(),
-                                current=result.record.next))
+                                current=result.record.next, robot=run.robot_name))
 
-    def run_ended(self) -> None:
-        self.emit(StateEvent(state=self.state, task=self.task_name()))
+    def run_ended(self, run: Run) -> None:
+        """`run` ended: the state now (running while another run goes on), and its robot."""
+        self.emit(StateEvent(state=self.state, task=self.task_name(), robot=run.robot_name))

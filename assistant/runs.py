@@ -1,13 +1,15 @@
 """One run's life: where it is (RunState), the moves allowed (TRANSITIONS), the run object, the
 speaker its Say actions use, the sentence its outcome is answered with, and `Runs`, which
-starts, stops and ends the assistant's one current run, on the default robot or on a robot
-named ("run get coffee on cobot2": one robot link per robot name used), and answers dry runs
+starts, stops and ends the assistant's runs: at most one per robot, on the default robot or on
+a robot named ("run get coffee on cobot2": one robot link per robot name used), several at once
+on different robots, each with its own executor, link, thread and outcome; and answers dry runs
 ("try get coffee", executor/dryrun.py: a private world, the robots do not move).
 
 A run is starting (the robot is being reached, the thread not started yet) -> running ->
 stopping -> ended. A stop may come at any moment, from any thread, and wins: `RunLife` changes
 state only along the table, a run stopped while starting never starts, and a run stopped while
-its move is under way ends stopped however the robot answers that move.
+its move is under way ends stopped however the robot answers that move. A user's stop stops
+every run at once; a robot lost ends only the run on it.
 """
 
 from __future__ import annotations
@@ -111,6 +113,11 @@ class Run:
     started: float = field(default_factory=time.time)
     link: RobotLink | None = None  # the connection to the robot it runs on
 
+    @property
+    def robot_name(self) -> str | None:
+        """The name of the robot it runs on."""
+        return self.link.name if self.link is not None else None
+
 
 class SayVoice:
     """The executor's Speaker during a run: Say actions spoken now and published; the run waits
@@ -120,7 +127,7 @@ class SayVoice:
         self.assistant, self.run = assistant, run
 
     def say(self, text: str) -> Spoken:
-        self.assistant.emit(SaidEvent(text=text))
+        self.assistant.emit(SaidEvent(text=text, robot=self.run.robot_name))
         return self.assistant.mouth.say(text, interrupted=lambda: not self.run.life.live)
 
 
@@ -143,12 +150,15 @@ def outcome_sentence(run: Run, trace: Trace, lost: bool = False) -> str:
 
 
 class Runs:
-    """The assistant's runs: at most one current, started by the conversation, stopped by
-    anyone at any time (`interrupt()` never waits), ended by its own thread.
+    """The assistant's runs: at most one per robot, several at once on different robots,
+    started by the conversation, stopped by anyone at any time (`interrupt()` never waits, and
+    stops them all), each ended by its own thread.
 
-    `assistant` is told what happens (`run_started`, `run_stepped`, `run_ended`, `emit`,
-    `say_reply`); `link` is the default robot's connection, `links` every robot's used so far;
-    `_lock` only guards which run is current. `dry_world`: the world of dry runs (a World, a
+    `current()` is the most recently started run that is still live (else the most recent one
+    still stopping): the one the graph shows and the replies name. `assistant` is told what
+    happens (`run_started`, `run_stepped`, `run_ended`, `emit`, `say_reply`); `link` is the
+    default robot's connection, `links` every robot's used so far; `_lock` only guards which
+    runs there are. `dry_world`: the world of dry runs (a World, a
     name or a file; None: the one the robot's sim names, else executor.dryrun.DEFAULT_WORLD)."""
 
     def __init__(self, assistant: "Assistant", session, robot_name: str, robot, budget: Budget,
@@ -163,22 +173,29 @@ class Runs:
         self.last_trace: Trace | None = None
         self.last_dry_run = None  # the last executor.dryrun.DryRunResult
         self._dry_cancel = threading.Event()  # set by a stop: the dry run under way ends
-        self._run: Run | None = None
+        self._runs: list[Run] = []  # the runs not ended yet, in the order they started
         self._lock = threading.Lock()
         self._idle = threading.Event()
         self._idle.set()
 
     def current(self) -> Run | None:
+        """The most recently started run that is live, else the latest still stopping."""
         with self._lock:
-            return self._run
+            live = [run for run in self._runs if run.life.live]
+            return live[-1] if live else (self._runs[-1] if self._runs else None)
+
+    def active(self) -> list[Run]:
+        """Every run not ended yet, in the order they started."""
+        with self._lock:
+            return list(self._runs)
 
     def wait_idle(self, timeout_s: float) -> bool:
         return self._idle.wait(timeout_s)
 
     def close(self) -> None:
-        run = self.interrupt("the daemon is shutting down")
-        if run is not None and run.thread is not None and run.thread.is_alive():
-            run.thread.join(30)
+        for run in self.interrupt("the daemon is shutting down"):
+            if run.thread is not None and run.thread.is_alive():
+                run.thread.join(30)
 
     def brake(self) -> None:
         for link in list(self.links.values()):
@@ -202,7 +219,8 @@ class Runs:
         """Start a run: (the reply, speak it). The run is current from the start (STARTING), so
         a stop finds it while the robot is still being reached. `unlocked(wait)` calls `wait`
         without the conversation's lock (correction mode waits there for its first question).
-        `robot_name`: the robot to run on (None: the default robot)."""
+        `robot_name`: the robot to run on (None: the default robot); a robot that runs a task
+        already is refused (the reply says what it runs)."""
         try:
             graph = graph if graph is not None else self.assistant.library.load(name)
         except TeachbotError as error:
@@ -214,8 +232,15 @@ class Runs:
         if correct:
             run.bridge = Bridge(lambda: estopped_or_gone(run.robot))
         with self._lock:
-            self._run = run
-        self._idle.clear()
+            busy = next((other for other in self._runs if other.link is link), None)
+            if busy is None:
+                self._runs.append(run)
+                self._idle.clear()
+        if busy is not None:
+            on = "" if link is self.link else f" on {link.name}"
+            if not busy.life.live:
+                return f"I am stopping {busy.name}{on}; say that again in a moment.", True
+            return f"I am running {busy.name}{on}. Say stop to stop me.", True
         try:
             robot = link.open()
             latched = robot.latest().state.estop
@@ -311,22 +336,23 @@ class Runs:
             return result.summary
         return f"{result.summary} Watch out: {' '.join(result.warnings)}"
 
-    def interrupt(self, reason: str) -> Run | None:
-        """Stop the current run at once, whatever its state; the run (None: nothing runs).
-        Never waits: the executor's stop and the brake are a flag and two messages. A dry run
-        under way is stopped too."""
+    def interrupt(self, reason: str) -> list[Run]:
+        """Stop every run at once, whatever its state; the runs, the current one last (empty:
+        nothing runs). Never waits: each executor's stop and brake are a flag and two messages.
+        A dry run under way is stopped too."""
         self._dry_cancel.set()
-        run = self.current()
-        if run is None:
-            return None
-        if run.life.stop(reason):
-            executor = run.executor  # read after the stop: a run starting now sees the stop
-            if executor is not None:
-                executor.stop(reason)
-            if run.bridge is not None and not run.bridge.asking:
-                run.bridge.close()  # a question asked now gets no answer: the review ends
-        brake(run.robot if run.robot is not None else self.link.robot)
-        return run
+        current = self.current()
+        runs = self.active()
+        for run in runs:
+            if run.life.stop(reason):
+                executor = run.executor  # read after the stop: a run starting now sees the stop
+                if executor is not None:
+                    executor.stop(reason)
+                if run.bridge is not None and not run.bridge.asking:
+                    run.bridge.close()  # a question asked now gets no answer: the review ends
+        for run in runs:
+            brake(run.robot if run.robot is not None else run.link.robot)
+        return [run for run in runs if run is not current] + ([current] if current else [])
 
     def _body(self, run: Run) -> None:
         trace = None
@@ -358,8 +384,8 @@ class Runs:
         finally:
             run.life.advance(RunState.ENDED)
             with self._lock:
-                if self._run is run:
-                    self._run = None
+                if run in self._runs:
+                    self._runs.remove(run)
                 self.last_run = run
                 self.last_trace = trace
         try:
@@ -368,15 +394,16 @@ class Runs:
                     task=run.name, outcome=ROBOT_LOST if gone else str(trace.outcome),
                     reason=trace.reason, final_pose=trace.final_pose, said=trace.said,
                     wavs=trace.wavs, steps=len(trace.steps), saved=trace.saved,
-                    sim_time_s=round(trace.sim_time_s, 3)))
+                    sim_time_s=round(trace.sim_time_s, 3), robot=run.robot_name))
                 if sentence is None:
                     sentence = outcome_sentence(run, trace, gone)
                 if sentence:
                     self.assistant.say_reply(sentence)
-                self.assistant.run_ended()
+                self.assistant.run_ended(run)
         finally:
-            if self.current() is None:
-                self._idle.set()
+            with self._lock:
+                if not self._runs:
+                    self._idle.set()
 
 
 def _saved_tasks(library):
