@@ -19,7 +19,7 @@ instead, and the demo says so. `--typed` asks for that explicitly.
 With `--ui` the paper plays in the browser too: the demo's assistant serves its zenoh API
 (assistant/server.py, as `teachbot daemon` does, under the default assistant name) on a free
 loopback port, `teachbot ui` starts as a second child process, a client of it and of the sim,
-and the demo waits for a page to open before it teaches, paces the utterances so a viewer can
+and the demo gives the user a few seconds to open the page before it teaches, paces the utterances so a viewer can
 follow, and keeps the page up after the summary until Ctrl-C.
 """
 
@@ -46,7 +46,7 @@ DEFAULT_SPEED = 3.0
 COFFEE = "I would like to order a cup of coffee"
 SPEECH_TIMEOUT_S = 120.0  # wall s to wait for the replies still being spoken before the summary
 DEFAULT_UI_PORT = 8765
-DEFAULT_UI_WAIT_S = 60.0  # wall s to wait for a page to open before teaching
+DEFAULT_UI_WAIT_S = 10.0  # wall s given to the user to open the page before teaching
 UI_PACE_S = 1.5  # wall s between the utterances with --ui, so a viewer can follow
 UI_START_TIMEOUT_S = 60.0
 
@@ -77,10 +77,10 @@ summary. Takes well under a minute; every process it starts is stopped.
 
 With --ui, watch it in the browser: the demo serves its assistant's zenoh API (as `teachbot
 daemon` does, name "teachbot"), starts `teachbot ui` on 127.0.0.1:--ui-port as a child process,
-prints "Open http://127.0.0.1:PORT/ to watch", and waits up to --ui-wait seconds for a page to
-open it (teaching starts as soon as one has). The page shows the conversation, the graph
-growing step by step, the run with the vertex about to run highlighted, and the robot's camera.
-The utterances are paced (%.1f s apart) so they can be followed. After the summary the page
+prints "Open http://127.0.0.1:PORT/ to watch", and gives you --ui-wait seconds to open it
+before teaching starts (the page shows only what happens once it is open). It shows the
+conversation, the graph growing step by step, the run with the vertex about to run
+highlighted, and the robot's camera. The utterances are paced (%.1f s apart) so they can be followed. After the summary the page
 stays up until Ctrl-C; then every child process is stopped.
 """ % UI_PACE_S
 
@@ -113,8 +113,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help=f"with --ui: the page's port on 127.0.0.1 (default: "
                              f"{DEFAULT_UI_PORT})")
     parser.add_argument("--ui-wait", type=float, default=DEFAULT_UI_WAIT_S, metavar="SECONDS",
-                        help=f"with --ui: wait up to SECONDS for a page to open before teaching "
-                             f"(teaching starts as soon as one has; 0: do not wait; default: "
+                        help=f"with --ui: wait SECONDS after printing the page's address, for "
+                             f"you to open it, before teaching (0: start at once; default: "
                              f"{DEFAULT_UI_WAIT_S:g})")
     add_tasks_argument(parser)
     parser.set_defaults(func=run_demo)
@@ -441,20 +441,11 @@ class DemoPage:
                                     f"{self.log_path.read_text(errors='replace')[-1500:]}")
             time.sleep(0.2)
 
-    def wait_for_viewer(self, timeout_s: float) -> None:
-        """Wait up to `timeout_s` for a page to be open (the server's count of its /ws clients,
-        `pages`); a server that does not count them is given the whole time."""
-        if timeout_s <= 0:
-            return
-        print(f"(waiting up to {timeout_s:g} s for the page to be opened)", flush=True)
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            targets = self.targets() or {}
-            if targets.get("pages", 0) > 0:
-                print("(a page is watching)", flush=True)
-                time.sleep(1.0)  # its first graph and status are shown
-                return
-            time.sleep(0.25)
+    def wait_for_viewer(self, delay_s: float) -> None:
+        """Give the user `delay_s` wall seconds to open the page before teaching starts."""
+        if delay_s > 0:
+            print(f"(teaching starts in {delay_s:g} s)", flush=True)
+            time.sleep(delay_s)
 
     def keep_up(self) -> None:
         """Keep the page up until Ctrl-C or SIGTERM."""

@@ -16,6 +16,7 @@ from daemon_fixtures import REPO
 from ui_fixtures import artifacts, browsers, free_port  # noqa: F401 - fixtures
 
 WAIT_S = 600.0  # the whole spoken demo, on a loaded machine
+OPEN_S = 60  # --ui-wait: time for the browser to open the page before teaching starts
 FIRST_REPLY = "I will go forward until I am 0.1 meters from Landmark 1"
 SAVED = "I saved the task as get coffee."
 COFFEE = "I would like to order a cup of coffee"
@@ -64,7 +65,7 @@ class Demo:
 def test_demo_ui_shows_the_paper_in_the_browser_and_stops_on_ctrl_c(tmp_path, browsers):
     port = free_port()
     url = f"http://127.0.0.1:{port}/"
-    demo = Demo(tmp_path, "--ui", "--ui-port", str(port), "--ui-wait", str(WAIT_S))
+    demo = Demo(tmp_path, "--ui", "--ui-port", str(port), "--ui-wait", str(OPEN_S))
     try:
         demo.wait_for(f"Open {url} to watch")
         # the camera stays off in the test: its frames cost the loaded machine CPU the run needs
