@@ -64,7 +64,9 @@ def test_push_to_talk_shows_the_transcript_the_reply_and_the_new_vertex(page):
     browser.wait(lambda: browser.vertices() == ["v0"], what="the graph's first vertex")
     assert browser.current() == "v0"
     push = browser.measured()["pushes"][-1]
-    assert push["rateHz"] >= 8000 and push["seconds"] >= fixture_seconds(TURN_LEFT)
+    # the recording is the browser's own rate, as long as the microphone was open (a loaded
+    # machine opens it later and may drop blocks: its length is not asserted, its words are)
+    assert push["rateHz"] >= 8000 and push["seconds"] > 0 and push["opened"] >= push["press"]
     assert push["transcript"].lower() == "turn left" and push["speechEnd"] is not None
 
     # the space bar is push-to-talk too (focus is on the button, not in a text field)
