@@ -1,7 +1,7 @@
 """Benchmark of the speech input on audio_fixtures/, printed as tables.
 
     .venv/bin/python bench/voice_bench.py [--workers 2] [--limit N] [--family F ...]
-        [--no-rtf] [--doubt-ratio R]
+        [--no-rtf] [--doubt-ratio R] [--dump FILE]
 
 * one row per fixture family and condition (the manifest's `family` and `condition`; the base
   files are family "base", condition "clean" or "white N dB"):
@@ -118,6 +118,7 @@ class Row:
     in_n_best: bool  # the expected command is among the grammar readings' hypotheses
     cut: bool | None  # None: no pause in the file
     supports: tuple[float, float] = (0.0, 0.0)  # the chosen command's and the expected one's
+    commands: tuple[tuple[dict, float], ...] = ()  # every command the readings hold, its support
 
     @property
     def held(self) -> bool:
@@ -156,7 +157,9 @@ def hear_all(entries: list[dict], workers: int) -> list[Row]:
         numbers = support(readings, h.free)[0]
         supports = (numbers.get(_command_key(h.command), (0.0, None))[0],
                     next((s for s, c in numbers.values() if key(c.to_dict()) == expected), 0.0))
-        return Row(supports=supports, entry=e, heard=h,
+        return Row(supports=supports,
+                   commands=tuple((c.to_dict(), round(s, 5)) for s, c in numbers.values()),
+                   entry=e, heard=h,
                    right=key(h.command.to_dict()) == expected and not options,
                    grammar_right=key(parse(grammar).to_dict()) == expected,
                    free_right=key(parse(free).to_dict()) == expected,
@@ -326,6 +329,9 @@ def main() -> int:
     parser.add_argument("--family", action="append", default=None,
                         help="only this family (repeat for more); default: all")
     parser.add_argument("--no-rtf", action="store_true", help="skip the real-time-factor table")
+    parser.add_argument("--dump", type=Path, default=None,
+                        help="write each file's chosen, expected and supported commands as JSON "
+                             "(to try other doubt rules on)")
     parser.add_argument("--doubt-ratio", type=float, default=None,
                         help=f"nlu.ranking.DOUBT_RATIO for this run (default "
                              f"{ranking.DOUBT_RATIO})")
@@ -347,6 +353,12 @@ def main() -> int:
     groups = {g: [heard[id(e)] for e in es] for g, es in groups_e.items()}
     accuracy_table(groups)
     wrong_numbers_table(groups)
+    if args.dump is not None:
+        args.dump.write_text(json.dumps([
+            {"file": r.entry["file"], "family": f, "condition": c, "expected": r.entry["expected"],
+             "chosen": r.heard.command.to_dict(),
+             "options": [o.to_dict() for o in r.heard.options], "right": r.right,
+             "commands": r.commands} for (f, c), rows in groups.items() for r in rows]))
     if not args.no_rtf:
         sample = groups_e.get(("base", "clean"), entries)[:RTF_FILES]
         rtf_g, rtf_f, rtf_b = (rtf(sample, True, False), rtf(sample, False, True),
