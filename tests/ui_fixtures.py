@@ -49,20 +49,29 @@ def free_port(host: str = "127.0.0.1") -> int:
         return probe.getsockname()[1]
 
 
-def microphone_wav(fixture: str, folder: Path) -> Path:
-    """The audio fixture `fixture` (a path below audio_fixtures/) as a 16-bit WAV in `folder`."""
+LEAD_S = 1.5  # silence before the fixture's words: the user speaks a moment after pressing
+
+
+def microphone_wav(fixture: str, folder: Path, lead_s: float = LEAD_S) -> Path:
+    """The audio fixture `fixture` (a path below audio_fixtures/) as a 16-bit WAV in `folder`,
+    after `lead_s` of silence. The fake microphone starts the file when the page opens its
+    stream, and a loaded machine may take a second from there to the recorder's first block: a
+    user, too, speaks a moment after pressing."""
+    import numpy as np
     import soundfile
 
     data, rate = soundfile.read(AUDIO_FIXTURES / fixture, dtype="float32")
+    data = np.concatenate([np.zeros(int(lead_s * rate), dtype=np.float32), data])
     out = Path(folder) / (Path(fixture).stem + ".wav")
     soundfile.write(out, data, rate, subtype="PCM_16")
     return out
 
 
-def fixture_seconds(fixture: str) -> float:
+def fixture_seconds(fixture: str, lead_s: float = LEAD_S) -> float:
+    """How long the fake microphone's file lasts: the fixture after its lead of silence."""
     import soundfile
 
-    return soundfile.info(str(AUDIO_FIXTURES / fixture)).duration
+    return lead_s + soundfile.info(str(AUDIO_FIXTURES / fixture)).duration
 
 
 class UiProcess:
