@@ -6,18 +6,19 @@ the test makes, tests/netns.py), every process a client of the router.
                                    --connect tcp/ROUTER:7447
     host "robot2":    teachbot sim --world get_coffee --name cobot2 --mode client ...
     host "operator":  teachbot daemon --robot cobot1 --mode client ...
-                      teachbot remote "run get coffee" --until outcome --mode client ...
-                      teachbot run "get coffee" --robot cobot2 --mode client ...
+                      teachbot remote --events --mode client ...
+                      teachbot remote "run get coffee" --mode client ...
+                      teachbot remote "run get coffee on cobot 2" --mode client ...
 
-The two robots run Figure 5's task at the same time from the operator host: cobot1 from the
-assistant (the daemon, asked through `teachbot remote`), cobot2 from `teachbot run --robot
-cobot2` beside it (the daemon runs one task at a time, so the second run is a run process of its
-own). The robot hosts run a sim each, so each robot has the world to itself (robots of separate
-processes do not see each other: a world shared by several robots is one `teachbot sim
---robots` process). Once cobot2 has reached landmark 1 and turns, its host's link goes down:
-cobot2 stops on its own (its cmd_vel watchdog trips, or its commander's lease runs out) while
-cobot1 reaches the counter and says the coffee sentence. The link comes back up, and cobot2's
-`alive` token reappears at the operator.
+The two robots run Figure 5's task at the same time from one assistant on the operator host:
+the daemon, asked through `teachbot remote`, runs it on cobot1 (its default robot) and on cobot2
+beside it; its events name the robot of each run. The robot hosts run a sim each, so each robot
+has the world to itself (robots of separate processes do not see each other: a world shared by
+several robots is one `teachbot sim --robots` process). Once cobot2 has reached landmark 1 and
+turns, its host's link goes down: cobot2 stops on its own (its cmd_vel watchdog trips, or its
+commander's lease runs out) and the daemon's run on it ends without completing, while cobot1
+reaches the counter and says the coffee sentence. The link comes back up, and cobot2's `alive`
+token reappears at the operator.
 """
 
 from __future__ import annotations
@@ -65,6 +66,30 @@ session.close()
 """
 
 
+def remote(operator: Host, router: str, *args: str) -> str:
+    """`teachbot remote ARGS` in the operator host, to its end: its output."""
+    result = operator.run(teachbot("remote", *args, "--timeout", "120", "--mode", "client",
+                                   "--connect", router), 300, cwd=REPO)
+    assert result.returncode == 0, result.stdout + result.stderr
+    return result.stdout
+
+
+def events_of(follower, kind: str, robot: str) -> list[dict]:
+    """The events of `kind` about `robot`'s run that the follower has printed so far."""
+    return [e for e in json_lines(follower.log())
+            if e.get("kind") == kind and e.get("robot") == robot]
+
+
+def wait_event(follower, kind: str, robot: str, timeout_s: float, where=lambda e: True) -> dict:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        found = [e for e in events_of(follower, kind, robot) if where(e)]
+        if found:
+            return found[0]
+        assert time.monotonic() < deadline, (kind, robot, follower.log()[-4000:])
+        time.sleep(0.2)
+
+
 def watch(operator: Host, router: str, *names: str, timeout_s: float) -> dict:
     """The robots' alive tokens seen at the operator (waiting up to timeout_s for `names`),
     and each found robot's latest state."""
@@ -100,19 +125,25 @@ def fleet(tmp_path_factory):
 
 
 def test_two_robots_run_figure_5_and_a_cut_off_robot_stops_and_is_found_again(fleet):
-    net, endpoint, router, sims, daemon, root, tasks = fleet
+    net, endpoint, router, sims, daemon, _, _ = fleet
     operator = net["operator"]
     seen = watch(operator, endpoint, "cobot1", "cobot2", timeout_s=FOUND_TIMEOUT_S)
     assert seen["alive"] == ["cobot1", "cobot2"], seen
 
-    assistant = operator.start(teachbot("remote", "run get coffee", "--until", "outcome",
-                                        "--timeout", "120", "--mode", "client", "--connect",
-                                        endpoint), "remote", cwd=REPO)
-    runs = {"cobot2": operator.start(teachbot("run", "get coffee", "--robot", "cobot2",
-                                              "--tasks", tasks, "--no-speaker", "--say-to",
-                                              root / "say-cobot2", "--mode", "client",
-                                              "--connect", endpoint), "run-cobot2", cwd=REPO)}
-    runs["cobot2"].wait_log("vertex 0 DoUntil", RUN_TIMEOUT_S)  # cobot2 turns at landmark 1
+    follower = operator.start(teachbot("remote", "--events", "--mode", "client", "--connect",
+                                       endpoint), "events", cwd=REPO)
+    follower.wait_log('"following"', START_TIMEOUT_S)
+    assert "Running get coffee." in remote(operator, endpoint, "run get coffee")
+    deadline = time.monotonic() + FOUND_TIMEOUT_S
+    while True:  # the daemon learns cobot2's name from its alive token
+        second = remote(operator, endpoint, "run get coffee on cobot 2")
+        if "Running get coffee on cobot2." in second or time.monotonic() > deadline:
+            break
+        time.sleep(1.0)
+    assert "Running get coffee on cobot2." in second, (second, daemon.log())
+    # cobot2 turns at landmark 1: the step event of its first vertex, the DoUntil
+    wait_event(follower, "step", "cobot2", RUN_TIMEOUT_S,
+               lambda e: e["record"]["vertex"] == 0 and e["record"]["type"] == "DoUntil")
     subprocess.run(["ip", "-n", net["robot2"].name, "link", "set", "eth0", "down"], check=True,
                    timeout=30)
     # on its own, with no one to tell it: a lost lease or a silent cmd_vel stops it
@@ -122,12 +153,11 @@ def test_two_robots_run_figure_5_and_a_cut_off_robot_stops_and_is_found_again(fl
         assert time.monotonic() < deadline, sims["cobot2"].log()
         time.sleep(0.2)
 
-    assistant.process.wait(RUN_TIMEOUT_S)
-    trail = assistant.log() + daemon.log() + sims["cobot1"].log()
-    assert assistant.process.returncode == 0, trail
-    assert "Running get coffee." in assistant.log(), trail
-    outcome = [e for e in json_lines(assistant.log()) if e.get("kind") == "outcome"][-1]
+    outcome = wait_event(follower, "outcome", "cobot1", RUN_TIMEOUT_S)
+    trail = follower.log() + daemon.log() + sims["cobot1"].log()
     assert outcome["outcome"] == "completed" and outcome["said"] == [COFFEE], (outcome, trail)
+    lost = wait_event(follower, "outcome", "cobot2", RUN_TIMEOUT_S)  # its run ends on its own
+    assert lost["outcome"] != "completed" and COFFEE not in lost["said"], lost
 
     subprocess.run(["ip", "-n", net["robot2"].name, "link", "set", "eth0", "up"], check=True,
                    timeout=30)
@@ -137,8 +167,8 @@ def test_two_robots_run_figure_5_and_a_cut_off_robot_stops_and_is_found_again(fl
     assert cobot2["vel"] == {"vx": 0.0, "vy": 0.0, "wz": 0.0} and not cobot2["moving"], cobot2
     # it stopped where it was cut off, short of the counter (places.counter, x=2.15 y=-5)
     assert cobot2["pose"]["y"] > -4.0, cobot2
-    runs["cobot2"].process.wait(RUN_TIMEOUT_S)
-    assert "outcome: completed" not in runs["cobot2"].log(), runs["cobot2"].log()
+    follower.process.terminate()
+    follower.process.wait(30)
     assert router.process.poll() is None
     assert all(sim.process.poll() is None for sim in sims.values())
     assert daemon.process.poll() is None
