@@ -21,6 +21,7 @@ speaking. It prints:
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import time
 from pathlib import Path
@@ -49,6 +50,8 @@ def main() -> int:
                         help="seconds the button is held after the fixture's end")
     parser.add_argument("--fps-window", type=float, default=10.0)
     args = parser.parse_args()
+    # SIGTERM ends the bench through its clean-up, which stops the processes it started
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))
 
     started = time.monotonic()
     with open_stack(world="empty", microphone=FIXTURE) as stack:
@@ -62,7 +65,9 @@ def main() -> int:
             browser.wait(lambda: len(browser.measured()["pushes"]) > before, what="the push's reply")
             last = browser.measured()["pushes"][-1]
             if last["reply"] is None or REPLY not in last["reply"]:
-                print(f"push {push}: unexpected reply {last['reply']!r} (heard {last['transcript']!r})")
+                print(f"push {push}: unexpected reply {last['reply']!r} (heard {last['transcript']!r}; "
+                      f"recorded {last['seconds']:.2f} s, the microphone opened "
+                      f"{last['opened'] - last['press']} ms after the press)")
         pushes = browser.measured()["pushes"]
         speech_ms = [p["replyShown"] - p["speechEnd"] for p in pushes if p["speechEnd"] is not None]
         release_ms = [p["replyShown"] - p["release"] for p in pushes]
