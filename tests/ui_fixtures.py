@@ -86,7 +86,11 @@ class UiProcess:
         self.extra = tuple(extra)
         self.logs: list[Path] = []
         self.process = None
-        self.start()
+        try:
+            self.start()
+        except BaseException:
+            self.close()
+            raise
 
     def start(self) -> None:
         """Start the process (again, on the same port) and wait until it answers."""
