@@ -5,7 +5,8 @@ Real processes, as in the browser tests (tests/ui_fixtures.py `open_stack`): `py
 sim` (empty world), `teachbot daemon` (with the recogniser), `teachbot ui`, and Chromium whose
 fake microphone plays a Figure 5 fixture ("Turn left") once per push. Each push holds the page's
 button for the fixture's length plus --hold-extra seconds, as a user who lets go a little after
-speaking. It prints:
+speaking; one push before them opens the page's audio (AudioContext, worklet) and is not
+counted. It prints:
 
 - end of speech → reply shown in the page: from the moment the page received the last voiced
   block of the recording (its own clock) to the moment the reply is in the conversation; and
@@ -59,7 +60,7 @@ def main() -> int:
         browser.wait(lambda: browser.js("return document.body.dataset.assistant === 'up' && "
                                         "document.body.dataset.robot === 'up'"), what="the system up")
         hold_s = fixture_seconds(FIXTURE) + args.hold_extra
-        for push in range(args.pushes):
+        for push in range(args.pushes + 1):  # the first opens the page's audio: not counted
             before = len(browser.measured()["pushes"])
             browser.hold("#ptt", hold_s)
             browser.wait(lambda: len(browser.measured()["pushes"]) > before, what="the push's reply")
@@ -68,7 +69,7 @@ def main() -> int:
                 print(f"push {push}: unexpected reply {last['reply']!r} (heard {last['transcript']!r}; "
                       f"recorded {last['seconds']:.2f} s, the microphone opened "
                       f"{last['opened'] - last['press']} ms after the press)")
-        pushes = browser.measured()["pushes"]
+        pushes = browser.measured()["pushes"][1:]
         speech_ms = [p["replyShown"] - p["speechEnd"] for p in pushes if p["speechEnd"] is not None]
         release_ms = [p["replyShown"] - p["release"] for p in pushes]
 
