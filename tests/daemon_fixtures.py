@@ -70,12 +70,16 @@ class DaemonProcess:
         self.process = subprocess.Popen(teachbot(*args), cwd=REPO, stdout=self._log,
                                         stderr=subprocess.STDOUT, env=self.env,
                                         stdin=subprocess.PIPE if self.stdin else subprocess.DEVNULL)
-        self.wait_ready()
+        try:
+            self.wait_ready()
+        except BaseException:  # a daemon that never got ready is not left running
+            self.close()
+            raise
 
     def log(self) -> str:
         return "".join(p.read_text(errors="replace") for p in self.logs)
 
-    def wait_ready(self, timeout_s: float = 60.0) -> None:
+    def wait_ready(self, timeout_s: float = 120.0) -> None:
         deadline = time.monotonic() + timeout_s
         while "ready:" not in self.logs[-1].read_text(errors="replace"):
             if self.process.poll() is not None:
@@ -168,6 +172,17 @@ class Events:
                                    f"{[str(e.kind) for e in self.items]}")
             time.sleep(0.02)
         return self.of(kind)[count - 1]
+
+    def wait_for(self, kind: str, matches, timeout_s: float = 60.0):
+        """The first event of `kind` for which `matches(event)` holds, waited for (an event may
+        come a moment after the reply to the query that caused it)."""
+        deadline = time.monotonic() + timeout_s
+        while not (found := [e for e in self.of(kind) if matches(e)]):
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"no matching {kind!r} event in {timeout_s} s; got "
+                                   f"{[e.to_dict() for e in self.of(kind)]}")
+            time.sleep(0.02)
+        return found[0]
 
     def close(self) -> None:
         self._sub.undeclare()

@@ -25,6 +25,7 @@ import os
 import socket
 import subprocess
 import sys
+import shutil
 import tempfile
 import time
 import urllib.error
@@ -167,8 +168,12 @@ class Browser:
         from selenium import webdriver
         from selenium.webdriver.chrome.service import Service
 
+        # Chromium keeps its profile and singleton sockets under TMPDIR: a folder of its own,
+        # removed on close, so a test leaves nothing in /tmp.
+        self.scratch = Path(tempfile.mkdtemp(prefix="teachbot-chromium-"))
         options = webdriver.ChromeOptions()
         options.binary_location = CHROMIUM
+        options.add_argument(f"--user-data-dir={self.scratch / 'profile'}")
         permission = ("--use-fake-ui-for-media-stream" if microphone_allowed
                       else "--deny-permission-prompts")
         for argument in ("--headless=new", "--no-sandbox", "--disable-gpu",
@@ -181,7 +186,12 @@ class Browser:
         options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
         self.url = url
         self.artifacts = Path(artifacts) if artifacts else None
-        self.driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
+        service = Service(CHROMEDRIVER, env={**os.environ, "TMPDIR": str(self.scratch)})
+        try:
+            self.driver = webdriver.Chrome(service=service, options=options)
+        except Exception:
+            shutil.rmtree(self.scratch, ignore_errors=True)
+            raise
         self.driver.set_script_timeout(WAIT_S)
         self.driver.get(url)
         self.wait(lambda: self.js("return document.body.dataset.ready === 'true'"), what="the page to start")
@@ -298,6 +308,7 @@ class Browser:
             self.driver.quit()
         except Exception:  # noqa: BLE001 - the browser may already be gone
             pass
+        shutil.rmtree(self.scratch, ignore_errors=True)
 
 
 # -- pytest fixtures ------------------------------------------------------------------------------

@@ -33,7 +33,7 @@ def test_what_does_get_coffee_do_is_spoken_from_its_graph(talk):
     reply = client.instruct("what does get coffee do")
     assert reply.command["kind"] == "describe"
     assert reply.reply.startswith(COFFEE_TEXT)
-    assert any(e.data["text"].startswith(COFFEE_TEXT) for e in events.of("reply"))
+    events.wait_for("reply", lambda e: e.data["text"].startswith(COFFEE_TEXT))
 
 
 def test_an_edit_by_step_number_is_saved_as_a_new_version(talk):
