@@ -6,6 +6,11 @@ runs, the path taken so far marked.
 step, a correction during a run), a run's `state` event starts a new path, each `step` event
 adds the vertex just executed to it and moves the highlight to the next one. Pictures are drawn
 only when something changed (`picture()` caches the last one).
+
+The daemon may run tasks on several robots at once; the picture is of one run, the one started
+last (as the daemon's `graph` query answers), and only the steps and the end of that run count:
+those whose `robot` is the run's. An event or graph without `robot` (a daemon that names none)
+is on the daemon's default robot.
 """
 
 from __future__ import annotations
@@ -62,12 +67,17 @@ class GraphView:
                 self._reply = {"state": data["state"], "task": data.get("task"), "source": "run",
                                "graph": graph, "current": graph.get("start"),
                                "run_state": "starting"}
+                if data.get("robot") is not None:
+                    self._reply["robot"] = data["robot"]
             elif event.kind is EventKind.STATE:  # a run ended: the path stays visible
-                if self._reply is None or self._reply.get("source") != "run":
+                if self._reply is None or self._reply.get("source") != "run" \
+                        or not self._on_shown_run(data):
                     return False
                 self._reply = dict(self._reply, state=data["state"], current=None,
                                    run_state="ended")
             elif event.kind is EventKind.STEP:
+                if not self._on_shown_run(data):
+                    return False
                 record = data.get("record") or {}
                 if isinstance(record.get("vertex"), int):
                     self._path.append(record["vertex"])
@@ -81,7 +91,14 @@ class GraphView:
     def _same_run(self, reply: dict) -> bool:
         return (self._reply is not None and reply.get("source") == "run"
                 and self._reply.get("source") == "run"
-                and reply.get("task") == self._reply.get("task"))
+                and reply.get("task") == self._reply.get("task")
+                and self._on_shown_run(reply))
+
+    def _on_shown_run(self, data: dict) -> bool:
+        """True when a run's event (or graph) is on the robot of the run shown; no `robot` on
+        either side is the daemon's default robot."""
+        shown = self._reply.get("robot") if self._reply is not None else None
+        return data.get("robot") == shown
 
     @property
     def path(self) -> list[int]:

@@ -102,6 +102,37 @@ def test_the_daemons_reply_keeps_the_path_of_the_same_run_only():
     assert view.picture() is None
 
 
+def test_only_the_steps_and_end_of_the_run_shown_count_with_two_runs_at_once():
+    task = graph_to_dict(GET_COFFEE)
+    far = StateEvent(state="running", task="far", graph=task, correct=False, robot="cobot2")
+    near = StateEvent(state="running", task="near", graph=task, correct=False, robot="cobot")
+    view, changed = _events(
+        far, StepEvent(task="far", record={"vertex": 0}, current=1, robot="cobot2"),
+        near,  # started last: the one shown, as the daemon's graph query answers
+        StepEvent(task="far", record={"vertex": 1}, current=2, robot="cobot2"),
+        StepEvent(task="near", record={"vertex": 0}, current=1, robot="cobot"),
+        StateEvent(state="running", task="near", robot="cobot2"))  # far ended
+    assert changed == [True, True, True, False, True, False]
+    picture = view.picture()
+    assert view.path == [0] and picture["graph"]["robot"] == "cobot"
+    assert picture["graph"]["current"] == 1 and picture["graph"]["run_state"] == "starting"
+    # the daemon's reply of the same task on the other robot is another run: a new path
+    view.replace({"state": "running", "task": "near", "source": "run", "graph": task,
+                  "current": 1, "run_state": "running", "robot": "cobot2"})
+    assert view.path == []
+    assert not view.follow(StepEvent(task="near", record={"vertex": 0}, current=1,
+                                     robot="cobot"))
+    assert view.follow(StepEvent(task="near", record={"vertex": 1}, current=2, robot="cobot2"))
+    assert view.follow(StateEvent(state="idle", task=None, robot="cobot2"))
+    assert view.path == [1] and view.picture()["graph"]["run_state"] == "ended"
+    # events without a robot are on the default robot: not on cobot2's run
+    view.follow(StateEvent(state="running", task="far", graph=task, correct=False,
+                           robot="cobot2"))
+    assert not view.follow(StepEvent(task="far", record={"vertex": 0}, current=1))
+    assert not view.follow(StateEvent(state="idle", task=None))
+    assert view.path == [] and view.picture()["graph"]["run_state"] == "starting"
+
+
 def test_a_graph_that_is_no_graph_gets_an_error_not_a_crash():
     view = GraphView()
     view.replace({"source": "lesson", "graph": {"format": "nope"}})
