@@ -371,15 +371,20 @@ class DemoRobot:
             self.session.close()
             self.session = None
         if self.process is not None:
-            if self.process.poll() is None:
-                self.process.send_signal(signal.SIGTERM)
-                try:
-                    self.process.wait(10)
-                except subprocess.TimeoutExpired:
-                    self.process.kill()
-                    self.process.wait(10)
+            stop_child(self.process)
             print(f"(stopped the sim, pid {self.process.pid})", flush=True)
             self._log.close()
+
+
+def stop_child(process: subprocess.Popen, wait_s: float = 10.0) -> None:
+    """SIGTERM, then SIGKILL if the child has not exited within `wait_s`."""
+    if process.poll() is None:
+        process.send_signal(signal.SIGTERM)
+        try:
+            process.wait(wait_s)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait(wait_s)
 
 
 class DemoPage:
@@ -459,13 +464,7 @@ class DemoPage:
 
     def __exit__(self, *exc) -> None:
         if self.process is not None:
-            if self.process.poll() is None:
-                self.process.send_signal(signal.SIGTERM)
-                try:
-                    self.process.wait(10)
-                except subprocess.TimeoutExpired:
-                    self.process.kill()
-                    self.process.wait(10)
+            stop_child(self.process)
             print(f"(stopped the page's server, pid {self.process.pid})", flush=True)
             self._log.close()
             self.process = None
