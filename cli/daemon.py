@@ -39,8 +39,9 @@ STATE/lessons/NAME.json (STATE: --state, else $TEACHBOT_STATE, else
 ${XDG_STATE_HOME:-~/.local/state}/teachbot); a daemon killed mid-lesson resumes it on restart
 and says so.
 
-zenoh API (docs/assistant-api.md): instruct, audio, stop, graph, tasks, tasks/TASK (queryables),
-events (publisher), alive (liveliness token), all under teachbot/assistant/NAME/.
+zenoh API (docs/assistant-api.md): instruct, audio, stop, release, graph, tasks, tasks/TASK,
+rename, delete (queryables), events (publisher), alive (liveliness token), all under
+teachbot/assistant/NAME/.
 
 examples:
   teachbot sim --world get_coffee &      # the robot

@@ -111,8 +111,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     teach_parser.add_argument("--text", action="append", metavar="UTTERANCE",
                               help="an utterance (repeatable); with --text, stdin is not read")
     teach_parser.add_argument("--world", metavar="NAME",
-                              help="the world a dry run (\"try NAME\") runs in (default: the "
-                                   "default world)")
+                              help="the world a dry run (\"try NAME\") runs in (default: empty)")
     _add_robot_argument(teach_parser)
     _add_tasks_argument(teach_parser)
     teach_parser.set_defaults(func=teach_command)

@@ -91,8 +91,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     what = rotate.add_mutually_exclusive_group(required=True)
     what.add_argument("--certs", nargs="*", metavar="IDENTITY",
                       help="new key and certificate for these identities: assistant, operator, "
-                           "viewer, robot.NAME, or robot for every robot (default: all), valid "
-                           "for the same addresses")
+                           "viewer, router, robot.NAME, or robot for every robot (default: "
+                           "all), valid for the same addresses")
     what.add_argument("--passwords", action="store_true",
                       help=f"new random passwords in {CREDENTIALS} and every identity's config")
     rotate.set_defaults(func=rotate_command)

@@ -8,8 +8,8 @@ from cli.zenoh_args import add_zenoh_arguments
 
 DESCRIPTION = """\
 Run a simulated CoBot (pybullet, holonomic base, forward camera, ArUco landmarks) in a world,
-serving the teachbot robot API under teachbot/robot/NAME/ over zenoh: cmd_vel, move, stop,
-state, landmarks, camera, truth, alive. Runs until Ctrl-C or SIGTERM.
+serving the teachbot robot API under teachbot/robot/NAME/ over zenoh: cmd_vel, move, brake,
+stop, release, reset, state, landmarks, camera, truth, alive. Runs until Ctrl-C or SIGTERM.
 """
 
 EPILOG = """\

@@ -81,7 +81,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     show.set_defaults(func=show_command)
 
     tasks = subparsers.add_parser(
-        "tasks", help="list, show, restore, delete or rename saved tasks",
+        "tasks", help="saved tasks: list, show, describe, versions, restore, delete, "
+                 "rename, check, where",
         description=TASKS_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     _add_nested_tasks_argument(tasks)
     tasks.set_defaults(func=list_command)
