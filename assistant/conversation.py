@@ -101,8 +101,11 @@ class Assistant:
 
     # -- lifecycle ----------------------------------------------------------------------------
     def open(self) -> "Assistant":
-        """Follow the robots' names; resume an autosaved lesson, if there is one (and say so)."""
+        """Follow the robots' names (the ears' grammar too); resume an autosaved lesson, if
+        there is one (and say so)."""
         self.robot_names.open()
+        if isinstance(self.ears, Ears):
+            self.ears.follow(self.robot_names.names)
         if self.lesson is None:
             return self
         try:
