@@ -45,6 +45,7 @@ FAMILIES = {
     "unseen voices": {"clean", "pink 10 dB"},
     "fragments": {"clean"},
     "answers": {"clean"},
+    "dialogue": {"clean"},
 }
 
 # Floors for the whole-command accuracy (measured values are in the bench table / README).
