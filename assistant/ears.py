@@ -141,8 +141,9 @@ class Ears:
                 return
         recogniser = self._transcriber.recogniser
         recogniser.grammar_decoders, recogniser.missing_words = decoders, missing
-        print(f"teachbot: the speech grammar hears the robot names {printable(', '.join(names))}",
-              file=sys.stderr, flush=True)
+        heard = [name for name in names if name not in self._warned]  # the others were warned of
+        print(f"teachbot: the speech grammar hears the robot names "
+              f"{printable(', '.join(heard)) if heard else '(none)'}", file=sys.stderr, flush=True)
 
     # -- utterances ---------------------------------------------------------------------------
     def hear_bytes(self, data: bytes, name: str):

@@ -74,4 +74,4 @@ def test_the_ears_follow_new_names_and_log_an_unhearable_one_once(capsys):
     assert err.count("robot name 'cobot2' cannot be heard: the speech model has no word "
                      "'cobot'") == 1
     assert "robot name 'alpha'" not in err and "robot name 'bravo'" not in err
-    assert "the speech grammar hears the robot names alpha, bravo, cobot2" in err
+    assert "the speech grammar hears the robot names alpha, bravo\n" in err  # not cobot2
