@@ -30,6 +30,7 @@ DIR are numbered NNN-slug.wav after the highest number already there, and never 
 
 from __future__ import annotations
 
+import atexit
 import os
 import re
 import shutil
@@ -231,6 +232,30 @@ def play_wav(path: Path, device: str | int | None = None) -> None:
 # --- the speaker -----------------------------------------------------------------------------
 
 
+# Rendering folders in use. A say cut off by the process's exit (the daemon speaks on threads
+# that exit does not wait for) would leave its folder behind; these are removed at exit.
+_SCRATCH: set[Path] = set()
+
+
+class _scratch:
+    """A fresh folder for one rendering, removed afterwards, or at exit if the say is cut off."""
+
+    def __enter__(self) -> Path:
+        self.path = Path(tempfile.mkdtemp(prefix="teachbot-tts-"))
+        _SCRATCH.add(self.path)
+        return self.path
+
+    def __exit__(self, *exc) -> None:
+        shutil.rmtree(self.path, ignore_errors=True)
+        _SCRATCH.discard(self.path)
+
+
+@atexit.register
+def _remove_scratch() -> None:
+    for path in list(_SCRATCH):
+        shutil.rmtree(path, ignore_errors=True)
+
+
 class TextToSpeech:
     """The real speaker: pyttsx3's espeak-ng binding (default) or the espeak-ng command line
     renders each sentence to a WAV, which is kept in `say_to` (if given, as NNN-slug.wav) and
@@ -278,8 +303,8 @@ class TextToSpeech:
             if not speakable(text) or (self.say_to is None and not self.speaks_aloud):
                 return Spoken(text)
             try:
-                with tempfile.TemporaryDirectory(prefix="teachbot-tts-") as scratch:
-                    rendered = Path(scratch) / "say.wav"
+                with _scratch() as scratch:
+                    rendered = scratch / "say.wav"
                     self.render(text, rendered)
                     played = self.speaks_aloud and self._play(rendered)
                     wav = self._keep(rendered, text) if self.say_to is not None else None
