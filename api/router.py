@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 
 from api.errors import RobotError
 from api.security import Role, SecureSetup
-from api.session import is_loopback, refusal, user_settings
+from api.session import check_exposure, refusal, user_settings
 
 if TYPE_CHECKING:  # zenoh is imported lazily, as in api.session
     import zenoh
@@ -71,17 +71,7 @@ def router_config(listen: list[str] | None = None, config_file: str | Path | Non
     endpoints = listening(config)
     if not endpoints:
         raise RobotError("a router must listen somewhere: give --listen tcp/HOST:PORT")
-    if secure:
-        plain = [e for e in endpoints if not e.startswith("tls/")]
-        if plain:
-            raise RobotError(f"--secure speaks TLS only: use tls/HOST:PORT, not "
-                             f"{', '.join(plain)}")
-    for endpoint in endpoints:
-        if not is_loopback(endpoint):
-            LOG.warning("listening on %s, which is not a loopback address: other hosts can "
-                        "reach this router", endpoint)
-    if json.loads(config.get_json("scouting/multicast/enabled")) is not False:
-        LOG.warning("multicast scouting is on: this router announces itself to the network")
+    check_exposure(config, endpoints, [], secure is not None, LOG, "this router")
     return config
 
 

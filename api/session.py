@@ -176,6 +176,14 @@ def build_config(connect: list[str] | None = None, listen: list[str] | None = No
     mode = json.loads(config.get_json("mode")) or "peer"
     listening = _endpoints(json.loads(config.get_json("listen/endpoints")), mode)
     connecting = _endpoints(json.loads(config.get_json("connect/endpoints")), mode)
+    check_exposure(config, listening, connecting, bool(secure))
+    return config
+
+
+def check_exposure(config: "zenoh.Config", listening: list[str], connecting: list[str],
+                   secure: bool, log: logging.Logger = LOG, who: str = "this process") -> None:
+    """Refuse a plain endpoint in a secure set-up; log a listener other hosts can reach and
+    multicast scouting (the safe defaults are loopback only, no multicast)."""
     if secure:
         plain = [e for e in listening + connecting if not e.startswith("tls/")]
         if plain:
@@ -183,12 +191,11 @@ def build_config(connect: list[str] | None = None, listen: list[str] | None = No
                              f"{', '.join(plain)} (e.g. {plain[0].replace('tcp/', 'tls/', 1)})")
     for endpoint in listening:
         if not is_loopback(endpoint):
-            LOG.warning("listening on %s, which is not a loopback address: other hosts can "
-                        "reach this process", endpoint)
+            log.warning("listening on %s, which is not a loopback address: other hosts can "
+                        "reach %s", endpoint, who)
     if json.loads(config.get_json("scouting/multicast/enabled")) is not False:
-        LOG.warning("multicast scouting is on: this process announces itself to the network "
-                    "and joins any zenoh peer that answers")
-    return config
+        log.warning("multicast scouting is on: %s announces itself to the network and joins "
+                    "any zenoh peer that answers", who)
 
 
 def is_loopback(endpoint: str) -> bool:
