@@ -37,11 +37,13 @@ reset (--reset): the robot is first put back at its world's start pose, at rest,
 runs again from the same start (`teachbot remote --reset` does only that).
 
 dry run (--dry-run): the task runs in a private copy of the world in this process, faster than
-real time, from the robot's current pose when a robot answers (else the world's start); the
-robot does not move. It prints what would happen (the path, what would be said, where it
-would end) and what would go wrong (a move into an obstacle, a condition never met, a loop
-that never ends), and --trace writes the trace as a real run's. The world is --world, else
-the world the robot's sim names, else `empty`.
+real time, from the robot's current pose when a robot answers (else the world's start; with
+--reset, always the world's start, as a real run with --reset would be); the robot does not
+move. It prints what would happen (the path, what would be said, where it would end) and what
+would go wrong (a move into an obstacle, a condition never met, a loop that never ends), and
+--trace writes the trace as a real run's. The world is --world, else the world the robot's sim
+names, else `empty`. A dry run asks nothing and says nothing aloud, so --correct, --answers
+and --say-to are refused with it.
 
 examples:
   teachbot sim --world get_coffee          # in another terminal
@@ -85,12 +87,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--correct", action="store_true",
                         help="correction mode: confirm or revert each action before it runs")
     parser.add_argument("--answers", nargs="+", metavar="TEXT", default=None,
-                        help="scripted answers for --correct, in order (default: standard input)")
+                        help="scripted answers for --correct, in order (default: standard input); "
+                             "only with --correct")
     parser.add_argument("--reset", action="store_true",
-                        help="first put the robot back at its world's start pose, at rest")
+                        help="first put the robot back at its world's start pose, at rest (with "
+                             "--dry-run: start the dry run there; the robot is not touched)")
     parser.add_argument("--dry-run", action="store_true",
                         help="run the task in a private copy of the world instead, and say what "
-                             "would happen (the robot does not move)")
+                             "would happen (the robot does not move; not with --correct, "
+                             "--answers or --say-to)")
     parser.add_argument("--world", metavar="NAME|FILE", default=None,
                         help="the world of --dry-run (default: the one the robot's sim names, "
                              "else empty)")
@@ -99,7 +104,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                              "camera (rendered and detected as the sim does; slow)")
     parser.add_argument("--trace", type=Path, metavar="FILE", help="write the run's trace as JSON")
     parser.add_argument("--say-to", type=Path, metavar="DIR",
-                        help="also render every sentence the robot says to a WAV file in DIR")
+                        help="also render every sentence the robot says to a WAV file in DIR "
+                             "(not with --dry-run)")
     parser.add_argument("--no-speaker", action="store_true",
                         help="do not speak to the audio device (WAV files only, with --say-to)")
     parser.add_argument("--tts", choices=("pyttsx3", "espeak-ng"), default="pyttsx3",
@@ -109,7 +115,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--quiet", action="store_true", help="do not print each step")
     add_tasks_argument(parser)
     add_zenoh_arguments(parser, "Where to find the robot (`teachbot sim`).")
-    parser.set_defaults(func=run_command)
+    parser.set_defaults(func=run_command, usage_error=parser.error)
+
+
+def refused_combination(args: argparse.Namespace) -> str | None:
+    """Why these options cannot go together (the first reason found), or None."""
+    if args.answers is not None and not args.correct:
+        return "--answers is only for --correct (the answers to its questions)"
+    if args.dry_run:
+        if args.correct:
+            return ("--correct cannot be used with --dry-run: a dry run asks nothing; correct "
+                    "the task in a real run")
+        if args.say_to is not None:
+            return ("--say-to cannot be used with --dry-run: a dry run says nothing; what the "
+                    "robot would say is printed (and in --trace's \"said\")")
+    return None
 
 
 def _print_step(result) -> None:
@@ -130,6 +150,9 @@ def run_command(args: argparse.Namespace) -> int:
     from cli.zenoh_args import session_from_args
     from graph.store import read_task
 
+    refused = refused_combination(args)
+    if refused:
+        args.usage_error(refused)  # exits with status 2, as argparse does
     library = library_from_args(args)
     path = library.resolve(args.task)  # the user's own command line: a name or a path
     graph = read_task(path)
@@ -178,8 +201,11 @@ def dry_run_command(args: argparse.Namespace, graph, name: str) -> int:
     with session_from_args(args) as session:
         if robot_answers(session, args.robot, DRY_RUN_FIND_S):
             pose, named = whereabouts(session, args.robot)
+    if args.reset:
+        pose = None  # the pose a real run with --reset starts from: its world's start
     world = world_for(args.world, named)
-    where = "the robot's pose" if pose is not None else "the world's start"
+    where = ("the robot's pose" if pose is not None
+             else "the world's start (--reset)" if args.reset else "the world's start")
     print(f"dry run of {name!r} in world {world.name!r} from {where}", flush=True)
     result = dry_run(graph, world=world, pose=pose, budget=args.budget, name=name,
                      perception=args.perception)

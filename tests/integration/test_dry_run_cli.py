@@ -57,3 +57,29 @@ def test_tasks_describe_prints_the_golden_description(tmp_path):
     done = teachbot("tasks", "describe", "get coffee", "--tasks", library.root)
     assert done.returncode == 0, done.stderr
     assert done.stdout == (GOLDEN / "fig5_get_coffee.describe.txt").read_text()
+
+
+def test_a_dry_run_with_reset_starts_from_the_worlds_start_and_leaves_the_robot(sim_factory,
+                                                                                 tmp_path):
+    library = TaskLibrary(tmp_path / "tasks")
+    library.save("get coffee", COFFEE)
+    sim = sim_factory(world="get_coffee", speed=2)
+    assert sim.move(dx=0.5).status == "done"  # a real --reset would put it back
+    before = sim.truth.robot
+    done = teachbot("run", "get coffee", "--dry-run", "--reset", "--tasks", library.root,
+                    "--connect", sim.endpoint)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "in world 'get_coffee' from the world's start (--reset)" in done.stdout
+    assert "I would go forward 3.1 meters until I am 0.1 meters from Landmark 1" in done.stdout
+    after = sim.truth.robot
+    assert math.hypot(after.x - before.x, after.y - before.y) < 0.01  # it was not reset
+
+
+def test_a_dry_run_refuses_to_correct_as_a_usage_error(tmp_path):
+    library = TaskLibrary(tmp_path / "tasks")
+    library.save("get coffee", COFFEE)
+    done = teachbot("run", "get coffee", "--dry-run", "--correct", "--answers", "confirm",
+                    "--tasks", library.root, "--listen", "tcp/127.0.0.1:0")
+    assert done.returncode == 2, done.stdout + done.stderr
+    assert "teachbot run: error: --correct cannot be used with --dry-run" in done.stderr
+    assert done.stdout == ""
