@@ -30,6 +30,14 @@ quietest and their 90th percentile AND change from chunk to chunk by `babble_ste
 but is one rise, not a median change). Then speech goes on only while a chunk is also
 `babble_margin_db` above that 90th percentile in the speech band: the command's own voice, which
 is louder than the babble around it. Every other noise is endpointed as before, chunk for chunk.
+
+Babble can also start the utterance: a swell of it after a dip of less than 300 ms
+(`babble_sure_chunks`) leaves too little to judge before the start, or a steady-looking 90 ms.
+Babble then keeps the VAD open to the end of the stream (or `max_utterance_s`), and what was heard
+last is the babble after the command. `late_babble()` judges those last `babble_tail_chunks` by
+the same rule, if they lie 3-15 dB below the utterance (not the words themselves, nor a room's
+decaying reverberation); the transcriber then endpoints the same chunks again with that babble
+known (`Endpointer(babble_level=...)`), as if it had been judged before the start.
 """
 
 from __future__ import annotations
@@ -58,6 +66,17 @@ def speech_band_dbfs(chunk: np.ndarray) -> float:
     d = x[1:] - PRE_EMPHASIS * x[:-1]
     power = float(np.mean(d * d)) / (32768.0 ** 2) if len(d) else 0.0
     return 10.0 * math.log10(power) if power > 1e-12 else -120.0
+
+
+def babble_threshold(levels: np.ndarray, config: "VadConfig") -> float | None:
+    """The speech-band level speech must keep in the noise whose chunk levels are `levels`, if
+    that noise is speech-like (the rule of the module docstring); None if it is steady."""
+    upper = float(np.percentile(levels, 90))
+    spread = upper - float(levels.min())
+    if not config.babble_spread_db <= spread <= config.babble_max_spread_db or \
+            float(np.median(np.abs(np.diff(levels)))) < config.babble_step_db:
+        return None
+    return upper + config.babble_margin_db
 
 
 class EndReason(StrEnum):
@@ -100,6 +119,14 @@ class VadConfig:
     # steady noises 0.1-0.9 dB on the fixtures, babble 0.8-12)
     babble_chunks: int = 3  # at least this many chunks (90 ms) before the onset to judge
     babble_margin_db: float = 2.0  # in babble, speech goes on this far above its 90th percentile
+    # a steady verdict on fewer chunks than this (300 ms) is not sure (babble falls and rises
+    # slower than that: 90 ms of it can look steady), so the noise after the words is judged too
+    babble_sure_chunks: int = 10
+    babble_tail_chunks: int = 15  # ...the last 450 ms of an utterance that never paused
+    # ...by the same rule, if their 90th percentile is 3-15 dB below the utterance's (our choice:
+    # closer, the words may still be in them; further, it is a room's decaying reverberation,
+    # which the fixtures put 19-34 dB below, while babble at 10 dB is 7-11 dB below)
+    babble_tail_below_db: tuple[float, float] = (3.0, 15.0)
 
     def __post_init__(self) -> None:
         if self.stop_margin_db > self.start_margin_db:
@@ -161,10 +188,13 @@ class Endpointer:
 
     def __init__(self, config: VadConfig | None = None,
                  continues: Callable[[], bool] | None = None,
-                 finished: Callable[[], bool] | None = None) -> None:
+                 finished: Callable[[], bool] | None = None,
+                 babble_level: float | None = None) -> None:
         self.config = config or VadConfig()
         c = self.config
         self.continues, self.finished = continues, finished
+        self.known_babble = babble_level  # the noise is known to be babble (`late_babble`)
+        self.lead_sure = False  # enough was heard before the start to trust a steady verdict
         self.holding = False  # this pause may last up to continue_hangover_ms
         self.floor = c.noise_floor_dbfs
         self.rise = CHUNK_S / c.floor_rise_s
@@ -234,7 +264,9 @@ class Endpointer:
             if loud:
                 self.candidate.append(chunk)
                 if len(self.candidate) >= c.start_chunks:
-                    self.babble_level = self._babble_level()
+                    self.babble_level = self.known_babble
+                    if self.babble_level is None:
+                        self.babble_level = self._babble_level()
                     self.start_index = self.index - len(self.candidate)
                     self.last_voiced = self.index - 1
                     self.voiced_chunks = len(self.candidate)
@@ -280,14 +312,30 @@ class Endpointer:
         c = self.config
         # the last chunks before the start may hold the first, soft sound of the speech itself
         levels = np.array(self.noise_band_levels)[:-BABBLE_ONSET_CHUNKS]
+        self.lead_sure = len(levels) >= c.babble_sure_chunks
         if len(levels) < c.babble_chunks:
             return None
-        upper = float(np.percentile(levels, 90))
-        spread = upper - float(levels.min())
-        if not c.babble_spread_db <= spread <= c.babble_max_spread_db or \
-                float(np.median(np.abs(np.diff(levels)))) < c.babble_step_db:
+        return babble_threshold(levels, c)
+
+    def late_babble(self) -> tuple[float, list[np.ndarray]] | None:
+        """After an utterance that never paused (it ran to the end of the stream or to
+        `max_utterance_s`) with too little heard before it to be sure the noise was steady: is
+        the noise after its words babble? Then the speech-band threshold it implies and the
+        chunks it was judged on (babble alone, for its spectrum); None otherwise. (Babble keeps
+        the VAD open, so the end of such an utterance is the babble after the command.)"""
+        c, u = self.config, self.result
+        if (u is None or not u.heard_speech or self.babble_level is not None or self.lead_sure
+                or u.reason not in (EndReason.END_OF_STREAM, EndReason.MAX_LENGTH)
+                or len(self.taken) < 2 * c.babble_tail_chunks):
             return None
-        return upper + c.babble_margin_db
+        tail = self.taken[-c.babble_tail_chunks:]
+        levels = np.array([speech_band_dbfs(x) for x in tail])
+        whole = float(np.percentile([speech_band_dbfs(x) for x in self.taken], 90))
+        below = whole - float(np.percentile(levels, 90))
+        if not c.babble_tail_below_db[0] <= below <= c.babble_tail_below_db[1]:
+            return None
+        level = babble_threshold(levels, c)
+        return None if level is None else (level, tail)
 
     def _pause_ends(self, pause: int) -> bool:
         """Does a pause of `pause` chunks end the utterance? (The rule of the module docstring.)"""

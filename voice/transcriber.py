@@ -15,13 +15,15 @@ file replay and audio received over zenoh all come through `hear_chunks`, so all
 alike, and all pass through the same front end (`FrontEnd`) on their way to the recognisers:
 dereverberation in a room found reverberant (voice/dereverb.py), or, in noise the VAD found
 speech-like (babble), that noise's spectrum subtracted (voice/babble.py), then the streaming gain
-(voice/level.py).
+(voice/level.py). Babble found only at the end of an utterance that never paused
+(`Endpointer.late_babble`) has its chunks endpointed and decoded a second time, with it known.
 """
 
 from __future__ import annotations
 
 import os
 import time
+from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
@@ -32,6 +34,7 @@ from nlu.hypotheses import Hypothesis
 from nlu.parser import Command
 from nlu.ranking import Decoder, nothing_heard, vote
 from voice.babble import BabbleConfig, BabbleSuppressor
+from voice.chunks import CHUNK_S
 from voice.dereverb import Dereverberator, DereverbConfig
 from voice.endpointer import BABBLE_ONSET_CHUNKS, Endpointer, Utterance, VadConfig
 from voice.fsg import command_continues, command_finished
@@ -154,36 +157,28 @@ class Transcriber:
 
     def hear_chunks(self, chunks: Iterable[np.ndarray], source: str | None = None,
                     vad: VadConfig | None = None, on_start=None) -> Heard:
-        """Endpoint and recognise one utterance from `chunks` (stops reading at its end)."""
+        """Endpoint and recognise one utterance from `chunks` (stops reading at its end).
+
+        Babble found only after the words (`Endpointer.late_babble`: too little noise before
+        them to judge it, and the utterance never paused) is handled as if found before them: the
+        chunks heard are endpointed and decoded again with that babble's threshold and spectrum.
+        Only then is the audio decoded twice; every other utterance is decoded once."""
         vad = vad or self.vad
-        endpointer = Endpointer(vad, continues=self._continues, finished=self._finished)
-        utterance: Utterance | None = None
-        fed = False
-        front: FrontEnd | None = None
-        for chunk in chunks:
-            step = endpointer.push(chunk)
-            if step.started:
-                self.recogniser.reset()  # a click dropped earlier may have been fed
-                fed = True
-                noise = None
-                if self.babble is not None and endpointer.babble_level is not None:
-                    noise = step.feed[:-(vad.start_chunks + BABBLE_ONSET_CHUNKS)]
-                front = FrontEnd(self.dereverb, self.level, vad.pre_roll_ms,
-                                 max(endpointer.noise_floor_dbfs, vad.min_level_dbfs),
-                                 noise or None, self.babble)
-                if on_start is not None:
-                    on_start()
-            for piece in step.feed:
-                for ready in front.push(piece):
-                    self.recogniser.accept(ready)
-            if front is not None and endpointer.pausing:
-                for ready in front.release():
-                    self.recogniser.accept(ready)
-            if step.ended is not None:
-                utterance = step.ended
-                break
-        if utterance is None:
-            utterance = endpointer.finish()
+        # the stream so far, for that second pass (bounded: a stream may wait long for speech)
+        heard: deque[np.ndarray] = deque(maxlen=round((vad.max_utterance_s + 1.0) / CHUNK_S))
+
+        def kept(stream):
+            for chunk in stream:
+                heard.append(chunk)
+                yield chunk
+
+        endpointer, front, fed = self._endpoint(kept(chunks), vad, on_start)
+        late = endpointer.late_babble() if self.babble is not None and fed else None
+        if late is not None:
+            level, noise = late
+            self.recogniser.sync()
+            endpointer, front, fed = self._endpoint(iter(heard), vad, None, level, noise)
+        utterance = endpointer.result or endpointer.finish()
         for ready in ([] if front is None else front.flush()):
             self.recogniser.accept(ready)
         self.recogniser.sync()  # replay feeds faster than real time; live audio is decoded by now
@@ -202,6 +197,43 @@ class Transcriber:
                      command=choice.command,
                      utterance=utterance, grammar=grammar, free=free, compute_s=compute,
                      source=source, options=choice.options)
+
+    def _endpoint(self, chunks: Iterable[np.ndarray], vad: VadConfig, on_start,
+                  babble_level: float | None = None,
+                  babble_noise: list[np.ndarray] | None = None
+                  ) -> tuple[Endpointer, FrontEnd | None, bool]:
+        """One pass of the VAD over `chunks`, feeding the recognisers through the front end until
+        the utterance ends (then `endpointer.result` is set, or the chunks ran out): (endpointer,
+        front end to flush, whether anything was fed). `babble_level` and `babble_noise`: the
+        noise is known to be babble, with this threshold and these chunks of it alone."""
+        endpointer = Endpointer(vad, continues=self._continues, finished=self._finished,
+                                babble_level=babble_level)
+        fed = False
+        front: FrontEnd | None = None
+        for chunk in chunks:
+            step = endpointer.push(chunk)
+            if step.started:
+                self.recogniser.reset()  # a click dropped earlier may have been fed
+                fed = True
+                noise = babble_noise
+                if noise is None and self.babble is not None and endpointer.babble_level is not None:
+                    noise = step.feed[:-(vad.start_chunks + BABBLE_ONSET_CHUNKS)]
+                front = FrontEnd(self.dereverb, self.level, vad.pre_roll_ms,
+                                 max(endpointer.noise_floor_dbfs, vad.min_level_dbfs),
+                                 noise or None, self.babble)
+                if on_start is not None:
+                    on_start()
+            for piece in step.feed:
+                for ready in front.push(piece):
+                    self.recogniser.accept(ready)
+            if front is not None and endpointer.pausing:
+                for ready in front.release():
+                    self.recogniser.accept(ready)
+            if step.ended is not None:
+                break
+        if endpointer.result is None:
+            endpointer.finish()
+        return endpointer, front, fed
 
     def _continues(self) -> bool:
         """Can the words heard so far still go on into a different command?"""

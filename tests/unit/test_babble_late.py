@@ -1,0 +1,143 @@
+"""Babble judged after the words (`Endpointer.late_babble`): when too little noise was heard before
+the utterance to be sure it is steady and the utterance never paused, the noise at its end is
+judged by the same rule, and a second pass with that babble's threshold ends the utterance after
+the command; on synthetic signals and on the babble fixtures' audio (no model)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from paths import REPO
+from voice.chunks import CHUNK_SAMPLES
+from voice.endpointer import Endpointer, EndReason, VadConfig
+from voice.replay import file_chunks
+
+RATE = 16000
+FIXTURES = REPO / "audio_fixtures"
+
+
+def chunks_of(x):
+    pcm = np.clip(np.rint(x * 32768), -32768, 32767).astype(np.int16)
+    return [pcm[i:i + CHUNK_SAMPLES] for i in range(0, len(pcm) - CHUNK_SAMPLES + 1, CHUNK_SAMPLES)]
+
+
+def noise(seconds, rms_dbfs, speech_like, seed=5):
+    """White noise at `rms_dbfs`; speech-like: its level jumps from chunk to chunk by several dB,
+    as talkers' syllables do (steady otherwise)."""
+    rng = np.random.default_rng(seed)
+    n = int(seconds * RATE)
+    x = rng.normal(0, 10 ** (rms_dbfs / 20), n)
+    if speech_like:
+        gains_db = rng.normal(0, 2.5, n // CHUNK_SAMPLES + 1)
+        x *= np.repeat(10 ** (gains_db / 20), CHUNK_SAMPLES)[:n]
+    return x
+
+
+def babble(seconds, rms_dbfs=-35, seed=5, dip_s=0.09):
+    """Speech-like noise whose first `dip_s` are 10 dB quieter (the talkers between two words):
+    the VAD's floor is set there and the babble after it keeps the VAD open, as in the
+    fixtures."""
+    x = noise(seconds, rms_dbfs, speech_like=True, seed=seed)
+    x[:int(dip_s * RATE)] *= 10 ** (-10 / 20)
+    return x
+
+
+def command_over(background, lead_s, speech_s=1.2, tail_s=1.5, amplitude=0.25):
+    """A 1 kHz tone ("the command", -15 dBFS RMS by default) between stretches of `background`."""
+    x = background(lead_s + speech_s + tail_s)
+    t = np.arange(int(speech_s * RATE)) / RATE
+    start = int(lead_s * RATE)
+    x[start:start + len(t)] += amplitude * np.sin(2 * np.pi * 1000 * t)
+    return chunks_of(x), lead_s + speech_s
+
+
+def endpoint(chunks, config=None, babble_level=None):
+    e = Endpointer(config or VadConfig(), babble_level=babble_level)
+    for chunk in chunks:
+        if e.push(chunk).ended is not None:
+            break
+    if e.result is None:
+        e.finish()
+    return e
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3, 4, 5])
+def test_babble_after_a_short_lead_in_is_found_at_the_end(seed):
+    chunks, speech_end_s = command_over(lambda s: babble(s, seed=seed), lead_s=0.5)
+    first = endpoint(chunks)
+    assert not first.result.speech_like_noise  # the VAD started on the babble: nothing to judge
+    assert first.result.reason == EndReason.END_OF_STREAM
+    late = first.late_babble()
+    assert late is not None
+    level, tail = late
+    assert len(tail) == VadConfig().babble_tail_chunks
+    u = endpoint(chunks, babble_level=level).result
+    assert u.speech_like_noise and u.reason == EndReason.SILENCE
+    # after the command, before the stream ends (a babble chunk above the threshold may hold it)
+    assert speech_end_s - 0.1 <= u.speech_end_s <= speech_end_s + 0.5
+
+
+def test_steady_noise_after_a_short_lead_in_is_not_babble():
+    chunks, _ = command_over(lambda s: noise(s, -35, speech_like=False), lead_s=0.09)
+    assert endpoint(chunks).late_babble() is None
+
+
+def _steady_then_babble(seconds):
+    """Steady noise, then from 1.5 s babble 6 dB louder (it keeps the VAD open)."""
+    x = noise(seconds, -35, speech_like=False)
+    later = noise(seconds, -29, speech_like=True, seed=9)
+    x[int(1.5 * RATE):] = later[int(1.5 * RATE):]
+    return x
+
+
+def test_a_long_lead_in_is_trusted_and_not_judged_again():
+    """Steady noise long enough before the words is a sure verdict: babble that begins during
+    the utterance is not looked for; after a short lead-in the same noise is."""
+    chunks, _ = command_over(_steady_then_babble, lead_s=0.6, amplitude=0.5)
+    first = endpoint(chunks)
+    assert not first.result.speech_like_noise
+    assert first.result.reason == EndReason.END_OF_STREAM
+    assert first.late_babble() is None
+    short, _ = command_over(_steady_then_babble, lead_s=0.09, amplitude=0.5)
+    assert endpoint(short).late_babble() is not None
+
+
+def test_an_utterance_that_ended_at_a_pause_is_not_judged_again():
+    quiet = lambda s: noise(s, -75, speech_like=False)  # noqa: E731
+    chunks, _ = command_over(quiet, lead_s=0.09, tail_s=1.0)
+    first = endpoint(chunks)
+    assert first.result.reason == EndReason.SILENCE
+    assert first.late_babble() is None
+
+
+def test_words_at_the_end_of_the_stream_are_not_taken_for_babble():
+    """A recording cut during the words: its end is as loud as the speech, not babble below it."""
+    rng = np.random.default_rng(3)
+    t = np.arange(int(0.12 * RATE)) / RATE
+    syllables = [noise(0.09, -75, speech_like=False)]
+    for _ in range(20):
+        amplitude = 10 ** (rng.uniform(-20, -9) / 20)
+        syllables += [amplitude * np.sin(2 * np.pi * rng.uniform(300, 2000) * t),
+                      amplitude * 0.3 * np.sin(2 * np.pi * rng.uniform(300, 2000) * t[:480])]
+    first = endpoint(chunks_of(np.concatenate(syllables)))
+    assert first.result.reason == EndReason.END_OF_STREAM
+    assert first.late_babble() is None
+
+
+def _entries(condition):
+    files = json.loads((FIXTURES / "manifest.json").read_text())["files"]
+    return [e["file"] for e in files if e.get("condition") == condition]
+
+
+def test_on_the_fixtures_late_babble_is_found_only_in_babble():
+    found = {}
+    for e in json.loads((FIXTURES / "manifest.json").read_text())["files"]:
+        if e.get("family") not in ("noise", "reverb", "far", "tempo", "pauses"):
+            continue
+        if endpoint(file_chunks(FIXTURES / e["file"])).late_babble() is not None:
+            found.setdefault(e["condition"], []).append(e["file"])
+    assert found, "no fixture needs the late judgement"
+    assert set(found) <= {"babble 10 dB", "babble 5 dB"}, found
