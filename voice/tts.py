@@ -2,9 +2,14 @@
 (§3.3, §3.5), the output end of the voice package (the paper's robot spoke through its own TTS).
 
 The TTS is pyttsx3 with its espeak driver (the espeak-ng engine). Each sentence is
-rendered to a WAV file (22 050 Hz mono int16, espeak-ng's own format), checked, and played to
-the audio device through sounddevice (PortAudio), resampled to the device's rate if it refuses
+rendered to a WAV (22 050 Hz mono int16, espeak-ng's own format), checked, and played to the
+audio device through sounddevice (PortAudio), resampled to the device's rate if it refuses
 22 050 Hz. pyttsx3's own playback shells out to `aplay`, which a PortAudio set-up need not have.
+
+The renderer writes its WAV into an anonymous file of ours (`tempfile.TemporaryFile`, which has
+no name on Linux), inherited as /dev/fd/N; we read it back into memory. So a sentence leaves
+nothing on disk however its process ends (SIGTERM and SIGKILL run no clean-up), and the only
+WAVs written under a name are the ones kept in `say_to`.
 
 Rendering is synchronous and starts from a fresh engine for every sentence. pyttsx3's Engine
 drives espeak-ng asynchronously (AUDIO_OUTPUT_RETRIEVAL): the voice, the rate and the text are
@@ -30,7 +35,7 @@ DIR are numbered NNN-slug.wav after the highest number already there, and never 
 
 from __future__ import annotations
 
-import atexit
+import io
 import os
 import re
 import shutil
@@ -109,29 +114,37 @@ def _command(backend: Backend, text: str, path: Path) -> tuple[list[str], bytes 
     return [ESPEAK, "-v", VOICE, "-s", str(WORDS_PER_MINUTE), "-w", str(path), "--", text], None
 
 
-def _render_once(backend: Backend, text: str, path: Path) -> None:
-    """One attempt: run the renderer and check its WAV; raises SpeechError saying what was wrong."""
-    argv, stdin = _command(backend, text, path)
+def _render_once(backend: Backend, text: str) -> bytes:
+    """One attempt: run the renderer and check its WAV; the WAV file's bytes, or SpeechError
+    saying what was wrong."""
     timeout_s = SYNTH_TIMEOUT_S + SYNTH_TIMEOUT_S_PER_CHAR * len(text)
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")])))
-    path.unlink(missing_ok=True)
     try:
-        result = subprocess.run(argv, input=stdin, capture_output=True, timeout=timeout_s, env=env)
-    except subprocess.TimeoutExpired:
-        raise SpeechError(f"{backend} did not finish within {timeout_s:.0f} s") from None
+        # Linux: opening /dev/fd/N opens the anonymous file afresh (its own offset, truncated),
+        # so the renderer can seek in it to finish the WAV header, as in a named file.
+        with tempfile.TemporaryFile() as out:
+            argv, stdin = _command(backend, text, Path(f"/dev/fd/{out.fileno()}"))
+            try:
+                result = subprocess.run(argv, input=stdin, capture_output=True, timeout=timeout_s,
+                                        env=env, pass_fds=(out.fileno(),))
+            except subprocess.TimeoutExpired:
+                raise SpeechError(f"{backend} did not finish within {timeout_s:.0f} s") from None
+            out.seek(0)
+            data = out.read()
     except OSError as error:
         raise SpeechError(f"cannot start {backend} ({error})") from None
     if result.returncode != 0:
         reason = result.stderr.decode("utf-8", "replace").strip()[-300:] or f"exit status {result.returncode}"
         raise SpeechError(f"{backend} failed: {reason}")
-    check_rendered(path)
+    check_rendered(io.BytesIO(data))
+    return data
 
 
-def check_rendered(path: Path) -> int:
-    """The frames of a rendered WAV, or SpeechError unless it is mono int16 at TTS_RATE_HZ and
-    holds at least one sample."""
+def check_rendered(wav_file: Path | io.BytesIO) -> int:
+    """The frames of a rendered WAV (a path, or the file's bytes in a BytesIO), or SpeechError
+    unless it is mono int16 at TTS_RATE_HZ and holds at least one sample."""
     try:
-        with wave.open(str(path)) as wav:
+        with wave.open(_wave_source(wav_file)) as wav:
             shape = (wav.getframerate(), wav.getnchannels(), wav.getsampwidth())
             frames = wav.getnframes()
     except (OSError, EOFError, wave.Error) as error:
@@ -147,20 +160,32 @@ def check_rendered(path: Path) -> int:
 _render_lock = threading.Lock()  # one renderer at a time: two would only share the CPU
 
 
-def render_wav(text: str, path: Path, backend: Backend = Backend.PYTTSX3) -> None:
-    """Render speakable(`text`) to the WAV file `path`, trying once more after a failed or bad
+def _wave_source(wav_file: Path | io.BytesIO) -> str | io.BytesIO:
+    return wav_file if isinstance(wav_file, io.BytesIO) else str(wav_file)
+
+
+def render_to_bytes(text: str, backend: Backend = Backend.PYTTSX3) -> bytes:
+    """The WAV file (its bytes) of speakable(`text`), trying once more after a failed or bad
     attempt; SpeechError (naming the text and each attempt's fault) when both fail."""
     spoken = speakable(text)
     faults = []
     with _render_lock:
         for _ in range(RENDER_ATTEMPTS):
             try:
-                _render_once(backend, spoken, Path(path))
-                return
+                return _render_once(backend, spoken)
             except SpeechError as error:
                 faults.append(str(error))
     shown = spoken if len(spoken) <= 60 else spoken[:57] + "..."
     raise SpeechError(f"cannot render {shown!r}: " + "; then ".join(faults))
+
+
+def render_wav(text: str, path: Path, backend: Backend = Backend.PYTTSX3) -> None:
+    """Render speakable(`text`) to the WAV file `path` (as `render_to_bytes`)."""
+    data = render_to_bytes(text, backend)
+    try:
+        Path(path).write_bytes(data)
+    except OSError as error:
+        raise SpeechError(f"cannot write the rendered WAV {path} ({error})") from None
 
 
 # --- playback --------------------------------------------------------------------------------
@@ -193,23 +218,26 @@ def resolve_output_device(device: str | int | None) -> int:
     return match[0]["index"]
 
 
-def read_wav(path: Path) -> tuple[np.ndarray, int]:
-    """int16 mono samples and their rate from a 16-bit mono WAV (what both renderers write)."""
-    with wave.open(str(path)) as wav:
+def read_wav(wav_file: Path | io.BytesIO) -> tuple[np.ndarray, int]:
+    """int16 mono samples and their rate from a 16-bit mono WAV (what both renderers write): a
+    path, or the file's bytes in a BytesIO."""
+    with wave.open(_wave_source(wav_file)) as wav:
         if wav.getsampwidth() != 2 or wav.getnchannels() != 1:
-            raise AudioError(f"{path}: expected 16-bit mono, got {wav.getsampwidth() * 8}-bit "
+            where = "the WAV" if isinstance(wav_file, io.BytesIO) else str(wav_file)
+            raise AudioError(f"{where}: expected 16-bit mono, got {wav.getsampwidth() * 8}-bit "
                              f"{wav.getnchannels()} channels")
         return np.frombuffer(wav.readframes(wav.getnframes()), dtype=np.int16), wav.getframerate()
 
 
-def play_wav(path: Path, device: str | int | None = None) -> None:
-    """Play a WAV to an output device through PortAudio, blocking until it has been played; at
-    the file's rate, or resampled to the device's default rate if the device refuses it; after
-    LEAD_IN_S of silence, so the stream's start-up does not swallow the first syllable."""
+def play_wav(wav_file: Path | io.BytesIO, device: str | int | None = None) -> None:
+    """Play a WAV (a path, or the file's bytes in a BytesIO) to an output device through
+    PortAudio, blocking until it has been played; at the file's rate, or resampled to the
+    device's default rate if the device refuses it; after LEAD_IN_S of silence, so the stream's
+    start-up does not swallow the first syllable."""
     from voice.chunks import Resampler
 
     sd = portaudio()
-    samples, rate_hz = read_wav(path)
+    samples, rate_hz = read_wav(wav_file)
     data = samples.astype(np.float32) / 32768.0
     try:
         index = resolve_output_device(device)
@@ -232,34 +260,10 @@ def play_wav(path: Path, device: str | int | None = None) -> None:
 # --- the speaker -----------------------------------------------------------------------------
 
 
-# Rendering folders in use. A say cut off by the process's exit (the daemon speaks on threads
-# that exit does not wait for) would leave its folder behind; these are removed at exit.
-_SCRATCH: set[Path] = set()
-
-
-class _scratch:
-    """A fresh folder for one rendering, removed afterwards, or at exit if the say is cut off."""
-
-    def __enter__(self) -> Path:
-        self.path = Path(tempfile.mkdtemp(prefix="teachbot-tts-"))
-        _SCRATCH.add(self.path)
-        return self.path
-
-    def __exit__(self, *exc) -> None:
-        shutil.rmtree(self.path, ignore_errors=True)
-        _SCRATCH.discard(self.path)
-
-
-@atexit.register
-def _remove_scratch() -> None:
-    for path in list(_SCRATCH):
-        shutil.rmtree(path, ignore_errors=True)
-
-
 class TextToSpeech:
     """The real speaker: pyttsx3's espeak-ng binding (default) or the espeak-ng command line
-    renders each sentence to a WAV, which is kept in `say_to` (if given, as NNN-slug.wav) and
-    played to the audio device.
+    renders each sentence to a WAV in memory, which is kept in `say_to` (if given, as
+    NNN-slug.wav) and played to the audio device.
 
     device: True (or None) plays to the default output device; a name (or part of one) or an
     index plays to that PortAudio output device; False never plays (`--no-speaker`). The first
@@ -303,11 +307,9 @@ class TextToSpeech:
             if not speakable(text) or (self.say_to is None and not self.speaks_aloud):
                 return Spoken(text)
             try:
-                with _scratch() as scratch:
-                    rendered = scratch / "say.wav"
-                    self.render(text, rendered)
-                    played = self.speaks_aloud and self._play(rendered)
-                    wav = self._keep(rendered, text) if self.say_to is not None else None
+                rendered = render_to_bytes(text, self.backend)
+                played = self.speaks_aloud and self._play(rendered)
+                wav = self._keep(rendered, text) if self.say_to is not None else None
             except SpeechError:
                 raise
             except Exception as error:  # a fault of ours must not kill the caller's thread either
@@ -318,17 +320,17 @@ class TextToSpeech:
         """Render `text` to the WAV file `path` (22 050 Hz mono int16) with this backend."""
         render_wav(text, Path(path), self.backend)
 
-    def _keep(self, rendered: Path, text: str) -> Path:
-        """Move a rendered WAV into say_to under the next free NNN-slug.wav: after the highest
+    def _keep(self, rendered: bytes, text: str) -> Path:
+        """Write a rendered WAV into say_to under the next free NNN-slug.wav: after the highest
         number there, never over an existing file (a name is taken with an exclusive link or
         create), and whole (a reader never sees half a WAV under that name)."""
         slug = _slug(speakable(text))
         try:
             handle, name = tempfile.mkstemp(prefix=".tts-", suffix=".part", dir=self.say_to)
-            os.close(handle)
             part = Path(name)
             try:
-                shutil.copyfile(rendered, part)
+                with os.fdopen(handle, "wb") as out:
+                    out.write(rendered)
                 number = _highest_number(self.say_to)
                 while True:
                     number += 1
@@ -350,9 +352,9 @@ class TextToSpeech:
         except OSError as error:
             raise SpeechError(f"cannot keep the spoken WAV in {self.say_to} ({error})") from None
 
-    def _play(self, wav: Path) -> bool:
+    def _play(self, wav: bytes) -> bool:
         try:
-            play_wav(wav, None if self.device is True or self.device is None else self.device)
+            play_wav(io.BytesIO(wav), None if self.device is True or self.device is None else self.device)
             return True
         except AudioError as error:
             self.device = False

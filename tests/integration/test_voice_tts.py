@@ -10,7 +10,9 @@ where Vosk hears it again."""
 from __future__ import annotations
 
 import json
+import os
 import re
+import signal
 import subprocess
 import sys
 import threading
@@ -344,6 +346,67 @@ def test_a_fault_outside_the_engine_is_a_speech_error_too(tmp_path, monkeypatch)
     monkeypatch.setattr(tts, "_keep", broken)
     with pytest.raises(SpeechError, match="KeyError"):
         tts.say("hello")
+
+
+# --- a speaker cut off by a signal ----------------------------------------------------------
+
+SAY_IN_A_CHILD = """
+import sys
+from pathlib import Path
+from voice.tts import TextToSpeech
+TextToSpeech(Path(sys.argv[1]), device=False).say(sys.argv[2])
+"""
+
+
+def children(pid: int) -> list[int]:
+    """The processes whose parent is `pid`."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:  # it has just exited
+            continue
+        if int(fields[1]) == pid:
+            found.append(int(stat.parent.name))
+    return found
+
+
+def ended(pid: int, wait_s: float) -> bool:
+    deadline = time.monotonic() + wait_s
+    while Path(f"/proc/{pid}").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return not Path(f"/proc/{pid}").exists()
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGKILL], ids=["SIGTERM", "SIGKILL"])
+def test_a_speaker_killed_while_rendering_leaves_no_file_behind(tmp_path, signum):
+    """SIGTERM and SIGKILL run no clean-up: every temporary file of a say is in TMPDIR (the
+    test's own), which is empty once the process and its renderer have ended."""
+    scratch, kept = tmp_path / "tmp", tmp_path / "kept"
+    scratch.mkdir()
+    text = " ".join(["I would like to order a cup of coffee."] * 50)[:MAX_SPOKEN_CHARS]
+    speaker = subprocess.Popen([sys.executable, "-c", SAY_IN_A_CHILD, str(kept), text], cwd=REPO,
+                               env=dict(os.environ, TMPDIR=str(scratch)))
+    renderer = None
+    try:
+        deadline = time.monotonic() + 60
+        while renderer is None and speaker.poll() is None and time.monotonic() < deadline:
+            renderer = next(iter(children(speaker.pid)), None)
+            time.sleep(0.01)
+        assert renderer is not None, "the renderer never started"
+        speaker.send_signal(signum)
+        speaker.wait(timeout=30)
+        assert ended(renderer, 120), "the renderer did not end"
+    finally:
+        if speaker.poll() is None:
+            speaker.kill()
+            speaker.wait()
+        if renderer is not None and not ended(renderer, 0) and \
+                b"voice.synthesiser" in Path(f"/proc/{renderer}/cmdline").read_bytes():
+            os.kill(renderer, signal.SIGKILL)  # the renderer our speaker started
+    assert speaker.returncode == -signum  # cut off mid-say, not finished
+    assert list(scratch.iterdir()) == []
+    assert list(kept.iterdir()) == []
 
 
 # --- --say-to numbering ----------------------------------------------------------------------
