@@ -112,7 +112,8 @@ def virtual_microphone():
     source: what is played into `vmic` is what the `pulse` input device records. Yields the env
     (PULSE_SERVER etc.) for clients; this process's env is set too (PortAudio's ALSA pulse plugin
     reads it when the device is opened) and restored afterwards. Stops only the daemon it
-    started, by its pid."""
+    started, by its pid. Everything the daemon and its clients write (socket, cookie, state,
+    log) is in its runtime folder, removed at the end: nothing in HOME or elsewhere in TMPDIR."""
     runtime = Path(tempfile.mkdtemp(prefix="teachbot-pulse-"))
     socket = runtime / "native"
     env = dict(os.environ, PULSE_RUNTIME_PATH=str(runtime), PULSE_STATE_PATH=str(runtime),
@@ -122,7 +123,8 @@ def virtual_microphone():
     daemon = subprocess.Popen(
         ["pulseaudio", "-n", "--daemonize=no", "--exit-idle-time=-1", "--use-pid-file=no",
          "--disable-shm=yes", "--log-target=stderr",
-         "-L", f"module-native-protocol-unix socket={socket} auth-anonymous=1",
+         "-L", f"module-native-protocol-unix socket={socket} auth-anonymous=1 "
+               f"auth-cookie={runtime / 'cookie'}",
          "-L", "module-null-sink sink_name=vmic rate=48000"],
         env=env, stdout=log, stderr=subprocess.STDOUT)
     saved = {k: os.environ.get(k) for k in ("PULSE_SERVER", "PULSE_COOKIE", "PULSE_RUNTIME_PATH")}

@@ -1,10 +1,12 @@
 """The microphone path for real: a PulseAudio null sink of the test's own is the
 virtual microphone; paplay plays a fixture into it; the sounddevice (PortAudio) recorder records
 from the `pulse` device, the VAD ends the recording, and Vosk recognises the right command.
-The test stops only the sound server it started (by pid)."""
+The test stops only the sound server it started (by pid), and the virtual microphone leaves
+nothing behind in the temporary folder or HOME."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -81,3 +83,31 @@ def test_a_command_with_a_one_second_pause_is_heard_whole_through_the_virtual_mi
     e = next(f for f in family_entries("pauses", "sox 1.0 s") if f["id"] == "pause_turn_degrees")
     heard = played_and_heard(vmic, e)
     assert heard.utterance.speech_end_s - heard.utterance.start_s > e["pause_s"][1] - e["pause_s"][0]
+
+
+USE_THE_VIRTUAL_MIC = """
+import subprocess, sys
+sys.path.insert(0, "tests")
+from voice_fixtures import FIXTURES, virtual_microphone
+from voice.recorder import Microphone
+with virtual_microphone() as env:
+    with Microphone("pulse") as mic:
+        subprocess.run(["paplay", "--device=vmic", str(FIXTURES / sys.argv[1])], env=env, check=True)
+        next(iter(mic.chunks()))
+"""
+
+
+def test_the_virtual_mic_leaves_nothing_in_the_temporary_folder_or_home(tmp_path):
+    """The sound server, pactl, paplay and the recorder (PortAudio's pulse plugin, in this
+    process) all use the fixture's runtime folder: no `pulse-*` runtime folder is made in the
+    temporary folder (libpulse's fallback without one) and nothing is written to HOME."""
+    scratch, home = tmp_path / "tmp", tmp_path / "home"
+    scratch.mkdir()
+    home.mkdir()
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PULSE_", "XDG_RUNTIME"))}
+    done = subprocess.run([sys.executable, "-c", USE_THE_VIRTUAL_MIC, fixture("fig5_02")["file"]],
+                          cwd=REPO, env=dict(env, TMPDIR=str(scratch), HOME=str(home)),
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert sorted(p.name for p in scratch.iterdir()) == []
+    assert sorted(str(p.relative_to(home)) for p in home.rglob("*")) == []
