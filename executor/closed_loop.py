@@ -19,6 +19,11 @@ The controllers (one per predicate; a negated condition uses the plain "move unt
   towards it until |bearing| <= `FACING_STOP_RAD`, slowing near it.
 - visible: move as the action says until the landmark is in the newest frame.
 
+Blocked: the paper's DoUntil ends when its condition holds or at its bound, but a robot pressed
+against a wall (or another robot) reaches neither and would push on for ever; when a
+translation commanded for `STALL_S` of sim time makes less than `STALL_PROGRESS_M` of progress,
+the action ends as blocked (our addition), which fails the run as a blocked open-loop move does.
+
 Braking: near the bound the speed follows sqrt(2 a d) with `BOUND_DECEL_MPS2`, so the robot stops
 at the bound, not after it. Exception (`carry`): when the next action may be closed-loop again
 (Figure 4's loop), the action ends at its bound without braking and hands its velocity on; the
@@ -46,12 +51,16 @@ MIN_TURN_RADPS = 0.06  # slowest turn rate near the goal
 ANGLE_STOP_RAD = math.radians(0.75)  # angle controller stops when this close to the value
 FACING_STOP_RAD = math.radians(0.75)  # facing controller stops when |bearing| is this small
 BOUND_EPS = 1e-3  # m or rad: counts the bound as reached within this much
+STALL_S = 1.5  # sim s of commanded driving without progress after which the action is blocked
+STALL_PROGRESS_M = 0.01  # less progress than this (m) within STALL_S counts as none
+STALL_GAP_S = 0.25  # a longer gap between two ticks (a starved commander) restarts the watch
 
 
 class LoopStatus(StrEnum):
     HELD = "condition held"
     BOUND = "bound reached"
     INTERRUPTED = "interrupted"
+    BLOCKED = "blocked"
 
 
 @dataclass(frozen=True)
@@ -81,6 +90,27 @@ class Progress:
                                       state.pose.y - self.start.pose.y)
         self.turned_rad += wrap_angle(state.pose.theta - self._last_theta)
         self._last_theta = state.pose.theta
+
+
+class Stall:
+    """Watches a commanded translation for progress: True from `update` once the robot has been
+    told to drive for STALL_S of sim time and has not moved STALL_PROGRESS_M in that time."""
+
+    def __init__(self) -> None:
+        self._since: tuple[float, float, float] | None = None  # (sim t, x, y) the watch began
+        self._last_t: float | None = None
+
+    def update(self, state: RobotState, commanded_mps: float) -> bool:
+        t, x, y = state.t, state.pose.x, state.pose.y
+        gap = self._last_t is not None and t - self._last_t > STALL_GAP_S
+        self._last_t = t
+        if commanded_mps < MIN_SPEED_MPS / 2 or state.estop or gap:
+            self._since = None
+            return False
+        if self._since is None or math.hypot(x - self._since[1], y - self._since[2]) >= STALL_PROGRESS_M:
+            self._since = (t, x, y)
+            return False
+        return t - self._since[0] >= STALL_S
 
 
 def _profile(decel: float, to_go: float) -> float:
@@ -243,6 +273,7 @@ def run_until(robot: Robot, action: Move, until: Condition, interrupted: Callabl
     controller = controller_for(action, until)
     tick = robot.latest()
     progress = Progress(tick.state)
+    stall = Stall()
     ticks = 0
 
     def ended(status: LoopStatus) -> LoopResult:
@@ -257,7 +288,11 @@ def run_until(robot: Robot, action: Move, until: Condition, interrupted: Callabl
                 return ended(LoopStatus.HELD)
             if bound_reached(action, progress):
                 return ended(LoopStatus.BOUND)
-            robot.cmd_vel(*(velocity if carry else _within_bound(velocity, action, progress)))
+            velocity = velocity if carry else _within_bound(velocity, action, progress)
+            if stall.update(tick.state, math.hypot(velocity[0], velocity[1])):
+                carry = False
+                return ended(LoopStatus.BLOCKED)
+            robot.cmd_vel(*velocity)
             ticks += 1
             nxt = robot.tick(tick.state.t, interrupted)
             if nxt is None:

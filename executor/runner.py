@@ -32,7 +32,7 @@ from typing import Callable, Iterable
 
 from api.errors import RobotError, RobotLostError, TeachbotError
 from api.robot import MoveRequest, MoveStatus
-from executor.closed_loop import LoopStatus, run_until
+from executor.closed_loop import STALL_S, LoopStatus, run_until
 from executor.correction import with_vertex
 from executor.perception import VISIBLE_WINDOW_FRAMES, holds
 from executor.robot import Robot, pose_dict
@@ -288,6 +288,12 @@ class Executor:
             result = run_until(self.robot, action, vertex.until, self._interrupted, carry=carry)
             if result.status is LoopStatus.INTERRUPTED:
                 self._raise_abort()
+            if result.status is LoopStatus.BLOCKED and self._stop_reason is not None:
+                raise _Abort(Outcome.STOPPED, self._stop_reason)  # the stop came first and decides
+            if result.status is LoopStatus.BLOCKED:
+                raise _Abort(Outcome.ERROR, f"vertex {vertex.id}: the robot is blocked: it made no "
+                                            f"progress for {STALL_S:g} s while driving (after "
+                                            f"{result.travelled_m:.2f} m); stopped in front of it")
             status = StepStatus.HELD if result.status is LoopStatus.HELD else StepStatus.BOUND
             return status, vertex.children[0], (f"travelled {result.travelled_m:.3f} m, turned "
                                                 f"{math.degrees(result.turned_rad):.1f} deg")

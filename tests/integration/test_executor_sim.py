@@ -34,7 +34,7 @@ from executor.runner import Budget, Executor
 from executor.trace import Outcome, StepStatus
 from graph.store import TaskLibrary
 from graph.vertices import DoUntil
-from api.robot import MoveRequest, MoveStatus, RobotError, wrap_angle
+from api.robot import MoveRequest, MoveStatus, Pose2D, RobotError, wrap_angle
 from sim.world import load_world
 
 COUNTER_TOLERANCE_M = 0.35
@@ -94,6 +94,23 @@ def test_get_coffee_closed_shuts_down_and_says_nothing(tmp_path, library, sim_fa
     assert trace["outcome"] == "shutdown"
     assert trace["said"] == [] and list((tmp_path / "said").glob("*.wav")) == []
     assert trace["steps"][4]["result"] == "false" and trace["steps"][-1]["result"] == "shutdown"
+
+
+def test_get_coffee_facing_a_wall_fails_as_blocked_and_leaves_the_robot_at_rest(tmp_path, library,
+                                                                              sim_factory):
+    # 1 m to the left of the start the robot faces the lab's wall beside the door: the first
+    # closed-loop action ("forward until ... landmark 1 max 5 meters") can reach neither its
+    # condition nor its bound.
+    sim = sim_factory(world="get_coffee", speed=3)
+    reset_robot(sim.session, pose=Pose2D(-1.0, 1.0, 0.0), timeout_s=60)
+    result = teachbot_run("get coffee", "--tasks", str(library.root), "--connect", sim.endpoint,
+                          "--no-speaker", "--trace", str(tmp_path / "trace.json"), timeout=300)
+    trace = json.loads((tmp_path / "trace.json").read_text())
+    assert trace["outcome"] == "error" and "blocked" in trace["reason"], result.stdout + result.stderr
+    assert result.returncode != 0 and trace["said"] == []
+    state = sim.states_since(0.0)[-1]
+    assert abs(state.vel.vx) < 0.01 and abs(state.vel.vy) < 0.01
+    assert -1.0 < sim.settled_truth().robot.x < 0.0  # drove up to the wall, not through it
 
 
 def test_figure_7_revert_5_to_6_meters_moves_6_and_saves_6(tmp_path, library, sim_factory):

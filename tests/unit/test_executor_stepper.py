@@ -12,7 +12,7 @@ import threading
 import pytest
 
 from api.errors import TeachbotError
-from api.robot import LandmarkObservation, Landmarks, Pose3D
+from api.robot import LandmarkObservation, Landmarks, Pose3D, Twist
 from executor.answers import ScriptedAnswers
 from executor.correction import Corrector
 from executor.perception import Perception, holds
@@ -70,6 +70,35 @@ def test_bound_is_a_real_stop_and_the_run_goes_on():
     assert [s.result for s in trace.steps] == [StepStatus.BOUND, StepStatus.SAID]
     assert robot.x == pytest.approx(1.0, abs=0.02) and robot.x <= 1.0 + 0.005
     assert trace.outcome is Outcome.COMPLETED
+
+
+def wall_at(x_m: float):
+    """An on_tick script: a wall across the robot's way at x = x_m, which it cannot drive into
+    (like the sim's base, the step into it is not taken and the velocity drops to zero)."""
+    def hold(robot: KinematicRobot) -> None:
+        if robot.x > x_m:
+            robot.x, robot.vel = x_m, Twist(0.0, robot.vel.vy, robot.vel.wz)
+    return hold
+
+
+def test_a_closed_loop_action_against_a_wall_fails_as_blocked_instead_of_pushing_for_ever():
+    robot = KinematicRobot({})  # landmark 1 is behind the wall: never seen
+    robot.on_tick = wall_at(0.8)
+    graph = taught(["forward until you are 0.1 meters from landmark 1 max 5 meters", "say never",
+                    "stop"])
+    trace = Executor(graph, robot, RecordingSpeaker()).run()
+    assert trace.outcome is Outcome.ERROR and "blocked" in trace.reason and trace.said == []
+    assert robot.x == pytest.approx(0.8) and robot.t < 0.8 / 0.5 + 3.0  # gave up, not at 5 m
+    assert robot.at_rest
+
+
+def test_a_slow_approach_and_a_turn_on_the_spot_are_not_taken_for_blocked():
+    robot = KinematicRobot({1: (0.6, 0.0)})  # the last part of the approach crawls near 0.04 m/s
+    trace = Executor(taught(["forward until you are 0.5 meters from landmark 1", "stop"]), robot).run()
+    assert trace.steps[0].result is StepStatus.HELD
+    robot = KinematicRobot({})  # a full turn searching for a landmark never there: no translation
+    trace = Executor(taught(["turn left until you are facing landmark 4", "stop"]), robot).run()
+    assert trace.steps[0].result is StepStatus.BOUND
 
 
 def test_facing_searches_in_the_action_direction_then_faces():
