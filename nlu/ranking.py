@@ -29,29 +29,34 @@ command, and `vote()` takes the command most readings agree on:
    distance, an angle, a bound, a landmark), or the other one of say/save with the same text.
    Each command's support is the mean over the readings of the shares of the hypotheses that
    parse to it (say/save: of the keyword, times the free N-best's share of it, as in
-   `_agreed_payload`). A number rival is asked about when it holds at least DOUBT_RATIO of the
-   chosen command's support and its amounts are at least as round as the chosen one's
-   (`roundness`: people teaching a robot say "fifteen", "half a meter", "sixty", seldom
-   "fifty-eight" or "0.08"; our choice, the paper has no doubt; landmark numbers are names and
-   always tie); a say/save rival needs only the ratio. The options are the chosen command
-   first, then the rivals by support, at most MAX_OPTIONS. The chosen command stays `command`,
-   so code that ignores the options acts on the most likely reading.
-   Chosen on the recognisers' readings of 510 fixture files (the base family and 125 files of
-   the others): among the askable pairs neither the ratio, nor how many frame-shift readings
-   pick each command (3 of 3 or 2 of 3 for right and wrong alike), nor the free recogniser (in
-   noise it parses to neither) separates a right chosen command from a wrong one; by the ratio
-   alone (0.4), 11 of the 16 files asked about had the right command ("45 or 48", "1.5 or 1.8",
-   "0.5 or 0.08 meters", "15 or 50", "60 or 16"), while the wrong ones were "0.5 or 30
-   degrees", "0 or 0.5 meters", "landmark 8 or 9": the rival's roundness separates them.
-   Measured with bench/voice_bench.py (--family base, --family noise): 14 of 649 files asked
-   about (2.2 %); at 10 dB 2 of 208 (one wrong landmark, its right one among the options, and
-   one right command: 0.5 %), on base clean 1 of 157 (landmark 9 or 8, right); 6 of the 14
-   settle a wrong command, 6 ask about a right one (4 of them at 5 dB), 2 offer neither. Of
-   the 20 files whose command is wrong only in a number, 12 hold the expected command in the
-   readings at all (the others cannot be asked about), and 6 of those are asked about.
-   Checked on families the rule was mostly not chosen on (--family reverb --family "unseen
-   voices", 132 files, 10 of them among the 510): 4 asked about (3.0 %), 1 settles a wrong
-   command, 2 ask about a right one, 1 offers neither.
+   `_agreed_payload`). A number rival is asked about when its amounts are at least as round as
+   the chosen one's (`roundness`, on the amounts as spoken: people teaching a robot say
+   "fifteen", "half a meter", "sixty", "thirty centimeters", seldom "fifty-eight" or "0.08";
+   our choice, the paper has no doubt; landmark numbers are names and always tie) and it holds
+   at least DOUBT_RATIO of the chosen command's support, or ROUNDER_DOUBT_RATIO when it is
+   strictly rounder; a say/save rival needs only DOUBT_RATIO. The options are the chosen
+   command first, then the rivals by support, at most MAX_OPTIONS. The chosen command stays
+   `command`, so code that ignores the options acts on the most likely reading.
+   Chosen on the readings of the base and noise families (649 files, bench/voice_bench.py
+   --dump): neither the ratio alone, nor how many frame-shift readings pick each command, nor a
+   rival that leads in one reading (it asks about no further wrong command), nor the free
+   recogniser (in noise it parses to neither) separates a right chosen command from a wrong
+   one. Roundness does: a rival as round as the chosen command is as often the wrong one
+   ("landmark 1 or 12": where 1 is right, 12 holds 0.06 to 0.69 of its support; where 12 was
+   chosen wrongly, 1 holds 0.15), so it needs DOUBT_RATIO (0.4). A strictly rounder rival holds
+   0.1 or more in 12 tuned files: in 8 it is the right command ("50 or 30 centimeters" 0.15
+   ... "100 or 90 degrees" 3.5), in 2 neither is, in 2 the chosen one is right, at 0.73 ("6 or
+   50 meters", 5 dB) and 0.10 ("0.5 or 45 meters", babble 10 dB): ROUNDER_DOUBT_RATIO lies
+   between 0.10 and 0.15.
+   Measured with bench/voice_bench.py, all families (1012 files): 19 asked about (1.9 %), 1 of
+   the 436 clean ones (base clean and the clean families: landmark 9 or 8, right); of the 15
+   files wrong only in a number whose expected command the readings hold (the others cannot be
+   asked about), 12 are asked about (noise family 6 of 7). On the 649 tuned files 16 are asked
+   about (2.5 %): 10 settle a wrong command, 3 ask about a right one (2 of them at 5 dB), 3
+   offer neither; at 10 dB 2 of 208, both settling a wrong command. On the 363 files of the
+   families it was not tuned on (unseen voices, reverb, tempo, far, pauses, dialogue): 3 asked
+   about (0.8 %), all unseen voices at pink 10 dB: 2 settle a wrong command, 1 offers neither,
+   none asks about a right one; wrong numbers asked 2 of 3.
 
 Every text is parsed once per utterance (`_Parses`), and the `Choice` carries the command of its
 transcript, so nothing downstream parses it again.
@@ -68,8 +73,8 @@ from graph.vertices import Say
 from nlu.hypotheses import UNK, Hypothesis, Word, posteriors, truecase
 from nlu.keywords import (ANGLE_UNITS_RAD, DISTANCE_UNITS_M, FILLER_WORDS, NAME_FILLER,
                           POLITE_WORDS, WORDS, Keyword)
-from nlu.numbers import HALF, POINT, SCALES, TEENS, TENS, UNITS
-from nlu.parser import HEADS, Command, CommandKind, parse, spot_keywords
+from nlu.numbers import HALF, POINT, SCALES, TEENS, TENS, UNITS, find_numbers
+from nlu.parser import HEADS, Command, CommandKind, parse, spot_keywords, tokenize
 
 OOV_UNK_FRACTION = 0.5  # more than this share of [unk] in the grammar hypothesis: out of vocabulary
 # The free recogniser vetoes a grammar command it shares no content word with only when its
@@ -80,6 +85,7 @@ OOV_UNK_FRACTION = 0.5  # more than this share of [unk] in the grammar hypothesi
 FREE_VETO_MARGIN_PER_S = 11.0
 MIN_ALTERNATIVE_SHARE = 0.02  # N-best entries below this share are never promoted
 DOUBT_RATIO = 0.4  # a rival with this share of the chosen command's support: ask (rule 5)
+ROUNDER_DOUBT_RATIO = 0.125  # the same for a rival rounder than the chosen command (rule 5)
 MAX_OPTIONS = 3  # the most commands one question offers
 # Commands with open-vocabulary text, by the keyword that opens it (a say action's is SAY).
 PAYLOAD_KEYWORDS = {CommandKind.SAVE: Keyword.SAVE, CommandKind.LOAD: Keyword.LOAD,
@@ -442,8 +448,10 @@ def doubt(readings: list[list[Hypothesis]], free: list[Hypothesis], chosen: Comm
     rivals = sorted(((score, command) for key, (score, command) in numbers.items()
                      if key != _command_key(chosen) and _differs_in_numbers(chosen, command)),
                     key=lambda sc: -sc[0])
-    close = [command for score, command in rivals if score > 0 and score >= DOUBT_RATIO * own
-             and roundness(command) >= roundness(chosen)]
+    close = [command for score, command in rivals if score > 0 and
+             roundness(command) >= roundness(chosen) and
+             score >= (ROUNDER_DOUBT_RATIO if roundness(command) > roundness(chosen)
+                       else DOUBT_RATIO) * own]
     return (chosen, *close[:MAX_OPTIONS - 1]) if close else ()
 
 
@@ -456,10 +464,16 @@ def _number_roundness(value: float) -> int:
 
 
 def roundness(command: Command) -> int:
-    """The summed `_number_roundness` of the amounts in a command's reply, as spoken (degrees,
-    meters); landmark numbers are names, none rounder than another, and do not count."""
-    amounts = _LANDMARK.sub("", command.reply)
-    return sum(_number_roundness(float(m.group())) for m in _NUMBER.finditer(amounts))
+    """The summed `_number_roundness` of the amounts in a command as spoken ("fifty centimeters"
+    is 50, not the 0.5 meters it means: people pick round numbers in the unit they say);
+    landmark numbers are names, none rounder than another, and do not count."""
+    words = [t.word for t in tokenize(command.text)]
+    total = 0
+    for span in find_numbers(words):
+        before = words[span.start - 1] if span.start else ""
+        if WORDS.get(before) != Keyword.LANDMARK and before != "number":
+            total += _number_roundness(span.value)
+    return total
 
 
 def support(readings: list[list[Hypothesis]], free: list[Hypothesis],
@@ -551,4 +565,3 @@ def _differs_in_numbers(a: Command, b: Command) -> bool:
 
 
 _NUMBER = re.compile(r"\d+(\.\d+)?")
-_LANDMARK = re.compile(r"\blandmark \d+", re.IGNORECASE)

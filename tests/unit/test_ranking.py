@@ -6,7 +6,8 @@ import math
 
 from nlu.hypotheses import Hypothesis, Word
 from nlu.parser import CommandKind, parse
-from nlu.ranking import DOUBT_RATIO, MAX_OPTIONS, Decoder, askable, choose, roundness, vote
+from nlu.ranking import (DOUBT_RATIO, MAX_OPTIONS, ROUNDER_DOUBT_RATIO, Decoder, askable, choose,
+                         roundness, vote)
 
 
 def words(text, start=0.0, step=0.3):
@@ -139,11 +140,12 @@ def test_a_number_the_readings_hold_nearly_as_well_as_the_chosen_one_is_asked_ab
     choice, _ = vote(readings, [hyp("the right sixteen degrees")])
     assert choice.command == parse(sixteen)  # the most likely stays the chosen command
     assert [o.text for o in choice.options] == [sixteen, sixty]
-    # clearly ahead (the rival holds less than DOUBT_RATIO of its support): no question
-    readings = [shares((sixteen, 0.8), (sixty, 0.2))] * 3
+    # clearly ahead (the rival holds less than ROUNDER_DOUBT_RATIO of its support, the ratio for
+    # a rounder rival such as sixty): no question
+    readings = [shares((sixteen, 0.9), (sixty, 0.1))] * 3
     choice, _ = vote(readings, [hyp("the right sixteen degrees")])
     assert choice.command == parse(sixteen) and choice.options == ()
-    assert 0.2 / 0.8 < DOUBT_RATIO
+    assert 0.1 / 0.9 < ROUNDER_DOUBT_RATIO < DOUBT_RATIO
 
 
 def test_a_rival_less_round_than_the_chosen_number_is_not_asked_about():
@@ -162,6 +164,36 @@ def test_a_rival_less_round_than_the_chosen_number_is_not_asked_about():
     assert roundness(parse("forward five meters")) > roundness(parse("forward eight meters"))
     assert roundness(parse("forward half a meter")) > \
         roundness(parse("forward zero point eight meters"))
+
+
+def test_a_rounder_rival_is_asked_about_at_a_lower_ratio_and_an_as_round_one_is_not():
+    nine, five, eight = "forwards nine meters", "forwards five meters", "forwards eight meters"
+    assert roundness(parse(five)) > roundness(parse(nine)) == roundness(parse(eight))
+    # a third of the chosen command's support: below DOUBT_RATIO, above ROUNDER_DOUBT_RATIO
+    assert ROUNDER_DOUBT_RATIO < 0.25 / 0.75 < DOUBT_RATIO
+    choice, _ = vote([shares((nine, 0.75), (five, 0.25))] * 3, [hyp("forwards nine meter")])
+    assert choice.command == parse(nine)
+    assert [o.text for o in choice.options] == [nine, five]
+    # "eight" is no rounder than "nine": the same support asks nothing
+    choice, _ = vote([shares((nine, 0.75), (eight, 0.25))] * 3, [hyp("forwards nine meter")])
+    assert choice.command == parse(nine) and choice.options == ()
+    # a rounder rival still has to hold ROUNDER_DOUBT_RATIO of the support
+    choice, _ = vote([shares((nine, 0.92), (five, 0.08))] * 3, [hyp("forwards nine meter")])
+    assert choice.command == parse(nine) and choice.options == ()
+
+
+def test_roundness_counts_the_amounts_as_spoken_not_in_meters_or_radians():
+    # 30 centimeters is 0.3 meters, but people say "thirty": a multiple of 15
+    assert roundness(parse("forward thirty centimeters")) > \
+        roundness(parse("forward fifty centimeters")) > roundness(parse("forward eight centimeters"))
+    assert roundness(parse("forward fifty centimeters")) == roundness(parse("forward fifty meters"))
+    assert roundness(parse("forward fifty centimeters")) > \
+        roundness(parse("forward zero point five meters"))
+    # landmark numbers are names: "landmark twelve" is no less round than "landmark one"
+    assert roundness(parse("while landmark twelve is visible")) == \
+        roundness(parse("while landmark one is visible")) == 0
+    assert roundness(parse("forward until you are one meter from landmark three max five meters")) \
+        == roundness(parse("forward one meter")) + roundness(parse("forward five meters"))
 
 
 def test_landmarks_and_bounds_are_numbers_too_and_at_most_three_options_are_offered():
