@@ -1,7 +1,7 @@
 """Benchmark of the speech input on audio_fixtures/, printed as tables.
 
     .venv/bin/python bench/voice_bench.py [--workers 2] [--limit N] [--family F ...]
-        [--no-rtf] [--doubt-ratio R] [--dump FILE]
+        [--no-rtf] [--doubt-ratio R] [--rounder-doubt-ratio R] [--dump FILE]
 
 * one row per fixture family and condition (the manifest's `family` and `condition`; the base
   files are family "base", condition "clean" or "white N dB"):
@@ -36,7 +36,11 @@
 * every file wrong only in a number: the expected command's support against the chosen one's
   and their roundness (nlu/ranking.py's doubt rule: why it was or was not asked about);
 * the targets, PASS or FAIL each, judged on whole command right with a question counted as not
-  right (the share right or settled by the question follows each, in brackets);
+  right (the share right or settled by the question follows each, in brackets); and the two
+  did-you-mean targets: asks rarely (at most ASK_RARELY_CLEAN of the clean utterances: base
+  clean and the clean families), and most wrong numbers turned into a question (more than half
+  of the files wrong only in a number whose expected command the readings hold, over every
+  family of the run), with the share of all utterances asked about;
 * the wall time and the CPU time of the run (all threads).
 The base and noise families (649 files) take 521 CPU s (269 + 252, without the real-time-factor
 table), reverb and unseen voices (132) 114 CPU s: the whole run fits in 15 min on 2 unshared
@@ -64,6 +68,7 @@ sys.path.insert(0, str(ROOT))
 
 from nlu.parser import Command, parse  # noqa: E402
 from nlu import ranking  # noqa: E402
+from nlu.hypotheses import Hypothesis  # noqa: E402
 from nlu.ranking import _command_key, askable, roundness, support  # noqa: E402
 from voice.chunks import CHUNK_S, CHUNK_SAMPLES  # noqa: E402
 from voice.recogniser import GRAMMAR_LEADS_MS  # noqa: E402
@@ -73,6 +78,10 @@ from voice.transcriber import Heard, Transcriber  # noqa: E402
 FIXTURES = ROOT / "audio_fixtures"
 CLEAN_FAMILIES = ("pauses", "far", "reverb", "tempo")  # the ">= 98 %" target, each as a whole
 CLEAN_TARGET, NOISE_TARGET, NOISE_TARGET_DB = 0.98, 0.95, 10
+# "ask rarely" and "turn most wrong numbers into a question" are the issue's words; the bounds
+# are our choice: at most 2 % of the clean families' utterances asked about, and more than half
+# of the wrong numbers that can be asked about (the expected command in the readings) asked.
+ASK_RARELY_CLEAN = 0.02
 SHORT_P50_TARGET_MS = 350
 LATENCY_FILES = 30  # per latency group, heard again on one thread
 TRAILING_SILENCE_S = 2.0  # silence after each file heard for latency (more than the long bound)
@@ -119,10 +128,16 @@ class Row:
     cut: bool | None  # None: no pause in the file
     supports: tuple[float, float] = (0.0, 0.0)  # the chosen command's and the expected one's
     commands: tuple[tuple[dict, float], ...] = ()  # every command the readings hold, its support
+    readings: tuple[list, ...] = ()  # every frame shift's grammar N-best (for --dump)
 
     @property
     def held(self) -> bool:
         return self.heard.utterance.held
+
+
+def hypothesis_dict(h: Hypothesis) -> dict:
+    """A hypothesis as JSON (`--dump`): its score and its words with their times."""
+    return {"score": h.score, "words": [[w.word, w.start_s, w.end_s] for w in h.words]}
 
 
 def spurious(command: Command, expected: dict) -> bool:
@@ -157,7 +172,7 @@ def hear_all(entries: list[dict], workers: int) -> list[Row]:
         numbers = support(readings, h.free)[0]
         supports = (numbers.get(_command_key(h.command), (0.0, None))[0],
                     next((s for s, c in numbers.values() if key(c.to_dict()) == expected), 0.0))
-        return Row(supports=supports,
+        return Row(supports=supports, readings=tuple(readings),
                    commands=tuple((c.to_dict(), round(s, 5)) for s, c in numbers.values()),
                    entry=e, heard=h,
                    right=key(h.command.to_dict()) == expected and not options,
@@ -312,6 +327,22 @@ def targets(groups: dict[tuple[str, str], list[Row]], totals: dict[str, list[flo
     if paused:
         cut = sum(bool(r.cut) for r in paused)
         verdicts.append(f"cut at a pause {cut} (0) {'PASS' if cut == 0 else 'FAIL'}")
+    clean = [r for (f, c), rs in groups.items() if f in CLEAN_FAMILIES or (f, c) == ("base", "clean")
+             for r in rs]
+    if clean:
+        asked = sum(r.asked for r in clean)
+        verdicts.append(f"asks rarely: {asked} of {len(clean)} clean utterances asked about "
+                        f"({share(asked, len(clean))}, <= {ASK_RARELY_CLEAN:.0%}) "
+                        f"{'PASS' if asked <= ASK_RARELY_CLEAN * len(clean) else 'FAIL'}")
+    every = [r for rs in groups.values() for r in rs]
+    askable_wrong = [r for r in every if r.wrong_number and r.in_n_best]
+    if askable_wrong:
+        turned = sum(r.right_among_options for r in askable_wrong)
+        verdicts.append(f"most wrong numbers turned into a question: {turned} of "
+                        f"{len(askable_wrong)} (> half) "
+                        f"{'PASS' if 2 * turned > len(askable_wrong) else 'FAIL'} "
+                        f"[asked about {sum(r.asked for r in every)} of {len(every)} utterances "
+                        f"in all, {share(sum(r.asked for r in every), len(every))}]")
     short = totals.get("base clean, short", [])
     if short:
         p50 = statistics.median(short)
@@ -335,9 +366,14 @@ def main() -> int:
     parser.add_argument("--doubt-ratio", type=float, default=None,
                         help=f"nlu.ranking.DOUBT_RATIO for this run (default "
                              f"{ranking.DOUBT_RATIO})")
+    parser.add_argument("--rounder-doubt-ratio", type=float, default=None,
+                        help=f"nlu.ranking.ROUNDER_DOUBT_RATIO for this run (default "
+                             f"{ranking.ROUNDER_DOUBT_RATIO})")
     args = parser.parse_args()
     if args.doubt_ratio is not None:
         ranking.DOUBT_RATIO = args.doubt_ratio
+    if args.rounder_doubt_ratio is not None:
+        ranking.ROUNDER_DOUBT_RATIO = args.rounder_doubt_ratio
     files = json.loads((FIXTURES / "manifest.json").read_text())["files"]
     groups_e: dict[tuple[str, str], list[dict]] = defaultdict(list)
     for e in files:
@@ -347,7 +383,8 @@ def main() -> int:
         groups_e = {g: es[: args.limit] for g, es in groups_e.items()}
     entries = [e for es in groups_e.values() for e in es]
     print(f"teachbot voice benchmark: {len(entries)} fixture files, {args.workers} worker "
-          f"threads, DOUBT_RATIO {ranking.DOUBT_RATIO}\n")
+          f"threads, DOUBT_RATIO {ranking.DOUBT_RATIO}, ROUNDER_DOUBT_RATIO "
+          f"{ranking.ROUNDER_DOUBT_RATIO}\n")
     started, started_cpu = time.perf_counter(), time.process_time()
     heard = {id(r.entry): r for r in hear_all(entries, args.workers)}
     groups = {g: [heard[id(e)] for e in es] for g, es in groups_e.items()}
@@ -358,7 +395,9 @@ def main() -> int:
             {"file": r.entry["file"], "family": f, "condition": c, "expected": r.entry["expected"],
              "chosen": r.heard.command.to_dict(),
              "options": [o.to_dict() for o in r.heard.options], "right": r.right,
-             "commands": r.commands} for (f, c), rows in groups.items() for r in rows]))
+             "commands": r.commands, "readings": [[hypothesis_dict(h) for h in g] for g in r.readings],
+             "free": [hypothesis_dict(h) for h in r.heard.free]}
+            for (f, c), rows in groups.items() for r in rows]))
     if not args.no_rtf:
         sample = groups_e.get(("base", "clean"), entries)[:RTF_FILES]
         rtf_g, rtf_f, rtf_b = (rtf(sample, True, False), rtf(sample, False, True),
