@@ -1,7 +1,8 @@
 """Endpointing by what has been heard and levelling, with the model, on the fixture families: a
 command with a pause inside comes out whole (through `teachbot hear`, through the daemon's audio
 key, and through the decoders, which must not cut it themselves), a finished command is not held,
-and quiet and near-clipping commands are heard whole."""
+quiet and near-clipping commands are heard whole, and a command in babble found only after its
+words comes out whole."""
 
 from __future__ import annotations
 
@@ -122,6 +123,30 @@ def test_a_paused_command_sent_to_the_daemons_audio_key_is_taught_whole(daemons)
         vertices = client.graph()["graph"]["vertices"]
         assert len(vertices) == 1
         assert vertices[0]["action"] == e["expected"]["vertex"]["action"]
+
+
+def test_babble_that_started_the_utterance_is_judged_after_it():
+    """In the babble fixtures at 10 dB whose VAD started on the babble itself (too little before
+    it to judge), the babble is found after the words and the command comes out whole."""
+    from voice.endpointer import Endpointer
+    from voice.replay import file_chunks
+
+    def late(path):
+        e = Endpointer()
+        for chunk in file_chunks(FIXTURES / path):
+            if e.push(chunk).ended is not None:
+                break
+        if e.result is None:
+            e.finish()
+        return e.late_babble() is not None
+
+    family = [e for e in family_entries("noise", "babble 10 dB") if late(e["file"])]
+    assert family
+    heard = hear_all([e["file"] for e in family])
+    assert all(heard[e["file"]].utterance.speech_like_noise for e in family)
+    wrong = [(e["file"], heard[e["file"]].transcript) for e in family
+             if command_key(heard[e["file"]].command.to_dict()) != command_key(e["expected"])]
+    assert wrong == []
 
 
 def _samples(path) -> np.ndarray:
