@@ -127,17 +127,10 @@ def test_words_at_the_end_of_the_stream_are_not_taken_for_babble():
     assert first.late_babble() is None
 
 
-def _entries(condition):
-    files = json.loads((FIXTURES / "manifest.json").read_text())["files"]
-    return [e["file"] for e in files if e.get("condition") == condition]
-
-
 def test_on_the_fixtures_late_babble_is_found_only_in_babble():
     found = {}
     for e in json.loads((FIXTURES / "manifest.json").read_text())["files"]:
-        if e.get("family") not in ("noise", "reverb", "far", "tempo", "pauses"):
-            continue
         if endpoint(file_chunks(FIXTURES / e["file"])).late_babble() is not None:
-            found.setdefault(e["condition"], []).append(e["file"])
+            found.setdefault(e.get("condition") or e.get("snr_db"), []).append(e["file"])
     assert found, "no fixture needs the late judgement"
     assert set(found) <= {"babble 10 dB", "babble 5 dB"}, found
