@@ -16,7 +16,9 @@ SimProcess) and stops them all at teardown:
 
 from __future__ import annotations
 
+import os
 import shutil
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -25,12 +27,23 @@ from sim_fixtures import SimProcess
 
 
 def pytest_configure(config):
+    # libpulse (PortAudio's pulse plugin, in this process and in every child) makes
+    # /tmp/pulse-<random> when no runtime folder is set: the run gets one of its own.
+    if not os.environ.get("PULSE_RUNTIME_PATH") and not os.environ.get("XDG_RUNTIME_DIR"):
+        config._pulse_runtime = tempfile.mkdtemp(prefix="teachbot-pulse-run-")
+        os.environ["PULSE_RUNTIME_PATH"] = config._pulse_runtime
     config.addinivalue_line("markers", "sim(world=..., speed=..., name=..., args=[...]): "
                                        "options for the `sim` fixture's robot process")
     config.addinivalue_line("markers", "integration: needs a real part (the sim process, the "
                                        "daemon, the Vosk model, espeak-ng, an audio device); "
                                        "every test under tests/integration/ has it, and "
                                        "`-m 'not integration'` runs the quick unit tests only")
+
+
+def pytest_unconfigure(config):
+    runtime = getattr(config, "_pulse_runtime", None)
+    if runtime:
+        shutil.rmtree(runtime, ignore_errors=True)
 
 
 def pytest_collection_modifyitems(config, items):
