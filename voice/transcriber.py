@@ -162,7 +162,8 @@ class Transcriber:
         Babble found only after the words (`Endpointer.late_babble`: too little noise before
         them to judge it, and the utterance never paused) is handled as if found before them: the
         chunks heard are endpointed and decoded again with that babble's threshold and spectrum.
-        Only then is the audio decoded twice; every other utterance is decoded once."""
+        Only then is the audio decoded twice (`Heard.compute_s` counts the second pass; the
+        utterance is the second pass's); every other utterance is decoded once."""
         vad = vad or self.vad
         # the stream so far, for that second pass (bounded: a stream may wait long for speech)
         heard: deque[np.ndarray] = deque(maxlen=round((vad.max_utterance_s + 1.0) / CHUNK_S))
@@ -175,14 +176,16 @@ class Transcriber:
         endpointer, front, fed = self._endpoint(kept(chunks), vad, on_start)
         late = endpointer.late_babble() if self.babble is not None and fed else None
         if late is not None:
-            level, noise = late
             self.recogniser.sync()
+            decided = time.perf_counter()  # the second pass is part of the compute
+            level, noise = late
             endpointer, front, fed = self._endpoint(iter(heard), vad, None, level, noise)
         utterance = endpointer.result or endpointer.finish()
         for ready in ([] if front is None else front.flush()):
             self.recogniser.accept(ready)
         self.recogniser.sync()  # replay feeds faster than real time; live audio is decoded by now
-        decided = time.perf_counter()
+        if late is None:
+            decided = time.perf_counter()
         grammar, free = [], []
         if utterance.heard_speech and fed:
             readings, free = self.recogniser.finish()
