@@ -363,4 +363,5 @@ def _warnings(trace: Trace, steps, blocked, budget: Budget, overlaps: bool,
                         f"{number(budget.max_sim_time_s)} seconds).{loop}")
     elif trace.outcome is Outcome.ERROR and not blocked:
         warnings.append(f"The run would end with an error: {trace.reason}.")
-    return warnings
+    # pressed against a wall, the base is blocked again at each push: one warning per place
+    return list(dict.fromkeys(warnings))

@@ -72,6 +72,17 @@ def test_a_move_into_a_wall_is_warned_about_and_ends_in_front_of_it():
     assert "hit an obstacle" in result.summary and "in front of the obstacle" in result.summary
 
 
+def test_a_closed_loop_move_against_a_wall_is_warned_about_once_and_ends_as_blocked():
+    builder = GraphBuilder("press")
+    builder.add_action(Move(5.0), until=Condition(1, Predicate.DISTANCE, 0.1))
+    builder.add_action(Say("arrived"))
+    # 1 m left of the start, facing the lab's wall beside the door (landmark 1 is not in sight)
+    result = dry_run(builder.build(), world="get_coffee", pose=Pose2D(-1.0, 1.0, 0.0))
+    assert result.trace.outcome is Outcome.ERROR and "blocked" in result.trace.reason
+    assert [w for w in result.warnings if "hit an obstacle" in w] == [result.warnings[0]]
+    assert "in front of the obstacle" in result.summary and result.trace.said == []
+
+
 def test_a_condition_never_met_is_warned_about():
     builder = GraphBuilder("seek")
     builder.add_action(Move(2.0), Condition(9, Predicate.DISTANCE, 0.1))
