@@ -68,6 +68,17 @@ def test_each_answer_picks_its_option_and_teaches_it(answer, chosen):
     assert dialogue.graph == taught([SIXTY[chosen]])
 
 
+def test_a_centimeter_question_is_asked_and_answered_in_centimeters():
+    # a rival rounder as spoken (nlu/ranking.py: thirty centimeters, not 0.3 meters)
+    said = "forward until you are {} centimeters from landmark two max three meters"
+    fifty, thirty = said.format("fifty"), said.format("thirty")
+    dialogue, turn = asked(fifty, thirty)
+    assert turn.reply == "Did you say 50 or 30 centimeters?"
+    turn = dialogue.hear("thirty")
+    assert turn.changed and turn.taught_text == thirty
+    assert dialogue.graph == taught([thirty])
+
+
 def test_no_teaches_neither_and_asks_for_the_step_again():
     dialogue, _ = asked(*SIXTY)
     turn = dialogue.hear("no")
