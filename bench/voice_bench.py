@@ -327,8 +327,8 @@ def targets(groups: dict[tuple[str, str], list[Row]], totals: dict[str, list[flo
     if paused:
         cut = sum(bool(r.cut) for r in paused)
         verdicts.append(f"cut at a pause {cut} (0) {'PASS' if cut == 0 else 'FAIL'}")
-    clean = [r for (f, c), rs in groups.items() if f in CLEAN_FAMILIES or (f, c) == ("base", "clean")
-             for r in rs]
+    clean = [r for (f, c), rs in groups.items()
+             if f in CLEAN_FAMILIES or (f, c) == ("base", "clean") for r in rs]
     if clean:
         asked = sum(r.asked for r in clean)
         verdicts.append(f"asks rarely: {asked} of {len(clean)} clean utterances asked about "
@@ -395,7 +395,8 @@ def main() -> int:
             {"file": r.entry["file"], "family": f, "condition": c, "expected": r.entry["expected"],
              "chosen": r.heard.command.to_dict(),
              "options": [o.to_dict() for o in r.heard.options], "right": r.right,
-             "commands": r.commands, "readings": [[hypothesis_dict(h) for h in g] for g in r.readings],
+             "commands": r.commands,
+             "readings": [[hypothesis_dict(h) for h in g] for g in r.readings],
              "free": [hypothesis_dict(h) for h in r.heard.free]}
             for (f, c), rows in groups.items() for r in rows]))
     if not args.no_rtf:

@@ -184,8 +184,8 @@ def test_a_rounder_rival_is_asked_about_at_a_lower_ratio_and_an_as_round_one_is_
 
 def test_roundness_counts_the_amounts_as_spoken_not_in_meters_or_radians():
     # 30 centimeters is 0.3 meters, but people say "thirty": a multiple of 15
-    assert roundness(parse("forward thirty centimeters")) > \
-        roundness(parse("forward fifty centimeters")) > roundness(parse("forward eight centimeters"))
+    thirty, fifty, eight = (parse(f"forward {n} centimeters") for n in ("thirty", "fifty", "eight"))
+    assert roundness(thirty) > roundness(fifty) > roundness(eight)
     assert roundness(parse("forward fifty centimeters")) == roundness(parse("forward fifty meters"))
     assert roundness(parse("forward fifty centimeters")) > \
         roundness(parse("forward zero point five meters"))
