@@ -9,31 +9,10 @@ import json
 
 import numpy as np
 import pytest
+from test_voice_babble import FIXTURES, RATE, chunks_of, command_over, noise
 
-from paths import REPO
-from voice.chunks import CHUNK_SAMPLES
 from voice.endpointer import Endpointer, EndReason, VadConfig
 from voice.replay import file_chunks
-
-RATE = 16000
-FIXTURES = REPO / "audio_fixtures"
-
-
-def chunks_of(x):
-    pcm = np.clip(np.rint(x * 32768), -32768, 32767).astype(np.int16)
-    return [pcm[i:i + CHUNK_SAMPLES] for i in range(0, len(pcm) - CHUNK_SAMPLES + 1, CHUNK_SAMPLES)]
-
-
-def noise(seconds, rms_dbfs, speech_like, seed=5):
-    """White noise at `rms_dbfs`; speech-like: its level jumps from chunk to chunk by several dB,
-    as talkers' syllables do (steady otherwise)."""
-    rng = np.random.default_rng(seed)
-    n = int(seconds * RATE)
-    x = rng.normal(0, 10 ** (rms_dbfs / 20), n)
-    if speech_like:
-        gains_db = rng.normal(0, 2.5, n // CHUNK_SAMPLES + 1)
-        x *= np.repeat(10 ** (gains_db / 20), CHUNK_SAMPLES)[:n]
-    return x
 
 
 def babble(seconds, rms_dbfs=-35, seed=5, dip_s=0.09):
@@ -43,15 +22,6 @@ def babble(seconds, rms_dbfs=-35, seed=5, dip_s=0.09):
     x = noise(seconds, rms_dbfs, speech_like=True, seed=seed)
     x[:int(dip_s * RATE)] *= 10 ** (-10 / 20)
     return x
-
-
-def command_over(background, lead_s, speech_s=1.2, tail_s=1.5, amplitude=0.25):
-    """A 1 kHz tone ("the command", -15 dBFS RMS by default) between stretches of `background`."""
-    x = background(lead_s + speech_s + tail_s)
-    t = np.arange(int(speech_s * RATE)) / RATE
-    start = int(lead_s * RATE)
-    x[start:start + len(t)] += amplitude * np.sin(2 * np.pi * 1000 * t)
-    return chunks_of(x), lead_s + speech_s
 
 
 def endpoint(chunks, config=None, babble_level=None):
@@ -87,8 +57,8 @@ def test_steady_noise_after_a_short_lead_in_is_not_babble():
 
 def _steady_then_babble(seconds):
     """Steady noise, then from 1.5 s babble 6 dB louder (it keeps the VAD open)."""
-    x = noise(seconds, -35, speech_like=False)
-    later = noise(seconds, -29, speech_like=True, seed=9)
+    x = noise(seconds, -41, speech_like=False)
+    later = noise(seconds, -35, speech_like=True, seed=9)
     x[int(1.5 * RATE):] = later[int(1.5 * RATE):]
     return x
 
@@ -96,12 +66,12 @@ def _steady_then_babble(seconds):
 def test_a_long_lead_in_is_trusted_and_not_judged_again():
     """Steady noise long enough before the words is a sure verdict: babble that begins during
     the utterance is not looked for; after a short lead-in the same noise is."""
-    chunks, _ = command_over(_steady_then_babble, lead_s=0.6, amplitude=0.5)
+    chunks, _ = command_over(_steady_then_babble, lead_s=0.6)
     first = endpoint(chunks)
     assert not first.result.speech_like_noise
     assert first.result.reason == EndReason.END_OF_STREAM
     assert first.late_babble() is None
-    short, _ = command_over(_steady_then_babble, lead_s=0.09, amplitude=0.5)
+    short, _ = command_over(_steady_then_babble, lead_s=0.09)
     assert endpoint(short).late_babble() is not None
 
 
