@@ -88,7 +88,16 @@ class UiProcess:
         self.logs: list[Path] = []
         self.process = None
         try:
-            self.start()
+            for attempt in range(3):
+                try:
+                    self.start()
+                    break
+                except RuntimeError:  # another process took the free port before ours bound it
+                    if port or attempt == 2 or "address already in use" not in self.log():
+                        raise
+                    self._log.close()
+                    self.port = free_port()
+                    self.url = f"http://127.0.0.1:{self.port}/"
         except BaseException:
             self.close()
             raise

@@ -37,12 +37,17 @@ class Served:
     """`app` served on 127.0.0.1:<free port> until `close()`."""
 
     def __init__(self, app, timeout_s: float = 30.0):
-        self.port = free_port()
+        # the socket is bound here and handed to uvicorn, so no other process can take the port
+        # between choosing it and listening on it
+        self._socket = socket.socket()
+        self._socket.bind(("127.0.0.1", 0))
+        self.port = self._socket.getsockname()[1]
         self.url = f"http://127.0.0.1:{self.port}"
         config = uvicorn.Config(app, host="127.0.0.1", port=self.port, log_level="warning",
                                 ws="websockets-sansio", lifespan="off")
         self.server = uvicorn.Server(config)
-        self.thread = threading.Thread(target=self.server.run, daemon=True)
+        self.thread = threading.Thread(target=self.server.run, kwargs={"sockets": [self._socket]},
+                                       daemon=True)
         self.thread.start()
         deadline = time.monotonic() + timeout_s
         while not self.server.started:
@@ -53,6 +58,7 @@ class Served:
     def close(self) -> None:
         self.server.should_exit = True
         self.thread.join(timeout=15)
+        self._socket.close()
 
     def request(self, method: str, path: str, body: bytes | None = None,
                 content_type: str | None = None, headers: dict | None = None,
