@@ -22,6 +22,7 @@ from api import robot as api
 from api.assistant import (AUDIO_ENCODING, DEFAULT_ASSISTANT, JSON_ENCODING, Instruct, Leaf,
                            assistant_key, encode)
 from api.errors import AssistantError, RobotError, TeachbotError
+from api.events import EventKind
 from assistant.client import AssistantClient
 from ui.camera import RATE_HZ, CameraFeed
 from ui.hub import Hub
@@ -332,7 +333,10 @@ class Bridge:
         if assistant != self._assistant:
             return
         self.events.publish({"type": "event", "event": event.to_dict()})
-        if self.view.follow(event):
+        if event.kind is EventKind.RESUMED:  # a restarted daemon's lesson: asked again, since
+            self._refresh.set()              # the graph asked for when it came back may be older
+            self._redraw.set()
+        elif self.view.follow(event):
             self._redraw.set()
 
     def _on_state(self, sample, robot: str) -> None:
