@@ -56,13 +56,20 @@ def sim():
 def server(sim, daemons):  # noqa: F811 (fixture)
     daemon = daemons(sim.endpoint, extra=("--no-voice",))
     session = open_session(connect=[daemon.endpoint, sim.endpoint], listen=[])
-    bridge = Bridge(session, daemon.name, sim.name).open()
-    client = Served(create_app(bridge))
-    wait_until(lambda: bridge.assistant_alive() and bridge.robot_alive(), what="both alive")
-    yield client, bridge, daemon, sim
-    client.close()
-    bridge.close()
-    session.close()
+    try:
+        bridge = Bridge(session, daemon.name, sim.name).open()
+        try:  # closed on every way out: the bridge's threads would keep the test process alive
+            client = Served(create_app(bridge))
+            try:
+                wait_until(lambda: bridge.assistant_alive() and bridge.robot_alive(),
+                           what="both alive")
+                yield client, bridge, daemon, sim
+            finally:
+                client.close()
+        finally:
+            bridge.close()
+    finally:
+        session.close()
 
 
 def test_targets_come_from_the_alive_tokens(server):
