@@ -180,7 +180,7 @@ class Transcriber:
             decided = time.perf_counter()  # the second pass is part of the compute
             level, noise = late
             endpointer, front, fed = self._endpoint(iter(heard), vad, None, level, noise)
-        utterance = endpointer.result or endpointer.finish()
+        utterance = endpointer.finish()  # set by the pass: its result
         for ready in ([] if front is None else front.flush()):
             self.recogniser.accept(ready)
         self.recogniser.sync()  # replay feeds faster than real time; live audio is decoded by now
@@ -234,8 +234,7 @@ class Transcriber:
                     self.recogniser.accept(ready)
             if step.ended is not None:
                 break
-        if endpointer.result is None:
-            endpointer.finish()
+        endpointer.finish()  # the chunks ran out: the utterance so far (else a no-op)
         return endpointer, front, fed
 
     def _continues(self) -> bool:
