@@ -56,6 +56,8 @@ def add_vad_arguments(parser: argparse.ArgumentParser) -> None:
                        help="feed the recognisers the input level as it is (no streaming gain)")
     group.add_argument("--no-dereverb", action="store_true",
                        help="never dereverberate, even in a room judged reverberant")
+    group.add_argument("--no-denoise", action="store_true",
+                       help="never suppress steady noise, even above a quiet room's floor")
 
 
 def vad_from_args(args: argparse.Namespace, timeout_s: float | None = None):
@@ -76,12 +78,14 @@ def vad_from_args(args: argparse.Namespace, timeout_s: float | None = None):
 
 def front_end_from_args(args: argparse.Namespace) -> dict:
     """The Transcriber's front-end keywords: `level` None with --no-level, `dereverb` None with
-    --no-dereverb, the defaults otherwise."""
+    --no-dereverb, `denoise` None with --no-denoise, the defaults otherwise."""
     options = {}
     if getattr(args, "no_level", False):
         options["level"] = None
     if getattr(args, "no_dereverb", False):
         options["dereverb"] = None
+    if getattr(args, "no_denoise", False):
+        options["denoise"] = None
     return options
 
 

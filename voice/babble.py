@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from voice.stft import StreamingStft
+from voice.stft import StreamingStft, mean_power_spectrum
 
 
 @dataclass(frozen=True)
@@ -33,12 +33,7 @@ class BabbleSuppressor:
 
     def __init__(self, noise: list[np.ndarray], config: BabbleConfig | None = None) -> None:
         self.config = config or BabbleConfig()
-        probe = StreamingStft(lambda frames: frames)
-        spectra = []
-        probe.process = lambda frames: (spectra.append(np.abs(frames) ** 2), frames)[1]
-        for chunk in noise:
-            probe.push(chunk)
-        self.noise_power = np.mean(np.concatenate(spectra), axis=0) if spectra else None
+        self.noise_power = mean_power_spectrum(noise)
         self.stft = StreamingStft(self._process)
 
     def _process(self, frames: np.ndarray) -> np.ndarray:

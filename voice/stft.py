@@ -97,5 +97,20 @@ class StreamingStft:
         return _to_int16(out)
 
 
+def mean_power_spectrum(chunks: list[np.ndarray]) -> np.ndarray | None:
+    """The mean power spectrum (per bin) of the frames of `chunks`, as `StreamingStft` frames
+    them; None for no chunks."""
+    spectra = []
+
+    def measure(frames: np.ndarray) -> np.ndarray:
+        spectra.append(np.abs(frames) ** 2)
+        return frames
+
+    stft = StreamingStft(measure)
+    for chunk in chunks:
+        stft.push(chunk)
+    return np.mean(np.concatenate(spectra), axis=0) if spectra else None
+
+
 def _to_int16(x: np.ndarray) -> np.ndarray:
     return np.clip(np.rint(x), -32768, 32767).astype(np.int16)

@@ -14,7 +14,8 @@ on ("turn to your right", "say") are waited for up to `VadConfig.continue_hangov
 file replay and audio received over zenoh all come through `hear_chunks`, so all are endpointed
 alike, and all pass through the same front end (`FrontEnd`) on their way to the recognisers:
 dereverberation in a room found reverberant (voice/dereverb.py), or, in noise the VAD found
-speech-like (babble), that noise's spectrum subtracted (voice/babble.py), then the streaming gain
+speech-like (babble), that noise's spectrum subtracted (voice/babble.py), or, in other noise above
+a quiet room's floor, a Wiener gain against it (voice/denoise.py), then the streaming gain
 (voice/level.py). Babble found only at the end of an utterance that never paused
 (`Endpointer.late_babble`) has its chunks endpointed and decoded a second time, with it known.
 """
@@ -35,6 +36,7 @@ from nlu.parser import Command
 from nlu.ranking import Decoder, nothing_heard, vote
 from voice.babble import BabbleConfig, BabbleSuppressor
 from voice.chunks import CHUNK_S
+from voice.denoise import DenoiseConfig, NoiseSuppressor
 from voice.dereverb import Dereverberator, DereverbConfig
 from voice.endpointer import BABBLE_ONSET_CHUNKS, Endpointer, Utterance, VadConfig
 from voice.fsg import command_continues, command_finished
@@ -57,6 +59,7 @@ class Heard:
     compute_s: float = 0.0  # wall time from the VAD's end decision to the parsed command
     source: str | None = None
     options: tuple[Command, ...] = ()  # near-equal readings to ask about (`nlu.ranking.Choice`)
+    front_end: str | None = None  # what the front end did besides levelling (`FrontEnd.applied`)
 
     @property
     def hangover_s(self) -> float | None:
@@ -80,7 +83,8 @@ class Heard:
             "audio": {"speech": u.heard_speech, "start_s": _r(u.start_s),
                       "speech_end_s": _r(u.speech_end_s), "end_s": _r(u.end_s),
                       "end_reason": str(u.reason), "held": u.held,
-                      "noise_floor_dbfs": _r(u.noise_floor_dbfs, 1), "snr_db": _r(u.snr_db, 1)},
+                      "noise_floor_dbfs": _r(u.noise_floor_dbfs, 1), "snr_db": _r(u.snr_db, 1),
+                      "front_end": self.front_end},
         }
         if self.options:
             out["options"] = [c.to_dict() for c in self.options]
@@ -93,17 +97,37 @@ def _r(value: float | None, digits: int = 3) -> float | None:
 
 class FrontEnd:
     """What one utterance's chunks pass through before the recognisers: dereverberation
-    (voice/dereverb.py), then the streaming gain (voice/level.py); either may be off. In
-    speech-like noise (`babble`: the noise chunks before the speech, when the VAD found them
-    speech-like) the babble's spectrum is subtracted instead of the dereverberation (voice/babble.py;
-    noisy speech is never judged reverberant)."""
+    (voice/dereverb.py), then the streaming gain (voice/level.py); either may be off. In noise,
+    instead of the dereverberation (noisy speech is never judged reverberant): in speech-like
+    noise (`babble`: the noise chunks before the speech, when the VAD found them speech-like) the
+    babble's spectrum is subtracted (voice/babble.py); in other noise (`steady`: the chunks before
+    the speech, when their floor is above `denoise.min_floor_dbfs`) a Wiener gain suppresses it
+    (voice/denoise.py)."""
 
     def __init__(self, dereverb: DereverbConfig | None, level: LevelConfig | None,
                  held_ms: int, floor_dbfs: float, babble: list[np.ndarray] | None = None,
-                 babble_config: BabbleConfig | None = None) -> None:
+                 babble_config: BabbleConfig | None = None,
+                 steady: list[np.ndarray] | None = None,
+                 denoise: DenoiseConfig | None = None) -> None:
         self.dereverberator = None if dereverb is None else Dereverberator(dereverb, floor_dbfs)
         self.leveller = None if level is None else Leveller(level, held_ms)
-        self.suppressor = None if babble is None else BabbleSuppressor(babble, babble_config)
+        self.suppressor: BabbleSuppressor | NoiseSuppressor | None = None
+        if babble is not None:
+            self.suppressor = BabbleSuppressor(babble, babble_config)
+        elif steady and denoise is not None and floor_dbfs > denoise.min_floor_dbfs:
+            self.suppressor = NoiseSuppressor(steady, denoise)
+
+    @property
+    def applied(self) -> str | None:
+        """What this front end does besides levelling: "babble" or "steady noise" (suppressed),
+        "dereverberation" (a room judged reverberant), or None."""
+        if isinstance(self.suppressor, BabbleSuppressor):
+            return "babble"
+        if self.suppressor is not None:
+            return "steady noise"
+        if self.dereverberator is not None and self.dereverberator.reverberant:
+            return "dereverberation"
+        return None
 
     def push(self, chunk: np.ndarray) -> list[np.ndarray]:
         if self.suppressor is not None:
@@ -138,11 +162,13 @@ class Transcriber:
                  leads_ms: tuple[int, ...] = GRAMMAR_LEADS_MS,
                  level: LevelConfig | None = LevelConfig(),
                  dereverb: DereverbConfig | None = DereverbConfig(),
-                 babble: BabbleConfig | None = BabbleConfig()) -> None:
+                 babble: BabbleConfig | None = BabbleConfig(),
+                 denoise: DenoiseConfig | None = DenoiseConfig()) -> None:
         self.vad = vad or VadConfig()
         self.level = level  # None: the recognisers get the input as it is
         self.dereverb = dereverb  # None: no dereverberation
         self.babble = babble  # None: no babble suppression
+        self.denoise = denoise  # None: no steady-noise suppression
         self.recogniser = CommandRecogniser(model_path, grammar=grammar, free=free, leads_ms=leads_ms)
 
     def open(self) -> "Transcriber":
@@ -199,7 +225,8 @@ class Transcriber:
                      alternatives=choice.alternatives, decoder=choice.decoder,
                      command=choice.command,
                      utterance=utterance, grammar=grammar, free=free, compute_s=compute,
-                     source=source, options=choice.options)
+                     source=source, options=choice.options,
+                     front_end=None if front is None else front.applied)
 
     def _endpoint(self, chunks: Iterable[np.ndarray], vad: VadConfig, on_start,
                   babble_level: float | None = None,
@@ -213,17 +240,23 @@ class Transcriber:
                                 babble_level=babble_level)
         fed = False
         front: FrontEnd | None = None
+        # the chunks up to the start, for measuring steady noise (without the speech's onset)
+        before: deque[np.ndarray] = deque(maxlen=(self.denoise.noise_chunks if self.denoise else 0)
+                                          + vad.start_chunks + BABBLE_ONSET_CHUNKS)
         for chunk in chunks:
+            before.append(chunk)
             step = endpointer.push(chunk)
             if step.started:
                 self.recogniser.reset()  # a click dropped earlier may have been fed
                 fed = True
+                onset = vad.start_chunks + BABBLE_ONSET_CHUNKS
                 noise = babble_noise
                 if noise is None and self.babble is not None and endpointer.babble_level is not None:
-                    noise = step.feed[:-(vad.start_chunks + BABBLE_ONSET_CHUNKS)]
+                    noise = step.feed[:-onset]
                 front = FrontEnd(self.dereverb, self.level, vad.pre_roll_ms,
                                  max(endpointer.noise_floor_dbfs, vad.min_level_dbfs),
-                                 noise or None, self.babble)
+                                 noise or None, self.babble,
+                                 steady=list(before)[:-onset], denoise=self.denoise)
                 if on_start is not None:
                     on_start()
             for piece in step.feed:

@@ -240,7 +240,10 @@ def test_the_ears_build_their_transcriber_with_the_daemons_voice_settings(monkey
     ears.close()
     args = build_parser().parse_args(["daemon", "--no-dereverb"])
     Ears("some-model", vad_from_args(args), **front_end_from_args(args)).open().close()
-    (model, settings), (_, dry) = built
+    args = build_parser().parse_args(["daemon", "--no-denoise"])
+    Ears("some-model", vad_from_args(args), **front_end_from_args(args)).open().close()
+    (model, settings), (_, dry), (_, quiet) = built
     assert model == "some-model" and settings["level"] is None and "dereverb" not in settings
     assert settings["vad"].continue_hangover_ms == 900
     assert dry["dereverb"] is None and "level" not in dry
+    assert quiet["denoise"] is None and "dereverb" not in quiet and "denoise" not in dry
