@@ -1,7 +1,8 @@
 """Benchmark of the speech input on audio_fixtures/, printed as tables.
 
     .venv/bin/python bench/voice_bench.py [--workers 2] [--limit N] [--family F ...]
-        [--no-rtf] [--doubt-ratio R] [--rounder-doubt-ratio R] [--dump FILE]
+        [--condition C ...] [--no-rtf] [--doubt-ratio R] [--rounder-doubt-ratio R]
+        [--denoise-gain-floor G] [--dump FILE]
 
 * one row per fixture family and condition (the manifest's `family` and `condition`; the base
   files are family "base", condition "clean" or "white N dB"):
@@ -71,6 +72,7 @@ from nlu import ranking  # noqa: E402
 from nlu.hypotheses import Hypothesis  # noqa: E402
 from nlu.ranking import _command_key, askable, roundness, support  # noqa: E402
 from voice.chunks import CHUNK_S, CHUNK_SAMPLES  # noqa: E402
+from voice.denoise import DenoiseConfig  # noqa: E402
 from voice.recogniser import GRAMMAR_LEADS_MS  # noqa: E402
 from voice.replay import file_chunks  # noqa: E402
 from voice.transcriber import Heard, Transcriber  # noqa: E402
@@ -86,6 +88,7 @@ SHORT_P50_TARGET_MS = 350
 LATENCY_FILES = 30  # per latency group, heard again on one thread
 TRAILING_SILENCE_S = 2.0  # silence after each file heard for latency (more than the long bound)
 RTF_FILES = 20  # base clean files fed to each recogniser set for the real-time factor
+FRONT_END = {"denoise": DenoiseConfig()}  # the transcribers' front end (--denoise-gain-floor)
 
 
 def key(d: dict) -> dict:
@@ -152,7 +155,7 @@ def hear_all(entries: list[dict], workers: int) -> list[Row]:
 
     def hear(e: dict) -> Row:
         if not hasattr(local, "t"):
-            local.t = Transcriber().open()
+            local.t = Transcriber(**FRONT_END).open()
             finish = local.t.recogniser.finish
 
             def keep(*args, **kwargs):  # the unshifted reading, for the grammar-path column
@@ -202,7 +205,7 @@ def hear_all(entries: list[dict], workers: int) -> list[Row]:
 
 def rtf(entries, grammar: bool, free: bool) -> float:
     """CPU seconds per audio second for feeding + finishing (one thread)."""
-    t = Transcriber(grammar=grammar, free=free).open()
+    t = Transcriber(grammar=grammar, free=free, **FRONT_END).open()
     audio_s = cpu_s = 0.0
     for e in entries:
         chunks = list(file_chunks(FIXTURES / e["file"]))
@@ -251,7 +254,7 @@ def latency_table(groups: dict[tuple[str, str], list[Row]]) -> dict[str, list[fl
         if (fam, cond) == ("base", "clean") or fam == "pauses":
             where = "base clean" if fam == "base" else "pauses"
             candidates[where] += [r for r in rows if r.heard.utterance.heard_speech]
-    t = Transcriber().open()
+    t = Transcriber(**FRONT_END).open()
     heard: dict[str, list[Heard]] = defaultdict(list)
     silence = [np.zeros(CHUNK_SAMPLES, np.int16)] * round(TRAILING_SILENCE_S / CHUNK_S)
     for where, rows in candidates.items():
@@ -359,6 +362,8 @@ def main() -> int:
                         help="use only the first N entries per family and condition")
     parser.add_argument("--family", action="append", default=None,
                         help="only this family (repeat for more); default: all")
+    parser.add_argument("--condition", action="append", default=None,
+                        help='only this condition ("white 10 dB", "pink 5 dB"; repeat for more)')
     parser.add_argument("--no-rtf", action="store_true", help="skip the real-time-factor table")
     parser.add_argument("--dump", type=Path, default=None,
                         help="write each file's chosen, expected and supported commands as JSON "
@@ -369,7 +374,12 @@ def main() -> int:
     parser.add_argument("--rounder-doubt-ratio", type=float, default=None,
                         help=f"nlu.ranking.ROUNDER_DOUBT_RATIO for this run (default "
                              f"{ranking.ROUNDER_DOUBT_RATIO})")
+    parser.add_argument("--denoise-gain-floor", type=float, default=None, metavar="G",
+                        help=f"voice.denoise.DenoiseConfig.gain_floor (amplitude) for this run "
+                             f"(default {DenoiseConfig().gain_floor}; 1: no suppression)")
     args = parser.parse_args()
+    if args.denoise_gain_floor is not None:
+        FRONT_END["denoise"] = DenoiseConfig(gain_floor=args.denoise_gain_floor)
     if args.doubt_ratio is not None:
         ranking.DOUBT_RATIO = args.doubt_ratio
     if args.rounder_doubt_ratio is not None:
@@ -377,14 +387,16 @@ def main() -> int:
     files = json.loads((FIXTURES / "manifest.json").read_text())["files"]
     groups_e: dict[tuple[str, str], list[dict]] = defaultdict(list)
     for e in files:
-        if args.family is None or family(e) in args.family:
+        if (args.family is None or family(e) in args.family) and \
+                (args.condition is None or condition(e) in args.condition):
             groups_e[(family(e), condition(e))].append(e)
     if args.limit:
         groups_e = {g: es[: args.limit] for g, es in groups_e.items()}
     entries = [e for es in groups_e.values() for e in es]
     print(f"teachbot voice benchmark: {len(entries)} fixture files, {args.workers} worker "
           f"threads, DOUBT_RATIO {ranking.DOUBT_RATIO}, ROUNDER_DOUBT_RATIO "
-          f"{ranking.ROUNDER_DOUBT_RATIO}\n")
+          f"{ranking.ROUNDER_DOUBT_RATIO}, denoise gain floor "
+          f"{FRONT_END['denoise'].gain_floor}\n")
     started, started_cpu = time.perf_counter(), time.process_time()
     heard = {id(r.entry): r for r in hear_all(entries, args.workers)}
     groups = {g: [heard[id(e)] for e in es] for g, es in groups_e.items()}
