@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from voice.stft import StreamingStft, mean_power_spectrum
+from voice.stft import SpectralFilter, mean_power_spectrum
 
 
 @dataclass(frozen=True)
@@ -27,27 +27,19 @@ class BabbleConfig:
     floor: float = 0.1  # the gain never falls below this (power), -10 dB
 
 
-class BabbleSuppressor:
+class BabbleSuppressor(SpectralFilter):
     """Chunks in, chunks out (one chunk late inside, aligned outside, as voice/stft.py): `push`,
     `flush`. `noise` are the chunks of noise alone the spectrum is measured on."""
 
     def __init__(self, noise: list[np.ndarray], config: BabbleConfig | None = None) -> None:
         self.config = config or BabbleConfig()
         self.noise_power = mean_power_spectrum(noise)
-        self.stft = StreamingStft(self._process)
+        super().__init__()
 
-    def _process(self, frames: np.ndarray) -> np.ndarray:
+    def process(self, frames: np.ndarray) -> np.ndarray:
         if self.noise_power is None:
             return frames
         c = self.config
         power = np.abs(frames) ** 2
         gain = np.maximum(1.0 - c.over * self.noise_power / np.maximum(power, 1e-9), c.floor)
         return frames * np.sqrt(gain)
-
-    def push(self, chunk: np.ndarray) -> list[np.ndarray]:
-        out = self.stft.push(np.asarray(chunk, dtype=np.int16))
-        return [out] if len(out) else []
-
-    def flush(self) -> list[np.ndarray]:
-        tail = self.stft.flush()
-        return [tail] if len(tail) else []

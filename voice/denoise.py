@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from voice.stft import StreamingStft, mean_power_spectrum
+from voice.stft import SpectralFilter, mean_power_spectrum
 
 
 @dataclass(frozen=True)
@@ -43,7 +43,7 @@ class DenoiseConfig:
             raise ValueError("noise_chunks and spectrum_bins must be >= 1")
 
 
-class NoiseSuppressor:
+class NoiseSuppressor(SpectralFilter):
     """Chunks in, chunks out (aligned, as voice/stft.py): `push`, `flush`. `noise`: chunks of the
     noise alone, its spectrum measured on them."""
 
@@ -56,9 +56,9 @@ class NoiseSuppressor:
             power = np.convolve(padded, np.ones(bins) / bins, mode="valid")[:len(power)]
         self.noise_power = None if power is None else np.maximum(power, 1e-9)
         self.cleaned: np.ndarray | None = None  # the previous frame's cleaned power
-        self.stft = StreamingStft(self._process)
+        super().__init__()
 
-    def _process(self, frames: np.ndarray) -> np.ndarray:
+    def process(self, frames: np.ndarray) -> np.ndarray:
         if self.noise_power is None:
             return frames
         c = self.config
@@ -74,11 +74,3 @@ class NoiseSuppressor:
             out[i] = frame * gain
             self.cleaned = gain ** 2 * power
         return out
-
-    def push(self, chunk: np.ndarray) -> list[np.ndarray]:
-        out = self.stft.push(np.asarray(chunk, dtype=np.int16))
-        return [out] if len(out) else []
-
-    def flush(self) -> list[np.ndarray]:
-        tail = self.stft.flush()
-        return [tail] if len(tail) else []

@@ -97,6 +97,26 @@ class StreamingStft:
         return _to_int16(out)
 
 
+class SpectralFilter:
+    """A filter on spectra between chunks: chunks in, chunks out (aligned, as `StreamingStft`),
+    each chunk's frames through `process`; `push` and `flush` give lists (empty while nothing is
+    out yet). Subclasses override `process`."""
+
+    def __init__(self) -> None:
+        self.stft = StreamingStft(self.process)
+
+    def process(self, frames: np.ndarray) -> np.ndarray:
+        return frames
+
+    def push(self, chunk: np.ndarray) -> list[np.ndarray]:
+        out = self.stft.push(np.asarray(chunk, dtype=np.int16))
+        return [out] if len(out) else []
+
+    def flush(self) -> list[np.ndarray]:
+        tail = self.stft.flush()
+        return [tail] if len(tail) else []
+
+
 def mean_power_spectrum(chunks: list[np.ndarray]) -> np.ndarray | None:
     """The mean power spectrum (per bin) of the frames of `chunks`, as `StreamingStft` frames
     them; None for no chunks."""
