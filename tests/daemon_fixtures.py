@@ -32,6 +32,7 @@ from typing import NamedTuple
 import pytest
 
 from paths import REPO
+from sim_fixtures import PORT_ATTEMPTS, port_taken
 
 
 def teachbot(*args: str) -> list[str]:
@@ -56,7 +57,14 @@ class DaemonProcess:
         self.speaker = speaker
         self.logs: list[Path] = []
         self.process = None
-        self.start()
+        for attempt in range(PORT_ATTEMPTS):
+            try:
+                self.start()
+                return
+            except RuntimeError as error:  # another process took the free port before the daemon
+                if attempt == PORT_ATTEMPTS - 1 or not port_taken(error):
+                    raise
+                self.endpoint = free_endpoint()
 
     def start(self) -> None:
         args = ["daemon", "--name", self.name, "--tasks", self.tasks, "--state", self.state,

@@ -85,6 +85,14 @@ class Stop:
                 f"{self.brake_budget_m:.4f} m")
 
 
+PORT_ATTEMPTS = 3  # a child told a free port may find it taken by then (the machine is shared)
+
+
+def port_taken(error: BaseException) -> bool:
+    """Did a child exit because the port it was told to listen on was taken meanwhile?"""
+    return "Address already in use" in str(error)
+
+
 class SimProcess:
     """One `python -m cli sim` process and a zenoh session connected to it, with small helpers."""
 
@@ -96,11 +104,21 @@ class SimProcess:
         how the test's own session to it is opened (a secure test passes one with credentials)."""
         self.api = api
         self.world, self.name, self.speed = world, name, speed
-        self.endpoint = endpoint or free_endpoint()
+        for attempt in range(PORT_ATTEMPTS):
+            self.endpoint = endpoint or free_endpoint()
+            try:
+                self._launch(args, connect, start_timeout_s, open_session)
+                return
+            except RuntimeError as error:  # another process took the free port before the sim
+                if endpoint or attempt == PORT_ATTEMPTS - 1 or not port_taken(error):
+                    raise
+
+    def _launch(self, args, connect, start_timeout_s: float, open_session: Callable) -> None:
+        name = self.name
         self._stderr = tempfile.NamedTemporaryFile(prefix=f"teachbot-sim-{name}-", suffix=".log",
                                                    delete=False)
-        command = [sys.executable, "-m", "cli", "sim", "--world", str(world), "--name", name,
-                   "--speed", str(speed), "--listen", self.endpoint, *map(str, args)]
+        command = [sys.executable, "-m", "cli", "sim", "--world", str(self.world), "--name", name,
+                   "--speed", str(self.speed), "--listen", self.endpoint, *map(str, args)]
         for endpoint in connect or []:
             command += ["--connect", endpoint]
         env = dict(os.environ, PYTHONUNBUFFERED="1")
