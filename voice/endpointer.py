@@ -37,7 +37,11 @@ Babble then keeps the VAD open to the end of the stream (or `max_utterance_s`), 
 last is the babble after the command. `late_babble()` judges those last `babble_tail_chunks` by
 the same rule, if they lie 3-15 dB below the utterance (not the words themselves, nor a room's
 decaying reverberation); the transcriber then endpoints the same chunks again with that babble
-known (`Endpointer(babble_level=...)`), as if it had been judged before the start.
+known (`Endpointer(babble_level=...)`), as if it had been judged before the start. So that a
+microphone does not wait for `max_utterance_s`, the same judgement is made while the utterance
+goes on, every 150 ms: once its last chunks look like babble and the words heard so far are a
+whole command that nothing can continue (`finished`, as for a pause), it ends there
+(`EndReason.BABBLE`). Words that can still go on ("say ...") wait for the end as before.
 """
 
 from __future__ import annotations
@@ -56,6 +60,7 @@ from voice.chunks import CHUNK_MS, CHUNK_S, chunk_energy_dbfs
 DIGITAL_SILENCE_DBFS = -100.0  # quieter than the int16 floor: zeros, not a room
 BABBLE_HISTORY_CHUNKS = 33  # the speech-band levels of the last 1 s before the start
 BABBLE_ONSET_CHUNKS = 3  # ...not counting the last 90 ms (the speech's soft onset)
+BABBLE_CHECK_CHUNKS = 5  # during an utterance, babble after its words is looked for every 150 ms
 PRE_EMPHASIS = 0.97
 
 
@@ -86,6 +91,7 @@ class EndReason(StrEnum):
     MAX_LENGTH = "max_length"
     END_OF_STREAM = "end_of_stream"  # the file (or stream) ended, during speech or before any
     NO_SPEECH = "no_speech"  # nothing loud enough within the timeout
+    BABBLE = "babble"  # a whole command heard, and what follows it judged babble (`late_babble`)
 
 
 @dataclass(frozen=True)
@@ -203,6 +209,7 @@ class Endpointer:
         self.babble_level: float | None = None  # speech-band threshold in speech-like noise
         self.candidate: list[np.ndarray] = []  # loud chunks not yet confirmed as a start
         self.taken: list[np.ndarray] = []
+        self.taken_band: list[float] = []  # the speech-band level of each chunk taken
         self.index = 0  # chunks seen
         self.start_index: int | None = None
         self.last_voiced: int | None = None  # index of the last chunk above the stop threshold
@@ -273,6 +280,7 @@ class Endpointer:
                     self.voiced_power = sum(10 ** (chunk_energy_dbfs(x) / 10) for x in self.candidate)
                     self.peak = level
                     self.taken = list(self.pre_roll) + self.candidate
+                    self.taken_band = [speech_band_dbfs(x) for x in self.taken]
                     feed = self.taken.copy()
                     self.candidate = []
                     return Step(feed=feed, started=True)
@@ -289,9 +297,10 @@ class Endpointer:
                 return Step(feed=[], ended=self._end(EndReason.NO_SPEECH))
             return Step(feed=[])
         self.taken.append(chunk)
+        self.taken_band.append(speech_band_dbfs(chunk))
         self.peak = max(self.peak, level)
         if level >= max(floor + c.stop_margin_db, c.min_level_dbfs) and (
-                self.babble_level is None or speech_band_dbfs(chunk) >= self.babble_level):
+                self.babble_level is None or self.taken_band[-1] >= self.babble_level):
             self.last_voiced = self.index - 1
             self.voiced_chunks += 1
             self.voiced_power += 10 ** (level / 10)
@@ -302,6 +311,8 @@ class Endpointer:
             ended = self._end(EndReason.SILENCE, held=self.holding)
         elif pause >= self.hangover_chunks and self.voiced_chunks * CHUNK_MS < c.min_speech_ms:
             return self._restart(chunk)
+        elif self._babble_after_command():
+            ended = self._end(EndReason.BABBLE)
         elif (self.index - self.start_index) * CHUNK_S >= c.max_utterance_s:
             ended = self._end(EndReason.MAX_LENGTH)
         return Step(feed=[chunk], ended=ended)
@@ -323,19 +334,35 @@ class Endpointer:
         the noise after its words babble? Then the speech-band threshold it implies and the
         chunks it was judged on (babble alone, for its spectrum); None otherwise. (Babble keeps
         the VAD open, so the end of such an utterance is the babble after the command.)"""
-        c, u = self.config, self.result
+        u = self.result
         if (u is None or not u.heard_speech or self.babble_level is not None or self.lead_sure
-                or u.reason not in (EndReason.END_OF_STREAM, EndReason.MAX_LENGTH)
-                or len(self.taken) < 2 * c.babble_tail_chunks):
+                or u.reason not in (EndReason.END_OF_STREAM, EndReason.MAX_LENGTH,
+                                    EndReason.BABBLE)):
             return None
-        tail = self.taken[-c.babble_tail_chunks:]
-        levels = np.array([speech_band_dbfs(x) for x in tail])
-        whole = float(np.percentile([speech_band_dbfs(x) for x in self.taken], 90))
-        below = whole - float(np.percentile(levels, 90))
+        return self._babble_tail()
+
+    def _babble_tail(self) -> tuple[float, list[np.ndarray]] | None:
+        """Are the last `babble_tail_chunks` taken babble after the words: 3-15 dB below the
+        utterance and speech-like? Then its threshold and those chunks; None otherwise."""
+        c = self.config
+        if len(self.taken) < 2 * c.babble_tail_chunks:
+            return None
+        levels = np.array(self.taken_band[-c.babble_tail_chunks:])
+        below = float(np.percentile(self.taken_band, 90)) - float(np.percentile(levels, 90))
         if not c.babble_tail_below_db[0] <= below <= c.babble_tail_below_db[1]:
             return None
         level = babble_threshold(levels, c)
-        return None if level is None else (level, tail)
+        return None if level is None else (level, self.taken[-c.babble_tail_chunks:])
+
+    def _babble_after_command(self) -> bool:
+        """While an utterance that never paused goes on, with too little heard before it to
+        judge the noise: do its last chunks look like babble after a whole command that nothing
+        can continue? (Checked every BABBLE_CHECK_CHUNKS; then it ends here, not at the end of
+        the stream or `max_utterance_s`, and `late_babble` judges it.)"""
+        return (self.babble_level is None and not self.lead_sure and self.finished is not None
+                and (self.index - self.start_index) % BABBLE_CHECK_CHUNKS == 0
+                and self.voiced_chunks * CHUNK_MS >= self.config.min_speech_ms
+                and self._babble_tail() is not None and self.finished())
 
     def _pause_ends(self, pause: int) -> bool:
         """Does a pause of `pause` chunks end the utterance? (The rule of the module docstring.)"""
@@ -358,6 +385,7 @@ class Endpointer:
         self.noise_band_levels.extend(speech_band_dbfs(x) for x in self.taken)
         self.babble_level = None
         self.taken, self.start_index, self.last_voiced, self.voiced_chunks = [], None, None, 0
+        self.taken_band = []
         self.voiced_power = 0.0
         self.peak = -120.0
         return Step(feed=[], started=False)

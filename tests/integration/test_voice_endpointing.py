@@ -149,6 +149,21 @@ def test_babble_that_started_the_utterance_is_judged_after_it():
     assert wrong == []
 
 
+def test_babble_after_a_finished_command_does_not_hold_a_microphone_open():
+    """A microphone in babble: the command, then babble that goes on (the file's last second
+    again and again, 12 s of it). The utterance ends soon after the words, not at the 15 s
+    bound, and the command comes out whole."""
+    from voice_fixtures import transcriber
+
+    e = next(x for x in family_entries("noise", "babble 10 dB") if x["id"] == "fig5_05")
+    samples = _samples(FIXTURES / e["file"])
+    stream = np.concatenate([samples] + [samples[-16000:]] * 12)
+    heard = transcriber().hear_chunks(_chunks(stream), source=e["file"])
+    assert command_key(heard.command.to_dict()) == command_key(e["expected"]), heard.transcript
+    assert heard.utterance.speech_like_noise
+    assert heard.utterance.end_s < len(samples) / 16000 + 1.0
+
+
 def _samples(path) -> np.ndarray:
     import soundfile
 

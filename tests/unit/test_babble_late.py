@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from test_voice_babble import FIXTURES, RATE, chunks_of, command_over, noise
 
+from voice.chunks import CHUNK_S
 from voice.endpointer import Endpointer, EndReason, VadConfig
 from voice.replay import file_chunks
 
@@ -24,8 +25,8 @@ def babble(seconds, rms_dbfs=-35, seed=5, dip_s=0.09):
     return x
 
 
-def endpoint(chunks, config=None, babble_level=None):
-    e = Endpointer(config or VadConfig(), babble_level=babble_level)
+def endpoint(chunks, config=None, babble_level=None, finished=None):
+    e = Endpointer(config or VadConfig(), babble_level=babble_level, finished=finished)
     for chunk in chunks:
         if e.push(chunk).ended is not None:
             break
@@ -97,10 +98,43 @@ def test_words_at_the_end_of_the_stream_are_not_taken_for_babble():
     assert first.late_babble() is None
 
 
+@pytest.mark.parametrize("seed", [1, 2, 3, 4, 5])
+def test_babble_after_a_finished_command_ends_the_utterance_while_it_goes_on(seed):
+    """On a microphone the babble would keep the VAD open to `max_utterance_s`: once the words
+    heard are a whole command nothing can continue and the last chunks look like babble, the
+    utterance ends there, and the late judgement follows."""
+    chunks, speech_end_s = command_over(lambda s: babble(s, seed=seed), lead_s=0.5, tail_s=12.0)
+    first = endpoint(chunks, finished=lambda: True)
+    assert first.result.reason == EndReason.BABBLE
+    assert first.result.end_s <= speech_end_s + 2 * VadConfig().babble_tail_chunks * CHUNK_S
+    assert first.late_babble() is not None
+
+
+def test_babble_after_words_that_can_go_on_is_waited_out():
+    chunks, _ = command_over(lambda s: babble(s, seed=1), lead_s=0.5, tail_s=4.0)
+    asked = []
+    first = endpoint(chunks, finished=lambda: asked.append(1) or False)
+    assert first.result.reason == EndReason.END_OF_STREAM and asked
+    assert first.late_babble() is not None  # judged at the end, as without a recogniser
+
+
+def test_a_trusted_lead_in_is_never_judged_during_the_utterance():
+    chunks, _ = command_over(_steady_then_babble, lead_s=0.6, tail_s=4.0)
+    asked = []
+    first = endpoint(chunks, finished=lambda: asked.append(1) or True)
+    assert first.result.reason == EndReason.END_OF_STREAM and not asked
+
+
 def test_on_the_fixtures_late_babble_is_found_only_in_babble():
-    found = {}
+    found, during = {}, {}
     for e in json.loads((FIXTURES / "manifest.json").read_text())["files"]:
+        condition = e.get("condition") or e.get("snr_db")
         if endpoint(file_chunks(FIXTURES / e["file"])).late_babble() is not None:
-            found.setdefault(e.get("condition") or e.get("snr_db"), []).append(e["file"])
-    assert found, "no fixture needs the late judgement"
+            found.setdefault(condition, []).append(e["file"])
+        # as if every command heard were finished: babble during the utterance, only in babble
+        if endpoint(file_chunks(FIXTURES / e["file"]),
+                    finished=lambda: True).result.reason == EndReason.BABBLE:
+            during.setdefault(condition, []).append(e["file"])
+    assert found and during, "no fixture needs the late judgement"
     assert set(found) <= {"babble 10 dB", "babble 5 dB"}, found
+    assert set(during) <= {"babble 10 dB", "babble 5 dB"}, during
