@@ -304,6 +304,7 @@ class Runs:
         (executor/dryrun.py); the spoken summary, then its warnings. No robot moves."""
         from executor.dryrun import dry_run, world_for
 
+        self._dry_cancel.clear()  # from here on a stop ends it, also while the robot is looked for
         library = self.assistant.library
         try:
             graph = library.load(name)
@@ -321,7 +322,6 @@ class Runs:
                 pose = link.robot.latest().state.pose
         except TeachbotError as error:
             warn(f"the dry run of {name} starts from the world's start: {error}")
-        self._dry_cancel.clear()
         try:
             world = world_for(self.dry_world, named)
             result = dry_run(graph, world=world, pose=pose, budget=self.budget, name=name,

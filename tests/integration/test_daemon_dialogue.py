@@ -128,22 +128,46 @@ def test_an_edit_mid_lesson_leaves_the_lesson_and_its_autosave_alone(talk):
 
 
 def test_stop_ends_a_dry_run_under_way(talk):
+    """Stops from another client, one every half second once the daemon has heard "try patrol"
+    (a stop takes effect on arrival; one that comes before the dry run has begun is rightly not
+    kept for it): the dry run, whose budget would keep it going for hours, ends, however fast or
+    slow the machine."""
     import threading
 
-    _, daemon, client, _ = talk(world=None, timeout_s=120)
+    _, daemon, client, _ = talk(world=None, timeout_s=120,
+                                extra=("--budget", "steps=1000000,time=86400"))
     teach(client, "while landmark 9 is not visible", "turn left", "end loop", "stop",
           "save patrol")
     stopper = daemon.session()
+    answered = threading.Event()
+    senders: list[threading.Thread] = []
     try:
         from assistant.client import AssistantClient
 
-        other = AssistantClient(stopper, daemon.name, timeout_s=60)
-        timer = threading.Timer(3.0, lambda: other.instruct("stop"))
-        timer.start()
+        other = AssistantClient(stopper, daemon.name, timeout_s=120)
+
+        def stop():
+            try:
+                other.instruct("stop")
+            except Exception:  # noqa: BLE001 - a stop answered late or not at all is no matter
+                pass
+
+        def stop_until_answered():
+            daemon.wait_log(": try patrol", timeout_s=60)
+            while not answered.wait(0.5):
+                senders.append(threading.Thread(target=stop))
+                senders[-1].start()
+
+        thread = threading.Thread(target=stop_until_answered)
+        thread.start()
         reply = client.instruct("try patrol", timeout_s=120)
-        timer.join()
+        answered.set()
+        thread.join()
+        for sender in senders:
+            sender.join(120)
     finally:
         stopper.close()
+    assert senders  # the first stop came after the daemon heard the request
     assert reply.reply.startswith("I stopped trying patrol.")
 
 
