@@ -109,13 +109,14 @@ class FrontEnd:
                  babble_config: BabbleConfig | None = None,
                  steady: list[np.ndarray] | None = None,
                  denoise: DenoiseConfig | None = None) -> None:
-        self.dereverberator = None if dereverb is None else Dereverberator(dereverb, floor_dbfs)
         self.leveller = None if level is None else Leveller(level, held_ms)
         self.suppressor: BabbleSuppressor | NoiseSuppressor | None = None
         if babble is not None:
             self.suppressor = BabbleSuppressor(babble, babble_config)
         elif steady and denoise is not None and floor_dbfs > denoise.min_floor_dbfs:
             self.suppressor = NoiseSuppressor(steady, denoise)
+        self.dereverberator = None if dereverb is None or self.suppressor is not None else \
+            Dereverberator(dereverb, floor_dbfs)  # one or the other
 
     @property
     def applied(self) -> str | None:
@@ -130,10 +131,8 @@ class FrontEnd:
         return None
 
     def push(self, chunk: np.ndarray) -> list[np.ndarray]:
-        if self.suppressor is not None:
-            return self._level(self.suppressor.push(chunk))
-        pieces = [chunk] if self.dereverberator is None else self.dereverberator.push(chunk)
-        return self._level(pieces)
+        stage = self.suppressor or self.dereverberator
+        return self._level([chunk] if stage is None else stage.push(chunk))
 
     def release(self) -> list[np.ndarray]:
         """At a pause: what was held back for judging the room (the recognisers need the words
@@ -141,10 +140,8 @@ class FrontEnd:
         return self._level([] if self.dereverberator is None else self.dereverberator.release())
 
     def flush(self) -> list[np.ndarray]:
-        pieces = [] if self.dereverberator is None else self.dereverberator.flush()
-        if self.suppressor is not None:
-            pieces = self.suppressor.flush()
-        out = self._level(pieces)
+        stage = self.suppressor or self.dereverberator
+        out = self._level([] if stage is None else stage.flush())
         return out + ([] if self.leveller is None else self.leveller.flush())
 
     def _level(self, pieces: list[np.ndarray]) -> list[np.ndarray]:
