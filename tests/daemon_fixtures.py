@@ -64,6 +64,7 @@ class DaemonProcess:
             except RuntimeError as error:  # another process took the free port before the daemon
                 if attempt == PORT_ATTEMPTS - 1 or not port_taken(error):
                     raise
+                self.logs.clear()  # the failed attempt's log is gone with it
                 self.endpoint = free_endpoint()
 
     def start(self) -> None:

@@ -88,9 +88,10 @@ class Stop:
 PORT_ATTEMPTS = 3  # a child told a free port may find it taken by then (the machine is shared)
 
 
-def port_taken(error: BaseException) -> bool:
-    """Did a child exit because the port it was told to listen on was taken meanwhile?"""
-    return "Address already in use" in str(error)
+def port_taken(error: BaseException | str) -> bool:
+    """Did a child exit because the port it was told to listen on was taken meanwhile? (`error`:
+    the exception that says so, or the child's log.)"""
+    return "address already in use" in str(error).lower()
 
 
 class SimProcess:

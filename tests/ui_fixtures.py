@@ -37,6 +37,7 @@ from typing import Callable, NamedTuple
 import pytest
 
 from paths import AUDIO_FIXTURES, REPO
+from sim_fixtures import PORT_ATTEMPTS, port_taken
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMEDRIVER = "/usr/bin/chromedriver"
@@ -88,12 +89,12 @@ class UiProcess:
         self.logs: list[Path] = []
         self.process = None
         try:
-            for attempt in range(3):
+            for attempt in range(PORT_ATTEMPTS):
                 try:
                     self.start()
                     break
                 except RuntimeError:  # another process took the free port before ours bound it
-                    if port or attempt == 2 or "address already in use" not in self.log():
+                    if port or attempt == PORT_ATTEMPTS - 1 or not port_taken(self.log()):
                         raise
                     self._log.close()
                     self.port = free_port()

@@ -58,5 +58,6 @@ def test_a_daemon_whose_free_port_was_taken_starts_on_another(monkeypatch, taken
     try:
         assert given[0] == taken_endpoint and len(given) == 2
         assert daemon.endpoint == given[1] and daemon.process.poll() is None
+        assert "ready:" in daemon.log()  # the log of the attempt that lives, readable
     finally:
         daemon.close()
