@@ -41,7 +41,10 @@ from executor.trace import Outcome, StepRecord, StepStatus, Trace
 from graph import codec, limits
 from graph.vertices import Conditional, Do, DoUntil, GoTo, Graph, Move, Say, Shutdown, Vertex
 
-DEFAULT_MAX_STEPS = 1000
+# A loop goes round at most once a camera frame (its check waits for a fresh one): follow the
+# sign, 4 vertices a round, uses 120 steps a sim second while the person stands still, so the
+# steps last it the whole time budget.
+DEFAULT_MAX_STEPS = 100_000
 DEFAULT_MAX_SIM_TIME_S = 600.0
 CONDITION_WAIT_S = 0.5  # sim s a Conditional waits at most for a frame taken after it starts
 CONDITION_FRESH_FRAMES = 1  # frames taken after the Conditional starts that it waits for

@@ -145,9 +145,8 @@ def test_follow_the_sign_keeps_the_sign_between_0_3_and_1_0_m(sim_factory):
         reset_robot(sim.session, sim.name)  # the person waits at the start, however late we are
         t0 = robot.latest().state.t
         # while the person stands still every condition holds at once and the loop goes round
-        # once a camera frame (4 steps, 30 Hz): the step budget must not end the minute early
-        budget = Budget(max_steps=1_000_000, max_sim_time_s=60.0)
-        trace = Executor(graph, robot, budget=budget).run()
+        # once a camera frame (4 steps, 30 Hz): the default step budget must not end the minute
+        trace = Executor(graph, robot, budget=Budget(max_sim_time_s=60.0)).run()
         # on a loaded machine the truth stream may lag the run's end: wait for its last minute
         sim.wait_for(lambda: sim.truth is not None and sim.truth.t >= t0 + 60.0, 60.0)
         samples = [s for s in sim.truth_since(t0) if s.t <= t0 + 60.0]

@@ -261,7 +261,7 @@ def test_conditional_tolerances():
 
 def test_budget_parse():
     assert Budget.parse("steps=20,time=5") == Budget(20, 5.0)
-    assert Budget.parse("time=30") == Budget(1000, 30.0)
+    assert Budget.parse("time=30") == Budget(100_000, 30.0)
     for bad in ("steps=x", "speed=3", "time=-1", "steps"):
         with pytest.raises(TeachbotError):
             Budget.parse(bad)
