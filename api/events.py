@@ -262,17 +262,16 @@ class ResumedEvent(Event):
 
 @dataclass(frozen=True, kw_only=True)
 class ErrorEvent(Event):
-    """Bad input was refused (`key`: the refused query's key), or a run failed."""
+    """Bad input was refused (`key`: the refused query's key), or a run failed. Refusals on one
+    key are reported at most once a second: `count` is how many refused queries one report
+    stands for when it is more than one (`error` is then the last one's)."""
 
     KIND = EventKind.ERROR
-    OPTIONAL = ("key",)
+    OPTIONAL = ("key", "count")
 
-    error: str
     key: str | None = None
-
-    @property
-    def data(self) -> dict:
-        return {"error": self.error} if self.key is None else {"key": self.key, "error": self.error}
+    error: str
+    count: int | None = None
 
 
 EVENT_CLASSES: dict[EventKind, type[Event]] = {

@@ -26,6 +26,8 @@ def event_line(event: Event) -> str | None:
     if isinstance(event, OutcomeEvent):
         return f"  outcome: {p(event.outcome)} ({p(event.reason)})"
     if isinstance(event, ErrorEvent):
+        if event.count:
+            return f"teachbot: error: {event.count} queries refused on {p(event.key)}, the last: {p(event.error)}"
         return f"teachbot: error: {p(event.error)}"
     return None
 

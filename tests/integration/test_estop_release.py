@@ -156,8 +156,14 @@ def test_a_flood_of_releases_on_the_daemons_stop_never_releases_the_latch(served
     assert len(refused) == sent
     assert all(b"the release leaf releases the e-stop" in r for r in refused)
     assert robot.latched and "estop False" not in robot.calls
-    errors = [e for e in events if isinstance(e, ErrorEvent)]
-    assert len(errors) == sent and all(e.key == key for e in errors)
+    # every refusal is reported, several to an event: the last report comes within a second
+    errors = lambda: [e for e in events if isinstance(e, ErrorEvent)]  # noqa: E731
+    deadline = time.monotonic() + 60
+    while sum(e.count or 1 for e in errors()) < sent and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert sum(e.count or 1 for e in errors()) == sent
+    assert all(e.key == key and "the release leaf releases the e-stop" in e.error for e in errors())
+    assert len(errors()) < sent  # the flood is counted, not printed line by line
     # a stop is still never refused, and the release leaf releases
     assert client.query(key)["estop"] is True  # no payload: a latch
     assert client.release() == {"estop": False, "reply": "The e-stop is released."}

@@ -194,7 +194,8 @@ function eventLine(event) {
     case "outcome":
       return line("meta", null, `${event.task || "the run"}: ${event.outcome}${event.reason ? ` (${event.reason})` : ""}`);
     case "error":
-      return line("failure", "error:", event.error);
+      return line("failure", "error:", event.count
+        ? `${event.count} queries refused on ${event.key}, the last: ${event.error}` : event.error);
     default:
       return null;  // graph and step: the graph shows them
   }
