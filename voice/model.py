@@ -293,11 +293,31 @@ def overlay_model_dir(model_path: str | os.PathLike, tag: str, files: dict[str, 
     except OSError:  # a read-only cache
         import atexit
 
-        folder = Path(tempfile.mkdtemp(prefix=f"teachbot-{tag}-"))
+        folder = _process_temp_folder(f"teachbot-{tag}-")
         atexit.register(shutil.rmtree, folder, True)
         root = folder / name
         _write_overlay(root, model_path, files, hide)
     return root
+
+
+def _process_temp_folder(prefix: str) -> Path:
+    """A new temporary folder `<prefix><pid>-...`, after removing those of `prefix` whose process
+    has ended: atexit does not run in a killed process, so the next one clears its folder."""
+    for old in Path(tempfile.gettempdir()).glob(f"{prefix}*"):
+        pid = old.name[len(prefix):].partition("-")[0]
+        if pid.isdigit() and not _running(int(pid)):
+            shutil.rmtree(old, ignore_errors=True)
+    return Path(tempfile.mkdtemp(prefix=f"{prefix}{os.getpid()}-"))
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError):
+        return True  # another user's process (or a name that only looks like a pid): left alone
+    return True
 
 
 def _write_overlay(root: Path, model_path: Path, files: dict[str, bytes], hide: frozenset[str]) -> None:

@@ -122,3 +122,25 @@ def test_fetch_on_this_machine_is_idempotent_and_gives_a_loadable_model():
     path = Path(where.stdout.strip())
     assert model.check_model_dir(path) is None and model.supports_grammar(path)
     assert model.load_model(path) is model.load_model(path)  # loaded once per process
+
+
+def test_a_read_only_cache_builds_in_a_temp_folder_and_clears_those_of_killed_processes(
+        tmp_path, monkeypatch):
+    import os
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))
+    (tmp_path / "tmp").mkdir()
+    dead = tmp_path / "tmp" / "teachbot-grammar-999999999-abc"  # no such pid: killed before atexit
+    alive = tmp_path / "tmp" / f"teachbot-grammar-{os.getppid()}-def"  # our parent: still running
+    other = tmp_path / "tmp" / "teachbot-decode-999999999-ghi"  # another tag: not ours to clear
+    for folder in (dead, alive, other):
+        (folder / "model").mkdir(parents=True)
+    cache = tmp_path / "not-a-folder"
+    cache.write_text("a file where the cache should be: nothing can be written under it")
+    source = fake_model(tmp_path / "model")
+    root = model.overlay_model_dir(source, "grammar", {"graph/Gr.fst": b"G"}, cache=cache)
+    assert root.parent.name.startswith(f"teachbot-grammar-{os.getpid()}-")
+    assert (root / "graph/Gr.fst").read_bytes() == b"G"
+    assert (root / "am/final.mdl").read_bytes() == b"x" * 10  # linked into the real model
+    assert not dead.exists() and alive.is_dir() and other.is_dir()
