@@ -34,8 +34,7 @@ def test_a_typed_fragment_amends_the_step_and_undo_removes_it(daemons):
         vertices = client.graph()["graph"]["vertices"]
         assert len(vertices) == 1 and vertices[0]["action"]["dx"] == 5.0
         assert vertices[0]["until"]["landmark"] == 1
-        said = [e.data["text"] for e in events.of("reply")]
-        assert AMENDED in said
+        events.wait_for("reply", lambda e: e.data["text"] == AMENDED)  # spoken too
         # a fragment with nothing to amend: the reply says so, and nothing changes
         client.instruct("undo")
         lonely = client.instruct("max five meters")

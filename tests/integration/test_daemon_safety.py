@@ -80,8 +80,7 @@ def test_a_sim_killed_mid_run_ends_it_as_robot_lost_and_a_new_sim_is_found(sim_f
     first.terminate(signal.SIGKILL)
     outcome = events.wait("outcome", timeout_s=60).data
     assert outcome["outcome"] == "robot lost", outcome
-    spoken = [e.data["text"] for e in events.of("reply")]
-    assert any(s.startswith("I lost the robot during far:") for s in spoken), spoken
+    events.wait_for("reply", lambda e: e.data["text"].startswith("I lost the robot during far:"))
     deadline = time.monotonic() + 30
     while not sorted(daemon.say_to.glob("*i-lost-the-robot*.wav")):
         assert time.monotonic() < deadline, daemon.log()
