@@ -9,17 +9,14 @@ of the daemon; the library's file lock serialises them with the conversation's s
 from __future__ import annotations
 
 import json
-import math
-import threading
-import time
 from enum import StrEnum
-from typing import Callable
 
 from api.assistant import (DEFAULT_ASSISTANT, JSON_ENCODING, MAX_AUDIO_BYTES, DeleteRequest,
                            EStopRequest, Instruct, Leaf, ReleaseRequest, RenameRequest, State,
                            assistant_key, decode_object, encode, error_payload, tasks_selector)
 from api.errors import AssistantError, TeachbotError
 from api.events import ErrorEvent, Event
+from api.throttle import Throttle
 
 _STOP_WORDS = ("stop", "cancel", "undo")
 
@@ -43,7 +40,6 @@ STOP_WORKERS = 4  # never refused; a latch waiting for the robot does not hold u
 MAX_RELEASE_QUERIES = 4  # releases waiting or in progress beyond this are refused ("busy")
 RELEASE_WORKERS = 1  # a flood of releases waits here, not on the stop lane's threads
 REMOTE_SOURCE = "remote"  # the source of what a querier sends when security is off
-REFUSAL_REPORT_S = 1.0  # refusals on one key are reported (an error event) at most this often
 
 
 def source_of(session, query) -> str:
@@ -116,58 +112,6 @@ class Lane:
         self._pool.shutdown(wait=False, cancel_futures=True)
 
 
-class RefusalReports:
-    """Error events for refused queries, at most one a second per key.
-
-    The first refusal on a key is reported at once; those that follow within the second are
-    counted, and one event (`count`, the last refusal's text) reports them when the second is
-    up. A flood of bad queries is still answered query by query, while the terminal and every
-    follower of `events` see one line a second, and no refusal goes uncounted.
-    """
-
-    def __init__(self, emit: Callable[[ErrorEvent], None], interval_s: float = REFUSAL_REPORT_S,
-                 clock: Callable[[], float] = time.monotonic, timer=threading.Timer):
-        self._emit, self._interval, self._clock, self._timer = emit, interval_s, clock, timer
-        self._lock = threading.Lock()
-        self._last: dict[str, float] = {}  # key -> when its last report went out
-        self._held: dict[str, tuple[int, str]] = {}  # key -> (refusals counted, the last text)
-        self._timers: dict = {}
-
-    def refused(self, key: str, error: str) -> None:
-        with self._lock:
-            wait = self._last.get(key, -math.inf) + self._interval - self._clock()
-            if key not in self._held and wait <= 0:
-                self._last[key] = self._clock()
-            else:
-                count, _ = self._held.get(key, (0, error))
-                self._held[key] = (count + 1, error)
-                if key not in self._timers:
-                    timer = self._timer(max(wait, 0.0), self.report, args=(key,))
-                    timer.daemon = True
-                    self._timers[key] = timer
-                    timer.start()
-                return
-        self._emit(ErrorEvent(key=key, error=error))
-
-    def report(self, key: str) -> None:
-        """Report what was counted on `key` since its last report (the timer calls this)."""
-        with self._lock:
-            self._timers.pop(key, None)
-            count, error = self._held.pop(key, (0, ""))
-            if not count:
-                return
-            self._last[key] = self._clock()
-        self._emit(ErrorEvent(key=key, error=error, count=count if count > 1 else None))
-
-    def close(self) -> None:
-        """Report everything still counted, now."""
-        with self._lock:
-            timers, self._timers = list(self._timers.items()), {}
-        for key, timer in timers:
-            timer.cancel()
-            self.report(key)
-
-
 class AssistantServer:
     """Serves an `assistant.conversation.Assistant` under `teachbot/assistant/<name>/`.
 
@@ -186,7 +130,7 @@ class AssistantServer:
         self._publisher = None
         self.lanes: dict[LaneName, Lane] = {}
         self.errors = 0  # bad queries refused (for tests and logs)
-        self.refusals = RefusalReports(self._emit_refusal)
+        self.refusals = Throttle(self._emit_refusal)  # one error event a second per key
 
     def open(self) -> "AssistantServer":
         import nlu.parser  # noqa: F401  (is_stop parses in zenoh's callback: imported before)
@@ -274,15 +218,15 @@ class AssistantServer:
 
     def _refuse(self, query, message: str) -> None:
         self.errors += 1
-        self.refusals.refused(str(query.key_expr), message)
+        self.refusals(str(query.key_expr), message)
         try:
             query.reply_err(error_payload(message), encoding=JSON_ENCODING)
         except Exception:  # noqa: BLE001 - the querier may have gone
             pass
 
-    def _emit_refusal(self, event: ErrorEvent) -> None:
+    def _emit_refusal(self, key: str, error: str, count: int) -> None:
         try:
-            self.assistant.emit(event)
+            self.assistant.emit(ErrorEvent(key=key, error=error, count=count if count > 1 else None))
         except Exception:  # noqa: BLE001 - a listener's failure is not the querier's
             pass
 

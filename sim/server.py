@@ -40,6 +40,7 @@ import zenoh
 
 from api import robot as api
 from api.errors import WorldError
+from api.throttle import Throttle
 from api.robot import (Brake, CmdVel, EStop, Landmarks, MessageError, MoveReply, MoveRequest,
                        MoveStatus, Pose2D, Release, ResetReply, ResetRequest, RobotState, Truth,
                        Twist, decode_json, encode, robot_key)
@@ -66,21 +67,8 @@ class _Counters:
     rejected: int = 0
 
 
-class _RateLimitedLog:
-    """Log every bad message, but at most one line per key per second (with a count)."""
-
-    def __init__(self) -> None:
-        self._last: dict[str, float] = {}
-        self._suppressed: dict[str, int] = {}
-
-    def warning(self, key: str, text: str) -> None:
-        now = time.monotonic()
-        if now - self._last.get(key, -math.inf) >= 1.0:
-            extra = self._suppressed.pop(key, 0)
-            log.warning("%s%s", text, f" (and {extra} more since the last report)" if extra else "")
-            self._last[key] = now
-        else:
-            self._suppressed[key] = self._suppressed.get(key, 0) + 1
+def _log_bad(kind: str, text: str, count: int) -> None:
+    log.warning("%s%s", text, f" (and {count - 1} more like it in the last second)" if count > 1 else "")
 
 
 class RobotServer:
@@ -107,7 +95,7 @@ class RobotServer:
         self.commanders = Commanders(name)
         self.counters = _Counters()
         self._stop = threading.Event()
-        self._bad = _RateLimitedLog()
+        self._bad = Throttle(_log_bad)  # a flood of bad messages: one log line a second per kind
         self._frame = None
         self._perceive_now = False  # a reset moved the robot: perceive at the end of this step
         self._estop_refusals = 0
@@ -192,6 +180,7 @@ class RobotServer:
 
     def close(self) -> None:
         """End the motion, answer what waits, and undeclare the robot's keys."""
+        self._bad.close()
         self._finish(self.base.shutdown())
         self._end_waiting(MoveStatus.SHUTDOWN, "the robot process is shutting down")
         entities = self._entities
@@ -242,7 +231,7 @@ class RobotServer:
         self.counters.rejected += 1
         if unexpected:
             log.debug("%s handler failed", leaf, exc_info=error)
-        self._bad.warning(leaf, f"rejected {leaf} message: "
+        self._bad(leaf, f"rejected {leaf} message: "
                           f"{f'{type(error).__name__} ' if unexpected else ''}{str(error)[:300]}")
 
     def _drain_commanders(self, subscriber) -> None:
@@ -285,7 +274,7 @@ class RobotServer:
             self._reject("cmd_vel", error)
             return
         if self.base.estop:
-            self._bad.warning("estop", "cmd_vel ignored: the e-stop is latched")
+            self._bad("estop", "cmd_vel ignored: the e-stop is latched")
             return
         twist, commander = command.twist, command.commander
         if commander is not None and commander not in self.commanders:
@@ -299,7 +288,7 @@ class RobotServer:
         limited = math.hypot(twist.vx, twist.vy) > api.MAX_LINEAR_SPEED_MPS or \
             abs(twist.wz) > api.MAX_ANGULAR_SPEED_RADPS
         if limited:
-            self._bad.warning("cmd_vel-clamp", f"cmd_vel {twist.to_dict()} clamped to the robot's "
+            self._bad("cmd_vel-clamp", f"cmd_vel {twist.to_dict()} clamped to the robot's "
                               f"limits ({api.MAX_LINEAR_SPEED_MPS} m/s, {api.MAX_ANGULAR_SPEED_RADPS} rad/s)")
         self._finish(self.base.command_velocity(twist, t, commander))
 
@@ -356,7 +345,7 @@ class RobotServer:
             self._finish(MoveEnded(query, MoveStatus.REJECTED, str(error)))
             return
         if request.vt > api.MAX_LINEAR_SPEED_MPS or request.vr > api.MAX_ANGULAR_SPEED_RADPS:
-            self._bad.warning("move-clamp", f"move speeds vt={request.vt} vr={request.vr} clamped to "
+            self._bad("move-clamp", f"move speeds vt={request.vt} vr={request.vr} clamped to "
                               "the robot's limits")
         if request.commander not in self.commanders:
             replaced = self.commanders.wait_for(query, request)
